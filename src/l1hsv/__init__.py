@@ -1,0 +1,29 @@
+"""l1hsv: a flexible air-breathing hypersonic vehicle model with L1 adaptive control.
+
+Subpackages
+-----------
+``l1hsv.vehicle``  the plant: parameters, mode shapes, atmosphere, aerodynamics, equations of
+                   motion, trim, linearisation, calibration.
+``l1hsv.l1``       a generic L1 adaptive control library (no dependency on the vehicle).
+"""
+
+from l1hsv.errors import (
+    AtmosphereRangeError,
+    CalibrationError,
+    DesignError,
+    L1HSVError,
+    ParameterError,
+    TrimError,
+)
+
+__version__ = "0.1.0"
+
+__all__ = [
+    "AtmosphereRangeError",
+    "CalibrationError",
+    "DesignError",
+    "L1HSVError",
+    "ParameterError",
+    "TrimError",
+    "__version__",
+]

@@ -1,0 +1,57 @@
+"""Command-line interface: ``l1hsv <command> [options]``.
+
+Each command lives in its own module and registers itself through ``add_parser``; heavy imports
+(numba, scipy) happen only when a command runs, so ``l1hsv --help`` stays fast. Bad options and
+typed l1hsv errors exit non-zero with a one-line message and no traceback.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+
+from l1hsv.errors import L1HSVError
+
+#: command name -> module that provides ``add_parser(subparsers)`` and ``run(args) -> int``
+COMMANDS = {
+    "trim": "l1hsv.vehicle.cli",
+    "linearize": "l1hsv.vehicle.cli",
+    "calibrate": "l1hsv.vehicle.cli",
+}
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message: str):  # one line, exit code 2, no usage dump
+        sys.stderr.write(f"l1hsv: error: {message}\n")
+        raise SystemExit(2)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = _Parser(prog="l1hsv", description=__doc__.splitlines()[0])
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
+    sub.required = True
+    seen = set()
+    for module_name in COMMANDS.values():
+        if module_name in seen:
+            continue
+        seen.add(module_name)
+        importlib.import_module(module_name).add_parser(sub)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        return int(args.run(args) or 0)
+    except L1HSVError as exc:
+        sys.stderr.write(f"l1hsv {args.command}: error: {exc}\n")
+        return 2
+    except KeyboardInterrupt:
+        sys.stderr.write("l1hsv: interrupted\n")
+        return 130
+
+
+if __name__ == "__main__":  # pragma: no cover
+    raise SystemExit(main())
