@@ -36,7 +36,7 @@ class TrimError(L1HSVError, RuntimeError):
 
 
 class DesignError(ParameterError):
-    """An L1 design is invalid (A_m not Hurwitz, bounds of mixed sign, D(s) not strictly proper...)."""
+    """An L1 design is invalid (A_m not Hurwitz, mixed-sign bounds, D(s) not strictly proper...)."""
 
 
 class CalibrationError(L1HSVError, RuntimeError):

@@ -1,0 +1,151 @@
+"""``l1hsv trim``, ``l1hsv linearize`` and ``l1hsv calibrate``.
+
+Only argparse is imported at module level; the model is imported when a command runs.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import sys
+
+
+def _add_point_options(p):
+    p.add_argument("--speed", type=float, default=2380.0, metavar="M_PER_S",
+                   help="speed [m/s] (default 2380, the paper's trim)")
+    alt = p.add_mutually_exclusive_group()
+    alt.add_argument("--altitude-ft", type=float, default=None, metavar="FT",
+                     help="altitude [ft] (default 85000)")
+    alt.add_argument("--altitude-m", type=float, default=None, metavar="M",
+                     help="altitude [m]")
+    p.add_argument("--gamma-deg", type=float, default=0.0, metavar="DEG",
+                   help="flight-path angle [deg] (default 0)")
+    p.add_argument("--modes", type=int, default=1, metavar="N",
+                   help="number of cantilever modes (default 1, the paper's)")
+    p.add_argument("--json", action="store_true", help="print one JSON object")
+
+
+def add_parser(sub):
+    p = sub.add_parser("trim", help="trim the vehicle at a speed, altitude and flight-path angle")
+    _add_point_options(p)
+    p.set_defaults(run=run_trim)
+    p = sub.add_parser("linearize", help="linearise about a trim point; modal analysis")
+    _add_point_options(p)
+    p.set_defaults(run=run_linearize)
+    p = sub.add_parser("calibrate", help="fit the unpublished parameters to the paper's numbers")
+    p.add_argument("--write", action="store_true",
+                   help="store the fitted values in the shipped parameter file")
+    p.add_argument("--json", action="store_true", help="print one JSON object")
+    p.set_defaults(run=run_calibrate)
+
+
+def _trim_from_args(args):
+    from l1hsv.errors import ParameterError
+    from l1hsv.vehicle.model import Vehicle
+    from l1hsv.vehicle.trim import trim
+
+    if not math.isfinite(args.speed) or args.speed <= 0:
+        raise ParameterError("--speed", f"must be a positive speed in m/s, got {args.speed:g}")
+    if not math.isfinite(args.gamma_deg):
+        raise ParameterError("--gamma-deg", f"must be finite, got {args.gamma_deg!r}")
+    vehicle = Vehicle.paper(args.modes)
+    kw = {}
+    if args.altitude_m is not None:
+        kw["altitude_m"] = args.altitude_m
+    elif args.altitude_ft is not None:
+        kw["altitude_ft"] = args.altitude_ft
+    return trim(vehicle, speed_m_s=args.speed, gamma_rad=math.radians(args.gamma_deg), **kw)
+
+
+def _fmt(v):
+    if isinstance(v, float):
+        return f"{v:.6g}"
+    if isinstance(v, list):
+        return "[" + ", ".join(_fmt(x) for x in v) + "]"
+    return str(v)
+
+
+def run_trim(args) -> int:
+    from l1hsv.vehicle.reference import TRIM_PAPER
+
+    op = _trim_from_args(args)
+    d = op.to_dict()
+    if args.json:
+        print(json.dumps(d))
+        return 0
+    print(f"Trim at V = {d['speed_m_s']:g} m/s, h = {d['altitude_ft']:.0f} ft "
+          f"({d['altitude_m']:.1f} m), gamma = {d['gamma_deg']:g} deg, Mach {d['mach']:.3f}, "
+          f"{d['n_modes']} mode(s)")
+    paper_point = (abs(d["speed_m_s"] - 2380) < 1e-9 and abs(d["altitude_ft"] - 85000) < 1e-6
+                   and d["gamma_deg"] == 0)
+    print(f"{'quantity':22s} {'ours':>14s} {'paper':>10s}")
+    for key in ("theta_deg", "alpha_deg", "delta_e_deg", "xi_m", "thrust_N",
+                "actuator_moment_Nm", "residual_norm"):
+        paper = ""
+        if paper_point and key in TRIM_PAPER:
+            paper = f"{TRIM_PAPER[key][0]:g}"
+        print(f"{key:22s} {_fmt(d[key]):>14s} {paper:>10s}")
+    return 0
+
+
+def run_linearize(args) -> int:
+    from l1hsv.vehicle.compare import paper_comparison
+    from l1hsv.vehicle.linearize import linearize
+
+    op = _trim_from_args(args)
+    lm = linearize(op)
+    comparison = paper_comparison(op, lm)
+    if args.json:
+        out = lm.to_dict()
+        out["operating_point"] = op.to_dict()
+        out["paper_comparison"] = comparison
+        print(json.dumps(out))
+        return 0
+    d = op.to_dict()
+    print(f"Linear model at V = {d['speed_m_s']:g} m/s, h = {d['altitude_ft']:.0f} ft, "
+          f"gamma = {d['gamma_deg']:g} deg ({len(lm.states)} states: {', '.join(lm.states)})")
+    print("\nModes of the full system")
+    print(f"{'eigenvalue':>26s} {'f [Hz]':>9s} {'zeta':>9s}  dominant state")
+    for m in lm.modes():
+        e = m.eigenvalue
+        print(f"{e.real:12.5g} {e.imag:+12.5g}j {m.frequency_hz:9.4g} {m.damping_ratio:9.4g}"
+              f"  {m.dominant_state}")
+    print("\nSubsystem blocks (Section IV-A)")
+    for name, blk in lm.subsystems().items():
+        if name == "flexible_modes":
+            continue
+        eigs = ", ".join(f"{e.real:.5g}{e.imag:+.5g}j" for e in blk.eigenvalues)
+        print(f"  {name:9s} [{', '.join(blk.states)}]: {eigs}")
+    print("\nOurs beside the paper's")
+    print(f"{'quantity':32s} {'ours':>12s} {'paper':>12s} {'unit':>10s}  note")
+    for row in comparison:
+        if isinstance(row["ours"], list):
+            continue
+        print(f"{row['name']:32s} {row['ours']:12.5g} {row['paper']:12.5g} {row['unit']:>10s}"
+              f"  {row['note']}")
+    return 0
+
+
+def run_calibrate(args) -> int:
+    from l1hsv.vehicle.calibrate import FREE, calibrate, write_params
+
+    result = calibrate()
+    path = write_params(result.params) if args.write else None
+    if args.json:
+        print(json.dumps({
+            "fitted": {k: getattr(result.params, k) for k in FREE},
+            "targets": [{"name": t.name, "paper": t.paper, "model": t.model,
+                         "weight": t.weight, "source": t.source} for t in result.targets],
+            "report": result.report, "cost": result.cost, "nfev": result.nfev,
+            "message": result.message, "written": str(path) if path else None}))
+        return 0
+    print(result.table())
+    print(f"\ncost {result.cost:.6g} after {result.nfev} evaluations: {result.message}")
+    print("\nfitted parameters:")
+    for k in FREE:
+        print(f"  {k:10s} = {getattr(result.params, k):.8g}")
+    if path:
+        print(f"\nwritten to {path}")
+    else:
+        print("\n(not written; pass --write to store them)", file=sys.stderr)
+    return 0

@@ -1,0 +1,276 @@
+"""Compiled equations of motion of the flexible vehicle (vector form for any number of modes).
+
+State ``x`` (SI, angles in rad), the paper's Section II order::
+
+    0 h        altitude [m]                 4 q        pitch rate [rad/s]
+    1 V        speed [m/s]                  5 delta_e  elevator deflection [rad]
+    2 gamma    flight-path angle [rad]      6 ddelta_e elevator rate [rad/s]
+    3 theta    pitch angle [rad]            7 .. 7+n-1      xi_i   modal coordinates [m]
+                                            7+n .. 7+2n-1   dxi_i  modal rates [m/s]
+
+Input ``u = [T, M_a]``: thrust [N] along the body axis at the mid-fuselage centre of mass and the
+actuator moment [N m] at the elevator hinge.
+
+Formulation. Lagrange's equations (paper eq. (1)) for the generalised coordinates
+``(X, Y, theta, delta_e, xi)`` are written as ``M(z) zdd + h(z, zd) = Q(z, zd, u)`` with the
+translational rows resolved in the body frame ``{b1, b2}`` (``b1`` aft along the undeformed
+beam, ``b2`` down): ``zdd = [R''.b1, R''.b2, theta'', delta_e'', xi'']``. The mass matrix and the
+velocity terms are sums of ``m J^T J`` and ``m J^T a_bias`` over the mid-fuselage, the beam (its
+integrals b1, b2, K1 of the mode shapes) and the elevator. The SymPy derivation in
+:mod:`l1hsv.vehicle.derivation` builds the same equations from the kinetic energy, strain energy
+and virtual work of Section II; ``tests/test_derivation.py`` proves the two equal for 1..3 modes.
+Finally ``V' = R''.v``, ``V gamma' = R''.n`` with the wind axes ``v = (cos g, sin g)``,
+``n = (-sin g, cos g)``.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from l1hsv._numba import njit
+from l1hsv.vehicle.atmosphere import density_and_sound_speed, gravity
+
+# ---- state and input layout -------------------------------------------------------------------
+H, V, GAMMA, THETA, Q, DE, DDE, XI0 = range(8)
+N_RIGID = 7  # states before the modal coordinates
+T_IN, MA_IN = 0, 1
+
+# ---- packed parameter vector layout -----------------------------------------------------------
+(P_M0, P_I0, P_SIGMA, P_L, P_A, P_EI, P_C, P_MT, P_IT, P_D, P_S, P_CBAR,
+ P_CL0, P_CLA, P_CLD, P_CD0, P_CDA, P_CDA2, P_CDD, P_CDD2, P_CM0, P_CMA, P_CMD,
+ P_G0, P_RE, P_N, P_SB, P_JB) = range(28)
+N_SCALARS = 28
+
+
+def n_states(n_modes: int) -> int:
+    return N_RIGID + 2 * n_modes
+
+
+def pack_params(params) -> np.ndarray:
+    """Pack a :class:`~l1hsv.vehicle.params.VehicleParams` into the kernel's float vector."""
+    m = params.modes
+    n = params.n_modes
+    l, a = params.length, params.a
+    scalars = [params.m0, params.I0, params.sigma, l, a, params.EI, params.damping, params.mt,
+               params.It, params.d, params.S, params.cbar,
+               params.CL0, params.CL_alpha, params.CL_delta,
+               params.CD0, params.CD_alpha, params.CD_alpha2, params.CD_delta, params.CD_delta2,
+               params.CM0, params.CM_alpha, params.CM_delta,
+               params.g0, params.earth_radius, float(n),
+               a * l + 0.5 * l * l, ((a + l) ** 3 - a**3) / 3.0]
+    assert len(scalars) == N_SCALARS
+    packed = np.concatenate([np.array(scalars), m.b1, m.b2, m.phi_tip, m.dphi_tip,
+                             m.K1.ravel(), m.K3.ravel()])
+    packed.setflags(write=False)
+    return packed
+
+
+@njit
+def _mode_views(P):
+    n = int(P[P_N])
+    o = N_SCALARS
+    b1 = P[o : o + n]
+    b2 = P[o + n : o + 2 * n]
+    phl = P[o + 2 * n : o + 3 * n]
+    dphl = P[o + 3 * n : o + 4 * n]
+    K1 = P[o + 4 * n : o + 4 * n + n * n].reshape((n, n))
+    K3 = P[o + 4 * n + n * n : o + 4 * n + 2 * n * n].reshape((n, n))
+    return n, b1, b2, phl, dphl, K1, K3
+
+
+@njit
+def aero_coefficients(alpha, delta, P):
+    """(C_L, C_D, C_M) as functions of angle of attack and elevator deflection [rad]."""
+    cl = P[P_CL0] + P[P_CLA] * alpha + P[P_CLD] * delta
+    cd = (P[P_CD0] + P[P_CDA] * alpha + P[P_CDA2] * alpha * alpha
+          + P[P_CDD] * delta + P[P_CDD2] * delta * delta)
+    cm = P[P_CM0] + P[P_CMA] * alpha + P[P_CMD] * delta
+    return cl, cd, cm
+
+
+@njit
+def aero_forces(h, V, alpha, delta, P, atm):
+    """(lift, drag [N], pitching moment [N m]) at the mid-fuselage centre of mass."""
+    rho, _ = density_and_sound_speed(h, atm)
+    qs = 0.5 * rho * V * V * P[P_S]
+    cl, cd, cm = aero_coefficients(alpha, delta, P)
+    return qs * cl, qs * cd, qs * P[P_CBAR] * cm
+
+
+@njit
+def assemble(x, u, P, atm, M, rhs):
+    """Fill the mass matrix ``M`` and ``rhs = Q - h`` of ``M zdd = rhs`` (see module doc)."""
+    n, b1, b2, phl, dphl, K1, K3 = _mode_views(P)
+    m0, I0, sig, l, a = P[P_M0], P[P_I0], P[P_SIGMA], P[P_L], P[P_A]
+    mt, It, d = P[P_MT], P[P_IT], P[P_D]
+    Sb, Jb = P[P_SB], P[P_JB]
+    h, Vt, gam, th, q, de, dde = x[H], x[V], x[GAMMA], x[THETA], x[Q], x[DE], x[DDE]
+    xi = x[XI0 : XI0 + n]
+    dxi = x[XI0 + n : XI0 + 2 * n]
+    T, Ma = u[T_IN], u[MA_IN]
+
+    sd, cd = np.sin(de), np.cos(de)
+    sth, cth = np.sin(th), np.cos(th)
+    alpha = th - gam
+    sa, ca = np.sin(alpha), np.cos(alpha)
+
+    wl = 0.0      # w(l) = phi(l)^T xi
+    dwl = 0.0     # w_t(l)
+    b1xi = 0.0    # b1^T xi
+    b1dxi = 0.0   # b1^T xi'
+    for i in range(n):
+        wl += phl[i] * xi[i]
+        dwl += phl[i] * dxi[i]
+        b1xi += b1[i] * xi[i]
+        b1dxi += b1[i] * dxi[i]
+    k1xi = K1 @ xi
+    xik1xi = 0.0
+    xik1dxi = 0.0
+    for i in range(n):
+        xik1xi += xi[i] * k1xi[i]
+        xik1dxi += dxi[i] * k1xi[i]
+
+    N = 4 + n
+    mass = m0 + sig * l + mt
+    lx = a + l + d * cd          # b1-lever of the elevator centre of mass
+    ly = wl + d * sd             # b2-offset of the elevator centre of mass
+    # ---- mass matrix (symmetric) ----
+    for i in range(N):
+        for j in range(N):
+            M[i, j] = 0.0
+    M[0, 0] = mass
+    M[1, 1] = mass
+    M[0, 2] = -(sig * b1xi + mt * ly)
+    M[1, 2] = sig * Sb + mt * lx
+    M[0, 3] = -mt * d * sd
+    M[1, 3] = mt * d * cd
+    M[2, 2] = I0 + It + sig * (xik1xi + Jb) + mt * (ly * ly + lx * lx)
+    M[2, 3] = It + mt * d * (ly * sd + lx * cd)
+    M[3, 3] = It + mt * d * d
+    for i in range(n):
+        M[1, 4 + i] = sig * b1[i] + mt * phl[i]
+        M[2, 4 + i] = sig * (a * b1[i] + b2[i]) + mt * lx * phl[i]
+        M[3, 4 + i] = mt * d * cd * phl[i]
+        for j in range(n):
+            M[4 + i, 4 + j] = sig * K1[i, j] + mt * phl[i] * phl[j]
+    for i in range(N):
+        for j in range(i):
+            M[i, j] = M[j, i]
+
+    # ---- velocity (bias) terms h ----
+    w = q + dde                       # elevator inertial rate
+    t1 = -(a + l) * q * q - 2.0 * dwl * q - d * w * w * cd   # elevator c.m. bias acceleration, b1
+    t2 = -wl * q * q - d * w * w * sd                         # ... b2
+    hb0 = sig * (-Sb * q * q - 2.0 * q * b1dxi) + mt * t1
+    hb1 = -sig * q * q * b1xi + mt * t2
+    hb2 = 2.0 * sig * q * xik1dxi + mt * (-ly * t1 + lx * t2)
+    hb3 = mt * d * (-sd * t1 + cd * t2)
+
+    # ---- generalised forces Q ----
+    g = gravity(h, P[P_G0], P[P_RE])
+    L, D, Mom = aero_forces(h, Vt, alpha, de, P, atm)
+    F1 = D * ca - L * sa              # aerodynamic force along b1
+    F2 = -L * ca - D * sa             # ... along b2
+    mg = m0 + sig * l                 # the elevator's weight is neglected (paper, Section II)
+    rhs[0] = F1 - T + mg * g * sth - hb0
+    rhs[1] = F2 + mg * g * cth - hb1
+    rhs[2] = Mom + sig * g * (Sb * cth - sth * b1xi) - hb2
+    rhs[3] = Ma - hb3
+    k1dxi = K1 @ dxi
+    k3xi = K3 @ xi
+    for i in range(n):
+        rhs[4 + i] = (sig * g * cth * b1[i] - P[P_EI] * k3xi[i] - P[P_C] * k1dxi[i]
+                      - Ma * dphl[i] + sig * q * q * k1xi[i] - mt * phl[i] * t2)
+
+
+@njit
+def solve_spd(M, b):
+    """Solve ``M y = b`` in place (``b`` becomes ``y``) by Cholesky; ``M`` is overwritten."""
+    N = b.shape[0]
+    for j in range(N):
+        s = M[j, j]
+        for k in range(j):
+            s -= M[j, k] * M[j, k]
+        if s <= 0.0:
+            b[:] = np.nan
+            return
+        djj = np.sqrt(s)
+        M[j, j] = djj
+        for i in range(j + 1, N):
+            s = M[i, j]
+            for k in range(j):
+                s -= M[i, k] * M[j, k]
+            M[i, j] = s / djj
+    for i in range(N):
+        s = b[i]
+        for k in range(i):
+            s -= M[i, k] * b[k]
+        b[i] = s / M[i, i]
+    for i in range(N - 1, -1, -1):
+        s = b[i]
+        for k in range(i + 1, N):
+            s -= M[k, i] * b[k]
+        b[i] = s / M[i, i]
+
+
+@njit
+def vehicle_rhs(x, u, P, atm, dx):
+    """State derivative ``dx = f(x, u)`` of the flexible vehicle (writes into ``dx``)."""
+    n = int(P[P_N])
+    N = 4 + n
+    M = np.empty((N, N))
+    z = np.empty(N)
+    assemble(x, u, P, atm, M, z)
+    solve_spd(M, z)
+    Vt, gam, th = x[V], x[GAMMA], x[THETA]
+    alpha = th - gam
+    sa, ca = np.sin(alpha), np.cos(alpha)
+    dx[H] = Vt * np.sin(gam)
+    dx[V] = -z[0] * ca + z[1] * sa
+    dx[GAMMA] = (-z[0] * sa - z[1] * ca) / Vt
+    dx[THETA] = x[Q]
+    dx[Q] = z[2]
+    dx[DE] = x[DDE]
+    dx[DDE] = z[3]
+    for i in range(n):
+        dx[XI0 + i] = x[XI0 + n + i]
+        dx[XI0 + n + i] = z[4 + i]
+
+
+@njit
+def accelerations(x, u, P, atm, z):
+    """Generalised accelerations ``z = [R''.b1, R''.b2, theta'', delta_e'', xi'']``."""
+    n = int(P[P_N])
+    M = np.empty((4 + n, 4 + n))
+    assemble(x, u, P, atm, M, z)
+    solve_spd(M, z)
+
+
+@njit
+def energy(x, P, atm):
+    """Kinetic + strain + gravitational potential energy [J] (gravity of m0 and the beam)."""
+    n, b1, b2, phl, dphl, K1, K3 = _mode_views(P)
+    N = 4 + n
+    M = np.empty((N, N))
+    r = np.empty(N)
+    assemble(x, np.zeros(2), P, atm, M, r)
+    alpha = x[THETA] - x[GAMMA]
+    v = np.empty(N)
+    v[0] = -x[V] * np.cos(alpha)   # R'.b1
+    v[1] = x[V] * np.sin(alpha)    # R'.b2
+    v[2] = x[Q]
+    v[3] = x[DDE]
+    for i in range(n):
+        v[4 + i] = x[XI0 + n + i]
+    kin = 0.5 * (v @ (M @ v))
+    xi = x[XI0 : XI0 + n]
+    strain = 0.5 * P[P_EI] * (xi @ (K3 @ xi))
+    h = x[H]
+    # potential of inverse-square gravity, referenced to h = 0: g0 R h / (R + h)
+    Re = P[P_RE]
+    sig, l = P[P_SIGMA], P[P_L]
+    g_h = gravity(h, P[P_G0], Re)
+    pot = (P[P_M0] + sig * l) * P[P_G0] * Re * h / (Re + h)
+    # beam points sit (a+x) sin(theta) + w cos(theta) below the reference centre of mass
+    pot += -sig * g_h * (P[P_SB] * np.sin(x[THETA]) + np.cos(x[THETA]) * (b1 @ xi))
+    return kin + strain + pot

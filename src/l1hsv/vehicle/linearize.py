@@ -1,0 +1,203 @@
+"""Linearisation about an operating point, modal analysis and the paper's subsystem blocks.
+
+``A = df/dx`` and ``B = df/du`` are taken by central differences of the compiled right-hand side
+with steps ``eps^(1/3)`` times each variable's typical size (truncation and rounding error below
+1e-9 relative; ``tests/test_linearize.py`` checks A against a small-perturbation nonlinear run).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from l1hsv.errors import ParameterError
+from l1hsv.vehicle import kernel
+from l1hsv.vehicle.model import INPUT_NAMES, INPUT_UNITS
+from l1hsv.vehicle.trim import OperatingPoint
+
+_STEP = np.finfo(float).eps ** (1.0 / 3.0)
+
+
+def _typical_state(n_modes: int) -> np.ndarray:
+    # h [m], V [m/s], gamma, theta [rad], q [rad/s], delta, delta_dot, xi [m], xi_dot [m/s]
+    return np.concatenate([[1.0, 10.0, 0.01, 0.01, 0.01, 0.01, 0.01],
+                           np.full(n_modes, 0.01), np.full(n_modes, 0.01)])
+
+
+_TYPICAL_INPUT = np.array([1e3, 100.0])
+
+
+def _rigid_names():
+    return ("V", "gamma", "theta", "q")
+
+
+@dataclass(frozen=True)
+class Subsystem:
+    """A diagonal block of A (paper, Section IV-A)."""
+
+    name: str
+    states: tuple[str, ...]
+    A: np.ndarray
+
+    @property
+    def eigenvalues(self) -> np.ndarray:
+        return _sorted_eigs(np.linalg.eigvals(self.A))
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"states": list(self.states), "A": self.A.tolist(),
+                "eigenvalues": [[float(e.real), float(e.imag)] for e in self.eigenvalues]}
+
+
+def _sorted_eigs(e: np.ndarray) -> np.ndarray:
+    return e[np.lexsort((e.imag, e.real))]
+
+
+@dataclass(frozen=True)
+class ModeInfo:
+    """One eigenvalue (one per complex pair) with frequency, damping and dominant state."""
+
+    eigenvalue: complex
+    frequency_hz: float          # natural frequency |lambda| / 2 pi
+    damped_frequency_hz: float   # |Im lambda| / 2 pi
+    damping_ratio: float         # -Re lambda / |lambda|
+    dominant_state: str
+    participation: dict[str, float]
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"eigenvalue": [float(self.eigenvalue.real), float(self.eigenvalue.imag)],
+                "frequency_hz": self.frequency_hz,
+                "damped_frequency_hz": self.damped_frequency_hz,
+                "damping_ratio": self.damping_ratio, "dominant_state": self.dominant_state,
+                "participation": self.participation}
+
+
+@dataclass(frozen=True)
+class LinearModel:
+    """``dx = A dx + B du`` about ``op``, with names and units of states and inputs."""
+
+    A: np.ndarray
+    B: np.ndarray
+    states: tuple[str, ...]
+    state_units: tuple[str, ...]
+    inputs: tuple[str, ...]
+    input_units: tuple[str, ...]
+    op: OperatingPoint | None = None
+
+    def index(self, name: str) -> int:
+        try:
+            return self.states.index(name)
+        except ValueError:
+            raise ParameterError("state", f"{name!r} is not a state; states: "
+                                 + ", ".join(self.states)) from None
+
+    def select(self, states: tuple[str, ...] | list[str]) -> LinearModel:
+        """The model restricted to ``states`` (rows and columns; inputs kept)."""
+        idx = [self.index(s) for s in states]
+        return LinearModel(self.A[np.ix_(idx, idx)], self.B[idx, :], tuple(states),
+                           tuple(self.state_units[i] for i in idx), self.inputs,
+                           self.input_units, self.op)
+
+    def without_altitude(self) -> LinearModel:
+        """The paper's 8-state form (altitude dropped, as in the paper's appendix)."""
+        return self.select([s for s in self.states if s != "h"])
+
+    @property
+    def eigenvalues(self) -> np.ndarray:
+        return _sorted_eigs(np.linalg.eigvals(self.A))
+
+    def modes(self) -> list[ModeInfo]:
+        """Modal table: one row per real eigenvalue or complex pair, slowest first."""
+        w, vr = np.linalg.eig(self.A)
+        vl = np.linalg.inv(vr)  # rows: left eigenvectors normalised so vl @ vr = I
+        out = []
+        for k in np.argsort(np.abs(w)):
+            lam = w[k]
+            if lam.imag < -1e-12:
+                continue
+            part = np.abs(vr[:, k] * vl[k, :])
+            part = part / part.sum() if part.sum() > 0 else part
+            mag = abs(lam)
+            out.append(ModeInfo(
+                eigenvalue=complex(lam), frequency_hz=mag / (2 * math.pi),
+                damped_frequency_hz=abs(lam.imag) / (2 * math.pi),
+                damping_ratio=float(-lam.real / mag) if mag > 0 else float("nan"),
+                dominant_state=self.states[int(np.argmax(part))],
+                participation={s: float(p) for s, p in zip(self.states, part, strict=True)}))
+        return out
+
+    def subsystems(self) -> dict[str, Any]:
+        """The paper's Section IV-A blocks: rigid, actuator, flexible (and each mode alone)."""
+        n = sum(1 for s in self.states if s.startswith("xi") and not s.endswith("_dot"))
+        xi = [f"xi{i + 1}" for i in range(n)]
+        dxi = [f"xi{i + 1}_dot" for i in range(n)]
+
+        def block(name, states):
+            idx = [self.index(s) for s in states]
+            return Subsystem(name, tuple(states), self.A[np.ix_(idx, idx)].copy())
+
+        return {"rigid": block("rigid", list(_rigid_names())),
+                "actuator": block("actuator", ["delta_e", "delta_e_dot"]),
+                "flexible": block("flexible", xi + dxi),
+                "flexible_modes": [block(f"mode{i + 1}", [xi[i], dxi[i]]) for i in range(n)]}
+
+    def to_statespace(self):
+        """The model as a ``control.StateSpace`` with named states and inputs (C = I, D = 0)."""
+        import control
+
+        n, m = self.B.shape
+        return control.ss(self.A, self.B, np.eye(n), np.zeros((n, m)), states=list(self.states),
+                          inputs=list(self.inputs), outputs=list(self.states))
+
+    def to_dict(self) -> dict[str, Any]:
+        subs = self.subsystems()
+        return {
+            "states": list(self.states), "state_units": list(self.state_units),
+            "inputs": list(self.inputs), "input_units": list(self.input_units),
+            "A": self.A.tolist(), "B": self.B.tolist(),
+            "eigenvalues": [[float(e.real), float(e.imag)] for e in self.eigenvalues],
+            "modes": [m.to_dict() for m in self.modes()],
+            "subsystems": {"rigid": subs["rigid"].to_dict(),
+                           "actuator": subs["actuator"].to_dict(),
+                           "flexible": subs["flexible"].to_dict(),
+                           "flexible_modes": [b.to_dict() for b in subs["flexible_modes"]]},
+        }
+
+
+def jacobians(vehicle, x, u) -> tuple[np.ndarray, np.ndarray]:
+    """Central-difference ``(df/dx, df/du)`` of the compiled right-hand side."""
+    P, atm = vehicle.packed
+    x = np.array(x, dtype=float)
+    u = np.array(u, dtype=float)
+    n = x.size
+    A = np.empty((n, n))
+    B = np.empty((n, 2))
+    fp = np.empty(n)
+    fm = np.empty(n)
+    typ = _typical_state(vehicle.n_modes)
+    for j in range(n):
+        hstep = _STEP * max(abs(x[j]), typ[j])
+        xp, xm = x.copy(), x.copy()
+        xp[j] += hstep
+        xm[j] -= hstep
+        kernel.vehicle_rhs(xp, u, P, atm, fp)
+        kernel.vehicle_rhs(xm, u, P, atm, fm)
+        A[:, j] = (fp - fm) / (xp[j] - xm[j])
+    for j in range(2):
+        hstep = _STEP * max(abs(u[j]), _TYPICAL_INPUT[j])
+        up, um = u.copy(), u.copy()
+        up[j] += hstep
+        um[j] -= hstep
+        kernel.vehicle_rhs(x, up, P, atm, fp)
+        kernel.vehicle_rhs(x, um, P, atm, fm)
+        B[:, j] = (fp - fm) / (up[j] - um[j])
+    return A, B
+
+
+def linearize(op: OperatingPoint) -> LinearModel:
+    """Linearise the vehicle of ``op`` about its state and input."""
+    v = op.vehicle
+    A, B = jacobians(v, op.x, op.u)
+    return LinearModel(A, B, v.state_names, v.state_units, INPUT_NAMES, INPUT_UNITS, op)

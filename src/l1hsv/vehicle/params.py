@@ -1,0 +1,213 @@
+"""Vehicle parameters: one frozen, validated dataclass; every number with its unit and provenance.
+
+The numbers live in TOML files (``data/paper.toml`` ships with the package); each entry carries
+``value``, ``unit`` and ``provenance``, and the loader checks the unit against the field's SI unit
+so that a file cannot silently hold feet where metres are meant. Derived quantities (the beam's
+linear density, the total mass, the mode integrals) are properties, never stored.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import tomllib
+from dataclasses import dataclass, field
+from importlib import resources
+from pathlib import Path
+from types import MappingProxyType
+from typing import Any
+
+from l1hsv.errors import ParameterError
+from l1hsv.vehicle.modes import MAX_MODES, ModeIntegrals, mode_integrals
+
+
+def _p(unit: str, doc: str, sign: str = "positive"):
+    """A parameter field: SI ``unit``, a one-line ``doc`` and the allowed ``sign``."""
+    return field(metadata={"unit": unit, "doc": doc, "sign": sign})
+
+
+@dataclass(frozen=True)
+class VehicleParams:
+    """Physical, aerodynamic and environmental parameters of the flexible vehicle (SI units).
+
+    Use :func:`paper_params` for the shipped set, :meth:`replace` for variants (validated again).
+    """
+
+    # --- structure (paper Section II / V) ---
+    m0: float = _p("kg", "mid-fuselage mass")
+    I0: float = _p("kg m^2", "mid-fuselage pitch inertia about its centre of mass")
+    beam_mass: float = _p("kg", "mass of the flexible aft-fuselage")
+    length: float = _p("m", "relaxed length l of the aft-fuselage beam")
+    a: float = _p("m", "distance from the mid-fuselage centre of mass to the beam root",
+                  "nonnegative")
+    EI: float = _p("N m^2", "bending stiffness of the beam")
+    damping: float = _p("N s/m^2", "mass-proportional damping coefficient c (per unit length)",
+                        "nonnegative")
+    mt: float = _p("kg", "elevator mass")
+    It: float = _p("kg m^2", "elevator inertia about its centre of mass")
+    d: float = _p("m", "hinge-to-elevator-centre-of-mass offset (positive aft)", "any")
+    # --- aerodynamics (coefficients per radian) ---
+    S: float = _p("m^2", "aerodynamic reference area S_e")
+    cbar: float = _p("m", "reference chord c-bar")
+    CL0: float = _p("1", "lift coefficient at alpha = delta_e = 0", "any")
+    CL_alpha: float = _p("1/rad", "lift slope", "any")
+    CL_delta: float = _p("1/rad", "lift per elevator deflection", "any")
+    CD0: float = _p("1", "drag coefficient at alpha = delta_e = 0", "nonnegative")
+    CD_alpha: float = _p("1/rad", "drag per angle of attack", "any")
+    CD_alpha2: float = _p("1/rad^2", "drag per angle of attack squared", "nonnegative")
+    CD_delta: float = _p("1/rad", "drag per elevator deflection", "any")
+    CD_delta2: float = _p("1/rad^2", "drag per elevator deflection squared", "nonnegative")
+    CM0: float = _p("1", "pitching-moment coefficient at alpha = delta_e = 0", "any")
+    CM_alpha: float = _p("1/rad", "pitching moment per angle of attack", "any")
+    CM_delta: float = _p("1/rad", "pitching moment per elevator deflection", "any")
+    alpha_min: float = _p("rad", "lower end of the aero model's validity range in alpha", "any")
+    alpha_max: float = _p("rad", "upper end of the aero model's validity range in alpha", "any")
+    delta_min: float = _p("rad", "lower end of the validity range in delta_e", "any")
+    delta_max: float = _p("rad", "upper end of the validity range in delta_e", "any")
+    # --- environment ---
+    g0: float = _p("m/s^2", "standard gravity at sea level")
+    earth_radius: float = _p("m", "Earth radius of the inverse-square gravity model")
+    # --- model size ---
+    n_modes: int = field(default=1, metadata={"unit": "1", "doc": "number of cantilever modes",
+                                              "sign": "modes"})
+    provenance: MappingProxyType = field(default_factory=lambda: MappingProxyType({}),
+                                         compare=False, repr=False)
+
+    def __post_init__(self):
+        for f in dataclasses.fields(self):
+            if f.name == "provenance":
+                continue
+            value = getattr(self, f.name)
+            sign = f.metadata["sign"]
+            if sign == "modes":
+                if isinstance(value, bool) or not isinstance(value, int):
+                    raise ParameterError(f.name,
+                                         f"must be an integer 1..{MAX_MODES}, got {value!r}")
+                if not 1 <= value <= MAX_MODES:
+                    raise ParameterError(f.name, f"must be from 1 to {MAX_MODES}, got {value}")
+                continue
+            if isinstance(value, bool) or not isinstance(value, (int, float)):
+                raise ParameterError(f.name, f"must be a real number [{f.metadata['unit']}], "
+                                             f"got {value!r}")
+            if not math.isfinite(value):
+                raise ParameterError(f.name, f"must be finite, got {value!r}")
+            if sign == "positive" and not value > 0:
+                raise ParameterError(f.name, f"must be > 0 [{f.metadata['unit']}], got {value!r}")
+            if sign == "nonnegative" and value < 0:
+                raise ParameterError(f.name, f"must be >= 0 [{f.metadata['unit']}], got {value!r}")
+            object.__setattr__(self, f.name, float(value))
+        for lo, hi in (("alpha_min", "alpha_max"), ("delta_min", "delta_max")):
+            if not getattr(self, lo) < getattr(self, hi):
+                raise ParameterError(lo, f"must be below {hi} ({getattr(self, hi)!r}), "
+                                         f"got {getattr(self, lo)!r}")
+        if not isinstance(self.provenance, MappingProxyType):
+            object.__setattr__(self, "provenance", MappingProxyType(dict(self.provenance)))
+
+    # ----- derived quantities -----
+    @property
+    def sigma(self) -> float:
+        """Linear density of the beam [kg/m]."""
+        return self.beam_mass / self.length
+
+    @property
+    def mass(self) -> float:
+        """Total mass m = m0 + sigma l + m_t [kg]."""
+        return self.m0 + self.beam_mass + self.mt
+
+    @property
+    def gravity_mass(self) -> float:
+        """Mass that gravity acts on, m0 + sigma l [kg] (the paper neglects the elevator weight)."""
+        return self.m0 + self.beam_mass
+
+    @property
+    def modes(self) -> ModeIntegrals:
+        """Integrals of the ``n_modes`` cantilever shape functions (cached)."""
+        return mode_integrals(self.length, self.n_modes)
+
+    # ----- variants and introspection -----
+    def replace(self, **changes) -> VehicleParams:
+        """A validated copy with ``changes``. Changed entries get the provenance
+        ``"chosen: set by the caller"`` unless a ``provenance`` mapping names them; the mapping may
+        also relabel entries that are not changed."""
+        unknown = set(changes) - {f.name for f in dataclasses.fields(self)}
+        if unknown:
+            raise ParameterError(sorted(unknown)[0], "unknown vehicle parameter; known: "
+                                 + ", ".join(parameter_names()))
+        prov = dict(self.provenance)
+        given = dict(changes.pop("provenance", {}))
+        bad = set(given) - {f.name for f in dataclasses.fields(self)}
+        if bad:
+            raise ParameterError(sorted(bad)[0], "provenance given for an unknown parameter")
+        for name in changes:
+            prov[name] = "chosen: set by the caller (VehicleParams.replace)"
+        prov.update(given)
+        return dataclasses.replace(self, **changes, provenance=MappingProxyType(prov))
+
+    def with_modes(self, n_modes: int) -> VehicleParams:
+        """The same vehicle with ``n_modes`` cantilever modes."""
+        return self.replace(n_modes=n_modes,
+                            provenance={"n_modes": f"chosen: {n_modes} mode(s) requested"})
+
+    def table(self) -> list[dict[str, Any]]:
+        """One row per parameter: name, value, unit, description, provenance."""
+        rows = []
+        for f in dataclasses.fields(self):
+            if f.name == "provenance":
+                continue
+            rows.append({"name": f.name, "value": getattr(self, f.name),
+                         "unit": f.metadata["unit"], "description": f.metadata["doc"],
+                         "provenance": self.provenance.get(f.name, "")})
+        return rows
+
+
+def parameter_names() -> list[str]:
+    return [f.name for f in dataclasses.fields(VehicleParams) if f.name != "provenance"]
+
+
+def parameter_units() -> dict[str, str]:
+    return {f.name: f.metadata["unit"] for f in dataclasses.fields(VehicleParams)
+            if f.name != "provenance"}
+
+
+def load_params(path: str | Path) -> VehicleParams:
+    """Load a parameter set from a TOML file of ``[name] value=, unit=, provenance=`` tables."""
+    path = Path(path)
+    try:
+        with path.open("rb") as fh:
+            data = tomllib.load(fh)
+    except FileNotFoundError as exc:
+        raise ParameterError("path", f"no parameter file at {str(path)!r}") from exc
+    except tomllib.TOMLDecodeError as exc:
+        raise ParameterError("path", f"{str(path)!r} is not valid TOML: {exc}") from exc
+    return params_from_mapping(data, source=str(path))
+
+
+def params_from_mapping(data: dict, source: str = "<mapping>") -> VehicleParams:
+    units = parameter_units()
+    values, prov = {}, {}
+    for name, entry in data.items():
+        if name == "meta":
+            continue
+        if name not in units:
+            raise ParameterError(name, f"unknown vehicle parameter in {source}; known: "
+                                 + ", ".join(units))
+        if not isinstance(entry, dict) or "value" not in entry:
+            raise ParameterError(name, f"in {source} must be a table with value, unit, provenance")
+        unit = entry.get("unit")
+        if unit != units[name]:
+            raise ParameterError(name, f"in {source} has unit {unit!r}; expected {units[name]!r}")
+        if not entry.get("provenance"):
+            raise ParameterError(name, f"in {source} has no provenance")
+        values[name] = entry["value"]
+        prov[name] = str(entry["provenance"])
+    missing = [n for n in units if n not in values]
+    if missing:
+        raise ParameterError(missing[0], f"missing from {source}")
+    return VehicleParams(**values, provenance=MappingProxyType(prov))
+
+
+def paper_params(n_modes: int = 1) -> VehicleParams:
+    """The shipped parameter set: the paper's data plus the fitted and chosen values."""
+    with resources.files("l1hsv.vehicle").joinpath("data/paper.toml").open("rb") as fh:
+        params = params_from_mapping(tomllib.load(fh), source="l1hsv/vehicle/data/paper.toml")
+    return params if n_modes == params.n_modes else params.with_modes(n_modes)

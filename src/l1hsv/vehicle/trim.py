@@ -1,0 +1,170 @@
+"""Trim: the steady flight condition at a given speed, altitude and flight-path angle.
+
+At trim the rates vanish (``q = delta_e' = xi' = 0``) and so must the accelerations
+``V', gamma', theta'', delta_e'', xi''``: ``4 + n`` equations in the ``4 + n`` unknowns
+``theta, delta_e, xi_1..n, T, M_a`` (the paper's ``f2(x*) + G(x*) u* = 0``, Section IV-A). They are
+solved by Powell's hybrid method (``scipy.optimize.root``) on scaled unknowns; the result keeps the
+solver's own ``OptimizeResult``.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+from scipy.optimize import OptimizeResult, root
+
+from l1hsv.errors import ParameterError, TrimError
+from l1hsv.vehicle import kernel
+from l1hsv.vehicle.atmosphere import FT, air_data, check_altitude
+from l1hsv.vehicle.model import INPUT_NAMES, Vehicle
+
+#: Residual norm above which a converged-looking solution is still rejected.
+TRIM_TOLERANCE = 1e-9
+#: Scales of the unknowns [theta rad, delta rad, xi m..., T N, M_a N m] for the solver.
+_T_SCALE, _MA_SCALE, _XI_SCALE, _ANGLE_SCALE = 1e4, 1e3, 0.1, 0.1
+
+PAPER_SPEED_M_S = 2380.0
+PAPER_ALTITUDE_FT = 85000.0
+
+
+@dataclass(frozen=True)
+class OperatingPoint:
+    """A trimmed flight condition: state ``x``, input ``u``, residuals and the solver's result."""
+
+    vehicle: Vehicle
+    x: np.ndarray
+    u: np.ndarray
+    residuals: np.ndarray
+    solver_result: OptimizeResult = field(repr=False)
+
+    @property
+    def residual_norm(self) -> float:
+        return float(np.linalg.norm(self.residuals))
+
+    @property
+    def alpha(self) -> float:
+        return float(self.x[kernel.THETA] - self.x[kernel.GAMMA])
+
+    @property
+    def xi(self) -> np.ndarray:
+        n = self.vehicle.n_modes
+        return self.x[kernel.XI0 : kernel.XI0 + n].copy()
+
+    def to_dict(self) -> dict[str, Any]:
+        """Labelled summary with units in the keys (JSON-ready)."""
+        x, u = self.x, self.u
+        air = air_data(x[kernel.H], self.vehicle.params.g0, self.vehicle.params.earth_radius)
+        return {
+            "speed_m_s": float(x[kernel.V]),
+            "altitude_m": float(x[kernel.H]),
+            "altitude_ft": float(x[kernel.H] / FT),
+            "gamma_deg": math.degrees(x[kernel.GAMMA]),
+            "mach": float(x[kernel.V] / air.speed_of_sound_m_s),
+            "density_kg_m3": air.density_kg_m3,
+            "gravity_m_s2": air.gravity_m_s2,
+            "theta_deg": math.degrees(x[kernel.THETA]),
+            "alpha_deg": math.degrees(self.alpha),
+            "delta_e_deg": math.degrees(x[kernel.DE]),
+            "xi_m": [float(v) for v in self.xi],
+            "thrust_N": float(u[0]),
+            "actuator_moment_Nm": float(u[1]),
+            "residual_norm": self.residual_norm,
+            "n_modes": self.vehicle.n_modes,
+            "solver": {"success": bool(self.solver_result.success),
+                       "message": str(self.solver_result.message),
+                       "nfev": int(self.solver_result.nfev)},
+        }
+
+
+def _residual_scale(V: float) -> np.ndarray:
+    return np.array([1.0, V])  # V' [m/s^2], V gamma' [m/s^2]
+
+
+def trim(vehicle: Vehicle | None = None, speed_m_s: float = PAPER_SPEED_M_S,
+         altitude_m: float | None = None, gamma_rad: float = 0.0, *,
+         altitude_ft: float | None = None, guess: OperatingPoint | None = None) -> OperatingPoint:
+    """Trim ``vehicle`` (default: the paper's) at a speed, altitude and flight-path angle.
+
+    Give the altitude in metres or feet (default 85,000 ft). Raises :class:`TrimError` with
+    diagnostics when the solver fails or the solution leaves the aerodynamic model's validity
+    range or needs negative thrust.
+    """
+    vehicle = vehicle or Vehicle.paper()
+    if altitude_m is not None and altitude_ft is not None:
+        raise ParameterError("altitude", "give altitude_m or altitude_ft, not both")
+    if altitude_m is None:
+        altitude_m = (PAPER_ALTITUDE_FT if altitude_ft is None else float(altitude_ft)) * FT
+    h = check_altitude(altitude_m, "altitude_m" if altitude_ft is None else "altitude_ft")
+    V = float(speed_m_s)
+    if not (math.isfinite(V) and V > 0):
+        raise ParameterError("speed_m_s", f"must be a positive finite speed, got {speed_m_s!r}")
+    gam = float(gamma_rad)
+    if not (math.isfinite(gam) and abs(gam) < math.radians(30)):
+        raise ParameterError("gamma_rad", f"must be finite and within +-30 deg, got {gamma_rad!r}")
+
+    p = vehicle.params
+    n = p.n_modes
+    P, atm = vehicle.packed
+    scales = np.concatenate([[_ANGLE_SCALE, _ANGLE_SCALE], np.full(n, _XI_SCALE),
+                             [_T_SCALE, _MA_SCALE]])
+    rscale = np.concatenate([[1.0, V, 1.0, 1.0], np.full(n, 1.0)])
+    x = np.zeros(vehicle.n_states)
+    x[kernel.H], x[kernel.V], x[kernel.GAMMA] = h, V, gam
+    dx = np.empty_like(x)
+    u = np.zeros(2)
+
+    def unpack(s):
+        y = s * scales
+        x[kernel.THETA] = gam + y[0]
+        x[kernel.DE] = y[1]
+        x[kernel.XI0 : kernel.XI0 + n] = y[2 : 2 + n]
+        u[0], u[1] = y[2 + n], y[3 + n]
+
+    def residual(s):
+        unpack(s)
+        kernel.vehicle_rhs(x, u, P, atm, dx)
+        r = np.concatenate([[dx[kernel.V], dx[kernel.GAMMA], dx[kernel.Q], dx[kernel.DDE]],
+                            dx[kernel.XI0 + n :]])
+        return r * rscale
+
+    if guess is not None:
+        y0 = np.concatenate([[guess.alpha, guess.x[kernel.DE]], guess.xi, guess.u])
+    else:
+        # static beam deflection under its own weight, mid-range alpha and delta
+        m = p.modes
+        xi0 = np.linalg.solve(p.EI * m.K3, p.sigma * p.g0 * m.b1)
+        y0 = np.concatenate([[0.02, 0.1], xi0, [1e4, 0.0]])
+    sol = root(residual, y0 / scales, method="hybr", options={"xtol": 1e-13})
+    res = residual(sol.x)
+    unpack(sol.x)
+    diag = {"speed_m_s": V, "altitude_m": h, "gamma_rad": gam,
+            "theta_rad": float(x[kernel.THETA]), "delta_e_rad": float(x[kernel.DE]),
+            "xi_m": x[kernel.XI0 : kernel.XI0 + n].tolist(),
+            "thrust_N": float(u[0]), "actuator_moment_Nm": float(u[1]),
+            "residuals": res.tolist(), "solver_message": str(sol.message), "nfev": int(sol.nfev)}
+    at = f"at V = {V:g} m/s, h = {h:g} m, gamma = {math.degrees(gam):g} deg"
+    if not sol.success or not np.all(np.isfinite(res)) or np.linalg.norm(res) > TRIM_TOLERANCE:
+        raise TrimError(f"trim did not converge {at}: {sol.message} "
+                        f"(residual norm {np.linalg.norm(res):.3g})", diag)
+    alpha = x[kernel.THETA] - gam
+    if not p.alpha_min <= alpha <= p.alpha_max:
+        raise TrimError(f"trim {at} needs alpha = {math.degrees(alpha):.3f} deg, outside the aero "
+                        f"model's range [{math.degrees(p.alpha_min):g}, "
+                        f"{math.degrees(p.alpha_max):g}] deg", diag)
+    de = x[kernel.DE]
+    if not p.delta_min <= de <= p.delta_max:
+        raise TrimError(f"trim {at} needs delta_e = {math.degrees(de):.3f} deg, outside the aero "
+                        f"model's range [{math.degrees(p.delta_min):g}, "
+                        f"{math.degrees(p.delta_max):g}] deg", diag)
+    if u[0] < 0:
+        raise TrimError(f"trim {at} needs negative thrust T = {u[0]:.4g} N", diag)
+    x_out, u_out = x.copy(), u.copy()
+    x_out.setflags(write=False)
+    u_out.setflags(write=False)
+    return OperatingPoint(vehicle=vehicle, x=x_out, u=u_out, residuals=res, solver_result=sol)
+
+
+__all__ = ["INPUT_NAMES", "OperatingPoint", "trim"]

@@ -1,0 +1,71 @@
+"""The command-line contract of issue 2 (other tools rely on it)."""
+
+import json
+import subprocess
+import sys
+
+import pytest
+
+from l1hsv.cli import main
+
+
+def _run(*args):
+    return subprocess.run([sys.executable, "-m", "l1hsv.cli", *args], capture_output=True,
+                          text=True, timeout=300)
+
+
+def test_trim_json(capsys):
+    assert main(["trim", "--json"]) == 0
+    d = json.loads(capsys.readouterr().out)
+    for key in ("theta_deg", "delta_e_deg", "xi_m", "thrust_N", "actuator_moment_Nm",
+                "residual_norm"):
+        assert key in d
+    assert isinstance(d["xi_m"], list) and len(d["xi_m"]) == 1
+    assert d["theta_deg"] == pytest.approx(1.62, abs=0.05)
+
+
+def test_trim_options(capsys):
+    assert main(["trim", "--speed", "2500", "--altitude-m", "26000", "--gamma-deg", "1",
+                 "--modes", "2", "--json"]) == 0
+    d = json.loads(capsys.readouterr().out)
+    assert len(d["xi_m"]) == 2 and d["speed_m_s"] == 2500 and d["altitude_m"] == 26000
+
+
+def test_linearize_json(capsys):
+    assert main(["linearize", "--json"]) == 0
+    d = json.loads(capsys.readouterr().out)
+    for key in ("states", "inputs", "A", "B", "eigenvalues", "modes", "subsystems",
+                "paper_comparison"):
+        assert key in d
+    n = len(d["states"])
+    assert len(d["A"]) == n and len(d["B"][0]) == 2 and len(d["eigenvalues"]) == n
+    assert {"eigenvalue", "frequency_hz", "damping_ratio", "dominant_state"} <= set(d["modes"][0])
+    subs = d["subsystems"]
+    assert subs["rigid"]["states"] == ["V", "gamma", "theta", "q"]
+    assert subs["actuator"]["states"] == ["delta_e", "delta_e_dot"]
+    assert subs["flexible"]["states"] == ["xi1", "xi1_dot"]
+    assert all(len(e) == 2 for e in subs["rigid"]["eigenvalues"])
+    assert any(r["name"] == "trim xi" for r in d["paper_comparison"])
+
+
+def test_readable_tables(capsys):
+    assert main(["trim"]) == 0
+    out = capsys.readouterr().out
+    assert "paper" in out and "theta_deg" in out
+    assert main(["linearize"]) == 0
+    assert "Ours beside the paper's" in capsys.readouterr().out
+
+
+@pytest.mark.parametrize("args,needle", [
+    (["trim", "--speed", "-5"], "--speed"),
+    (["trim", "--altitude-ft", "500000"], "altitude"),
+    (["trim", "--modes", "12"], "n_modes"),
+    (["trim", "--bogus"], "unrecognized arguments"),
+    (["linearize", "--speed", "abc"], "invalid float"),
+])
+def test_bad_options_exit_nonzero_with_one_line(args, needle):
+    r = _run(*args)
+    assert r.returncode != 0
+    assert "Traceback" not in r.stderr
+    lines = [ln for ln in r.stderr.splitlines() if ln.strip()]
+    assert len(lines) == 1 and needle in lines[0], r.stderr

@@ -1,0 +1,65 @@
+"""The linear model agrees with a small-perturbation nonlinear run; labelled output."""
+
+import numpy as np
+import pytest
+from scipy.linalg import expm
+
+from l1hsv.vehicle.integrate import simulate_open_loop
+from l1hsv.vehicle.linearize import linearize
+from l1hsv.vehicle.trim import trim
+
+
+@pytest.fixture(scope="module")
+def lin():
+    return linearize(trim())
+
+
+def test_linear_model_predicts_small_perturbation_run(lin):
+    op = lin.op
+    v = op.vehicle
+    dx0 = np.zeros(v.n_states)
+    dx0[lin.index("theta")] = 1e-6
+    dx0[lin.index("q")] = -2e-6
+    dx0[lin.index("xi1")] = 1e-6
+    du = np.array([5.0, 0.02])
+    t_final = 0.5
+    t, X = simulate_open_loop(v, op.x + dx0, op.u + du, 1e-4, t_final, record_every=1000)
+    Ad = expm(np.block([[lin.A, lin.B], [np.zeros((2, v.n_states + 2))]]) * t_final)
+    pred = Ad[: v.n_states] @ np.concatenate([dx0, du])
+    got = X[-1] - op.x
+    scale = np.abs(pred).max()
+    # second-order terms: the elevator moves by ~4e-4 rad about its trim 0.2 rad, so the
+    # quadratic drag adds ~1e-3 of the linear response; integration error is far smaller
+    np.testing.assert_allclose(got, pred, atol=3e-3 * scale)
+    # and the agreement is second order: ten times smaller perturbations, ~ten times closer
+    t, X = simulate_open_loop(v, op.x + dx0 / 10, op.u + du / 10, 1e-4, t_final,
+                              record_every=1000)
+    np.testing.assert_allclose(X[-1] - op.x, pred / 10, atol=3e-4 * scale / 10)
+
+
+def test_labels_and_statespace(lin):
+    assert lin.states[:7] == ("h", "V", "gamma", "theta", "q", "delta_e", "delta_e_dot")
+    assert lin.inputs == ("T", "M_a")
+    assert lin.state_units[1] == "m/s"
+    sys = lin.to_statespace()
+    assert sys.nstates == 9 and sys.ninputs == 2
+    np.testing.assert_array_equal(sys.A, lin.A)
+    d = lin.to_dict()
+    assert len(d["eigenvalues"]) == 9
+    assert {"rigid", "actuator", "flexible"} <= set(d["subsystems"])
+
+
+def test_paper_form_drops_altitude(lin):
+    lm8 = lin.without_altitude()
+    assert lm8.states == ("V", "gamma", "theta", "q", "delta_e", "delta_e_dot", "xi1",
+                          "xi1_dot")
+
+
+def test_elevator_keeps_inertial_angle_when_d_is_zero():
+    # with the elevator's centre of mass on the hinge (d = 0) and M_a = 0 nothing turns the
+    # elevator: delta_e'' = -q' exactly, the appendix's pattern (NOTES.md section 1)
+    from l1hsv.vehicle.model import Vehicle
+
+    op = trim(Vehicle(Vehicle.paper().params.replace(d=0.0)))
+    lm8 = linearize(op).without_altitude()
+    np.testing.assert_allclose(lm8.A[5], -lm8.A[3], atol=1e-7 * np.abs(lm8.A[3]).max())

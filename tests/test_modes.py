@@ -1,0 +1,46 @@
+"""Cantilever mode shapes and integrals against analytic facts (tolerances beside each check)."""
+
+import numpy as np
+import pytest
+
+from l1hsv.errors import ParameterError
+from l1hsv.vehicle.modes import eigenvalue_parameters, mode_integrals, phi
+
+KNOWN_ROOTS = [1.875104069, 4.694091133, 7.854757438, 10.99554073, 14.13716839]
+
+
+@pytest.mark.parametrize("n", [1, 2, 3, 4, 5])
+def test_roots_and_integrals(n):
+    roots = np.array(eigenvalue_parameters(n))
+    np.testing.assert_allclose(roots, KNOWN_ROOTS[:n], rtol=1e-9)
+    np.testing.assert_allclose(np.cosh(roots) * np.cos(roots) + 1.0, 0.0,
+                               atol=1e-9 * np.cosh(roots).max())
+    length = 10.0
+    m = mode_integrals(length, n)
+    # orthogonality with this normalisation: int phi_i phi_j = l delta_ij
+    np.testing.assert_allclose(m.K1, length * np.eye(n), atol=1e-9)
+    # int phi_i'' phi_j'' = beta_i^4 l delta_ij
+    np.testing.assert_allclose(m.K3, np.diag(m.beta**4 * length), rtol=1e-9,
+                               atol=1e-9 * m.beta.max() ** 4 * length)
+    # tip values phi_i(l) = 2 (-1)^(i+1)
+    np.testing.assert_allclose(m.phi_tip, [2.0 * (-1) ** i for i in range(n)], rtol=1e-9)
+    # closed form int phi_i = 2 s_i / beta_i, s_i = (cosh + cos)/(sinh + sin) at beta_i l
+    s = (np.cosh(roots) + np.cos(roots)) / (np.sinh(roots) + np.sin(roots))
+    np.testing.assert_allclose(m.b1, 2.0 * s / m.beta, rtol=1e-9)
+    # clamped root: phi(0) = phi'(0) = 0; free tip: phi''(l) = 0
+    np.testing.assert_allclose(phi([0.0], length, n)[:, 0], 0.0, atol=1e-12)
+    np.testing.assert_allclose(phi([0.0], length, n, 1)[:, 0], 0.0, atol=1e-12)
+    np.testing.assert_allclose(phi([length], length, n, 2)[:, 0] / m.beta**2, 0.0, atol=1e-7)
+
+
+def test_tip_slope_matches_finite_difference():
+    m = mode_integrals(10.0, 3)
+    h = 1e-6
+    fd = (phi([10.0], 10.0, 3)[:, 0] - phi([10.0 - h], 10.0, 3)[:, 0]) / h
+    np.testing.assert_allclose(m.dphi_tip, fd, rtol=1e-4)
+
+
+@pytest.mark.parametrize("bad", [0, 9, -1, 1.5, True, "2"])
+def test_bad_mode_count_is_rejected(bad):
+    with pytest.raises(ParameterError, match="n_modes"):
+        mode_integrals(10.0, bad)

@@ -1,0 +1,96 @@
+"""Parameter objects: validation, provenance, TOML loading."""
+
+import math
+
+import pytest
+
+from l1hsv.errors import ParameterError
+from l1hsv.vehicle.params import load_params, paper_params, parameter_names
+
+
+def test_every_parameter_has_unit_and_provenance():
+    for row in paper_params().table():
+        assert row["unit"], row["name"]
+        assert row["provenance"].startswith(("paper, Section", "fitted: `l1hsv calibrate`",
+                                             "chosen: ", "U.S. Standard Atmosphere")), row
+
+
+def test_given_values_are_the_papers():
+    p = paper_params()
+    assert (p.m0, p.beam_mass, p.length, p.a) == (2800.0, 1600.0, 10.0, 2.0)
+    assert p.sigma == 160.0
+    assert p.mass == pytest.approx(4400.0 + p.mt)
+    assert p.provenance["m0"].startswith("paper")
+    assert p.provenance["I0"].startswith("fitted")
+
+
+def test_derived_quantities_follow_replace():
+    p = paper_params().replace(beam_mass=800.0)
+    assert p.sigma == 80.0
+    assert p.provenance["beam_mass"].startswith("chosen")
+
+
+@pytest.mark.parametrize("field,value", [("m0", -1.0), ("I0", 0.0), ("EI", float("nan")),
+                                         ("mt", float("inf")), ("damping", -0.1),
+                                         ("n_modes", 0), ("n_modes", 2.0), ("S", "big")])
+def test_bad_values_name_the_field(field, value):
+    with pytest.raises(ParameterError, match=field):
+        paper_params().replace(**{field: value})
+
+
+def test_unknown_field_and_range_order():
+    with pytest.raises(ParameterError, match="wingspan"):
+        paper_params().replace(wingspan=3.0)
+    with pytest.raises(ParameterError, match="alpha_min"):
+        paper_params().replace(alpha_min=0.5, alpha_max=0.1)
+
+
+def test_params_are_frozen():
+    p = paper_params()
+    with pytest.raises(AttributeError):
+        p.m0 = 1.0
+
+
+def _write(tmp_path, text):
+    path = tmp_path / "p.toml"
+    path.write_text(text)
+    return path
+
+
+def _shipped_text():
+    from importlib import resources
+    return resources.files("l1hsv.vehicle").joinpath("data/paper.toml").read_text()
+
+
+def test_toml_round_trip(tmp_path):
+    p = load_params(_write(tmp_path, _shipped_text()))
+    assert p == paper_params()
+
+
+def test_toml_wrong_unit_names_the_key(tmp_path):
+    text = _shipped_text().replace('[length]\nvalue = 10.0\nunit = "m"',
+                                   '[length]\nvalue = 32.8\nunit = "ft"')
+    with pytest.raises(ParameterError, match=r"length.*unit 'ft'"):
+        load_params(_write(tmp_path, text))
+
+
+def test_toml_missing_and_unknown_keys(tmp_path):
+    text = _shipped_text()
+    start = text.index("[I0]")
+    end = text.index("[beam_mass]")
+    with pytest.raises(ParameterError, match="I0: missing"):
+        load_params(_write(tmp_path, text[:start] + text[end:]))
+    with pytest.raises(ParameterError, match="foo"):
+        load_params(_write(tmp_path, text + '\n[foo]\nvalue = 1.0\nunit = "m"\n'
+                                            'provenance = "x"\n'))
+    with pytest.raises(ParameterError, match="not valid TOML"):
+        load_params(_write(tmp_path, "[m0\nvalue = "))
+    with pytest.raises(ParameterError, match="no parameter file"):
+        load_params(tmp_path / "absent.toml")
+
+
+def test_parameter_names_cover_the_model():
+    names = parameter_names()
+    for key in ("m0", "I0", "EI", "mt", "It", "d", "S", "cbar", "CM_alpha", "n_modes"):
+        assert key in names
+    assert math.isfinite(paper_params().EI)

@@ -1,0 +1,61 @@
+"""Trim at the paper's point (issue acceptance numbers) and at the manoeuvres' start points."""
+
+import math
+
+import numpy as np
+import pytest
+
+from l1hsv.errors import AtmosphereRangeError, ParameterError, TrimError
+from l1hsv.vehicle.model import Vehicle
+from l1hsv.vehicle.trim import trim
+
+
+def test_paper_trim_point():
+    op = trim()
+    d = op.to_dict()
+    assert d["theta_deg"] == pytest.approx(1.62, abs=0.05)
+    assert d["delta_e_deg"] == pytest.approx(11.4, abs=0.3)
+    assert d["xi_m"][0] == pytest.approx(0.04, abs=0.01)
+    assert d["thrust_N"] == pytest.approx(1.12e4, rel=0.05)
+    assert d["residual_norm"] < 1e-9
+    assert op.solver_result.success
+
+
+@pytest.mark.parametrize("speed,alt_ft", [(2400.0, 85000.0), (2500.0, 85000.0),
+                                          (2380.0, 88000.0), (2400.0, 88000.0)])
+def test_manoeuvre_start_points_trim(speed, alt_ft):
+    op = trim(speed_m_s=speed, altitude_ft=alt_ft)
+    assert op.residual_norm < 1e-9
+    assert 0.0 < op.to_dict()["thrust_N"] < 3e4
+
+
+def test_climb_trim_and_more_modes():
+    op = trim(gamma_rad=math.radians(3.0))
+    base = trim()
+    assert op.u[0] > base.u[0]     # climbing needs more thrust
+    op3 = trim(Vehicle.paper(3))
+    assert op3.xi.size == 3
+    assert op3.to_dict()["theta_deg"] == pytest.approx(base.to_dict()["theta_deg"], abs=0.05)
+
+
+def test_trim_outside_aero_range_raises_with_diagnostics():
+    with pytest.raises(TrimError) as exc:
+        trim(speed_m_s=900.0)
+    assert "alpha" in str(exc.value) or "delta_e" in str(exc.value) or "converge" in str(exc.value)
+    assert "residuals" in exc.value.diagnostics
+
+
+@pytest.mark.parametrize("kw,field", [({"speed_m_s": -1.0}, "speed"),
+                                      ({"altitude_ft": 400000.0}, "altitude_ft"),
+                                      ({"altitude_m": float("nan")}, "altitude_m"),
+                                      ({"gamma_rad": 2.0}, "gamma")])
+def test_bad_inputs(kw, field):
+    with pytest.raises((ParameterError, AtmosphereRangeError), match=field):
+        trim(**kw)
+
+
+def test_operating_point_is_read_only():
+    op = trim()
+    with pytest.raises(ValueError):
+        op.x[0] = 0.0
+    assert np.all(np.isfinite(op.x))
