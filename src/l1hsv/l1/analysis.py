@@ -1,0 +1,486 @@
+"""Design checks: L1 norm, the L1 stability condition, the bounds of (7), C(0), delay margin.
+
+L1 norm of a stable LTI system (A, B, C, D): ||G||_L1 = max_i sum_j (|D_ij| + int_0^inf |g_ij|),
+g(t) = C e^{At} B. The impulse response is propagated exactly on a grid (x_{k+1} = e^{Ah} x_k);
+inside every grid interval where g changes sign the zero is located by bisection with the exact
+exponentials e^{A h / 2^j}; between consecutive zeros g has one sign, so int |g| = |S(z_{i+1}) -
+S(z_i)| with the exact primitive S(t) = C A^-1 e^{At} B. The remaining errors are a sign change
+hidden inside one grid interval (controlled by halving h until two levels agree to ``rtol``) and
+the tail beyond the stopping time, bounded rigorously with the Lyapunov function x^T P x,
+A^T P + P A = -I: int_T^inf |c x| <= ||c|| sqrt(x_T^T P x_T / lambda_min(P)) 2 lambda_max(P).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass, field
+
+import numpy as np
+import scipy.linalg
+
+from l1hsv._numba import njit
+from l1hsv.errors import DesignError
+from l1hsv.l1.design import L1Design
+
+_BISECT_LEVELS = 40
+
+
+@njit
+def _l1_channel(e_h, ladder, a_inv_c, c, b, p_lyap, lam_min, lam_max, rtol, atol, max_steps):
+    """int_0^inf |c e^{At} b| dt. Returns (integral, tail bound, steps, converged)."""
+    n = b.shape[0]
+    x = b.copy()
+    g_prev = 0.0
+    for i in range(n):
+        g_prev += c[i] * x[i]
+    s_last = 0.0
+    for i in range(n):
+        s_last += a_inv_c[i] * x[i]
+    total = 0.0
+    cnorm = 0.0
+    for i in range(n):
+        cnorm += c[i] * c[i]
+    cnorm = math.sqrt(cnorm)
+    xn = np.empty(n)
+    xm = np.empty(n)
+    xl = np.empty(n)
+    tail = np.inf
+    steps = 0
+    for k in range(max_steps):
+        steps = k + 1
+        for i in range(n):
+            acc = 0.0
+            for j in range(n):
+                acc += e_h[i, j] * x[j]
+            xn[i] = acc
+        g = 0.0
+        for i in range(n):
+            g += c[i] * xn[i]
+        if g_prev * g < 0.0:
+            for i in range(n):
+                xl[i] = x[i]
+            gl = g_prev
+            for lev in range(ladder.shape[0]):
+                for i in range(n):
+                    acc = 0.0
+                    for j in range(n):
+                        acc += ladder[lev, i, j] * xl[j]
+                    xm[i] = acc
+                gm = 0.0
+                for i in range(n):
+                    gm += c[i] * xm[i]
+                if gm * gl > 0.0:
+                    for i in range(n):
+                        xl[i] = xm[i]
+            s_z = 0.0
+            for i in range(n):
+                s_z += a_inv_c[i] * xl[i]
+            total += abs(s_z - s_last)
+            s_last = s_z
+        elif g == 0.0 and g_prev != 0.0:
+            s_z = 0.0
+            for i in range(n):
+                s_z += a_inv_c[i] * xn[i]
+            total += abs(s_z - s_last)
+            s_last = s_z
+        for i in range(n):
+            x[i] = xn[i]
+        if g != 0.0:
+            g_prev = g
+        if k % 32 == 31:
+            v = 0.0
+            for i in range(n):
+                for j in range(n):
+                    v += x[i] * p_lyap[i, j] * x[j]
+            tail = cnorm * math.sqrt(max(v, 0.0) / lam_min) * 2.0 * lam_max
+            s_now = 0.0
+            for i in range(n):
+                s_now += a_inv_c[i] * x[i]
+            if tail <= max(atol, rtol * (total + abs(s_now - s_last))):
+                break
+    s_now = 0.0
+    for i in range(n):
+        s_now += a_inv_c[i] * x[i]
+    total += abs(s_now - s_last)
+    return total, tail, steps, tail < np.inf
+
+
+@dataclass(frozen=True)
+class L1NormResult:
+    """||G||_L1 with its error estimate; ``per_row`` holds each output's row sum."""
+
+    value: float
+    per_row: tuple[float, ...]
+    error_estimate: float
+    grid_step: float
+    refinements: int
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+
+def _as_abcd(sys):
+    if isinstance(sys, tuple):
+        a, b, c, d = (np.atleast_2d(np.asarray(m, dtype=float)) for m in sys)
+    else:
+        import control
+
+        ss = control.ss(sys)
+        a, b, c, d = (np.atleast_2d(np.asarray(m, dtype=float)) for m in (ss.A, ss.B, ss.C, ss.D))
+    if a.size == 0:
+        a = np.zeros((0, 0))
+    return a, b, c, d
+
+
+def l1_norm(sys, rtol: float = 1e-6, atol: float = 1e-14, max_refinements: int = 8) -> L1NormResult:
+    """L1 (induced L_inf) norm of a stable LTI system.
+
+    ``sys`` is a ``control`` LTI object or an ``(A, B, C, D)`` tuple. Raises
+    :class:`~l1hsv.errors.DesignError` (field ``sys``) if A is not Hurwitz.
+    """
+    a, b, c, d = _as_abcd(sys)
+    n = a.shape[0]
+    if n == 0:
+        rows = np.abs(d).sum(axis=1)
+        return L1NormResult(float(rows.max()), tuple(map(float, rows)), 0.0, 0.0, 0)
+    eig = np.linalg.eigvals(a)
+    if np.any(eig.real >= 0.0):
+        raise DesignError("sys", f"L1 norm needs a stable system; eigenvalues {np.round(eig, 6)}")
+    p_lyap = scipy.linalg.solve_continuous_lyapunov(a.T, -np.eye(n))
+    p_lyap = 0.5 * (p_lyap + p_lyap.T)
+    lam = np.linalg.eigvalsh(p_lyap)
+    a_inv = np.linalg.inv(a)
+    h = 0.5 / np.abs(eig).max()
+    wmax = np.abs(eig.imag).max()
+    if wmax > 0:
+        h = min(h, np.pi / (8.0 * wmax))
+    slow = np.abs(eig.real).min()
+    prev = None
+    err = np.inf
+    for level in range(max_refinements + 1):
+        max_steps = int(np.ceil(2.0 * lam[-1] * (40.0 + np.log(1.0 + 1.0 / rtol)) / h)) + 64
+        max_steps = max(max_steps, int(np.ceil(60.0 / (slow * h))))
+        e_h = scipy.linalg.expm(a * h)
+        ladder = np.array([scipy.linalg.expm(a * h / 2.0**j) for j in range(1, _BISECT_LEVELS)])
+        vals = np.zeros((c.shape[0], b.shape[1]))
+        for i in range(c.shape[0]):
+            ci = np.ascontiguousarray(c[i])
+            aic = np.ascontiguousarray(ci @ a_inv)
+            for j in range(b.shape[1]):
+                tot, _tail, _steps, _ok = _l1_channel(
+                    e_h, ladder, aic, ci, np.ascontiguousarray(b[:, j]), p_lyap, lam[0], lam[-1],
+                    rtol * 0.1, atol, max_steps,
+                )
+                vals[i, j] = tot
+        rows = (vals + np.abs(d)).sum(axis=1)
+        if prev is not None:
+            err = float(np.abs(rows - prev).max())
+            if err <= rtol * max(rows.max(), atol):
+                return L1NormResult(float(rows.max()), tuple(map(float, rows)), err, h, level)
+        prev = rows
+        h *= 0.5
+    raise DesignError("sys", f"L1 norm did not converge to rtol={rtol} (last change {err:.3g})")
+
+
+# --------------------------------------------------------------------------- design checks
+@dataclass(frozen=True)
+class StabilityCondition:
+    """The L1 condition ||G||_L1 L < 1 (L = theta bound in the L1 sense)."""
+
+    G_l1_norm: float
+    theta_bound_used: float
+    value: float
+    satisfied: bool
+    omega: float = 1.0
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+
+def stability_condition(design: L1Design, omega: float = 1.0) -> StabilityCondition:
+    """lambda = ||G||_L1 L with G(s) = H(s)(1 - C(s)), C(s) for input gain ``omega`` (F = omega)."""
+    g = l1_norm(design.G_ss(omega)).value
+    lb = design.theta_l1_bound
+    lam = g * lb
+    return StabilityCondition(g, lb, lam, lam < 1.0, omega)
+
+
+def r0_linf(design: L1Design, x0) -> float:
+    """||r_0||_L_inf = sup_t ||e^{A_m t} x0||_inf, sampled finely (exact propagation)."""
+    x0 = np.asarray(x0, dtype=float).ravel()
+    if not np.any(x0):
+        return 0.0
+    eig = np.linalg.eigvals(design.Am)
+    h = 0.05 / np.abs(eig).max()
+    t_end = 40.0 / np.abs(eig.real).min()
+    steps = int(min(2_000_000, np.ceil(t_end / h)))
+    e_h = scipy.linalg.expm(design.Am * h)
+    return float(_sup_inf_norm(e_h, x0, steps))
+
+
+@njit
+def _sup_inf_norm(e_h, x0, steps):
+    x = x0.copy()
+    best = np.abs(x).max()
+    for _ in range(steps):
+        x = e_h @ x
+        m = np.abs(x).max()
+        if m > best:
+            best = m
+    return best
+
+
+@dataclass(frozen=True)
+class PerformanceBounds:
+    """rho_r, rho_ur, rho_u of (7) and the sigma bound required below it."""
+
+    L2: float
+    r_max: float
+    r0_linf: float
+    G_l1_norm: float
+    HCkg_l1_norm: float
+    filter_l1_norm: float
+    rho_r: float
+    rho_ur: float
+    rho_u: float
+    gamma_margin: float
+    sigma_bound_required: float
+    sigma_bound_ok: bool
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+
+def performance_bounds(design: L1Design, L2: float, r_max: float, x0=None,
+                       gamma_margin: float = 0.1, F=None) -> PerformanceBounds:
+    """Bounds of (7), with F(s) = 1 unless given (``F`` as control LTI or static gain).
+
+    rho_r  = (||G||_L1 L2 + ||H C k_g||_L1 ||r||_Linf + ||r0||_Linf) / (1 - ||G||_L1 L1)
+    rho_ur = ||k D/(1 + k D F)||_L1 (L1 rho_r + L2 + |k_g| ||r||_Linf)
+    rho_u  = rho_ur + gamma,  sigma_b > L2 + ||F - (omega_l + omega_h)/2||_L1 rho_u
+    (|k_g| is used: the paper writes k_g, which is negative for the pitch loop.)
+    """
+    cond = stability_condition(design)
+    if not cond.satisfied:
+        raise DesignError("theta_bound", f"L1 condition fails (lambda = {cond.value:.4g} >= 1)")
+    if gamma_margin <= 0:
+        raise DesignError("gamma_margin", "must be > 0")
+    x0 = np.zeros(design.n) if x0 is None else x0
+    r0 = r0_linf(design, x0)
+    hck = l1_norm(design.HCkg_ss()).value
+    rho_r = (cond.G_l1_norm * L2 + hck * r_max + r0) / (1.0 - cond.value)
+    # k D/(1 + k D F) with F = 1 is C(s)
+    filt = l1_norm(design.C_ss()).value if F is None else _kdf_norm(design, F)
+    rho_ur = filt * (design.theta_bound * rho_r + L2 + abs(design.k_g) * r_max)
+    rho_u = rho_ur + gamma_margin
+    wc = 0.5 * sum(design.omega_bounds)
+    if F is None:
+        f_dev = abs(1.0 - wc)
+    else:
+        import control
+
+        f_dev = l1_norm(control.ss(F) - wc).value
+    req = L2 + f_dev * rho_u
+    return PerformanceBounds(L2, r_max, r0, cond.G_l1_norm, hck, filt, rho_r, rho_ur, rho_u,
+                             gamma_margin, req, design.sigma_bound > req)
+
+
+def _kdf_norm(design: L1Design, F) -> float:
+    import control
+
+    d = control.tf(list(design.D.num), list(design.D.den))
+    return l1_norm(control.feedback(design.k * d, control.ss(F))).value
+
+
+# ------------------------------------------------------------------------ delay margin
+def loop_transfer(design: L1Design, theta=None, omega: float = 1.0):
+    """Open loop of the L1 reference system broken at the plant input (numerator, denominator).
+
+    With the uncertainty theta^T x (theta constant, sigma = 0) and input gain omega, the reference
+    controller u = -k D(s)(omega u_p + theta^T x - k_g r) sees, in the fast-adaptation limit, the
+    input u_p that actually reaches the plant; breaking the loop at u_p gives
+
+        L(s) = k omega D(s) / (1 - theta^T H(s))
+             = C(s)/(1 - C(s)) (1 + theta^T (sI - A_m - b theta^T)^-1 b)
+
+    and the nominal loop (theta = 0) is L(s) = k omega D(s). For the paper's ||x||_inf regressor,
+    theta ||x||_inf equals +-theta x_j wherever component j dominates, so vertices theta = +-L1 e_j
+    are the linear cases.
+    """
+    import control
+
+    theta = np.zeros(design.n) if theta is None else np.asarray(theta, dtype=float).ravel()
+    nd = np.asarray(design.D.num)
+    dd = np.asarray(design.D.den)
+    if np.any(theta):
+        th = control.tf(control.ss(design.Am, design.b[:, None], theta[None, :], 0.0))
+        nh = np.ravel(th.num[0][0])
+        dh = np.ravel(th.den[0][0])
+        num = design.k * omega * np.polymul(nd, dh)
+        den = np.polymul(dd, np.polysub(dh, nh))
+    else:
+        num = design.k * omega * nd
+        den = dd
+    return np.trim_zeros(np.atleast_1d(num), "f"), np.trim_zeros(np.atleast_1d(den), "f")
+
+
+@dataclass(frozen=True)
+class DelayMargin:
+    """Time-delay margin of a loop L(s): min over gain crossovers of PM_i / w_i (inf if none)."""
+
+    time_delay_margin_s: float
+    crossover_rad_s: tuple[float, ...]
+    phase_margin_deg: tuple[float, ...]
+    closed_loop_stable: bool
+    theta: tuple[float, ...] = field(default=())
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+
+def delay_margin_tf(num, den) -> DelayMargin:
+    """Delay margin of the negative-feedback loop with open loop num/den.
+
+    Crossovers are the positive real roots w of |N(jw)|^2 = |M(jw)|^2 (exact polynomial roots);
+    tau_i = ((arg L(j w_i) + pi) mod 2 pi) / w_i. A loop unstable at zero delay has margin 0.
+    """
+    import control
+
+    num = np.atleast_1d(np.asarray(num, dtype=float))
+    den = np.atleast_1d(np.asarray(den, dtype=float))
+    cl = control.feedback(control.tf(num, den), 1)
+    poles = np.atleast_1d(cl.poles())
+    stable = bool(np.all(poles.real < 0.0))
+
+    def mirror(pc):
+        k = np.arange(pc.size - 1, -1, -1)
+        return pc * (-1.0) ** k
+
+    poly = np.polysub(np.polymul(num, mirror(num)), np.polymul(den, mirror(den)))
+    roots = np.roots(np.trim_zeros(poly, "f")) if np.any(poly) else np.array([])
+    ws = []
+    for s in roots:
+        w = s.imag
+        if w > 0 and abs(s.real) <= 1e-7 * max(1.0, abs(s)):
+            ws.append(float(w))
+    ws = sorted({float(w) for w in np.round(ws, 12)})
+    taus, pms = [], []
+    for w in ws:
+        val = np.polyval(num, 1j * w) / np.polyval(den, 1j * w)
+        pm = (np.angle(val) + np.pi) % (2 * np.pi)
+        pms.append(float(np.degrees(pm)))
+        taus.append(pm / w)
+    if not stable:
+        tdm = 0.0
+    else:
+        tdm = float(min(taus)) if taus else float("inf")
+    return DelayMargin(tdm, tuple(ws), tuple(pms), stable)
+
+
+def time_delay_margin(design: L1Design, theta=None, omega: float = 1.0) -> DelayMargin:
+    """Time-delay margin of the L1 reference system's loop :func:`loop_transfer`."""
+    num, den = loop_transfer(design, theta, omega)
+    res = delay_margin_tf(num, den)
+    th = () if theta is None else tuple(float(v) for v in np.ravel(theta))
+    return DelayMargin(res.time_delay_margin_s, res.crossover_rad_s, res.phase_margin_deg,
+                       res.closed_loop_stable, th)
+
+
+# ------------------------------------------------------------------------- design check
+@dataclass(frozen=True)
+class DesignCheck:
+    """Every check of one loop, labelled; :meth:`to_dict` is JSON-ready."""
+
+    name: str
+    Am: list
+    b: list
+    c: list
+    P: list
+    lyapunov_residual: float
+    k_g: float
+    C0: float
+    G_l1_norm: float
+    lambda_condition: dict
+    theta_bound_admissible: float
+    time_delay_margin_s: float
+    time_delay_margin_worst_s: float
+    delay_margin_detail: dict
+    bounds: dict | None
+    warnings: list[str]
+
+    def to_dict(self) -> dict:
+        def clean(v):
+            if isinstance(v, float) and not math.isfinite(v):
+                return str(v)
+            if isinstance(v, dict):
+                return {k: clean(x) for k, x in v.items()}
+            if isinstance(v, list | tuple):
+                return [clean(x) for x in v]
+            return v
+
+        return clean(asdict(self))
+
+
+def design_check(design: L1Design, L2: float | None = None, r_max: float | None = None,
+                 x0=None, gamma_margin: float = 0.1) -> DesignCheck:
+    """Run every design check; bounds of (7) only when ``L2`` and ``r_max`` are given."""
+    warnings: list[str] = []
+    c0 = design.C0()
+    if abs(c0 - 1.0) > 1e-9:
+        warnings.append(
+            f"C(0) = {c0:.6g} != 1: D(s) has no integrator, against Section III's requirement "
+            "C(0) = 1; the reference system has a steady-state error to constant inputs"
+        )
+    cond = stability_condition(design)
+    if not cond.satisfied:
+        warnings.append(f"L1 condition fails: ||G||_L1 * L = {cond.value:.4g} >= 1")
+    for w in design.omega_bounds:
+        cw = stability_condition(design, w)
+        if not cw.satisfied:
+            warnings.append(f"L1 condition fails at omega = {w}: lambda = {cw.value:.4g}")
+    nominal = time_delay_margin(design)
+    worst = nominal
+    vertices = []
+    for j in range(design.n):
+        for sgn in (1.0, -1.0):
+            th = np.zeros(design.n)
+            th[j] = sgn * design.theta_bound
+            dm = time_delay_margin(design, th)
+            vertices.append(dm.to_dict())
+            if dm.time_delay_margin_s < worst.time_delay_margin_s:
+                worst = dm
+    if not nominal.closed_loop_stable:
+        warnings.append("nominal reference-system loop is unstable at zero delay")
+    if worst.time_delay_margin_s == 0.0:
+        warnings.append("reference-system loop unstable at zero delay for a theta vertex")
+    bounds = None
+    if L2 is not None and r_max is not None and cond.satisfied:
+        pb = performance_bounds(design, L2, r_max, x0, gamma_margin)
+        bounds = pb.to_dict()
+        if not pb.sigma_bound_ok:
+            warnings.append(
+                f"sigma_bound {design.sigma_bound:.4g} <= required {pb.sigma_bound_required:.4g}"
+            )
+    return DesignCheck(
+        name=design.name,
+        Am=design.Am.tolist(),
+        b=design.b.tolist(),
+        c=design.c.tolist(),
+        P=design.P.tolist(),
+        lyapunov_residual=design.lyapunov_residual,
+        k_g=design.k_g,
+        C0=c0,
+        G_l1_norm=cond.G_l1_norm,
+        lambda_condition={"value": cond.value, "theta_bound_L1": cond.theta_bound_used,
+                          "satisfied": cond.satisfied},
+        theta_bound_admissible=design.theta_bound / cond.value,
+        time_delay_margin_s=nominal.time_delay_margin_s,
+        time_delay_margin_worst_s=worst.time_delay_margin_s,
+        delay_margin_detail={
+            "loop": "L(s) = k D(s) / (1 - theta^T H(s)), broken at the plant input",
+            "nominal": nominal.to_dict(),
+            "theta_vertices": vertices,
+        },
+        bounds=bounds,
+        warnings=warnings,
+    )

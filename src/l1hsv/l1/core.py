@@ -1,0 +1,163 @@
+"""Compiled L1 controller kernels: plain functions on float arrays, no object state.
+
+Every function reads the packed design ``p`` (:meth:`L1Design.pack`, layout in
+:mod:`l1hsv.l1.layout`) and the controller state ``x_l1 = [x_hat, theta_hat, sigma_hat,
+omega_hat, x_D]``. A closed-loop simulator that integrates a plant and several L1 loops in one
+RK4 loop calls :func:`l1_deriv_into` for each loop at each stage, then :func:`l1_clip` after the
+step.
+
+Equations (paper Section III):
+
+* control law (10):   u = -k chi,  chi = C_D x_D,   x_D' = A_D x_D + B_D rbar,
+                      rbar = omega_hat u + theta_hat ||x||_inf + sigma_hat - k_g r
+* predictor (8):      x_hat' = A_m x_hat + b (omega_hat u + theta_hat ||x||_inf + sigma_hat)
+* adaptive laws (9):  theta_hat' = G_theta Proj(theta_hat, -x_tilde^T P b ||x||_inf)
+                      sigma_hat' = G_sigma Proj(sigma_hat, -x_tilde^T P b)
+                      omega_hat' = G_omega Proj(omega_hat, -x_tilde^T P b u)
+
+with ``x_tilde = x_hat - x``. With ``regressor = state`` the term theta_hat ||x||_inf becomes
+theta_hat^T x and the theta law's signal is -x_tilde^T P b x (vector projection on a ball).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from l1hsv._numba import njit
+from l1hsv.l1 import layout as L
+from l1hsv.l1.projection import clip_ball, clip_interval, proj_ball_into, proj_scalar
+
+
+@njit
+def l1_control(x_l1, p):
+    """Control law (10): u = -k C_D x_D (D(s) strictly proper, so u depends on x_D only)."""
+    n = int(p[L.N])
+    nd = int(p[L.ND])
+    nth = int(p[L.NTH])
+    off_x = n + nth + 2
+    off_c = L.HEADER + n * n + 2 * n + nd * nd + nd
+    chi = 0.0
+    for i in range(nd):
+        chi += p[off_c + i] * x_l1[off_x + i]
+    return -p[L.K] * chi
+
+
+@njit
+def l1_deriv_into(x_l1, x, r, p, out):
+    """d x_l1/dt for measured plant state ``x`` and reference ``r``; writes ``out``, returns u."""
+    n = int(p[L.N])
+    nd = int(p[L.ND])
+    nth = int(p[L.NTH])
+    oa = L.HEADER
+    ob = oa + n * n
+    opb = ob + n
+    oad = opb + n
+    obd = oad + nd * nd
+    i_th = n
+    i_si = n + nth
+    i_om = i_si + 1
+    i_d = i_om + 1
+    k_g = p[L.KG]
+    eps = p[L.EPS]
+
+    u = l1_control(x_l1, p)
+    # x_tilde^T P b
+    e = 0.0
+    for i in range(n):
+        e += (x_l1[i] - x[i]) * p[opb + i]
+    sigma = x_l1[i_si]
+    omega = x_l1[i_om]
+    # regressor term and theta law
+    if p[L.REG] == 0.0:
+        reg = 0.0
+        for i in range(n):
+            a = abs(x[i])
+            if a > reg:
+                reg = a
+        th = x_l1[i_th]
+        thr = th * reg
+        out[i_th] = p[L.G_TH] * proj_scalar(th, -e * reg, 0.0, p[L.TH_MAX], eps)
+    else:
+        thr = 0.0
+        for i in range(nth):
+            thr += x_l1[i_th + i] * x[i]
+        y = np.empty(nth)
+        for i in range(nth):
+            y[i] = -e * x[i]
+        proj_ball_into(x_l1[i_th:i_th + nth], y, p[L.TH_MAX], eps, out[i_th:i_th + nth])
+        for i in range(nth):
+            out[i_th + i] *= p[L.G_TH]
+    eta = omega * u + thr + sigma
+    # predictor (8)
+    for i in range(n):
+        acc = 0.0
+        for j in range(n):
+            acc += p[oa + i * n + j] * x_l1[j]
+        out[i] = acc + p[ob + i] * eta
+    # sigma and omega laws (9)
+    out[i_si] = p[L.G_SI] * proj_scalar(sigma, -e, 0.0, p[L.SI_B], eps)
+    lo = p[L.OM_LO]
+    hi = p[L.OM_HI]
+    out[i_om] = p[L.G_OM] * proj_scalar(omega, -e * u, 0.5 * (lo + hi), 0.5 * (hi - lo), eps)
+    # filter of the control law (10)
+    rbar = eta - k_g * r
+    for i in range(nd):
+        acc = 0.0
+        for j in range(nd):
+            acc += p[oad + i * nd + j] * x_l1[i_d + j]
+        out[i_d + i] = acc + p[obd + i] * rbar
+    return u
+
+
+@njit
+def l1_deriv(x_l1, x, r, p):
+    """Allocating form of :func:`l1_deriv_into`: returns (d x_l1/dt, u)."""
+    out = np.empty_like(x_l1)
+    u = l1_deriv_into(x_l1, x, r, p, out)
+    return out, u
+
+
+@njit
+def l1_clip(x_l1, p):
+    """Discrete-time safeguard after an integration step: put estimates back into their sets.
+
+    Acts in place; returns the number of estimates that had stepped outside (0 normally).
+    """
+    n = int(p[L.N])
+    nth = int(p[L.NTH])
+    i_si = n + nth
+    count = 0
+    if nth == 1:
+        v, c = clip_interval(x_l1[n], -p[L.TH_MAX], p[L.TH_MAX])
+        x_l1[n] = v
+        count += c
+    else:
+        count += clip_ball(x_l1[n:n + nth], p[L.TH_MAX])
+    v, c = clip_interval(x_l1[i_si], -p[L.SI_B], p[L.SI_B])
+    x_l1[i_si] = v
+    count += c
+    v, c = clip_interval(x_l1[i_si + 1], p[L.OM_LO], p[L.OM_HI])
+    x_l1[i_si + 1] = v
+    count += c
+    return count
+
+
+@njit
+def l1_step(x_l1, x, r, p, dt):
+    """One RK4 step of the controller alone, measurement ``x`` and ``r`` held over the step.
+
+    State in, state out: returns (new x_l1, u at the start of the step, clip count). This is the
+    form for a controller run at a fixed sample rate against a measured plant.
+    """
+    m = x_l1.shape[0]
+    k1 = np.empty(m)
+    k2 = np.empty(m)
+    k3 = np.empty(m)
+    k4 = np.empty(m)
+    u = l1_deriv_into(x_l1, x, r, p, k1)
+    l1_deriv_into(x_l1 + 0.5 * dt * k1, x, r, p, k2)
+    l1_deriv_into(x_l1 + 0.5 * dt * k2, x, r, p, k3)
+    l1_deriv_into(x_l1 + dt * k3, x, r, p, k4)
+    new = x_l1 + dt / 6.0 * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
+    clipped = l1_clip(new, p)
+    return new, u, clipped

@@ -1,0 +1,248 @@
+"""Friendly closed-loop simulation of an L1 controller on a user plant.
+
+The plant is an LTI ``control.StateSpace`` (x' = A x + B u, measured state C x) or a right-hand
+side ``rhs(t, x, u) -> dx``. A Numba-compiled ``rhs`` (decorated with ``numba.njit``) runs in a
+fully compiled RK4 loop; a plain Python ``rhs`` runs the same loop in Python around the compiled
+controller kernels. Plant and controller are integrated together by fixed-step RK4; after each
+step the projection law's discrete safeguard (:func:`l1hsv.l1.core.l1_clip`) runs and is counted,
+and the piecewise-constant law samples every ``round(Ts/dt)`` steps.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numba.core.registry import CPUDispatcher
+
+from l1hsv._numba import njit
+from l1hsv.errors import DesignError
+from l1hsv.l1.core import l1_clip, l1_deriv_into
+from l1hsv.l1.design import L1Design
+from l1hsv.l1.piecewise import PiecewiseConstantLaw, pc_deriv_into, pc_sample
+
+
+@dataclass(frozen=True)
+class SimResult:
+    """Time series of one closed-loop run (SI as given by the user's plant)."""
+
+    t: np.ndarray
+    x: np.ndarray  # plant state (N+1, nx)
+    x_meas: np.ndarray  # measured state fed to the controller (N+1, n)
+    u: np.ndarray  # control signal (N+1,)
+    r: np.ndarray  # reference (N+1,)
+    controller: dict  # named controller states (x_hat, estimates, filter)
+    clip_count: int  # how often the discrete projection safeguard acted
+    status: str  # "ok" or "diverged"
+
+    @property
+    def x_tilde(self) -> np.ndarray:
+        """Prediction error x_hat - x."""
+        return self.controller["x_hat"] - self.x_meas
+
+    def to_dict(self) -> dict:
+        out = {"t": self.t, "x": self.x, "x_meas": self.x_meas, "u": self.u, "r": self.r,
+               "clip_count": self.clip_count, "status": self.status}
+        out.update(self.controller)
+        return out
+
+
+@njit(cache=False)
+def _run(rhs, cderiv, cpost, post_arg, xp0, xc0, p, cm, rs, dt, nsteps):
+    nx = xp0.shape[0]
+    nc = xc0.shape[0]
+    xp_hist = np.empty((nsteps + 1, nx))
+    xc_hist = np.empty((nsteps + 1, nc))
+    u_hist = np.empty(nsteps + 1)
+    xp = xp0.copy()
+    xc = xc0.copy()
+    k1c = np.empty(nc)
+    k2c = np.empty(nc)
+    k3c = np.empty(nc)
+    k4c = np.empty(nc)
+    clips = 0
+    ok = True
+    last = nsteps
+    for k in range(nsteps):
+        t = k * dt
+        xp_hist[k] = xp
+        xc_hist[k] = xc
+        u = cderiv(xc, cm @ xp, rs[2 * k], p, k1c)
+        u_hist[k] = u
+        k1p = rhs(t, xp, u)
+        xp2 = xp + 0.5 * dt * k1p
+        xc2 = xc + 0.5 * dt * k1c
+        u2 = cderiv(xc2, cm @ xp2, rs[2 * k + 1], p, k2c)
+        k2p = rhs(t + 0.5 * dt, xp2, u2)
+        xp3 = xp + 0.5 * dt * k2p
+        xc3 = xc + 0.5 * dt * k2c
+        u3 = cderiv(xc3, cm @ xp3, rs[2 * k + 1], p, k3c)
+        k3p = rhs(t + 0.5 * dt, xp3, u3)
+        xp4 = xp + dt * k3p
+        xc4 = xc + dt * k3c
+        u4 = cderiv(xc4, cm @ xp4, rs[2 * k + 2], p, k4c)
+        k4p = rhs(t + dt, xp4, u4)
+        xp = xp + dt / 6.0 * (k1p + 2.0 * k2p + 2.0 * k3p + k4p)
+        xc = xc + dt / 6.0 * (k1c + 2.0 * k2c + 2.0 * k3c + k4c)
+        clips += cpost(xc, cm @ xp, p, k + 1, post_arg)
+        if not (np.all(np.isfinite(xp)) and np.all(np.isfinite(xc))):
+            ok = False
+            last = k + 1
+            break
+    xp_hist[last] = xp
+    xc_hist[last] = xc
+    u_hist[last] = cderiv(xc, cm @ xp, rs[2 * last], p, k1c)
+    return xp_hist[:last + 1], xc_hist[:last + 1], u_hist[:last + 1], clips, ok
+
+
+@njit
+def _post_projection(xc, xm, p, k, arg):
+    return l1_clip(xc, p)
+
+
+@njit
+def _post_piecewise(xc, xm, p, k, arg):
+    if k % arg == 0:
+        xc[:] = pc_sample(xc, xm, p)
+    return 0
+
+
+def _lti_rhs(a, b):
+    a = np.ascontiguousarray(a, dtype=float)
+    b = np.ascontiguousarray(np.ravel(b), dtype=float)
+
+    @njit(cache=False)
+    def rhs(t, x, u):
+        return a @ x + b * u
+
+    return rhs
+
+
+def _sample_reference(r, t_half):
+    if callable(r):
+        vals = np.array([float(r(t)) for t in t_half])
+    else:
+        vals = np.full(t_half.shape, float(r))
+    if not np.all(np.isfinite(vals)):
+        raise DesignError("r", "reference must be finite")
+    return vals
+
+
+def simulate(controller, plant, t_final: float, dt: float, x0, r=0.0, measure=None) -> SimResult:
+    """Simulate an L1 controller on a plant.
+
+    Parameters
+    ----------
+    controller : an :class:`L1Design` (projection laws (9)) or a :class:`PiecewiseConstantLaw`.
+    plant : ``control.StateSpace`` with one input (its C picks the n measured states), or
+        ``rhs(t, x, u) -> dx`` (Numba-compiled for speed, or plain Python).
+    t_final, dt : horizon and fixed RK4 step [s]; for the piecewise law Ts must be a multiple
+        of dt.
+    x0 : plant initial state; the predictor starts at the measured initial state.
+    r : reference: a constant or a callable r(t).
+    measure : (n x nx) matrix selecting the measured state of an ``rhs`` plant (default: the
+        first n states).
+    """
+    if isinstance(controller, PiecewiseConstantLaw):
+        design = controller.design
+        p = controller.pack()
+        cderiv, cpost = pc_deriv_into, _post_piecewise
+        ratio = controller.Ts / dt
+        post_arg = round(ratio)
+        if post_arg < 1 or abs(ratio - post_arg) > 1e-9 * ratio:
+            raise DesignError("dt", f"Ts = {controller.Ts} must be a multiple of dt = {dt}")
+    elif isinstance(controller, L1Design):
+        design = controller
+        p = design.pack()
+        cderiv, cpost, post_arg = l1_deriv_into, _post_projection, 1
+    else:
+        raise DesignError("controller", "expected an L1Design or a PiecewiseConstantLaw")
+    if not (dt > 0 and t_final > 0):
+        raise DesignError("dt", "dt and t_final must be > 0")
+    n = design.n
+    x0 = np.atleast_1d(np.asarray(x0, dtype=float)).ravel()
+    if hasattr(plant, "A") and hasattr(plant, "B"):
+        a, b, c = (np.asarray(m, dtype=float) for m in (plant.A, plant.B, plant.C))
+        if b.shape[1] != 1 or c.shape[0] != n:
+            raise DesignError("plant", f"LTI plant needs 1 input and {n} outputs (measured x)")
+        rhs = _lti_rhs(a, b)
+        cm = c
+    elif callable(plant):
+        rhs = plant
+        cm = np.eye(n, x0.size) if measure is None else np.asarray(measure, dtype=float)
+    else:
+        raise DesignError("plant", "expected a control.StateSpace or rhs(t, x, u)")
+    if cm.shape != (n, x0.size):
+        raise DesignError("measure", f"must be {n} x {x0.size}, got {cm.shape}")
+    cm = np.ascontiguousarray(cm)
+    nsteps = round(t_final / dt)
+    t_half = 0.5 * dt * np.arange(2 * nsteps + 1)
+    rs = _sample_reference(r, t_half)
+    xm0 = cm @ x0
+    if isinstance(controller, PiecewiseConstantLaw):
+        xc0 = controller.initial_state(xm0)
+    else:
+        xc0 = design.initial_state(xm0)
+    run = _run if isinstance(rhs, CPUDispatcher) else _run.py_func
+    xp, xc, u, clips, ok = run(rhs, cderiv, cpost, post_arg, x0, xc0, p, cm, rs, dt, nsteps)
+    m = xp.shape[0]
+    t = dt * np.arange(m)
+    xm = xp @ cm.T
+    if isinstance(controller, PiecewiseConstantLaw):
+        names = {"x_hat": xc[:, :n], "sigma_hat": xc[:, n:2 * n], "x_filter": xc[:, 2 * n:]}
+    else:
+        names = design.split_state(xc)
+    return SimResult(t, xp, xm, u, rs[: 2 * m - 1: 2], names, int(clips),
+                     "ok" if ok else "diverged")
+
+
+@njit(cache=False)
+def _run_reference(f, a_m, b, omega, k_g, a_d, b_d, c_d, k, x0, rs, dt, nsteps):
+    n = x0.shape[0]
+    nd = b_d.shape[0]
+    z = np.zeros(n + nd)
+    z[:n] = x0
+    hist = np.empty((nsteps + 1, n))
+    u_hist = np.empty(nsteps + 1)
+
+    def deriv(t, z, r):
+        x = z[:n]
+        xd = z[n:]
+        u = -k * (c_d @ xd)
+        eta = omega * u + f(t, x)
+        dz = np.empty(n + nd)
+        dz[:n] = a_m @ x + b * eta
+        dz[n:] = a_d @ xd + b_d * (eta - k_g * r)
+        return dz, u
+
+    for i in range(nsteps):
+        t = i * dt
+        hist[i] = z[:n]
+        k1, u = deriv(t, z, rs[2 * i])
+        u_hist[i] = u
+        k2, _ = deriv(t + 0.5 * dt, z + 0.5 * dt * k1, rs[2 * i + 1])
+        k3, _ = deriv(t + 0.5 * dt, z + 0.5 * dt * k2, rs[2 * i + 1])
+        k4, _ = deriv(t + dt, z + dt * k3, rs[2 * i + 2])
+        z = z + dt / 6.0 * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
+    hist[nsteps] = z[:n]
+    u_hist[nsteps] = -k * (c_d @ z[n:])
+    return hist, u_hist
+
+
+def simulate_reference_system(design: L1Design, f, omega: float, t_final: float, dt: float,
+                              x0, r=0.0):
+    """The L1 reference system for a plant of form (3) with F(s) = omega:
+
+        x' = A_m x + b (omega u + f(t, x)),  u = -k D(s) (omega u + f(t, x) - k_g r)
+
+    (the non-adaptive controller that knows the uncertainty). Returns (t, x, u).
+    ``f(t, x)`` may be Numba-compiled (fast) or plain Python.
+    """
+    nsteps = round(t_final / dt)
+    rs = _sample_reference(r, 0.5 * dt * np.arange(2 * nsteps + 1))
+    a_d, b_d, c_d = design.D.state_space()
+    args = (f, np.array(design.Am), np.array(design.b), float(omega), design.k_g, a_d, b_d,
+            c_d, design.k, np.asarray(x0, dtype=float).ravel(), rs, dt, nsteps)
+    run = _run_reference if isinstance(f, CPUDispatcher) else _run_reference.py_func
+    x, u = run(*args)
+    return dt * np.arange(nsteps + 1), x, u
