@@ -18,6 +18,7 @@ COMMANDS = {
     "trim": "l1hsv.vehicle.cli",
     "linearize": "l1hsv.vehicle.cli",
     "calibrate": "l1hsv.vehicle.cli",
+    "design-check": "l1hsv.autopilot.cli",
 }
 
 

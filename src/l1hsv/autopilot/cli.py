@@ -1,0 +1,66 @@
+"""``l1hsv design-check``: the design checks of the paper's four L1 loops (Section IV B-E)."""
+
+from __future__ import annotations
+
+import json
+import math
+
+LOOP_CHOICES = ("pitch", "gamma", "velocity", "altitude", "all")
+
+
+def add_parser(subparsers) -> None:
+    parser = subparsers.add_parser(
+        "design-check",
+        help="L1 design checks of the paper's loops (L1 norm, condition, C(0), delay margin)",
+        description=__doc__,
+    )
+    parser.add_argument("--loop", choices=LOOP_CHOICES, default="all",
+                        help="which loop to check (default: all)")
+    parser.add_argument("--json", action="store_true", help="print one JSON object per loop")
+    parser.add_argument("--file", default=None,
+                        help="an L1 design TOML file instead of the packaged paper designs")
+    parser.set_defaults(run=run)
+
+
+def _fmt(v: float) -> str:
+    if isinstance(v, str):
+        return v
+    if math.isinf(v):
+        return "inf"
+    return f"{v:.6g}"
+
+
+def run(args) -> int:
+    from l1hsv.autopilot.l1_designs import load_check_assumptions, load_l1_designs
+    from l1hsv.errors import DesignError
+    from l1hsv.l1.analysis import design_check
+
+    designs = load_l1_designs(args.file)
+    checks = load_check_assumptions(args.file)
+    names = list(designs) if args.loop == "all" else [args.loop]
+    results = []
+    for name in names:
+        if name not in designs:
+            raise DesignError("--loop", f"loop {name!r} not in the design file")
+        chk = checks.get(name, {})
+        res = design_check(designs[name], L2=chk.get("L2"), r_max=chk.get("r_max"),
+                           x0=chk.get("x0"), gamma_margin=chk.get("gamma_margin", 0.1))
+        results.append(res.to_dict())
+    if args.json:
+        print(json.dumps(results if len(results) > 1 else results[0], indent=2))
+        return 0
+    header = (f"{'loop':9s} {'k_g':>10s} {'C(0)':>8s} {'||G||_L1':>10s} {'L1':>8s} "
+              f"{'lambda':>8s} {'TDM nom [s]':>12s} {'TDM worst [s]':>14s} {'rho_r':>10s}")
+    print(header)
+    print("-" * len(header))
+    for r in results:
+        lam = r["lambda_condition"]
+        rho = r["bounds"]["rho_r"] if r["bounds"] else float("nan")
+        print(f"{r['name']:9s} {_fmt(r['k_g']):>10s} {_fmt(r['C0']):>8s} "
+              f"{_fmt(r['G_l1_norm']):>10s} {_fmt(lam['theta_bound_L1']):>8s} "
+              f"{_fmt(lam['value']):>8s} {_fmt(r['time_delay_margin_s']):>12s} "
+              f"{_fmt(r['time_delay_margin_worst_s']):>14s} {_fmt(rho):>10s}")
+    for r in results:
+        for w in r["warnings"]:
+            print(f"warning [{r['name']}]: {w}")
+    return 0
