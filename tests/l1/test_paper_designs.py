@@ -1,0 +1,128 @@
+"""The paper's four loop designs, the loader, the design-check CLI and the library boundary."""
+
+import json
+import re
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import l1hsv.cli
+from l1hsv.autopilot.l1_designs import load_l1_designs, paper_l1_designs
+from l1hsv.errors import DesignError
+from l1hsv.l1 import design_check
+
+SRC = Path(__file__).resolve().parents[2] / "src" / "l1hsv"
+
+
+def test_paper_designs_exact_values():
+    d = paper_l1_designs()
+    assert set(d) == {"pitch", "gamma", "velocity", "altitude"}
+    p = d["pitch"]
+    assert np.array_equal(p.Am, [[0, 1], [-400, -40]]) and np.array_equal(p.b, [0, -11])
+    assert p.gamma_theta == p.gamma_sigma == p.gamma_omega == 30000 and p.k == 20
+    assert p.D.num == (1.0,) and p.D.den == (1.0, 0.0)
+    assert p.k_g == pytest.approx(-400 / 11, rel=1e-14)
+    g = d["gamma"]
+    assert g.Am[0, 0] == -0.06 and g.b[0] == 0.06 and g.k == 1 and g.D.num == (0.12,)
+    assert g.gamma_theta == 5000
+    v = d["velocity"]
+    assert v.Am[0, 0] == -0.02 and v.k == 20 and v.D.den == (1.0, 0.0) and v.gamma_omega == 1000
+    h = d["altitude"]
+    assert h.Am[0, 0] == -0.025 and h.k == 10 and h.D.num == (0.1,) and h.gamma_sigma == 2000
+    for design in d.values():
+        assert all(design.provenance[key].startswith(("paper", "chosen:"))
+                   for key in ("Am", "theta_bound", "sigma_bound", "omega_l", "c"))
+
+
+def test_design_check_predicts_C0_warnings():
+    d = paper_l1_designs()
+    checks = {name: design_check(design) for name, design in d.items()}
+    assert checks["gamma"].C0 == pytest.approx(0.5)
+    assert checks["altitude"].C0 == pytest.approx(10 / 11)
+    assert any("C(0)" in w for w in checks["gamma"].warnings)
+    assert any("C(0)" in w for w in checks["altitude"].warnings)
+    assert not any("C(0)" in w for w in checks["pitch"].warnings + checks["velocity"].warnings)
+    assert checks["pitch"].time_delay_margin_s == pytest.approx(np.pi / 40)
+    assert checks["altitude"].time_delay_margin_s == pytest.approx(
+        (np.pi - np.arctan(np.sqrt(0.99) / 0.1)) / np.sqrt(0.99), rel=1e-9)
+    assert checks["gamma"].time_delay_margin_s == float("inf")
+    for c in checks.values():
+        assert c.lambda_condition["satisfied"]
+
+
+def _write(tmp_path, text):
+    path = tmp_path / "bad.toml"
+    path.write_text(text)
+    return path
+
+
+def _paper_text():
+    return (SRC / "autopilot" / "data" / "paper_l1.toml").read_text()
+
+
+def test_loader_names_the_bad_key(tmp_path):
+    text = _paper_text().replace("k = 20.0", 'k = "twenty"', 1)
+    with pytest.raises(DesignError) as info:
+        load_l1_designs(_write(tmp_path, text))
+    assert info.value.field == "pitch.k"
+    text = _paper_text().replace("omega_l = 0.5", "omega_l = -0.5", 1)
+    with pytest.raises(DesignError) as info:
+        load_l1_designs(_write(tmp_path, text))
+    assert info.value.field == "pitch.omega_bounds"
+    text = _paper_text().replace('theta_bound = "chosen', 'theta_bound = "guess', 1)
+    with pytest.raises(DesignError) as info:
+        load_l1_designs(_write(tmp_path, text))
+    assert info.value.field == "pitch.provenance.theta_bound"
+    with pytest.raises(DesignError, match="path"):
+        load_l1_designs(tmp_path / "missing.toml")
+
+
+def _main(monkeypatch, argv):
+    # the dispatcher imports every registered module; on this branch only ours exists
+    monkeypatch.setattr(l1hsv.cli, "COMMANDS", {"design-check": "l1hsv.autopilot.cli"})
+    return l1hsv.cli.main(argv)
+
+
+def test_cli_json(monkeypatch, capsys):
+    assert _main(monkeypatch, ["design-check", "--json"]) == 0
+    data = json.loads(capsys.readouterr().out)
+    assert [d["name"] for d in data] == ["pitch", "gamma", "velocity", "altitude"]
+    for d in data:
+        for key in ("Am", "b", "P", "k_g", "C0", "G_l1_norm", "lambda_condition",
+                    "time_delay_margin_s", "warnings"):
+            assert key in d
+        assert {"value", "theta_bound_L1"} <= set(d["lambda_condition"])
+
+
+def test_cli_table_and_single_loop(monkeypatch, capsys):
+    assert _main(monkeypatch, ["design-check", "--loop", "gamma"]) == 0
+    out = capsys.readouterr().out
+    assert "gamma" in out and "warning [gamma]: C(0)" in out
+
+
+def test_cli_bad_option_one_line(monkeypatch, capsys):
+    with pytest.raises(SystemExit) as info:
+        _main(monkeypatch, ["design-check", "--loop", "yaw"])
+    assert info.value.code != 0
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "Traceback" not in err
+
+
+def test_cli_bad_file_one_line(monkeypatch, capsys, tmp_path):
+    path = _write(tmp_path, _paper_text().replace("k = 20.0", "k = -20.0", 1))
+    assert _main(monkeypatch, ["design-check", "--file", str(path)]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "pitch.k" in err
+
+
+def test_l1_imports_nothing_from_vehicle():
+    pattern = re.compile(r"^\s*(from|import)\s+l1hsv\.vehicle", re.MULTILINE)
+    for path in (SRC / "l1").rglob("*.py"):
+        assert not pattern.search(path.read_text()), path
+    code = ("import sys, l1hsv.l1, l1hsv.l1.sim, l1hsv.l1.analysis; "
+            "print(any(m.startswith('l1hsv.vehicle') for m in sys.modules))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == "False"
