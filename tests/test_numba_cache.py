@@ -1,0 +1,48 @@
+"""The on-disk Numba cache never serves a stale binary after a source change in another file."""
+
+import os
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import l1hsv
+
+SRC = Path(l1hsv.__file__).resolve().parent
+
+PROBE = """
+import numpy as np
+from l1hsv._numba import SOURCE_KEY
+from l1hsv.vehicle import kernel
+from l1hsv.vehicle.atmosphere import atmosphere_table
+from l1hsv.vehicle.model import Vehicle
+P, atm = Vehicle.paper().packed
+L, D, M = kernel.aero_forces(25908.0, 2380.0, 0.03, 0.2, P, atm)
+print(SOURCE_KEY, repr(L))
+"""
+
+
+def _probe(root: Path, cache: Path) -> tuple[str, float]:
+    env = {**os.environ, "PYTHONPATH": str(root), "L1HSV_CACHE_DIR": str(cache)}
+    env.pop("NUMBA_DISABLE_JIT", None)
+    out = subprocess.run([sys.executable, "-c", PROBE], env=env, capture_output=True, text=True,
+                         check=True, timeout=300).stdout.split()
+    return out[0], float(out[1])
+
+
+def test_edit_in_a_called_file_recompiles(tmp_path):
+    root = tmp_path / "src"
+    shutil.copytree(SRC, root / "l1hsv", ignore=shutil.ignore_patterns("__pycache__"))
+    cache = tmp_path / "cache"
+    key1, lift1 = _probe(root, cache)
+    key1b, lift1b = _probe(root, cache)          # second run: served from the cache
+    assert (key1b, lift1b) == (key1, lift1)
+    assert any((cache / key1).rglob("*.nbi"))
+    # aero_forces lives in kernel.py; change the density it calls, in atmosphere.py only
+    atm = root / "l1hsv" / "vehicle" / "atmosphere.py"
+    text = atm.read_text()
+    assert "return np.exp(log_rho), a" in text
+    atm.write_text(text.replace("return np.exp(log_rho), a", "return 2.0 * np.exp(log_rho), a"))
+    key2, lift2 = _probe(root, cache)
+    assert key2 != key1
+    assert lift2 == 2.0 * lift1                  # the edit is seen: no stale binary
