@@ -123,12 +123,14 @@ def assemble(x, u, P, atm, M, rhs):
         dwl += phl[i] * dxi[i]
         b1xi += b1[i] * xi[i]
         b1dxi += b1[i] * dxi[i]
-    k1xi = K1 @ xi
-    xik1xi = 0.0
-    xik1dxi = 0.0
+    xik1xi = 0.0   # xi^T K1 xi
+    xik1dxi = 0.0  # xi'^T K1 xi
     for i in range(n):
-        xik1xi += xi[i] * k1xi[i]
-        xik1dxi += dxi[i] * k1xi[i]
+        k1xi_i = 0.0
+        for j in range(n):
+            k1xi_i += K1[i, j] * xi[j]
+        xik1xi += xi[i] * k1xi_i
+        xik1dxi += dxi[i] * k1xi_i
 
     N = 4 + n
     mass = m0 + sig * l + mt
@@ -176,11 +178,16 @@ def assemble(x, u, P, atm, M, rhs):
     rhs[1] = F2 + mg * g * cth - hb1
     rhs[2] = Mom + sig * g * (Sb * cth - sth * b1xi) - hb2
     rhs[3] = Ma - hb3
-    k1dxi = K1 @ dxi
-    k3xi = K3 @ xi
     for i in range(n):
-        rhs[4 + i] = (sig * g * cth * b1[i] - P[P_EI] * k3xi[i] - P[P_C] * k1dxi[i]
-                      - Ma * dphl[i] + sig * q * q * k1xi[i] - mt * phl[i] * t2)
+        k1xi_i = 0.0
+        k1dxi_i = 0.0
+        k3xi_i = 0.0
+        for j in range(n):
+            k1xi_i += K1[i, j] * xi[j]
+            k1dxi_i += K1[i, j] * dxi[j]
+            k3xi_i += K3[i, j] * xi[j]
+        rhs[4 + i] = (sig * g * cth * b1[i] - P[P_EI] * k3xi_i - P[P_C] * k1dxi_i
+                      - Ma * dphl[i] + sig * q * q * k1xi_i - mt * phl[i] * t2)
 
 
 @njit
@@ -217,9 +224,14 @@ def solve_spd(M, b):
 def vehicle_rhs(x, u, P, atm, dx):
     """State derivative ``dx = f(x, u)`` of the flexible vehicle (writes into ``dx``)."""
     n = int(P[P_N])
-    N = 4 + n
-    M = np.empty((N, N))
-    z = np.empty(N)
+    vehicle_rhs_ws(x, u, P, atm, dx, np.empty((4 + n, 4 + n)), np.empty(4 + n))
+
+
+@njit
+def vehicle_rhs_ws(x, u, P, atm, dx, M, z):
+    """:func:`vehicle_rhs` with caller-provided work arrays ``M`` (N x N) and ``z`` (N),
+    ``N = 4 + n_modes``: no allocation, for the compiled simulation loop."""
+    n = int(P[P_N])
     assemble(x, u, P, atm, M, z)
     solve_spd(M, z)
     Vt, gam, th = x[V], x[GAMMA], x[THETA]
