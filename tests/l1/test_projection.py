@@ -1,7 +1,7 @@
 """Projection operator: invariance through the compiled steps, and the Lyapunov property."""
 
 import numpy as np
-from hypothesis import given, settings
+from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
@@ -57,6 +57,10 @@ def test_projection_lyapunov_property_and_boundary_tangency(direction, radius, s
     tm = 2.0
     nd = np.linalg.norm(direction)
     ns = np.linalg.norm(star_dir)
+    # a direction whose squared norm is subnormal cannot be normalised accurately (the test's
+    # construction, not the projection, would lose the digits)
+    assume(nd == 0 or nd > 1e-100)
+    assume(ns == 0 or ns > 1e-100)
     th = np.zeros(2) if nd == 0 else direction / nd * radius * tm
     star = np.zeros(2) if ns == 0 else star_dir / ns * star_r * tm / np.sqrt(1 + eps)
     pr = proj_ball(th, y, tm, eps)
