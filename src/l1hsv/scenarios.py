@@ -105,6 +105,23 @@ def _clip(tb: list[float], vb: list[float], t_final: float) -> tuple[np.ndarray,
     if t_out[-1] < t_final:
         t_out.append(t_final)
         v_out.append(_eval_left(tb_a, vb_a, t_final))
+    return _collapse(t_out, v_out)
+
+
+def _collapse(t: list[float], v: list[float]) -> tuple[np.ndarray, np.ndarray]:
+    """Keep the first and last point of each run of equal times (one if their values agree)."""
+    t_out, v_out = [], []
+    i = 0
+    while i < len(t):
+        j = i
+        while j + 1 < len(t) and t[j + 1] == t[i]:
+            j += 1
+        t_out.append(t[i])
+        v_out.append(v[i])
+        if j > i and v[j] != v[i]:
+            t_out.append(t[j])
+            v_out.append(v[j])
+        i = j + 1
     return np.asarray(t_out, float), np.asarray(v_out, float)
 
 
@@ -278,7 +295,7 @@ class Sum:
             if t == 0.0 or right != left:
                 t_out.append(t)
                 v_out.append(right)
-        return np.asarray(t_out), np.asarray(v_out)
+        return _collapse(t_out, v_out)
 
 
 SIGNAL_TYPES = (Hold, Step, Ramp, Doublet, Series, Sum)

@@ -1,0 +1,234 @@
+"""Step-response metrics of a simulation result (an ``xarray.Dataset``, see ``docs/scenarios.md``).
+
+Definitions (``t_s`` the step time, ``y`` the response, ``r`` the command, run ``[t0, t_end]``):
+
+- **initial value** ``y0``: ``y`` at the last sample at or before ``t_s``; **command before**
+  ``r0``: ``r`` at the last sample before ``t_s`` (the first sample if none); **command after**
+  ``r_f``: ``r`` at the last sample; **step size** ``S = r_f - r0``.
+- **final value** ``y_f``: the mean of ``y`` over the last ``final_fraction`` (default 5 %) of the
+  run's duration (the last 20 s of a 400 s run).
+- **steady-state error**: ``r_f - y_f`` (channel SI unit) and ``100 (r_f - y_f) / S`` [%].
+- **rise time** (10-90 %): from the first time ``y - y0`` reaches 10 % of ``y_f - y0`` to the
+  first time it reaches 90 %, crossings linearly interpolated between samples.
+- **settling time** (5 %), measured from ``t_s``: the last time ``|y - y_f|`` leaves the band
+  ``band * |S|`` (default 5 % of the step size), interpolated. The response counts as settled only
+  if it is inside the band for the whole final window; otherwise the settling time is NaN with a
+  reason (and so is every metric that needs it).
+- **overshoot** [%]: ``100 max(0, (peak - y_f) / (y_f - y0))``, with ``peak`` the extreme of ``y``
+  after ``t_s`` in the direction of the step.
+- **control effort**: for ``delta_e`` [rad], ``T`` [N] and ``M_a`` [N m], the peak and the RMS of
+  the deviation from the first sample, over ``[t_s, t_end]``.
+- **xi1 peak-to-peak** [m]: ``max - min`` of ``xi1`` over ``[t_s, t_end]``.
+- **flexible oscillation left on gamma** [rad]: the RMS, over ``[t_s + settling time, t_end]``,
+  of ``gamma`` minus its centred moving average over one period of the flexible mode
+  ``1 / f_flex``. A moving average over ``P = 1/f_flex`` has gain ``sinc(f P)``, so this
+  high-pass has gain ``|1 - sinc(f P)|``: exactly 1 at ``f_flex`` and its harmonics, within
+  0.78-1.22 for every ``f >= f_flex``, 0.36 at ``f_flex / 2`` and ``(pi f P)^2 / 6`` for the slow
+  manoeuvre (``f << f_flex``), which it removes. ``f_flex`` is
+  ``ds.attrs["flex_frequency_hz"]`` if present, else 1.9 Hz (the paper's text, Section II).
+
+Nothing here raises for a run that does not settle or diverged: the numbers are NaN and
+``reason`` says why. Bad input (a missing variable, a non-monotonic time) raises
+:class:`~l1hsv.errors.ParameterError`.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import xarray as xr
+
+from l1hsv.errors import ParameterError
+from l1hsv.scenarios import CHANNEL_UNIT, CHANNELS, Scenario
+
+#: channel -> (response variable, command variable) in a result Dataset.
+CHANNEL_VARS = {"gamma": ("gamma", "gamma_cmd"), "speed": ("V", "V_cmd"),
+                "altitude": ("h", "h_cmd")}
+#: Control-effort variables and the units in their metric names.
+EFFORT_VARS = {"delta_e": "rad", "T": "N", "M_a": "N_m"}
+#: Flexible-mode frequency used when the result does not carry one (paper text, 1.9 Hz).
+DEFAULT_FLEX_FREQUENCY_HZ = 1.9
+
+
+def _time(ds: xr.Dataset) -> np.ndarray:
+    if "time" not in ds.coords:
+        raise ParameterError("ds.time", "the result has no 'time' coordinate")
+    t = np.asarray(ds["time"].values, dtype=float)
+    if t.ndim != 1 or t.size < 2 or not np.all(np.isfinite(t)) or np.any(np.diff(t) <= 0.0):
+        raise ParameterError("ds.time", "must be 1-D, finite, strictly increasing, >= 2 samples")
+    return t
+
+
+def _var(ds: xr.Dataset, name: str) -> np.ndarray:
+    if name not in ds:
+        raise ParameterError(f"ds.{name}", f"the result has no variable {name!r}")
+    return np.asarray(ds[name].values, dtype=float)
+
+
+def _first_crossing(t: np.ndarray, y: np.ndarray, level: float) -> float:
+    """First time ``y`` reaches ``level`` from below (linear interpolation), NaN if never."""
+    above = np.flatnonzero(y >= level)
+    if above.size == 0:
+        return math.nan
+    i = int(above[0])
+    if i == 0:
+        return float(t[0])
+    return float(t[i - 1] + (level - y[i - 1]) * (t[i] - t[i - 1]) / (y[i] - y[i - 1]))
+
+
+def moving_average_residual(t: np.ndarray, y: np.ndarray, period_s: float):
+    """``(t_c, y(t_c) - mean of y over the n samples centred on t_c)`` where a full window fits.
+
+    The samples must be (nearly) uniform with step ``dt``; ``n = round(period_s / dt)``, so the
+    window spans ``n dt`` (exactly one period when ``period_s`` is a multiple of ``dt``). For an
+    even ``n`` the centre falls between two samples and ``y(t_c)`` is their mean. Returns empty
+    arrays if the window does not fit or has fewer than 3 samples.
+    """
+    dt = float(np.median(np.diff(t)))
+    n = round(period_s / dt)
+    if n < 3 or n > t.size:
+        return np.empty(0), np.empty(0)
+    avg = np.convolve(y, np.full(n, 1.0 / n), mode="valid")
+    lo, hi = (n - 1) // 2, n // 2
+    m = avg.size
+    y_c = 0.5 * (y[lo:lo + m] + y[hi:hi + m])
+    t_c = 0.5 * (t[lo:lo + m] + t[hi:hi + m])
+    return t_c, y_c - avg
+
+
+def _nan_metrics(channel: str) -> dict:
+    u = CHANNEL_UNIT[channel]
+    keys = [f"initial_value_{u}", f"final_value_{u}", f"command_final_{u}", f"step_size_{u}",
+            "rise_time_s", "settling_time_s", "overshoot_pct", f"steady_state_error_{u}",
+            "steady_state_error_pct", "xi1_peak_to_peak_m", "gamma_flex_rms_rad"]
+    for name, unit in EFFORT_VARS.items():
+        keys += [f"{name}_peak_dev_{unit}", f"{name}_rms_dev_{unit}"]
+    return dict.fromkeys(keys, math.nan)
+
+
+def step_metrics(ds: xr.Dataset, channel: str, t_step_s: float, *, band: float = 0.05,
+                 final_fraction: float = 0.05, flex_frequency_hz: float | None = None) -> dict:
+    """Step-response metrics of ``channel`` ("gamma", "speed", "altitude") for a command change
+    at ``t_step_s``. Definitions in the module docstring.
+
+    Returns a dict with the units in the keys (channel SI unit: rad, m_s, m), plus ``channel``,
+    ``t_step_s``, ``status`` (the result's), ``settled`` (bool) and ``reason`` (None, or why some
+    numbers are NaN).
+    """
+    if channel not in CHANNELS:
+        raise ParameterError("channel", f"unknown channel {channel!r}; channels are {CHANNELS}")
+    for name, value, lo, hi in (("band", band, 0.0, 1.0),
+                                ("final_fraction", final_fraction, 0.0, 0.5)):
+        if not (isinstance(value, int | float) and lo < value <= hi):
+            raise ParameterError(name, f"must be in ({lo}, {hi}], got {value!r}")
+    t = _time(ds)
+    t_step = float(t_step_s)
+    if not math.isfinite(t_step) or not t[0] <= t_step < t[-1]:
+        raise ParameterError("t_step_s", f"must lie in the run [{t[0]}, {t[-1]}) s, got {t_step_s}")
+    y_name, r_name = CHANNEL_VARS[channel]
+    y, r = _var(ds, y_name), _var(ds, r_name)
+    u = CHANNEL_UNIT[channel]
+    out = {"channel": channel, "t_step_s": t_step, "status": str(ds.attrs.get("status", "ok")),
+           "settled": False, "reason": None}
+    out.update(_nan_metrics(channel))
+
+    after = t >= t_step
+    # effort and structure need no settling
+    for name, unit in EFFORT_VARS.items():
+        if name in ds:
+            x = _var(ds, name)
+            dev = x[after] - x[0]
+            if np.all(np.isfinite(dev)):
+                out[f"{name}_peak_dev_{unit}"] = float(np.max(np.abs(dev)))
+                out[f"{name}_rms_dev_{unit}"] = float(np.sqrt(np.mean(dev ** 2)))
+    if "xi1" in ds:
+        xi = _var(ds, "xi1")[after]
+        if np.all(np.isfinite(xi)):
+            out["xi1_peak_to_peak_m"] = float(np.max(xi) - np.min(xi))
+
+    if out["status"] != "ok":
+        out["reason"] = f"run {out['status']}: {ds.attrs.get('message', '')}".strip()
+        return out
+    if not (np.all(np.isfinite(y)) and np.all(np.isfinite(r))):
+        out["reason"] = f"{y_name} or {r_name} has non-finite samples"
+        return out
+
+    i_step = int(np.flatnonzero(t <= t_step)[-1])
+    before = np.flatnonzero(t < t_step)
+    y0 = float(y[i_step])
+    r0 = float(r[before[-1]] if before.size else r[0])
+    r_f = float(r[-1])
+    final = t >= t[-1] - final_fraction * (t[-1] - t[0])
+    y_f = float(np.mean(y[final]))
+    step = r_f - r0
+    out.update({f"initial_value_{u}": y0, f"final_value_{u}": y_f, f"command_final_{u}": r_f,
+                f"step_size_{u}": step, f"steady_state_error_{u}": r_f - y_f})
+    scale = max(abs(r0), abs(r_f), 1.0)
+    if abs(step) <= 1e-12 * scale:
+        out["reason"] = f"the {r_name} command does not change after t = {t_step} s"
+        return out
+    out["steady_state_error_pct"] = 100.0 * (r_f - y_f) / step
+
+    ta, ya = t[after], y[after]
+    change = y_f - y0
+    if abs(change) > 1e-12 * scale:
+        z = (ya - y0) / change          # 0 -> 1 in the direction of the response
+        t10, t90 = _first_crossing(ta, z, 0.1), _first_crossing(ta, z, 0.9)
+        out["rise_time_s"] = t90 - t10
+        out["overshoot_pct"] = 100.0 * max(0.0, float(np.max(z)) - 1.0)
+    width = band * abs(step)
+    outside = np.flatnonzero(np.abs(ya - y_f) > width)
+    if outside.size == 0:
+        t_settle = t_step
+    else:
+        j = int(outside[-1])
+        if j == ta.size - 1 or ta[j] >= t[final][0]:
+            out["reason"] = (f"{y_name} does not settle: it is outside +-{100 * band:g} % of the "
+                             f"step around its final value at t = {ta[j]:.6g} s, inside the final "
+                             f"{100 * final_fraction:g} % window")
+            return out
+        # interpolate the band exit between samples j and j+1
+        e0, e1 = abs(ya[j] - y_f) - width, abs(ya[j + 1] - y_f) - width
+        t_settle = float(ta[j] + e0 / (e0 - e1) * (ta[j + 1] - ta[j]))
+    out["settled"] = True
+    out["settling_time_s"] = t_settle - t_step
+    if abs(r_f - y_f) > width:
+        out["reason"] = (f"{y_name} settled {abs(r_f - y_f):.4g} {u} away from the command, more "
+                         f"than the {100 * band:g} % band")
+
+    f_flex = flex_frequency_hz
+    if f_flex is None:
+        f_flex = float(ds.attrs.get("flex_frequency_hz", DEFAULT_FLEX_FREQUENCY_HZ))
+    if "gamma" in ds:
+        keep = t >= t_settle
+        tc, res = moving_average_residual(t[keep], _var(ds, "gamma")[keep], 1.0 / f_flex)
+        if res.size:
+            out["gamma_flex_rms_rad"] = float(np.sqrt(np.mean(res ** 2)))
+    return out
+
+
+def held_deviation(ds: xr.Dataset, channel: str, t_from_s: float = 0.0) -> float:
+    """Peak ``|response - command|`` of ``channel`` from ``t_from_s`` on (SI), NaN if not finite."""
+    t = _time(ds)
+    y_name, r_name = CHANNEL_VARS[channel]
+    e = np.abs(_var(ds, y_name) - _var(ds, r_name))[t >= t_from_s]
+    return float(np.max(e)) if e.size and np.all(np.isfinite(e)) else math.nan
+
+
+def scenario_metrics(ds: xr.Dataset, scenario: Scenario, **kwargs) -> dict:
+    """:func:`step_metrics` of the scenario's primary channel at its event time, plus
+    ``scenario``, ``primary`` and, for each other tracked channel that holds, the peak
+    deviation from its command ``<channel>_peak_deviation_<unit>`` over the run (e.g. the speed
+    lost in the gamma step). ``kwargs`` go to :func:`step_metrics`."""
+    t_step = scenario.event_time_s()
+    if math.isnan(t_step):
+        raise ParameterError("scenario.primary",
+                             f"the {scenario.primary!r} command of {scenario.name!r} never moves")
+    out = {"scenario": scenario.name, "primary": scenario.primary}
+    out.update(step_metrics(ds, scenario.primary, t_step, **kwargs))
+    tracked = ("speed", scenario.outer)
+    for channel in tracked:
+        if channel != scenario.primary and all(v in ds for v in CHANNEL_VARS[channel]):
+            out[f"{channel}_peak_deviation_{CHANNEL_UNIT[channel]}"] = held_deviation(ds, channel)
+    return out

@@ -1,0 +1,143 @@
+"""Metrics against responses whose rise, settling and overshoot are known in closed form."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from l1hsv.errors import ParameterError
+from l1hsv.metrics import moving_average_residual, scenario_metrics, step_metrics
+from l1hsv.scenarios import BUILTIN
+from tests.outputs.synth import first_order, make_result, second_order
+
+DT = 0.01
+T = np.arange(0.0, 400.0 + DT / 2, DT)
+G3 = math.radians(3.0)
+
+
+@settings(max_examples=20, deadline=None)
+@given(st.floats(2.0, 40.0), st.sampled_from([-1.0, 1.0]))
+def test_first_order_rise_and_settling(tau, sign):
+    """Rise 10-90 % = tau ln 9; 5 % settling = tau ln 20 (about 3 tau); no overshoot."""
+    g = sign * first_order(T, 50.0, G3, tau)
+    m = step_metrics(make_result(T, gamma=g, gamma_cmd=np.where(T >= 50, sign * G3, 0)),
+                     "gamma", 50.0)
+    # tolerance: interpolation between 10 ms samples of a smooth curve, and the final value
+    # (mean of the last 20 s) differs from the asymptote by exp(-330/tau) <= 3e-4 for tau <= 40
+    assert m["rise_time_s"] == pytest.approx(tau * math.log(9.0), rel=1e-3, abs=1e-3)
+    assert m["settling_time_s"] == pytest.approx(tau * math.log(20.0), rel=2e-3, abs=1e-3)
+    # the mean of the last 20 s lies below the last sample by < 100 exp(-330/tau) % of the step
+    assert m["overshoot_pct"] == pytest.approx(0.0, abs=100 * math.exp(-330 / tau))
+    assert m["settled"] and m["reason"] is None
+    assert abs(m["steady_state_error_pct"]) < 0.05
+    assert m["step_size_rad"] == pytest.approx(sign * G3)
+
+
+@settings(max_examples=20, deadline=None)
+@given(st.floats(0.15, 0.85), st.floats(0.2, 2.0))
+def test_second_order_overshoot(zeta, wn):
+    """Overshoot = 100 exp(-zeta pi / sqrt(1 - zeta^2))."""
+    h = 25908.0 + second_order(T, 50.0, 914.4, zeta, wn)
+    m = step_metrics(make_result(T, h=h, h_cmd=np.where(T >= 50, 26822.4, 25908.0)),
+                     "altitude", 50.0)
+    expected = 100.0 * math.exp(-zeta * math.pi / math.sqrt(1.0 - zeta ** 2))
+    # tolerance: the sampled peak misses the true one by at most (wd dt)^2 / 2 of the swing
+    assert m["overshoot_pct"] == pytest.approx(expected, abs=0.01)
+    assert m["settled"]
+    # 5 % settling of an underdamped response is at most the envelope bound -ln(0.05 sqrt(1-z^2))
+    bound = -math.log(0.05 * math.sqrt(1 - zeta ** 2)) / (zeta * wn)
+    assert 0.0 < m["settling_time_s"] <= bound + DT
+
+
+def test_step_size_band_and_steady_state_error():
+    """A response that settles 2 % short of the command: settled, error -2 % reported."""
+    g = first_order(T, 50.0, 0.98 * G3, 10.0)
+    m = step_metrics(make_result(T, gamma=g, gamma_cmd=np.where(T >= 50, G3, 0)), "gamma", 50.0)
+    assert m["steady_state_error_rad"] == pytest.approx(0.02 * G3, rel=1e-3)
+    assert m["steady_state_error_pct"] == pytest.approx(2.0, rel=1e-3)
+    # band is 5 % of the *command* step around the final value: exp(-t/tau) 0.98 = 0.05
+    assert m["settling_time_s"] == pytest.approx(10.0 * math.log(0.98 / 0.05), rel=2e-3)
+
+
+def test_never_settles_returns_nan_and_reason():
+    # a limit cycle of 20 % of the step: never inside the 5 % band
+    g = np.where(T >= 50, G3 * (1 + 0.2 * np.sin(0.5 * (T - 50))), 0.0)
+    m = step_metrics(make_result(T, gamma=g, gamma_cmd=np.where(T >= 50, G3, 0)), "gamma", 50.0)
+    assert not m["settled"] and math.isnan(m["settling_time_s"])
+    assert "does not settle" in m["reason"]
+    assert math.isnan(m["gamma_flex_rms_rad"])
+
+
+def test_diverged_run_returns_nan_and_reason():
+    g = first_order(T, 50.0, G3, 10.0)
+    ds = make_result(T, gamma=g, gamma_cmd=np.where(T >= 50, G3, 0), status="diverged",
+                     message="h left the atmosphere table at t = 120 s")
+    m = step_metrics(ds, "gamma", 50.0)
+    assert m["status"] == "diverged" and "atmosphere" in m["reason"]
+    assert math.isnan(m["rise_time_s"]) and math.isnan(m["settling_time_s"])
+
+
+def test_nan_samples_and_flat_command():
+    g = first_order(T, 50.0, G3, 10.0)
+    g[-5:] = np.nan
+    m = step_metrics(make_result(T, gamma=g, gamma_cmd=np.where(T >= 50, G3, 0)), "gamma", 50.0)
+    assert math.isnan(m["settling_time_s"]) and "non-finite" in m["reason"]
+    m = step_metrics(make_result(T), "gamma", 50.0)
+    assert "does not change" in m["reason"]
+
+
+def test_effort_xi_and_flex_residual():
+    f, a = 2.5, 1e-4
+    g = first_order(T, 50.0, G3, 5.0) + a * np.sin(2 * np.pi * f * T)
+    de = 0.199 + 0.01 * np.sin(0.1 * T) * (T >= 50)
+    thrust = 1.12e4 + 500.0 * (T >= 50)
+    xi = 0.04 + 0.003 * np.sin(2 * np.pi * f * T) * (T >= 50)
+    ds = make_result(T, gamma=g, gamma_cmd=np.where(T >= 50, G3, 0), delta_e=de, T=thrust,
+                     xi1=xi)
+    ds.attrs["flex_frequency_hz"] = f
+    m = step_metrics(ds, "gamma", 50.0)
+    assert m["T_peak_dev_N"] == pytest.approx(500.0)
+    assert m["T_rms_dev_N"] == pytest.approx(500.0)
+    assert m["M_a_peak_dev_N_m"] == 0.0
+    assert m["delta_e_peak_dev_rad"] == pytest.approx(0.01, rel=1e-3)
+    assert m["xi1_peak_to_peak_m"] == pytest.approx(0.006, rel=1e-3)
+    # the residual of a sinusoid at f_flex is the sinusoid: RMS a / sqrt 2
+    assert m["gamma_flex_rms_rad"] == pytest.approx(a / math.sqrt(2), rel=0.02)
+
+
+def test_moving_average_residual_removes_slow_motion():
+    t = np.arange(0, 100, 0.005)
+    slow = 0.05 * (1 - np.exp(-t / 20))
+    period = 1 / 1.9
+    _, res = moving_average_residual(t, slow, period)
+    # a boxcar of length P leaves P^2/24 y'' of a smooth signal: 0.05 P^2 / (24 * 400)
+    assert np.max(np.abs(res)) < 1.05 * 0.05 * period ** 2 / (24 * 400)
+    _, res = moving_average_residual(t[:10], slow[:10], 1 / 1.9)
+    assert res.size == 0
+
+
+def test_scenario_metrics_uses_the_event_time_and_held_channels():
+    s = BUILTIN["gamma-step"]
+    v = 2380.0 - 30.0 * np.sin(np.pi * np.clip(T - 50, 0, 100) / 100)
+    ds = make_result(T, gamma=first_order(T, 50.0, G3, 30.0),
+                     gamma_cmd=s.command("gamma", T), V=v)
+    m = scenario_metrics(ds, s)
+    assert m["scenario"] == "gamma-step" and m["t_step_s"] == 50.0 and m["primary"] == "gamma"
+    assert m["speed_peak_deviation_m_s"] == pytest.approx(30.0, rel=1e-6)
+    assert m["settling_time_s"] == pytest.approx(30.0 * math.log(20), rel=2e-3)
+
+
+def test_bad_input_raises():
+    ds = make_result(T)
+    with pytest.raises(ParameterError, match="channel"):
+        step_metrics(ds, "pitch", 50.0)
+    with pytest.raises(ParameterError, match="t_step_s"):
+        step_metrics(ds, "gamma", 500.0)
+    with pytest.raises(ParameterError, match=r"ds\.h_cmd"):
+        step_metrics(ds.drop_vars("h_cmd"), "altitude", 50.0)
+    with pytest.raises(ParameterError, match="band"):
+        step_metrics(ds, "gamma", 50.0, band=0.0)
