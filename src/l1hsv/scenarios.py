@@ -289,10 +289,9 @@ class Sum:
         for t in times:
             left = initial + sum(_eval_left(tb, vb, t) - initial for tb, vb in parts)
             right = initial + sum(_eval_right(tb, vb, t) - initial for tb, vb in parts)
-            if t > 0.0:
-                t_out.append(t)
-                v_out.append(left)
-            if t == 0.0 or right != left:
+            t_out.append(t)
+            v_out.append(left)
+            if right != left:
                 t_out.append(t)
                 v_out.append(right)
         return _collapse(t_out, v_out)

@@ -1,0 +1,132 @@
+"""Figures like the paper's Figs. 2-4, drawn from a result Dataset only (command dashed, response
+solid).
+
+Uses ``matplotlib.figure.Figure`` directly (Agg canvas, no pyplot, no global state, no
+``show``); files are written to a temporary name in the target directory and renamed, so a
+reader never sees a half-written figure.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import tempfile
+from pathlib import Path
+
+import numpy as np
+import xarray as xr
+from matplotlib.backends.backend_agg import FigureCanvasAgg
+from matplotlib.figure import Figure
+
+from l1hsv.errors import ParameterError
+from l1hsv.metrics import DEFAULT_FLEX_FREQUENCY_HZ, moving_average_residual
+from l1hsv.scenarios import Scenario
+from l1hsv.vehicle.atmosphere import FT
+
+_DEG = 180.0 / math.pi
+#: (response, command or None, scale to display unit, label) per panel, the paper's order.
+PANELS = (
+    ("gamma", "gamma_cmd", _DEG, r"$\gamma$ [deg]"),
+    ("theta", "theta_cmd", _DEG, r"$\theta$ [deg]"),
+    ("q", None, _DEG, "q [deg/s]"),
+    ("delta_e", "delta_e_cmd", _DEG, r"$\delta_e$ [deg]"),
+    ("V", "V_cmd", 1.0, "V [m/s]"),
+    ("T", None, 1e-3, "T [kN]"),
+    ("h", "h_cmd", 1.0 / FT, "h [ft]"),
+    ("xi1", None, 1.0, r"$\xi_1$ [m]"),
+)
+
+
+def _savefig_atomic(fig: Figure, path: Path) -> Path:
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=path.suffix)
+    os.close(fd)
+    try:
+        fig.savefig(tmp, format=path.suffix.lstrip("."), dpi=150)
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+    return path
+
+
+def zoom_window(ds: xr.Dataset, t_step_s: float, width_s: float = 5.0) -> tuple[float, float]:
+    """A ``width_s`` window after ``t_step_s`` around the largest flexible oscillation of
+    ``delta_e`` (its residual about a one-period moving average; see :mod:`l1hsv.metrics`),
+    starting 1 s before that peak; ``[t_step_s, t_step_s + width_s]`` if it cannot be found."""
+    t = np.asarray(ds["time"].values, float)
+    t_end = float(t[-1])
+    default = (t_step_s, min(t_step_s + width_s, t_end))
+    if "delta_e" not in ds:
+        return default
+    f = float(ds.attrs.get("flex_frequency_hz", DEFAULT_FLEX_FREQUENCY_HZ))
+    keep = t >= t_step_s
+    tc, res = moving_average_residual(t[keep], np.asarray(ds["delta_e"].values, float)[keep],
+                                      1.0 / f)
+    if res.size == 0 or not np.all(np.isfinite(res)) or np.max(np.abs(res)) == 0.0:
+        return default
+    t0 = max(t_step_s, float(tc[int(np.argmax(np.abs(res)))]) - 1.0)
+    t0 = min(t0, max(t_step_s, t_end - width_s))
+    return t0, min(t0 + width_s, t_end)
+
+
+def plot_scenario(ds: xr.Dataset, scenario: Scenario, out_dir, *, stem: str | None = None,
+                  zoom: tuple[float, float] | None = None) -> list[Path]:
+    """Draw the eight response panels and a zoom on the flexible oscillation; write
+    ``<stem>.png`` and ``<stem>.pdf`` (stem defaults to the scenario name) into ``out_dir``.
+
+    ``zoom`` is the zoom panel's time window [s] (default :func:`zoom_window` after the
+    scenario's event). Missing variables leave their panel empty with a note. Returns the paths.
+    """
+    if "time" not in ds.coords:
+        raise ParameterError("ds.time", "the result has no 'time' coordinate")
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    stem = stem or scenario.name
+    t = np.asarray(ds["time"].values, float)
+    t_step = scenario.event_time_s()
+    if math.isnan(t_step):
+        t_step = float(t[0])
+    if zoom is None:
+        zoom = zoom_window(ds, t_step)
+
+    fig = Figure(figsize=(11.0, 11.0), layout="constrained")
+    FigureCanvasAgg(fig)
+    axes = fig.subplots(5, 2).ravel()
+    for ax, (name, cmd, scale, label) in zip(axes, PANELS, strict=False):
+        if name in ds:
+            ax.plot(t, np.asarray(ds[name].values, float) * scale, "-", lw=1.0, color="C0")
+        else:
+            ax.text(0.5, 0.5, f"{name}: not in result", ha="center", va="center",
+                    transform=ax.transAxes)
+        if cmd is not None and cmd in ds:
+            ax.plot(t, np.asarray(ds[cmd].values, float) * scale, "--", lw=1.0, color="C3")
+        ax.set_ylabel(label)
+        ax.grid(True, alpha=0.3)
+        ax.ticklabel_format(axis="y", useOffset=False)
+    axes[-2].set_xlabel("t [s]")
+
+    ax = axes[8]
+    sel = (t >= zoom[0]) & (t <= zoom[1])
+    if "gamma" in ds and np.any(sel):
+        ax.plot(t[sel], np.asarray(ds["gamma"].values, float)[sel] * _DEG, "-", lw=1.0,
+                color="C0", label=r"$\gamma$")
+        ax.set_ylabel(r"$\gamma$ [deg] (zoom)")
+        ax.ticklabel_format(axis="y", useOffset=False)
+        if "delta_e" in ds:
+            ax2 = ax.twinx()
+            ax2.plot(t[sel], np.asarray(ds["delta_e"].values, float)[sel] * _DEG, "-", lw=0.8,
+                     color="C2", label=r"$\delta_e$")
+            if "delta_e_cmd" in ds:
+                ax2.plot(t[sel], np.asarray(ds["delta_e_cmd"].values, float)[sel] * _DEG, "--",
+                         lw=0.8, color="C3")
+            ax2.set_ylabel(r"$\delta_e$ [deg]", color="C2")
+            ax2.ticklabel_format(axis="y", useOffset=False)
+    ax.set_xlabel(f"t [s], zoom {zoom[0]:.1f}-{zoom[1]:.1f} s")
+    ax.grid(True, alpha=0.3)
+    axes[9].axis("off")
+    status = ds.attrs.get("status", "ok")
+    axes[9].text(0.0, 0.9, f"scenario: {scenario.name}\nstatus: {status}\n"
+                 f"{ds.attrs.get('message', '')}\nsolid: response, dashed: command",
+                 va="top", transform=axes[9].transAxes, fontsize=9)
+    fig.suptitle(scenario.description or scenario.name)
+    return [_savefig_atomic(fig, out_dir / f"{stem}.{ext}") for ext in ("png", "pdf")]

@@ -1,0 +1,164 @@
+"""The run report (``report.md``) and result files (netCDF, CSV), written atomically.
+
+The paper states one number per manoeuvre, a "response time" (Section V), without defining it;
+the report shows it beside our 5 % settling time and our 10-90 % rise time so the reader can judge.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import tempfile
+from collections.abc import Iterable, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import xarray as xr
+
+from l1hsv.metrics import scenario_metrics
+from l1hsv.scenarios import BUILTIN, Scenario
+
+#: The paper's response times, Section V (text: "about 170 s", "about 200 s", "about 200 s").
+PAPER_RESPONSE_TIME_S = {"gamma-step": 170.0, "speed-step": 200.0, "altitude-step": 200.0}
+
+#: metric-name suffix -> (display suffix, factor) for the report's tables.
+_DISPLAY = (("_rad", "_deg", 180.0 / math.pi), ("_N_m", "_kN_m", 1e-3), ("_N", "_kN", 1e-3))
+
+
+@dataclass(frozen=True)
+class ReportEntry:
+    """One run for the report: its scenario, result, figure files and (optional) metrics,
+    computed with :func:`~l1hsv.metrics.scenario_metrics` when left out."""
+
+    scenario: Scenario
+    dataset: xr.Dataset = field(repr=False)
+    figures: Sequence[Path] = ()
+    data_files: Sequence[Path] = ()
+    metrics: dict | None = None
+
+
+def _atomic_write(path: Path, write) -> Path:
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=path.suffix)
+    os.close(fd)
+    try:
+        write(tmp)
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+    return path
+
+
+def _unit_suffix(units: str) -> str:
+    units = (units or "").strip()
+    if units in ("", "1"):
+        return "1"
+    return units.replace("/", "_").replace(" ", "_").replace("^", "")
+
+
+def save_dataset(ds: xr.Dataset, out_dir, stem: str) -> tuple[Path, Path]:
+    """Write ``<stem>.nc`` (netCDF4, every variable and attribute) and ``<stem>.csv`` (the
+    variables along ``time`` only, one column each named ``<name>_<unit>``, e.g. ``gamma_rad``,
+    ``V_m_s``, ``M_a_N_m``; first column ``time_s``). Returns both paths."""
+    out_dir = Path(out_dir)
+    clean = ds.copy()
+    clean.attrs = {k: (int(v) if isinstance(v, bool) else "" if v is None else v)
+                   for k, v in ds.attrs.items()}
+    nc = _atomic_write(out_dir / f"{stem}.nc",
+                       lambda p: clean.to_netcdf(p, engine="netcdf4", format="NETCDF4"))
+    names = [n for n in ds.data_vars if ds[n].dims == ("time",)]
+    frame = ds[names].to_dataframe()
+    frame.index.name = "time_s"
+    frame.columns = [f"{n}_{_unit_suffix(ds[n].attrs.get('units', ''))}" for n in names]
+    csv = _atomic_write(out_dir / f"{stem}.csv",
+                        lambda p: frame.to_csv(p, float_format="%.10g"))
+    return nc, csv
+
+
+def _fmt(value) -> str:
+    if value is None:
+        return "-"
+    if isinstance(value, bool):
+        return "yes" if value else "no"
+    if isinstance(value, float):
+        return "NaN" if math.isnan(value) else f"{value:.5g}"
+    return str(value)
+
+
+def _display(key: str, value):
+    if isinstance(value, float) and not isinstance(value, bool):
+        for suffix, new, factor in _DISPLAY:
+            if key.endswith(suffix):
+                return key[: -len(suffix)] + new, value * factor
+    return key, value
+
+
+def _paper_time(scenario: Scenario) -> float | None:
+    """The paper's number, only for a scenario identical to the built-in of that name."""
+    builtin = BUILTIN.get(scenario.name)
+    if builtin is not None and builtin == scenario:
+        return PAPER_RESPONSE_TIME_S.get(scenario.name)
+    return None
+
+
+def _section(entry: ReportEntry, out_dir: Path) -> list[str]:
+    s, ds = entry.scenario, entry.dataset
+    m = entry.metrics if entry.metrics is not None else scenario_metrics(ds, s)
+    paper = _paper_time(s)
+    lines = [f"## {s.name}", ""]
+    if s.description:
+        lines += [s.description, ""]
+    status = f"- status: **{ds.attrs.get('status', 'ok')}** {ds.attrs.get('message', '')}"
+    lines += [status.rstrip(),
+              f"- primary channel: {s.primary}, outer loop: {s.outer}, event at "
+              f"{m.get('t_step_s', math.nan):g} s, run {s.t_final_s:g} s"]
+    wall = ds.attrs.get("wall_time_s")
+    if wall is not None:
+        sim = float(ds["time"].values[-1] - ds["time"].values[0])
+        rtf = sim / float(wall) if float(wall) > 0 else math.inf
+        lines.append(f"- wall time {float(wall):.3g} s for {sim:g} s simulated: "
+                     f"real-time factor {rtf:.3g}")
+    if m.get("reason"):
+        lines.append(f"- note: {m['reason']}")
+    lines += ["", "| metric | this run | paper (Section V) |", "| --- | --- | --- |"]
+    paper_cell = "-" if paper is None else f"response time about {paper:g} s"
+    for key in ("settling_time_s", "rise_time_s"):
+        lines.append(f"| {key} | {_fmt(m.get(key))} | "
+                     f"{paper_cell if key == 'settling_time_s' else '-'} |")
+    skip = {"settling_time_s", "rise_time_s", "scenario", "primary", "channel", "reason"}
+    for key, value in m.items():
+        if key in skip:
+            continue
+        k, v = _display(key, value)
+        lines.append(f"| {k} | {_fmt(v)} | - |")
+    lines.append("")
+    links = [Path(os.path.relpath(Path(p), out_dir)).as_posix() for p in entry.figures]
+    for link in links:
+        if link.endswith(".png"):
+            lines.append(f"![{s.name}]({link})")
+    if links:
+        lines.append("Figures: " + ", ".join(f"[{Path(x).name}]({x})" for x in links))
+    data = [Path(os.path.relpath(Path(p), out_dir)).as_posix() for p in entry.data_files]
+    if data:
+        lines.append("Data: " + ", ".join(f"[{Path(x).name}]({x})" for x in data))
+    lines.append("")
+    return lines
+
+
+def write_report(entries: Iterable[ReportEntry], out_dir, *,
+                 title: str = "l1hsv: the paper's Section V manoeuvres") -> Path:
+    """Write ``out_dir/report.md``: per entry its status, metrics beside the paper's response
+    time, wall time and real-time factor (from ``ds.attrs["wall_time_s"]``), links to figures and
+    data. Returns the path."""
+    out_dir = Path(out_dir)
+    lines = [f"# {title}", "",
+             "The paper (Section V) gives one \"response time\" per manoeuvre without defining "
+             "it; it is shown beside our 5 % settling time (band: 5 % of the command step around "
+             "the final value, the mean of the last 5 % of the run). Definitions: "
+             "`docs/scenarios.md`. Angles in deg, forces in kN in these tables.", ""]
+    for entry in entries:
+        lines += _section(entry, out_dir)
+    text = "\n".join(lines)
+    return _atomic_write(out_dir / "report.md", lambda p: Path(p).write_text(text))

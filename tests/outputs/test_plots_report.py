@@ -1,0 +1,98 @@
+"""Figures and report files from synthetic results; netCDF and CSV round trips."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pandas as pd
+import xarray as xr
+
+from l1hsv.plots import plot_scenario, zoom_window
+from l1hsv.report import PAPER_RESPONSE_TIME_S, ReportEntry, save_dataset, write_report
+from l1hsv.scenarios import BUILTIN, Scenario, Start, Step
+from tests.outputs.synth import first_order, make_result
+
+T = np.arange(0.0, 400.0 + 0.025, 0.05)
+
+
+def _gamma_run(**attrs):
+    s = BUILTIN["gamma-step"]
+    flex = 1e-4 * np.sin(2 * np.pi * 2.0 * T) * np.exp(-np.clip(T - 120, 0, None)) * (T >= 120)
+    ds = make_result(T, gamma=first_order(T, 50.0, math.radians(3), 40.0),
+                     gamma_cmd=s.command("gamma", T), delta_e=0.2 + 50 * flex)
+    ds.attrs.update(attrs)
+    return s, ds
+
+
+def test_plot_writes_png_and_pdf(tmp_path):
+    s, ds = _gamma_run()
+    paths = plot_scenario(ds, s, tmp_path / "fig")
+    assert [p.suffix for p in paths] == [".png", ".pdf"]
+    assert all(p.is_file() and p.stat().st_size > 1000 for p in paths)
+    assert paths[0].read_bytes()[:4] == b"\x89PNG" and paths[1].read_bytes()[:4] == b"%PDF"
+    assert not [p for p in (tmp_path / "fig").iterdir() if p.name.startswith(".")]
+
+
+def test_plot_tolerates_missing_variables(tmp_path):
+    s, ds = _gamma_run()
+    paths = plot_scenario(ds.drop_vars(["xi1", "T"]), s, tmp_path, stem="partial")
+    assert paths[0].name == "partial.png" and paths[0].stat().st_size > 0
+
+
+def test_zoom_window_finds_the_oscillation():
+    s, ds = _gamma_run(flex_frequency_hz=2.0)
+    t0, t1 = zoom_window(ds, 50.0)
+    assert t0 <= 120.5 <= t1 and t1 - t0 == 5.0
+
+
+def test_report_has_paper_numbers_status_links_and_rtf(tmp_path):
+    s, ds = _gamma_run(wall_time_s=8.0)
+    figs = plot_scenario(ds, s, tmp_path / "figures")
+    nc, csv = save_dataset(ds, tmp_path / "data", "gamma-step")
+    custom = Scenario("custom", Start(2380, 25908), {"gamma": Step(10, 0.01)})
+    ds2 = make_result(T, gamma=first_order(T, 10, 0.01, 5.0), gamma_cmd=custom.command("gamma", T),
+                      status="diverged", message="boom at t = 300 s")
+    path = write_report([ReportEntry(s, ds, figs, (nc, csv)), ReportEntry(custom, ds2)],
+                        tmp_path)
+    text = path.read_text()
+    assert path.name == "report.md"
+    assert "response time about 170 s" in text
+    assert "## gamma-step" in text and "## custom" in text
+    assert "**ok**" in text and "**diverged** boom at t = 300 s" in text
+    assert "![gamma-step](figures/gamma-step.png)" in text
+    assert "[gamma-step.pdf](figures/gamma-step.pdf)" in text
+    assert "(data/gamma-step.nc)" in text
+    assert "real-time factor 50" in text
+    assert "steady_state_error_deg" in text
+    # the custom scenario gets no paper number, the diverged run a reason
+    custom_part = text.split("## custom", 1)[1]
+    assert "about" not in custom_part and "run diverged" in custom_part
+    assert PAPER_RESPONSE_TIME_S == {"gamma-step": 170.0, "speed-step": 200.0,
+                                     "altitude-step": 200.0}
+
+
+def test_report_paper_number_only_for_the_unchanged_builtin(tmp_path):
+    s = Scenario("speed-step", Start(2400, 25908), {"speed": Step(60, 2500.0)}, primary="speed")
+    ds = make_result(T, V=2400 + first_order(T, 60, 100, 30), V_cmd=s.command("speed", T))
+    text = write_report([ReportEntry(s, ds)], tmp_path).read_text()
+    assert "about 200" not in text
+    text = write_report([ReportEntry(BUILTIN["speed-step"], ds)], tmp_path).read_text()
+    assert "response time about 200 s" in text
+
+
+def test_save_dataset_round_trips(tmp_path):
+    s, ds = _gamma_run(wall_time_s=1.5)
+    ds["extra_2d"] = (("time", "k"), np.zeros((T.size, 2)))
+    nc, csv = save_dataset(ds, tmp_path, "run")
+    back = xr.open_dataset(nc)
+    np.testing.assert_array_equal(back["gamma"].values, ds["gamma"].values)
+    assert back["M_a"].attrs["units"] == "N m" and back.attrs["status"] == "ok"
+    back.close()
+    frame = pd.read_csv(csv)
+    assert frame.columns[0] == "time_s"
+    for col in ("gamma_rad", "V_m_s", "q_rad_s", "M_a_N_m", "T_N", "h_m", "xi1_m"):
+        assert col in frame.columns
+    assert not any(c.startswith("extra_2d") for c in frame.columns)
+    np.testing.assert_allclose(frame["gamma_rad"].to_numpy(), ds["gamma"].values, rtol=1e-9)
+    assert not [p for p in tmp_path.iterdir() if p.name.startswith(".")]
