@@ -137,7 +137,7 @@ def _section(entry: ReportEntry, out_dir: Path) -> list[str]:
     links = [Path(os.path.relpath(Path(p), out_dir)).as_posix() for p in entry.figures]
     for link in links:
         if link.endswith(".png"):
-            lines.append(f"![{s.name}]({link})")
+            lines += [f"![{s.name}]({link})", ""]
     if links:
         lines.append("Figures: " + ", ".join(f"[{Path(x).name}]({x})" for x in links))
     data = [Path(os.path.relpath(Path(p), out_dir)).as_posix() for p in entry.data_files]
