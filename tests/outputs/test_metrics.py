@@ -31,7 +31,8 @@ def test_first_order_rise_and_settling(tau, sign):
     assert m["rise_time_s"] == pytest.approx(tau * math.log(9.0), rel=1e-3, abs=1e-3)
     assert m["settling_time_s"] == pytest.approx(tau * math.log(20.0), rel=2e-3, abs=1e-3)
     # the mean of the last 20 s lies below the last sample by < 100 exp(-330/tau) % of the step
-    assert m["overshoot_pct"] == pytest.approx(0.0, abs=100 * math.exp(-330 / tau))
+    # (+ 1e-9 %: rounding of the differences of O(1) numbers)
+    assert m["overshoot_pct"] == pytest.approx(0.0, abs=100 * math.exp(-330 / tau) + 1e-9)
     assert m["settled"] and m["reason"] is None
     assert abs(m["steady_state_error_pct"]) < 0.05
     assert m["step_size_rad"] == pytest.approx(sign * G3)
