@@ -41,8 +41,8 @@ def test_edit_in_a_called_file_recompiles(tmp_path):
     # aero_forces lives in kernel.py; change the density it calls, in atmosphere.py only
     atm = root / "l1hsv" / "vehicle" / "atmosphere.py"
     text = atm.read_text()
-    assert "return np.exp(log_rho), a" in text
-    atm.write_text(text.replace("return np.exp(log_rho), a", "return 2.0 * np.exp(log_rho), a"))
+    assert "return rho, a" in text
+    atm.write_text(text.replace("return rho, a", "return 2.0 * rho, a"))
     key2, lift2 = _probe(root, cache)
     assert key2 != key1
     assert lift2 == 2.0 * lift1                  # the edit is seen: no stale binary

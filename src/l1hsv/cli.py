@@ -19,6 +19,8 @@ COMMANDS = {
     "linearize": "l1hsv.vehicle.cli",
     "calibrate": "l1hsv.vehicle.cli",
     "design-check": "l1hsv.autopilot.cli",
+    "simulate": "l1hsv.sim.cli",
+    "reproduce": "l1hsv.sim.cli",
 }
 
 

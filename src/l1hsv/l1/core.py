@@ -29,8 +29,8 @@ from l1hsv.l1.projection import clip_ball, clip_interval, proj_ball_into, proj_s
 
 
 @njit
-def l1_control(x_l1, p):
-    """Control law (10): u = -k C_D x_D (D(s) strictly proper, so u depends on x_D only)."""
+def l1_control_at(z, o, p):
+    """Control law (10) for the controller state stored at ``z[o:]``."""
     n = int(p[L.N])
     nd = int(p[L.ND])
     nth = int(p[L.NTH])
@@ -38,13 +38,21 @@ def l1_control(x_l1, p):
     off_c = L.HEADER + n * n + 2 * n + nd * nd + nd
     chi = 0.0
     for i in range(nd):
-        chi += p[off_c + i] * x_l1[off_x + i]
+        chi += p[off_c + i] * z[o + off_x + i]
     return -p[L.K] * chi
 
 
 @njit
-def l1_deriv_into(x_l1, x, r, p, out):
-    """d x_l1/dt for measured plant state ``x`` and reference ``r``; writes ``out``, returns u."""
+def l1_control(x_l1, p):
+    """Control law (10): u = -k C_D x_D (D(s) strictly proper, so u depends on x_D only)."""
+    return l1_control_at(x_l1, 0, p)
+
+
+@njit
+def l1_deriv_at(z, o, x, r, p, dz):
+    """:func:`l1_deriv_into` for the controller state stored at ``z[o:]``, its derivative
+    written to ``dz[o:]`` (no array views: the compiled simulator packs several loops in one
+    state vector)."""
     n = int(p[L.N])
     nd = int(p[L.ND])
     nth = int(p[L.NTH])
@@ -60,13 +68,13 @@ def l1_deriv_into(x_l1, x, r, p, out):
     k_g = p[L.KG]
     eps = p[L.EPS]
 
-    u = l1_control(x_l1, p)
+    u = l1_control_at(z, o, p)
     # x_tilde^T P b
     e = 0.0
     for i in range(n):
-        e += (x_l1[i] - x[i]) * p[opb + i]
-    sigma = x_l1[i_si]
-    omega = x_l1[i_om]
+        e += (z[o + i] - x[i]) * p[opb + i]
+    sigma = z[o + i_si]
+    omega = z[o + i_om]
     # regressor term and theta law
     if p[L.REG] == 0.0:
         reg = 0.0
@@ -74,39 +82,46 @@ def l1_deriv_into(x_l1, x, r, p, out):
             a = abs(x[i])
             if a > reg:
                 reg = a
-        th = x_l1[i_th]
+        th = z[o + i_th]
         thr = th * reg
-        out[i_th] = p[L.G_TH] * proj_scalar(th, -e * reg, 0.0, p[L.TH_MAX], eps)
+        dz[o + i_th] = p[L.G_TH] * proj_scalar(th, -e * reg, 0.0, p[L.TH_MAX], eps)
     else:
         thr = 0.0
         for i in range(nth):
-            thr += x_l1[i_th + i] * x[i]
+            thr += z[o + i_th + i] * x[i]
         y = np.empty(nth)
         for i in range(nth):
             y[i] = -e * x[i]
-        proj_ball_into(x_l1[i_th:i_th + nth], y, p[L.TH_MAX], eps, out[i_th:i_th + nth])
+        proj_ball_into(z[o + i_th:o + i_th + nth], y, p[L.TH_MAX], eps,
+                       dz[o + i_th:o + i_th + nth])
         for i in range(nth):
-            out[i_th + i] *= p[L.G_TH]
+            dz[o + i_th + i] *= p[L.G_TH]
     eta = omega * u + thr + sigma
     # predictor (8)
     for i in range(n):
         acc = 0.0
         for j in range(n):
-            acc += p[oa + i * n + j] * x_l1[j]
-        out[i] = acc + p[ob + i] * eta
+            acc += p[oa + i * n + j] * z[o + j]
+        dz[o + i] = acc + p[ob + i] * eta
     # sigma and omega laws (9)
-    out[i_si] = p[L.G_SI] * proj_scalar(sigma, -e, 0.0, p[L.SI_B], eps)
+    dz[o + i_si] = p[L.G_SI] * proj_scalar(sigma, -e, 0.0, p[L.SI_B], eps)
     lo = p[L.OM_LO]
     hi = p[L.OM_HI]
-    out[i_om] = p[L.G_OM] * proj_scalar(omega, -e * u, 0.5 * (lo + hi), 0.5 * (hi - lo), eps)
+    dz[o + i_om] = p[L.G_OM] * proj_scalar(omega, -e * u, 0.5 * (lo + hi), 0.5 * (hi - lo), eps)
     # filter of the control law (10)
     rbar = eta - k_g * r
     for i in range(nd):
         acc = 0.0
         for j in range(nd):
-            acc += p[oad + i * nd + j] * x_l1[i_d + j]
-        out[i_d + i] = acc + p[obd + i] * rbar
+            acc += p[oad + i * nd + j] * z[o + i_d + j]
+        dz[o + i_d + i] = acc + p[obd + i] * rbar
     return u
+
+
+@njit
+def l1_deriv_into(x_l1, x, r, p, out):
+    """d x_l1/dt for measured plant state ``x`` and reference ``r``; writes ``out``, returns u."""
+    return l1_deriv_at(x_l1, 0, x, r, p, out)
 
 
 @njit
@@ -118,28 +133,34 @@ def l1_deriv(x_l1, x, r, p):
 
 
 @njit
-def l1_clip(x_l1, p):
-    """Discrete-time safeguard after an integration step: put estimates back into their sets.
-
-    Acts in place; returns the number of estimates that had stepped outside (0 normally).
-    """
+def l1_clip_at(z, o, p):
+    """:func:`l1_clip` for the controller state stored at ``z[o:]``."""
     n = int(p[L.N])
     nth = int(p[L.NTH])
     i_si = n + nth
     count = 0
     if nth == 1:
-        v, c = clip_interval(x_l1[n], -p[L.TH_MAX], p[L.TH_MAX])
-        x_l1[n] = v
+        v, c = clip_interval(z[o + n], -p[L.TH_MAX], p[L.TH_MAX])
+        z[o + n] = v
         count += c
     else:
-        count += clip_ball(x_l1[n:n + nth], p[L.TH_MAX])
-    v, c = clip_interval(x_l1[i_si], -p[L.SI_B], p[L.SI_B])
-    x_l1[i_si] = v
+        count += clip_ball(z[o + n:o + n + nth], p[L.TH_MAX])
+    v, c = clip_interval(z[o + i_si], -p[L.SI_B], p[L.SI_B])
+    z[o + i_si] = v
     count += c
-    v, c = clip_interval(x_l1[i_si + 1], p[L.OM_LO], p[L.OM_HI])
-    x_l1[i_si + 1] = v
+    v, c = clip_interval(z[o + i_si + 1], p[L.OM_LO], p[L.OM_HI])
+    z[o + i_si + 1] = v
     count += c
     return count
+
+
+@njit
+def l1_clip(x_l1, p):
+    """Discrete-time safeguard after an integration step: put estimates back into their sets.
+
+    Acts in place; returns the number of estimates that had stepped outside (0 normally).
+    """
+    return l1_clip_at(x_l1, 0, p)
 
 
 @njit

@@ -28,7 +28,7 @@ from __future__ import annotations
 import numpy as np
 
 from l1hsv._numba import njit
-from l1hsv.l1.core import l1_clip, l1_deriv_into
+from l1hsv.l1.core import l1_clip_at, l1_deriv_at
 from l1hsv.vehicle.kernel import DDE, DE, GAMMA, THETA, XI0, H, Q, V, vehicle_rhs_ws
 
 # ---- autopilot vector layout ------------------------------------------------------------------
@@ -82,7 +82,6 @@ def _clamp(v, lo, hi):
 @njit
 def closed_loop_deriv(t, z, P, atm, pp, pg, pv, pa, ap, ct, cv, co, dz, aux, M, zb, xm):
     """dz/dt of the whole closed loop; fills ``aux`` (see :data:`AUX_NAMES`)."""
-    nx = int(ap[A_NX])
     op, og, ov, oa, nz = (int(ap[A_OFF_P]), int(ap[A_OFF_G]), int(ap[A_OFF_V]),
                           int(ap[A_OFF_A]), int(ap[A_NZ]))
     h, Vt, gam, th, q, de, dde = z[H], z[V], z[GAMMA], z[THETA], z[Q], z[DE], z[DDE]
@@ -93,7 +92,7 @@ def closed_loop_deriv(t, z, P, atm, pp, pg, pv, pa, ap, ct, cv, co, dz, aux, M, 
     # altitude loop -> gamma command
     xm[0] = ap[A_SXH] * (h - ap[A_H0])
     if ap[A_OUTER_ALT] != 0.0:
-        u_a = l1_deriv_into(z[oa:nz], xm[:1], ap[A_SXH] * (h_c - ap[A_H0]), pa, dz[oa:nz])
+        u_a = l1_deriv_at(z, oa, xm, ap[A_SXH] * (h_c - ap[A_H0]), pa, dz)
         gam_cmd = ap[A_G0] + ap[A_KH] * xm[0] + ap[A_SH] * u_a
     else:
         u_a = 0.0
@@ -104,19 +103,19 @@ def closed_loop_deriv(t, z, P, atm, pp, pg, pv, pa, ap, ct, cv, co, dz, aux, M, 
 
     # flight-path loop -> pitch command
     xm[0] = ap[A_SXG] * (gam - ap[A_G0])
-    u_g = l1_deriv_into(z[og:ov], xm[:1], ap[A_SXG] * (gam_cmd - ap[A_G0]), pg, dz[og:ov])
+    u_g = l1_deriv_at(z, og, xm, ap[A_SXG] * (gam_cmd - ap[A_G0]), pg, dz)
     th_cmd = ap[A_TH0] + ap[A_KG] * xm[0] + ap[A_SG] * u_g
     th_cmd = _clamp(th_cmd, ap[A_TH0] - ap[A_THMAX], ap[A_TH0] + ap[A_THMAX])
 
     # speed loop -> thrust
     xm[0] = ap[A_SXV] * (Vt - ap[A_V0])
-    u_v = l1_deriv_into(z[ov:oa], xm[:1], ap[A_SXV] * (v_c - ap[A_V0]), pv, dz[ov:oa])
+    u_v = l1_deriv_at(z, ov, xm, ap[A_SXV] * (v_c - ap[A_V0]), pv, dz)
     T = _clamp(ap[A_T0] + ap[A_KV] * xm[0] + ap[A_SV] * u_v, ap[A_TMIN], ap[A_TMAX])
 
     # pitch loop -> elevator command
     xm[0] = th - ap[A_TH0]
     xm[1] = q
-    u_p = l1_deriv_into(z[op:og], xm[:2], th_cmd - ap[A_TH0], pp, dz[op:og])
+    u_p = l1_deriv_at(z, op, xm, th_cmd - ap[A_TH0], pp, dz)
     de_cmd = ap[A_DE0] + ap[A_KP_TH] * xm[0] + ap[A_KP_Q] * xm[1] + ap[A_SP] * u_p
     de_cmd = _clamp(de_cmd, -ap[A_DEMAX], ap[A_DEMAX])
 
@@ -124,10 +123,10 @@ def closed_loop_deriv(t, z, P, atm, pp, pg, pv, pa, ap, ct, cv, co, dz, aux, M, 
     ws = ap[A_WS]
     Ma = ap[A_MA0] + ap[A_JS] * (ws * ws * (de_cmd - de) - 2.0 * ap[A_ZS] * ws * dde)
 
-    zb_u = xm[2:4]
-    zb_u[0] = T
-    zb_u[1] = Ma
-    vehicle_rhs_ws(z[:nx], zb_u, P, atm, dz[:nx], M, zb)
+    xm[2] = T
+    xm[3] = Ma
+    ub = xm[2:4]
+    vehicle_rhs_ws(z, ub, P, atm, dz, M, zb)   # reads and writes the first nx entries only
 
     aux[0] = gam_cmd
     aux[1] = th_cmd
@@ -210,10 +209,10 @@ def run_closed_loop(z0, dt, n_steps, log_every, P, atm, pp, pg, pv, pa, ap, ct, 
                           xm)
         for i in range(nz):
             z[i] += dt / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
-        clips += l1_clip(z[op:og], pp)
-        clips += l1_clip(z[og:ov], pg)
-        clips += l1_clip(z[ov:oa], pv)
-        clips += l1_clip(z[oa:], pa)
+        clips += l1_clip_at(z, op, pp)
+        clips += l1_clip_at(z, og, pg)
+        clips += l1_clip_at(z, ov, pv)
+        clips += l1_clip_at(z, oa, pa)
         bad = -1
         for i in range(nz):
             if not np.isfinite(z[i]):

@@ -29,7 +29,7 @@ from l1hsv.vehicle.trim import OperatingPoint, trim
 
 #: Default integration step [s]: chosen from the dt / dt/2 study (docs/simulation.md,
 #: ``tests/test_sim.py::test_step_halving``).
-DEFAULT_DT = 1e-3
+DEFAULT_DT = 2e-3
 #: Default logging interval [s] (decimated logging; 20 samples per period of a 2.5 Hz mode).
 DEFAULT_LOG_DT = 0.02
 
@@ -178,7 +178,8 @@ def simulate(vehicle: Vehicle | None = None, autopilot: AutopilotConfig | None =
         raise ParameterError("outer", f"must be 'gamma' or 'altitude', got {scenario.outer!r}")
     s = scenario.start
     op = trim(vehicle, speed_m_s=s.speed_m_s, altitude_m=s.altitude_m, gamma_rad=s.gamma_rad)
-    gains = synthesize(autopilot, op, linearize(op))
+    lin = linearize(op)
+    gains = synthesize(autopilot, op, lin)
     pk = pack_autopilot(vehicle, autopilot, gains, op, scenario, scenario.outer == "altitude")
     n_steps = round(t_final / dt)
     log_every = max(1, round(log_dt / dt))
@@ -198,7 +199,9 @@ def simulate(vehicle: Vehicle | None = None, autopilot: AutopilotConfig | None =
         kind = "non-finite" if status == E.STATUS_NONFINITE else "outside the envelope"
         last = dict(zip(names[:7], np.round(Z[n_logged - 1, :7], 5).tolist(), strict=True))
         msg = f"diverged at t = {t_fail:.4g} s: {what} {kind} (last logged {last})"
-    ds.attrs.update({"scenario": scenario.name, "status": st, "message": msg, "dt_s": float(dt),
+    flex = [m for m in lin.modes() if m.dominant_state.startswith("xi")]
+    ds.attrs.update({"flex_frequency_hz": float(flex[0].frequency_hz) if flex else float("nan"),
+                     "scenario": scenario.name, "status": st, "message": msg, "dt_s": float(dt),
                      "t_final_s": t_final, "t_simulated_s": float(fail_step * dt),
                      "n_modes": vehicle.n_modes, "projection_clips": int(clips),
                      "outer": scenario.outer, "wall_time_s": wall})

@@ -2,8 +2,9 @@
 
 Density and speed of sound come from the ``ambiance`` package (ICAO 1993 standard atmosphere,
 identical to the U.S. Standard Atmosphere 1976 below 32 km), tabulated once on a uniform grid of
-geometric altitude for the compiled core: ``log(rho)`` and ``a`` are interpolated linearly
-(relative density error below 1e-6 at the 10 m spacing, tested against ``ambiance``).
+geometric altitude for the compiled core: ``rho`` and ``a`` are interpolated linearly (relative
+density error (dh / H)^2 / 8 = 3e-7 at the 10 m spacing and a scale height H of 6.5 km, tested
+against ``ambiance`` to 2e-6).
 
 Gravity is the inverse-square law of US-76, ``g(h) = g0 (R / (R + h))^2`` with ``R = 6 356 766 m``:
 9.7272 m/s^2 at 85,000 ft. The paper's appendix matrix implies 9.7297 m/s^2 (NOTES.md section 1):
@@ -30,7 +31,7 @@ DH_M = 10.0
 
 @lru_cache(maxsize=1)
 def atmosphere_table() -> np.ndarray:
-    """Packed table for the compiled core: ``[h0, dh, n, log_rho..., a...]``."""
+    """Packed table for the compiled core: ``[h0, dh, n, rho..., a...]``."""
     from ambiance import Atmosphere
 
     h = np.arange(H_MIN_M, H_MAX_M + 0.5 * DH_M, DH_M)
@@ -38,7 +39,7 @@ def atmosphere_table() -> np.ndarray:
     n = h.size
     table = np.empty(3 + 2 * n)
     table[0], table[1], table[2] = H_MIN_M, DH_M, n
-    table[3 : 3 + n] = np.log(atm.density)
+    table[3 : 3 + n] = atm.density
     table[3 + n :] = atm.speed_of_sound
     table.setflags(write=False)
     return table
@@ -55,9 +56,9 @@ def density_and_sound_speed(h: float, table: np.ndarray) -> tuple[float, float]:
         s = n - 1.000001
     i = int(s)
     f = s - i
-    log_rho = (1.0 - f) * table[3 + i] + f * table[4 + i]
+    rho = (1.0 - f) * table[3 + i] + f * table[4 + i]
     a = (1.0 - f) * table[3 + n + i] + f * table[4 + n + i]
-    return np.exp(log_rho), a
+    return rho, a
 
 
 @njit

@@ -100,37 +100,47 @@ def aero_forces(h, V, alpha, delta, P, atm):
 @njit
 def assemble(x, u, P, atm, M, rhs):
     """Fill the mass matrix ``M`` and ``rhs = Q - h`` of ``M zdd = rhs`` (see module doc)."""
-    n, b1, b2, phl, dphl, K1, K3 = _mode_views(P)
+    th, gam, de = x[THETA], x[GAMMA], x[DE]
+    sth, cth = np.sin(th), np.cos(th)
+    sg, cg = np.sin(gam), np.cos(gam)
+    assemble_trig(x, u, P, atm, M, rhs, np.sin(de), np.cos(de), sth, cth,
+                  sth * cg - cth * sg, cth * cg + sth * sg)
+
+
+@njit
+def assemble_trig(x, u, P, atm, M, rhs, sd, cd, sth, cth, sa, ca):
+    """:func:`assemble` with the sines and cosines of delta_e, theta and alpha given."""
+    # mode data read in place from P (views would cost more than the arithmetic)
+    n = int(P[P_N])
+    ob1 = N_SCALARS
+    ob2, ophl, odphl = ob1 + n, ob1 + 2 * n, ob1 + 3 * n
+    oK1 = ob1 + 4 * n
+    oK3 = oK1 + n * n
     m0, I0, sig, l, a = P[P_M0], P[P_I0], P[P_SIGMA], P[P_L], P[P_A]
     mt, It, d = P[P_MT], P[P_IT], P[P_D]
     Sb, Jb = P[P_SB], P[P_JB]
     h, Vt, gam, th, q, de, dde = x[H], x[V], x[GAMMA], x[THETA], x[Q], x[DE], x[DDE]
-    xi = x[XI0 : XI0 + n]
-    dxi = x[XI0 + n : XI0 + 2 * n]
+    oxi, odxi = XI0, XI0 + n
     T, Ma = u[T_IN], u[MA_IN]
-
-    sd, cd = np.sin(de), np.cos(de)
-    sth, cth = np.sin(th), np.cos(th)
     alpha = th - gam
-    sa, ca = np.sin(alpha), np.cos(alpha)
 
     wl = 0.0      # w(l) = phi(l)^T xi
     dwl = 0.0     # w_t(l)
     b1xi = 0.0    # b1^T xi
     b1dxi = 0.0   # b1^T xi'
     for i in range(n):
-        wl += phl[i] * xi[i]
-        dwl += phl[i] * dxi[i]
-        b1xi += b1[i] * xi[i]
-        b1dxi += b1[i] * dxi[i]
+        wl += P[ophl + i] * x[oxi + i]
+        dwl += P[ophl + i] * x[odxi + i]
+        b1xi += P[ob1 + i] * x[oxi + i]
+        b1dxi += P[ob1 + i] * x[odxi + i]
     xik1xi = 0.0   # xi^T K1 xi
     xik1dxi = 0.0  # xi'^T K1 xi
     for i in range(n):
         k1xi_i = 0.0
         for j in range(n):
-            k1xi_i += K1[i, j] * xi[j]
-        xik1xi += xi[i] * k1xi_i
-        xik1dxi += dxi[i] * k1xi_i
+            k1xi_i += P[oK1 + i * n + j] * x[oxi + j]
+        xik1xi += x[oxi + i] * k1xi_i
+        xik1dxi += x[odxi + i] * k1xi_i
 
     N = 4 + n
     mass = m0 + sig * l + mt
@@ -150,11 +160,11 @@ def assemble(x, u, P, atm, M, rhs):
     M[2, 3] = It + mt * d * (ly * sd + lx * cd)
     M[3, 3] = It + mt * d * d
     for i in range(n):
-        M[1, 4 + i] = sig * b1[i] + mt * phl[i]
-        M[2, 4 + i] = sig * (a * b1[i] + b2[i]) + mt * lx * phl[i]
-        M[3, 4 + i] = mt * d * cd * phl[i]
+        M[1, 4 + i] = sig * P[ob1 + i] + mt * P[ophl + i]
+        M[2, 4 + i] = sig * (a * P[ob1 + i] + P[ob2 + i]) + mt * lx * P[ophl + i]
+        M[3, 4 + i] = mt * d * cd * P[ophl + i]
         for j in range(n):
-            M[4 + i, 4 + j] = sig * K1[i, j] + mt * phl[i] * phl[j]
+            M[4 + i, 4 + j] = sig * P[oK1 + i * n + j] + mt * P[ophl + i] * P[ophl + j]
     for i in range(N):
         for j in range(i):
             M[i, j] = M[j, i]
@@ -183,41 +193,45 @@ def assemble(x, u, P, atm, M, rhs):
         k1dxi_i = 0.0
         k3xi_i = 0.0
         for j in range(n):
-            k1xi_i += K1[i, j] * xi[j]
-            k1dxi_i += K1[i, j] * dxi[j]
-            k3xi_i += K3[i, j] * xi[j]
-        rhs[4 + i] = (sig * g * cth * b1[i] - P[P_EI] * k3xi_i - P[P_C] * k1dxi_i
-                      - Ma * dphl[i] + sig * q * q * k1xi_i - mt * phl[i] * t2)
+            k1xi_i += P[oK1 + i * n + j] * x[oxi + j]
+            k1dxi_i += P[oK1 + i * n + j] * x[odxi + j]
+            k3xi_i += P[oK3 + i * n + j] * x[oxi + j]
+        rhs[4 + i] = (sig * g * cth * P[ob1 + i] - P[P_EI] * k3xi_i - P[P_C] * k1dxi_i
+                      - Ma * P[odphl + i] + sig * q * q * k1xi_i - mt * P[ophl + i] * t2)
 
 
 @njit
 def solve_spd(M, b):
-    """Solve ``M y = b`` in place (``b`` becomes ``y``) by Cholesky; ``M`` is overwritten."""
+    """Solve ``M y = b`` in place (``b`` becomes ``y``) by an LDL^T factorisation (no square
+    roots); ``M`` (symmetric positive definite) is overwritten. A non-positive pivot gives NaN."""
     N = b.shape[0]
     for j in range(N):
         s = M[j, j]
         for k in range(j):
-            s -= M[j, k] * M[j, k]
+            s -= M[j, k] * M[j, k] * M[k, k]
         if s <= 0.0:
-            b[:] = np.nan
+            for i in range(N):
+                b[i] = np.nan
             return
-        djj = np.sqrt(s)
-        M[j, j] = djj
+        M[j, j] = s
+        inv = 1.0 / s
         for i in range(j + 1, N):
-            s = M[i, j]
+            s2 = M[i, j]
             for k in range(j):
-                s -= M[i, k] * M[j, k]
-            M[i, j] = s / djj
-    for i in range(N):
+                s2 -= M[i, k] * M[j, k] * M[k, k]
+            M[i, j] = s2 * inv
+    for i in range(N):          # L y = b
         s = b[i]
         for k in range(i):
             s -= M[i, k] * b[k]
-        b[i] = s / M[i, i]
-    for i in range(N - 1, -1, -1):
+        b[i] = s
+    for i in range(N):          # D z = y
+        b[i] /= M[i, i]
+    for i in range(N - 1, -1, -1):   # L^T x = z
         s = b[i]
         for k in range(i + 1, N):
             s -= M[k, i] * b[k]
-        b[i] = s / M[i, i]
+        b[i] = s
 
 
 @njit
@@ -232,12 +246,13 @@ def vehicle_rhs_ws(x, u, P, atm, dx, M, z):
     """:func:`vehicle_rhs` with caller-provided work arrays ``M`` (N x N) and ``z`` (N),
     ``N = 4 + n_modes``: no allocation, for the compiled simulation loop."""
     n = int(P[P_N])
-    assemble(x, u, P, atm, M, z)
+    Vt, gam, th, de = x[V], x[GAMMA], x[THETA], x[DE]
+    sth, cth = np.sin(th), np.cos(th)
+    sg, cg = np.sin(gam), np.cos(gam)
+    sa, ca = sth * cg - cth * sg, cth * cg + sth * sg     # alpha = theta - gamma
+    assemble_trig(x, u, P, atm, M, z, np.sin(de), np.cos(de), sth, cth, sa, ca)
     solve_spd(M, z)
-    Vt, gam, th = x[V], x[GAMMA], x[THETA]
-    alpha = th - gam
-    sa, ca = np.sin(alpha), np.cos(alpha)
-    dx[H] = Vt * np.sin(gam)
+    dx[H] = Vt * sg
     dx[V] = -z[0] * ca + z[1] * sa
     dx[GAMMA] = (-z[0] * sa - z[1] * ca) / Vt
     dx[THETA] = x[Q]

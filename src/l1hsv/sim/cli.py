@@ -1,0 +1,159 @@
+"""``l1hsv simulate`` and ``l1hsv reproduce``.
+
+``simulate SCENARIO_OR_TOML`` runs one scenario (a built-in name or a TOML file) and writes its
+figures (PNG, PDF) and data (netCDF, CSV) to ``--out``; ``reproduce`` runs the paper's three
+manoeuvres and writes ``report.md`` beside them. Only argparse is imported at module level.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import sys
+import time
+from pathlib import Path
+
+
+def _common(p):
+    p.add_argument("--dt", type=float, default=None, metavar="S",
+                   help="integration step [s] (default 0.001)")
+    p.add_argument("--out", default="out", metavar="DIR", help="output folder (default ./out)")
+    p.add_argument("--autopilot", default=None, metavar="TOML",
+                   help="autopilot configuration file (default: the paper's)")
+    p.add_argument("--modes", type=int, default=1, metavar="N",
+                   help="number of cantilever modes (default 1)")
+    p.add_argument("--no-figures", action="store_true", help="skip the figures")
+    p.add_argument("--json", action="store_true", help="print one JSON object")
+
+
+def add_parser(sub):
+    p = sub.add_parser("simulate", help="simulate one scenario (built-in name or TOML file)")
+    p.add_argument("scenario", metavar="SCENARIO_OR_TOML",
+                   help="gamma-step, speed-step, altitude-step or a scenario TOML file")
+    p.add_argument("--t-final", type=float, default=None, metavar="S",
+                   help="run length [s] (default: the scenario's)")
+    _common(p)
+    p.set_defaults(run=run_simulate)
+    p = sub.add_parser("reproduce", help="the paper's three manoeuvres, figures and report.md")
+    p.add_argument("--t-final", type=float, default=None, metavar="S",
+                   help="run length [s] of each manoeuvre (default 400)")
+    _common(p)
+    p.set_defaults(run=run_reproduce)
+
+
+def _run_one(scenario, args, vehicle, autopilot, out_dir: Path):
+    from l1hsv.metrics import scenario_metrics
+    from l1hsv.plots import plot_scenario
+    from l1hsv.report import save_dataset
+    from l1hsv.sim.simulate import DEFAULT_DT, simulate
+
+    dt = DEFAULT_DT if args.dt is None else args.dt
+    t0 = time.perf_counter()
+    result = simulate(vehicle, autopilot, scenario, dt=dt, t_final=args.t_final)
+    wall = time.perf_counter() - t0
+    ds = result.dataset
+    stem = scenario.name
+    data_files = save_dataset(ds, out_dir, stem)
+    figures = [] if args.no_figures else plot_scenario(ds, scenario, out_dir, stem=stem)
+    metrics = scenario_metrics(ds, scenario) if _has_event(scenario, ds) else {}
+    row = {
+        "name": scenario.name, "status": result.status, "message": result.message,
+        "settling_time_s": _num(metrics.get("settling_time_s")),
+        "overshoot_pct": _num(metrics.get("overshoot_pct")),
+        "rise_time_s": _num(metrics.get("rise_time_s")),
+        "steady_state_error_pct": _num(metrics.get("steady_state_error_pct")),
+        "metrics": {k: _num(v) for k, v in metrics.items()},
+        "figure_files": [str(f) for f in figures],
+        "data_files": [str(f) for f in data_files],
+        "wall_time_s": wall, "engine_time_s": result.wall_time_s,
+        "real_time_factor": float(ds.attrs["t_simulated_s"]) / wall if wall > 0 else None,
+        "dt_s": dt, "projection_clips": int(ds.attrs["projection_clips"]),
+    }
+    return result, metrics, figures, data_files, row
+
+
+def _has_event(scenario, ds) -> bool:
+    t = scenario.event_time_s()
+    return math.isfinite(t) and float(ds.time[0]) <= t < float(ds.time[-1])
+
+
+def _num(v):
+    if isinstance(v, bool) or v is None:
+        return v
+    if isinstance(v, (int, float)):
+        return None if isinstance(v, float) and not math.isfinite(v) else v
+    return v
+
+
+def _setup(args):
+    from l1hsv.autopilot.config import load_autopilot
+    from l1hsv.errors import ParameterError
+    from l1hsv.vehicle.model import Vehicle
+
+    if args.dt is not None and not (math.isfinite(args.dt) and 0 < args.dt <= 0.02):
+        raise ParameterError("--dt", f"must be in (0, 0.02] s, got {args.dt:g}")
+    if args.t_final is not None and not (math.isfinite(args.t_final) and args.t_final > 0):
+        raise ParameterError("--t-final", f"must be a positive time in s, got {args.t_final:g}")
+    out_dir = Path(args.out)
+    if out_dir.exists() and not out_dir.is_dir():
+        raise ParameterError("--out", f"{str(out_dir)!r} exists and is not a folder")
+    vehicle = Vehicle.paper(args.modes)
+    autopilot = load_autopilot(args.autopilot)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    return vehicle, autopilot, out_dir
+
+
+def _print_row(row):
+    sse = row["steady_state_error_pct"]
+    print(f"{row['name']:15s} {row['status']:9s} settling {_fmt(row['settling_time_s']):>6} s"
+          f"  overshoot {_fmt(row['overshoot_pct'])} %  steady-state error {_fmt(sse)} %"
+          f"  wall {row['wall_time_s']:.2f} s ({row['real_time_factor']:.0f}x real time)")
+    if row["status"] != "ok":
+        print(f"  {row['message']}")
+
+
+def _fmt(v):
+    return "n/a" if v is None else f"{v:.3g}"
+
+
+def run_simulate(args) -> int:
+    from l1hsv.scenarios import load_scenario
+
+    scenario = load_scenario(args.scenario)
+    vehicle, autopilot, out_dir = _setup(args)
+    result, metrics, figures, data_files, row = _run_one(scenario, args, vehicle, autopilot,
+                                                         out_dir)
+    if args.json:
+        print(json.dumps(row))
+    else:
+        _print_row(row)
+        for f in [*figures, *data_files]:
+            print(f"  wrote {f}")
+    return 0 if result.ok else 1
+
+
+def run_reproduce(args) -> int:
+    from l1hsv.report import ReportEntry, write_report
+    from l1hsv.scenarios import BUILTIN
+
+    vehicle, autopilot, out_dir = _setup(args)
+    rows, entries = [], []
+    for name in ("gamma-step", "speed-step", "altitude-step"):
+        scenario = BUILTIN[name]
+        result, metrics, figures, data_files, row = _run_one(scenario, args, vehicle, autopilot,
+                                                             out_dir)
+        rows.append(row)
+        entries.append(ReportEntry(scenario, result.dataset, figures=figures,
+                                   data_files=data_files, metrics=metrics or None))
+        if not args.json:
+            _print_row(row)
+    report = write_report(entries, out_dir)
+    if args.json:
+        print(json.dumps({"scenarios": rows, "report": str(report)}))
+    else:
+        print(f"report: {report}")
+    return 0 if all(r["status"] == "ok" for r in rows) else 1
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(1)
