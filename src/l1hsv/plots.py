@@ -9,8 +9,6 @@ reader never sees a half-written figure.
 from __future__ import annotations
 
 import math
-import os
-import tempfile
 from pathlib import Path
 
 import numpy as np
@@ -18,6 +16,7 @@ import xarray as xr
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
+from l1hsv._io import atomic_write
 from l1hsv.errors import ParameterError
 from l1hsv.metrics import DEFAULT_FLEX_FREQUENCY_HZ, moving_average_residual
 from l1hsv.scenarios import Scenario
@@ -38,15 +37,8 @@ PANELS = (
 
 
 def _savefig_atomic(fig: Figure, path: Path) -> Path:
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=path.suffix)
-    os.close(fd)
-    try:
-        fig.savefig(tmp, format=path.suffix.lstrip("."), dpi=150)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-    return path
+    return atomic_write(path, lambda tmp: fig.savefig(tmp, format=path.suffix.lstrip("."),
+                                                      dpi=150))
 
 
 def zoom_window(ds: xr.Dataset, t_step_s: float, width_s: float = 5.0) -> tuple[float, float]:

@@ -8,13 +8,14 @@ from __future__ import annotations
 
 import math
 import os
-import tempfile
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
+import numpy as np
 import xarray as xr
 
+from l1hsv._io import atomic_write
 from l1hsv.metrics import scenario_metrics
 from l1hsv.scenarios import BUILTIN, Scenario
 
@@ -37,20 +38,6 @@ class ReportEntry:
     metrics: dict | None = None
 
 
-def _atomic_write(path: Path, write) -> Path:
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=path.suffix)
-    os.close(fd)
-    try:
-        write(tmp)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-    return path
-
-
 def _unit_suffix(units: str) -> str:
     units = (units or "").strip()
     if units in ("", "1"):
@@ -66,14 +53,17 @@ def save_dataset(ds: xr.Dataset, out_dir, stem: str) -> tuple[Path, Path]:
     clean = ds.copy()
     clean.attrs = {k: (int(v) if isinstance(v, bool) else "" if v is None else v)
                    for k, v in ds.attrs.items()}
-    nc = _atomic_write(out_dir / f"{stem}.nc",
+    nc = atomic_write(out_dir / f"{stem}.nc",
                        lambda p: clean.to_netcdf(p, engine="netcdf4", format="NETCDF4"))
     names = [n for n in ds.data_vars if ds[n].dims == ("time",)]
-    frame = ds[names].to_dataframe()
-    frame.index.name = "time_s"
-    frame.columns = [f"{n}_{_unit_suffix(ds[n].attrs.get('units', ''))}" for n in names]
-    csv = _atomic_write(out_dir / f"{stem}.csv",
-                        lambda p: frame.to_csv(p, float_format="%.10g"))
+    header = ",".join(["time_s", *(f"{n}_{_unit_suffix(ds[n].attrs.get('units', ''))}"
+                                   for n in names)])
+    table = np.column_stack([np.asarray(ds["time"].values, dtype=float),
+                             *(np.asarray(ds[n].values, dtype=float) for n in names)])
+    # numpy's writer: ten significant digits, about ten times faster than pandas' formatter
+    csv = atomic_write(out_dir / f"{stem}.csv",
+                        lambda p: np.savetxt(p, table, fmt="%.10g", delimiter=",",
+                                             header=header, comments=""))
     return nc, csv
 
 
@@ -161,4 +151,4 @@ def write_report(entries: Iterable[ReportEntry], out_dir, *,
     for entry in entries:
         lines += _section(entry, out_dir)
     text = "\n".join(lines)
-    return _atomic_write(out_dir / "report.md", lambda p: Path(p).write_text(text))
+    return atomic_write(out_dir / "report.md", lambda p: Path(p).write_text(text))

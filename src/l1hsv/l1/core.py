@@ -28,7 +28,7 @@ from l1hsv.l1 import layout as L
 from l1hsv.l1.projection import clip_ball, clip_interval, proj_ball_into, proj_scalar
 
 
-@njit
+@njit(inline="always")
 def l1_control_at(z, o, p):
     """Control law (10) for the controller state stored at ``z[o:]``."""
     n = int(p[L.N])
@@ -48,7 +48,7 @@ def l1_control(x_l1, p):
     return l1_control_at(x_l1, 0, p)
 
 
-@njit
+@njit(inline="always")
 def l1_deriv_at(z, o, x, r, p, dz):
     """:func:`l1_deriv_into` for the controller state stored at ``z[o:]``, its derivative
     written to ``dz[o:]`` (no array views: the compiled simulator packs several loops in one
@@ -132,7 +132,7 @@ def l1_deriv(x_l1, x, r, p):
     return out, u
 
 
-@njit
+@njit(inline="always")
 def l1_clip_at(z, o, p):
     """:func:`l1_clip` for the controller state stored at ``z[o:]``."""
     n = int(p[L.N])

@@ -28,15 +28,19 @@ import numpy as np
 from l1hsv._numba import njit
 
 
-@njit
+@njit(inline="always")
 def proj_scalar(theta, y, centre, half_width, eps):
     """Proj for a scalar estimate on [centre - half_width, centre + half_width]."""
     d = theta - centre
-    f = ((eps + 1.0) * d * d - half_width * half_width) / (eps * half_width * half_width)
-    grad = 2.0 * (eps + 1.0) * d / (eps * half_width * half_width)
-    if f > 0.0 and y * grad > 0.0:
-        return y * (1.0 - f)
-    return y
+    # grad f = 2 (eps + 1) d / (eps w^2) has the sign of d, and f > 0 iff (eps + 1) d^2 > w^2:
+    # both tests without a division, which the common case (inside the set) never needs
+    if d * y <= 0.0:
+        return y
+    w2 = half_width * half_width
+    num = (eps + 1.0) * d * d - w2
+    if num <= 0.0:
+        return y
+    return y * (1.0 - num / (eps * w2))
 
 
 @njit
@@ -79,7 +83,7 @@ def convex_f(theta, theta_max, eps):
     return ((eps + 1.0) * nrm2 - tm2) / (eps * tm2)
 
 
-@njit
+@njit(inline="always")
 def clip_interval(theta, lo, hi):
     """Discrete-time safeguard: the nearest point of [lo, hi]. Returns (value, clipped?)."""
     if theta > hi:
@@ -89,7 +93,7 @@ def clip_interval(theta, lo, hi):
     return theta, False
 
 
-@njit
+@njit(inline="always")
 def clip_ball(theta, theta_max):
     """Discrete-time safeguard: scale theta (in place) onto the ball if it left it."""
     nrm2 = 0.0

@@ -49,7 +49,7 @@ E_VMIN, E_VMAX, E_HMIN, E_HMAX, E_ANG, E_Q, E_DE, E_XI = range(8)
 STATUS_OK, STATUS_NONFINITE, STATUS_ENVELOPE = 0, 1, 2
 
 
-@njit
+@njit(inline="always")
 def interp_command(t, ct, cv, lo, hi):
     """Piecewise-linear table lookup on ``ct[lo:hi]`` (last breakpoint <= t wins ties)."""
     if t <= ct[lo]:
@@ -70,7 +70,7 @@ def interp_command(t, ct, cv, lo, hi):
     return (1.0 - f) * cv[a] + f * cv[a + 1]
 
 
-@njit
+@njit(inline="always")
 def _clamp(v, lo, hi):
     if v < lo:
         return lo

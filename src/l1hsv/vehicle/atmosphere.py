@@ -45,7 +45,7 @@ def atmosphere_table() -> np.ndarray:
     return table
 
 
-@njit
+@njit(inline="always")
 def density_and_sound_speed(h: float, table: np.ndarray) -> tuple[float, float]:
     """(rho [kg/m^3], a [m/s]) at geometric altitude ``h`` [m]; clamps outside the table."""
     n = int(table[2])
@@ -61,7 +61,7 @@ def density_and_sound_speed(h: float, table: np.ndarray) -> tuple[float, float]:
     return rho, a
 
 
-@njit
+@njit(inline="always")
 def gravity(h: float, g0: float, radius: float) -> float:
     """Inverse-square gravity [m/s^2] at geometric altitude ``h`` [m]."""
     r = radius / (radius + h)

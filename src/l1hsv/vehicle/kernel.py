@@ -78,7 +78,7 @@ def _mode_views(P):
     return n, b1, b2, phl, dphl, K1, K3
 
 
-@njit
+@njit(inline="always")
 def aero_coefficients(alpha, delta, P):
     """(C_L, C_D, C_M) as functions of angle of attack and elevator deflection [rad]."""
     cl = P[P_CL0] + P[P_CLA] * alpha + P[P_CLD] * delta
@@ -88,7 +88,7 @@ def aero_coefficients(alpha, delta, P):
     return cl, cd, cm
 
 
-@njit
+@njit(inline="always")
 def aero_forces(h, V, alpha, delta, P, atm):
     """(lift, drag [N], pitching moment [N m]) at the mid-fuselage centre of mass."""
     rho, _ = density_and_sound_speed(h, atm)
@@ -107,7 +107,7 @@ def assemble(x, u, P, atm, M, rhs):
                   sth * cg - cth * sg, cth * cg + sth * sg)
 
 
-@njit
+@njit(inline="always")
 def assemble_trig(x, u, P, atm, M, rhs, sd, cd, sth, cth, sa, ca):
     """:func:`assemble` with the sines and cosines of delta_e, theta and alpha given."""
     # mode data read in place from P (views would cost more than the arithmetic)
@@ -200,7 +200,7 @@ def assemble_trig(x, u, P, atm, M, rhs, sd, cd, sth, cth, sa, ca):
                       - Ma * P[odphl + i] + sig * q * q * k1xi_i - mt * P[ophl + i] * t2)
 
 
-@njit
+@njit(inline="always")
 def solve_spd(M, b):
     """Solve ``M y = b`` in place (``b`` becomes ``y``) by an LDL^T factorisation (no square
     roots); ``M`` (symmetric positive definite) is overwritten. A non-positive pivot gives NaN."""
