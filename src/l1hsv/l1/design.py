@@ -64,7 +64,7 @@ def _positive(value, name: str) -> float:
     return v
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class L1Design:
     """One L1 adaptive controller design (paper Section III).
 
@@ -179,6 +179,25 @@ class L1Design:
             raise DesignError("omega0", f"must lie in [{lo}, {hi}], got {w0}")
         set_(self, "omega0", w0)
         set_(self, "provenance", MappingProxyType(dict(self.provenance)))
+
+    def __eq__(self, other) -> bool:
+        """Equal designs: every field equal (arrays element-wise); provenance is not compared."""
+        if not isinstance(other, L1Design):
+            return NotImplemented
+        import dataclasses
+
+        for f in dataclasses.fields(self):
+            if f.name == "provenance":
+                continue
+            a, b = getattr(self, f.name), getattr(other, f.name)
+            if isinstance(a, np.ndarray) or isinstance(b, np.ndarray):
+                if not np.array_equal(a, b):
+                    return False
+            elif a != b:
+                return False
+        return True
+
+    __hash__ = None
 
     # ------------------------------------------------------------------ derived quantities
     @property

@@ -159,12 +159,15 @@ def _check_step(dt, t_final):
 
 def simulate(vehicle: Vehicle | None = None, autopilot: AutopilotConfig | None = None,
              scenario=None, dt: float = DEFAULT_DT, t_final: float | None = None,
-             log_dt: float = DEFAULT_LOG_DT) -> SimResult:
+             log_dt: float = DEFAULT_LOG_DT,
+             initial_offset: dict[str, float] | None = None) -> SimResult:
     """Simulate ``scenario`` with the closed loop of ``vehicle`` and ``autopilot``.
 
     ``scenario`` provides ``name``, ``start`` (``speed_m_s``, ``altitude_m``, ``gamma_rad``),
     ``outer`` ("gamma" or "altitude"), ``t_final_s`` and ``breakpoints(channel)`` for the
     channels "gamma" [rad], "speed" [m/s], "altitude" [m] (see :mod:`l1hsv.scenarios`).
+    ``initial_offset`` adds deviations (SI, rad) to named plant states of the trim state at
+    t = 0, e.g. ``{"theta": 0.01}``: a disturbance the loops must reject.
     """
     if scenario is None:
         raise ParameterError("scenario", "a scenario is required (e.g. 'gamma-step')")
@@ -181,6 +184,23 @@ def simulate(vehicle: Vehicle | None = None, autopilot: AutopilotConfig | None =
     lin = linearize(op)
     gains = synthesize(autopilot, op, lin)
     pk = pack_autopilot(vehicle, autopilot, gains, op, scenario, scenario.outer == "altitude")
+    if initial_offset:
+        names = vehicle.state_names
+        for key, value in initial_offset.items():
+            if key not in names:
+                raise ParameterError("initial_offset", f"unknown state {key!r}; states: "
+                                     + ", ".join(names))
+            if not math.isfinite(float(value)):
+                raise ParameterError(f"initial_offset.{key}", f"must be finite, got {value!r}")
+            pk.z0[names.index(key)] += float(value)
+        # the predictors start at the measured loop states, x_hat(0) = x(0) (paper eq. (8))
+        x = pk.z0
+        meas = {"pitch": [x[3] - op.x[3], x[4]],
+                "gamma": [gains.loops["gamma"].state_unit * (x[2] - op.x[2])],
+                "velocity": [gains.loops["velocity"].state_unit * (x[1] - op.x[1])],
+                "altitude": [gains.loops["altitude"].state_unit * (x[0] - op.x[0])]}
+        for loop, (a, _) in pk.offsets.items():
+            pk.z0[a : a + len(meas[loop])] = meas[loop]
     n_steps = round(t_final / dt)
     log_every = max(1, round(log_dt / dt))
     t0 = time.perf_counter()

@@ -1,0 +1,80 @@
+"""Autopilot configuration files: the shipped one loads; bad ones name the key."""
+
+import math
+
+import pytest
+
+from l1hsv.autopilot.config import load_autopilot, paper_autopilot
+from l1hsv.autopilot.synthesis import synthesize
+from l1hsv.errors import DesignError, ParameterError
+from l1hsv.vehicle.trim import trim
+
+
+def test_shipped_configuration():
+    ap = paper_autopilot()
+    assert ap.nominal_feedback == "linear-model" and ap.scaling == "match-b"
+    assert ap.servo_omega_rad_s == 100.0 and ap.delta_e_max_rad == pytest.approx(math.radians(30))
+    assert ap.state_units["altitude"] == 1e-3
+    for section in ("designs", "nominal_feedback", "scaling", "servo", "limits", "state_units"):
+        assert ap.provenance[section]
+    # the paper's loop designs, exactly
+    d = ap.designs
+    assert d["pitch"].Am.tolist() == [[0.0, 1.0], [-400.0, -40.0]]
+    assert d["pitch"].b.tolist() == [0.0, -11.0] and d["pitch"].k == 20.0
+    assert d["gamma"].Am.tolist() == [[-0.06]] and d["gamma"].k == 1.0
+    assert d["velocity"].Am.tolist() == [[-0.02]] and d["velocity"].k == 20.0
+    assert d["altitude"].Am.tolist() == [[-0.025]] and d["altitude"].k == 10.0
+
+
+def test_synthesis_puts_the_known_dynamics_at_Am():
+    ap = paper_autopilot()
+    g = synthesize(ap, trim())
+    p = g.loops["pitch"]
+    closed = p.a_plant[1] + p.b_plant[1] * p.k_x
+    assert closed == pytest.approx(ap.designs["pitch"].Am[1], abs=1e-9)
+    assert p.b_plant[1] * p.scale == pytest.approx(-11.0)
+    for loop in ("gamma", "velocity", "altitude"):
+        lg = g.loops[loop]
+        bs = lg.state_unit * lg.b_plant[0]
+        assert lg.a_plant[0, 0] + bs * lg.k_x[0] == pytest.approx(ap.designs[loop].Am[0, 0])
+        assert bs * lg.scale == pytest.approx(ap.designs[loop].b[0])
+
+
+def _shipped():
+    from importlib import resources
+    return resources.files("l1hsv.autopilot").joinpath("data/paper_autopilot.toml").read_text()
+
+
+def _write(tmp_path, text):
+    (tmp_path / "paper_l1.toml").write_text(
+        __import__("importlib").resources.files("l1hsv.autopilot").joinpath(
+            "data/paper_l1.toml").read_text())
+    p = tmp_path / "ap.toml"
+    p.write_text(text)
+    return p
+
+
+def test_file_round_trip(tmp_path):
+    ap = load_autopilot(_write(tmp_path, _shipped()))
+    assert ap == paper_autopilot()
+
+
+@pytest.mark.parametrize("old,new,key", [
+    ("omega_rad_s = 100.0", "omega_rad_s = -1.0", "servo_omega_rad_s"),
+    ("omega_rad_s = 100.0", "omega_rad_s = \"fast\"", "servo.omega_rad_s"),
+    ('mode = "match-b"', 'mode = "magic"', "scaling.mode"),
+    ('altitude = "km"', 'altitude = "furlong"', "state_units.altitude"),
+    ("zeta = 0.7", "zeta = 0.7\nspeed = 3", "servo.speed"),
+    ("[limits]", "[limitz]", "limitz"),
+])
+def test_bad_files_name_the_key(tmp_path, old, new, key):
+    text = _shipped()
+    assert old in text
+    with pytest.raises(ParameterError, match=key.replace(".", r"\.")):
+        load_autopilot(_write(tmp_path, text.replace(old, new, 1)))
+
+
+def test_bad_design_file_is_named(tmp_path):
+    text = _shipped().replace('file = "paper_l1.toml"', 'file = "missing.toml"')
+    with pytest.raises(DesignError, match=r"missing\.toml"):
+        load_autopilot(_write(tmp_path, text))

@@ -1,0 +1,159 @@
+"""The closed loop: the paper's three manoeuvres with the faithful parameters (issue 4).
+
+Every number asserted here was measured with the shipped parameters; the tolerances beside them
+say how far a change may move it before the test fails. Where the faithful paper design does not
+give the paper's response (the flight-path step), the test pins the faithful behaviour and its
+documented explanation (docs/autopilot.md) instead of the paper's number.
+"""
+
+import math
+
+import numpy as np
+import pytest
+
+from l1hsv.autopilot.config import paper_autopilot
+from l1hsv.errors import ParameterError
+from l1hsv.metrics import moving_average_residual, scenario_metrics
+from l1hsv.scenarios import BUILTIN
+from l1hsv.sim.simulate import simulate
+from l1hsv.vehicle.integrate import simulate_open_loop
+from l1hsv.vehicle.trim import trim
+
+
+@pytest.fixture(scope="module")
+def runs():
+    return {name: simulate(scenario=BUILTIN[name]) for name in BUILTIN}
+
+
+def _bounded(ds):
+    assert np.all(np.isfinite(ds.to_array().values))
+    assert float(np.abs(ds.theta).max()) < math.radians(10)
+    assert float(np.abs(ds.q).max()) < math.radians(5)
+    assert float(np.abs(ds.delta_e).max()) < math.radians(30)
+    assert float(np.abs(ds.xi1 - ds.xi1[0]).max()) < 0.05
+
+
+@pytest.mark.parametrize("name", list(BUILTIN))
+def test_manoeuvres_stay_stable_and_bounded(runs, name):
+    r = runs[name]
+    assert r.status == "ok", r.message
+    assert r.dataset.attrs["projection_clips"] == 0
+    assert float(r.dataset.time[-1]) == pytest.approx(400.0)
+    _bounded(r.dataset)
+
+
+def test_short_period_is_held_from_t0():
+    # open loop, a 0.2 deg pitch disturbance grows with the +6.7 1/s root ...
+    op = trim()
+    x0 = op.x.copy()
+    x0[3] += math.radians(0.2)
+    _, X = simulate_open_loop(op.vehicle, x0, op.u, 1e-3, 1.0, record_every=100)
+    assert abs(X[-1, 3] - op.x[3]) > 100 * math.radians(0.2)
+    # ... closed loop it is rejected within seconds, with the elevator inside its travel
+    r = simulate(scenario=BUILTIN["gamma-step"], t_final=10.0,
+                 initial_offset={"theta": math.radians(0.2)})
+    ds = r.dataset
+    assert r.ok
+    late = ds.time.values >= 2.0
+    # the pitch loop follows its command within 2 s (the slow flight-path loop then brings the
+    # command back to trim over tens of seconds) and theta never leaves the disturbance's size
+    track = np.abs(ds.theta.values - ds.theta_cmd.values)
+    assert track[late].max() < 0.05 * math.radians(0.2)
+    # after the first second the pitch rate stays below a tenth of its peak (measured: peak
+    # 0.043 rad/s, then at most 3 % of it while the flight-path loop moves the command back)
+    t = ds.time.values
+    q = np.abs(ds.q.values)
+    assert q[t >= 1.0].max() < 0.1 * q.max()
+    assert np.abs(ds.theta.values - op.x[3]).max() < 1.5 * math.radians(0.2)
+    assert float(np.abs(ds.delta_e).max()) < math.radians(30)
+
+
+def test_speed_step(runs):
+    ds = runs["speed-step"].dataset
+    m = scenario_metrics(ds, BUILTIN["speed-step"])
+    # paper: about 200 s; issue range 120-280 s; measured 148.7 s
+    assert 120.0 <= m["settling_time_s"] <= 280.0
+    assert abs(m["steady_state_error_pct"]) < 1.0             # measured 0.11 %
+    # the speed change disturbs gamma (measured peak 0.10 deg) and the loop recovers level flight
+    g = np.degrees(ds.gamma.values)
+    assert 0.02 < np.abs(g).max() < 0.5
+    assert abs(g[-1]) < 0.01
+
+
+def test_gamma_step_faithful_behaviour(runs):
+    ds = runs["gamma-step"].dataset
+    t = ds.time.values
+    after = t > 50.0
+    # the speed dips and the thrust rises (paper, Section V)
+    assert float(ds.V[after].min()) < float(ds.V[0]) - 0.01
+    assert float(ds["T"][after].max()) > float(ds["T"][0]) + 1000.0
+    # faithful paper design: C(0) = 0.5 and no integral action in the flight-path loop, and the
+    # climb changes the trim; gamma peaks near 0.94 deg and the vehicle levels off again
+    g = np.degrees(ds.gamma.values)
+    assert 0.85 < g.max() < 1.05
+    assert abs(g[-1]) < 0.05
+    m = scenario_metrics(ds, BUILTIN["gamma-step"])
+    assert m["steady_state_error_pct"] > 95.0
+
+
+def test_altitude_step_faithful_behaviour(runs):
+    ds = runs["altitude-step"].dataset
+    m = scenario_metrics(ds, BUILTIN["altitude-step"])
+    # measured: settles (to its own final value) in 120.5 s, 21 % short of the 3000 ft command:
+    # C(0) = 0.909 in the altitude loop and the flight-path loop's own steady-state error
+    assert 100.0 <= m["settling_time_s"] <= 280.0
+    assert 15.0 < m["steady_state_error_pct"] < 30.0
+    assert float(ds.h.max()) - float(ds.h[0]) > 600.0
+
+
+@pytest.mark.parametrize("name", list(BUILTIN))
+def test_elevator_works_against_the_flexible_mode(runs, name):
+    ds = runs[name].dataset
+    t = ds.time.values
+    sel = t >= 50.0
+    period = 1.0 / ds.attrs["flex_frequency_hz"]
+    _, de = moving_average_residual(t[sel], ds.delta_e.values[sel], period)
+    _, g = moving_average_residual(t[sel], ds.gamma.values[sel], period)
+    # delta_e oscillates at the flexible frequency while gamma's oscillation stays small
+    assert np.sqrt(np.mean(de**2)) > 4 * np.sqrt(np.mean(g**2))
+    assert np.sqrt(np.mean(g**2)) < 1e-5
+
+
+def test_step_halving():
+    sc = BUILTIN["speed-step"]
+    a = simulate(scenario=sc, dt=2e-3)
+    b = simulate(scenario=sc, dt=1e-3)
+    ma, mb = scenario_metrics(a.dataset, sc), scenario_metrics(b.dataset, sc)
+    assert ma["settling_time_s"] == pytest.approx(mb["settling_time_s"], rel=0.01)
+    fa = np.array([float(a.dataset[v][-1]) for v in ("h", "V", "theta", "delta_e", "xi1")])
+    fb = np.array([float(b.dataset[v][-1]) for v in ("h", "V", "theta", "delta_e", "xi1")])
+    np.testing.assert_allclose(fa, fb, rtol=1e-3)
+
+
+def test_divergence_is_reported_with_time_and_state():
+    # a servo far slower than the short period cannot hold it
+    ap = paper_autopilot().replace(servo_omega_rad_s=0.5)
+    r = simulate(autopilot=ap, scenario=BUILTIN["gamma-step"], t_final=60.0)
+    assert r.status == "diverged"
+    assert "diverged at t =" in r.message
+    assert any(s in r.message for s in ("theta", "q", "delta_e", "gamma", "V"))
+    t_fail = float(r.message.split("t = ")[1].split(" s")[0])
+    assert float(r.dataset.time[-1]) == pytest.approx(t_fail, abs=0.021)
+    assert np.all(np.isfinite(r.dataset.theta.values))     # what was logged is kept
+
+
+@pytest.mark.parametrize("kw,field", [({"dt": 0.0}, "dt"), ({"dt": 0.5}, "dt"),
+                                      ({"t_final": -1.0}, "t_final"),
+                                      ({"initial_offset": {"wing": 1.0}}, "initial_offset")])
+def test_bad_arguments(kw, field):
+    with pytest.raises(ParameterError, match=field):
+        simulate(scenario=BUILTIN["speed-step"], **kw)
+
+
+def test_result_is_labelled(runs):
+    ds = runs["speed-step"].dataset
+    for v in ("h", "V", "gamma", "theta", "q", "delta_e", "xi1", "T", "M_a", "gamma_cmd",
+              "V_cmd", "h_cmd", "theta_cmd", "delta_e_cmd", "pitch_sigma_hat"):
+        assert "units" in ds[v].attrs, v
+    assert ds["V"].attrs["units"] == "m/s" and ds["T"].attrs["units"] == "N"
+    assert ds.attrs["status"] == "ok" and ds.attrs["dt_s"] == 2e-3

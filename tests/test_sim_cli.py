@@ -1,0 +1,68 @@
+"""``l1hsv simulate`` and ``l1hsv reproduce``: the command-line contract of issue 4."""
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from l1hsv.cli import main
+
+EXAMPLES = Path(__file__).resolve().parents[1] / "examples" / "scenarios"
+
+
+def test_simulate_json(tmp_path, capsys):
+    assert main(["simulate", "speed-step", "--t-final", "120", "--out", str(tmp_path),
+                 "--json"]) == 0
+    d = json.loads(capsys.readouterr().out)
+    for key in ("name", "status", "settling_time_s", "overshoot_pct", "figure_files",
+                "wall_time_s", "real_time_factor"):
+        assert key in d
+    assert d["status"] == "ok" and d["name"] == "speed-step"
+    for f in d["figure_files"] + d["data_files"]:
+        assert Path(f).stat().st_size > 1000
+    assert {Path(f).suffix for f in d["figure_files"]} == {".png", ".pdf"}
+    assert {Path(f).suffix for f in d["data_files"]} == {".nc", ".csv"}
+
+
+def test_simulate_a_scenario_file(tmp_path, capsys):
+    path = EXAMPLES / "altitude-step.toml"
+    assert main(["simulate", str(path), "--t-final", "80", "--dt", "0.004", "--no-figures",
+                 "--out", str(tmp_path), "--json"]) == 0
+    d = json.loads(capsys.readouterr().out)
+    assert d["status"] == "ok" and d["figure_files"] == [] and d["dt_s"] == 0.004
+
+
+def test_reproduce_json(tmp_path, capsys):
+    assert main(["reproduce", "--t-final", "100", "--no-figures", "--out", str(tmp_path),
+                 "--json"]) == 0
+    d = json.loads(capsys.readouterr().out)
+    names = [s["name"] for s in d["scenarios"]]
+    assert names == ["gamma-step", "speed-step", "altitude-step"]
+    for s in d["scenarios"]:
+        for key in ("status", "settling_time_s", "overshoot_pct", "figure_files", "wall_time_s",
+                    "real_time_factor"):
+            assert key in s
+    report = Path(d["report"]).read_text()
+    assert "170" in report and "200" in report
+
+
+def _run(*args):
+    return subprocess.run([sys.executable, "-m", "l1hsv.cli", *args], capture_output=True,
+                          text=True, timeout=300)
+
+
+@pytest.mark.parametrize("args,needle", [
+    (["simulate", "no-such-scenario"], "no-such-scenario"),
+    (["simulate", "speed-step", "--dt", "-1"], "--dt"),
+    (["simulate", "speed-step", "--t-final", "0"], "--t-final"),
+    (["reproduce", "--autopilot", "/nonexistent.toml"], "autopilot"),
+])
+def test_bad_options(args, needle, tmp_path):
+    r = _run(*args, "--out", str(tmp_path))
+    assert r.returncode != 0
+    assert "Traceback" not in r.stderr
+    lines = [ln for ln in r.stderr.splitlines() if ln.strip()]
+    assert len(lines) == 1 and needle in lines[0], r.stderr
+    assert not any(tmp_path.iterdir())      # nothing half-written
