@@ -46,3 +46,16 @@ def test_edit_in_a_called_file_recompiles(tmp_path):
     key2, lift2 = _probe(root, cache)
     assert key2 != key1
     assert lift2 == 2.0 * lift1                  # the edit is seen: no stale binary
+
+
+def test_key_covers_what_compiled_code_depends_on():
+    from l1hsv._numba import compiled_sources
+
+    rel = {str(p.relative_to(SRC)) for p in compiled_sources()}
+    # compiled kernels and the modules whose constants they freeze in
+    for f in ("_numba.py", "vehicle/kernel.py", "vehicle/atmosphere.py", "l1/core.py",
+              "l1/layout.py", "l1/projection.py", "sim/engine.py"):
+        assert f in rel, f
+    # front-end modules do not force a recompile when edited
+    for f in ("cli.py", "plots.py", "report.py", "sim/cli.py", "vehicle/cli.py"):
+        assert f not in rel, f

@@ -8,9 +8,11 @@ Cache staleness. Numba's on-disk cache checks only the modification stamp of the
 the cached function; a compiled entry point that inlines functions from other files (the
 closed-loop simulator calls the vehicle kernel, the L1 kernels, the atmosphere) would be served
 stale after an edit of one of those files. Here every l1hsv function is cached under a
-directory named by :data:`SOURCE_KEY`, a hash of the numba version and of the text of *all*
-l1hsv source files, and that key is also the cache's freshness stamp: any source change gives a
-new key, so a stale binary can never be loaded. Cache root: ``$L1HSV_CACHE_DIR``, else
+directory named by :data:`SOURCE_KEY`, a hash of the numba version and of the text of every
+source compiled code can depend on (the files that use this module and everything they import
+from l1hsv, transitively), and that key is also the cache's freshness stamp: any change to such
+a file gives a new key, so a stale binary can never be loaded; an edit of the CLI, the plots or
+the docs does not force a recompile. Cache root: ``$L1HSV_CACHE_DIR``, else
 ``$NUMBA_CACHE_DIR/l1hsv``, else ``~/.cache/l1hsv/numba``. If numba's (private) cache locator
 interface is not as expected, caching is switched off rather than risked.
 """
@@ -19,6 +21,7 @@ from __future__ import annotations
 
 import hashlib
 import os
+import re
 from pathlib import Path
 
 import numba
@@ -26,15 +29,53 @@ import numba
 _PACKAGE_DIR = Path(__file__).resolve().parent
 
 
+_IMPORT = re.compile(r"^[ \t]*(?:from[ \t]+(l1hsv(?:\.\w+)*)[ \t]+import[ \t]+(\([^)]*\)|[^\n#]+)"
+                     r"|import[ \t]+(l1hsv(?:\.\w+)*))", re.M)
+
+
+def _module_file(name: str) -> Path | None:
+    rel = Path(*name.split(".")[1:])
+    for cand in (_PACKAGE_DIR / rel.with_suffix(".py"), _PACKAGE_DIR / rel / "__init__.py"):
+        if cand.is_file():
+            return cand
+    return None
+
+
+def compiled_sources() -> list[Path]:
+    """The source files compiled code can depend on: every l1hsv file that uses this module
+    (``l1hsv._numba``), and, transitively, every l1hsv module those import (their functions
+    and module constants are frozen into the compiled code)."""
+    texts = {p: p.read_text() for p in _PACKAGE_DIR.rglob("*.py")}
+    todo = [p for p, t in texts.items() if "l1hsv._numba" in t or p.name == "_numba.py"]
+    seen: set[Path] = set()
+    while todo:
+        p = todo.pop()
+        if p in seen:
+            continue
+        seen.add(p)
+        for m in _IMPORT.finditer(texts[p]):
+            base = m.group(1) or m.group(3)
+            names = [base]
+            if m.group(2):   # from l1hsv.x import y: y may be a submodule
+                names += [f"{base}.{n.split()[0]}" for n in m.group(2).replace("(", " ")
+                          .replace(")", " ").split(",") if n.strip()]
+            for name in names:
+                f = _module_file(name)
+                if f is not None and f not in seen:
+                    todo.append(f)
+    return sorted(seen)
+
+
 def _source_key() -> str:
     h = hashlib.sha256(numba.__version__.encode())
-    for path in sorted(_PACKAGE_DIR.rglob("*.py")):
+    for path in compiled_sources():
         h.update(str(path.relative_to(_PACKAGE_DIR)).encode())
         h.update(path.read_bytes())
     return h.hexdigest()[:16]
 
 
-#: Hash of numba's version and every l1hsv source file: the cache key of all compiled code.
+#: Hash of numba's version and of every source compiled code can depend on
+#: (:func:`compiled_sources`): the cache key of all compiled code.
 SOURCE_KEY = _source_key()
 
 

@@ -43,7 +43,6 @@ def add_parser(sub):
 
 def _run_one(scenario, args, vehicle, autopilot, out_dir: Path):
     from l1hsv.metrics import scenario_metrics
-    from l1hsv.plots import plot_scenario
     from l1hsv.report import save_dataset
     from l1hsv.sim.simulate import DEFAULT_DT, simulate
 
@@ -54,7 +53,11 @@ def _run_one(scenario, args, vehicle, autopilot, out_dir: Path):
     ds = result.dataset
     stem = scenario.name
     data_files = save_dataset(ds, out_dir, stem)
-    figures = [] if args.no_figures else plot_scenario(ds, scenario, out_dir, stem=stem)
+    figures = []
+    if not args.no_figures:
+        from l1hsv.plots import plot_scenario  # matplotlib only when figures are wanted
+
+        figures = plot_scenario(ds, scenario, out_dir, stem=stem)
     metrics = scenario_metrics(ds, scenario) if _has_event(scenario, ds) else {}
     row = {
         "name": scenario.name, "status": result.status, "message": result.message,
