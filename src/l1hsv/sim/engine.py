@@ -80,7 +80,7 @@ def _clamp(v, lo, hi):
 
 
 @njit
-def closed_loop_deriv(t, z, P, atm, pp, pg, pv, pa, ap, ct, cv, co, dz, aux, M, zb, xm):
+def closed_loop_deriv(t, z, P, atm, pp, pg, pv, pa, ap, ct, cv, co, dz, aux, M, zb, xm, ub):
     """dz/dt of the whole closed loop; fills ``aux`` (see :data:`AUX_NAMES`)."""
     op, og, ov, oa, nz = (int(ap[A_OFF_P]), int(ap[A_OFF_G]), int(ap[A_OFF_V]),
                           int(ap[A_OFF_A]), int(ap[A_NZ]))
@@ -123,9 +123,8 @@ def closed_loop_deriv(t, z, P, atm, pp, pg, pv, pa, ap, ct, cv, co, dz, aux, M, 
     ws = ap[A_WS]
     Ma = ap[A_MA0] + ap[A_JS] * (ws * ws * (de_cmd - de) - 2.0 * ap[A_ZS] * ws * dde)
 
-    xm[2] = T
-    xm[3] = Ma
-    ub = xm[2:4]
+    ub[0] = T
+    ub[1] = Ma
     vehicle_rhs_ws(z, ub, P, atm, dz, M, zb)   # reads and writes the first nx entries only
 
     aux[0] = gam_cmd
@@ -178,6 +177,7 @@ def run_closed_loop(z0, dt, n_steps, log_every, P, atm, pp, pg, pv, pa, ap, ct, 
     M = np.empty((N, N))
     zb = np.empty(N)
     xm = np.empty(4)
+    ub = np.empty(2)
     z = z0.copy()
     k1 = np.empty(nz)
     k2 = np.empty(nz)
@@ -186,7 +186,7 @@ def run_closed_loop(z0, dt, n_steps, log_every, P, atm, pp, pg, pv, pa, ap, ct, 
     zt = np.empty(nz)
     aux = np.empty(N_AUX)
     op, og, ov, oa = int(ap[A_OFF_P]), int(ap[A_OFF_G]), int(ap[A_OFF_V]), int(ap[A_OFF_A])
-    closed_loop_deriv(0.0, z, P, atm, pp, pg, pv, pa, ap, ct, cv, co, k1, aux, M, zb, xm)
+    closed_loop_deriv(0.0, z, P, atm, pp, pg, pv, pa, ap, ct, cv, co, k1, aux, M, zb, xm, ub)
     TL[0] = 0.0
     Z[0] = z
     AUX[0] = aux
@@ -194,19 +194,19 @@ def run_closed_loop(z0, dt, n_steps, log_every, P, atm, pp, pg, pv, pa, ap, ct, 
     clips = 0
     for step in range(1, n_steps + 1):
         t = (step - 1) * dt
-        closed_loop_deriv(t, z, P, atm, pp, pg, pv, pa, ap, ct, cv, co, k1, aux, M, zb, xm)
+        closed_loop_deriv(t, z, P, atm, pp, pg, pv, pa, ap, ct, cv, co, k1, aux, M, zb, xm, ub)
         for i in range(nz):
             zt[i] = z[i] + 0.5 * dt * k1[i]
         closed_loop_deriv(t + 0.5 * dt, zt, P, atm, pp, pg, pv, pa, ap, ct, cv, co, k2, aux, M,
-                          zb, xm)
+                          zb, xm, ub)
         for i in range(nz):
             zt[i] = z[i] + 0.5 * dt * k2[i]
         closed_loop_deriv(t + 0.5 * dt, zt, P, atm, pp, pg, pv, pa, ap, ct, cv, co, k3, aux, M,
-                          zb, xm)
+                          zb, xm, ub)
         for i in range(nz):
             zt[i] = z[i] + dt * k3[i]
         closed_loop_deriv(t + dt, zt, P, atm, pp, pg, pv, pa, ap, ct, cv, co, k4, aux, M, zb,
-                          xm)
+                          xm, ub)
         for i in range(nz):
             z[i] += dt / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
         clips += l1_clip_at(z, op, pp)
@@ -223,7 +223,7 @@ def run_closed_loop(z0, dt, n_steps, log_every, P, atm, pp, pg, pv, pa, ap, ct, 
         out = _outside(z, env, n_modes)
         if step % log_every == 0 or out >= 0:
             closed_loop_deriv(step * dt, z, P, atm, pp, pg, pv, pa, ap, ct, cv, co, zt, aux, M,
-                              zb, xm)
+                              zb, xm, ub)
             if n_logged < n_log + 1:
                 TL[n_logged] = step * dt
                 Z[n_logged] = z
