@@ -100,8 +100,9 @@ def moving_average_residual(t: np.ndarray, y: np.ndarray, period_s: float):
 def _nan_metrics(channel: str) -> dict:
     u = CHANNEL_UNIT[channel]
     keys = [f"initial_value_{u}", f"final_value_{u}", f"command_final_{u}", f"step_size_{u}",
-            "rise_time_s", "settling_time_s", "overshoot_pct", f"steady_state_error_{u}",
-            "steady_state_error_pct", "xi1_peak_to_peak_m", "gamma_flex_rms_rad"]
+            f"peak_value_{u}", "rise_time_s", "settling_time_s", "overshoot_pct",
+            f"steady_state_error_{u}", "steady_state_error_pct", "xi1_peak_to_peak_m",
+            "gamma_flex_rms_rad"]
     for name, unit in EFFORT_VARS.items():
         keys += [f"{name}_peak_dev_{unit}", f"{name}_rms_dev_{unit}"]
     return dict.fromkeys(keys, math.nan)
@@ -172,7 +173,13 @@ def step_metrics(ds: xr.Dataset, channel: str, t_step_s: float, *, band: float =
 
     ta, ya = t[after], y[after]
     change = y_f - y0
-    if abs(change) > 1e-12 * scale:
+    peak = float(np.max((ya - y0) * np.sign(step))) * np.sign(step) + y0
+    out[f"peak_value_{u}"] = peak
+    if abs(change) <= band * abs(step):
+        out["reason"] = (f"{y_name} ends within +-{100 * band:g} % of the step of where it "
+                         f"started (peak {peak:.4g} {u}): it does not follow the command, so "
+                         f"rise time and overshoot are not defined")
+    elif abs(change) > 1e-12 * scale:
         z = (ya - y0) / change          # 0 -> 1 in the direction of the response
         t10, t90 = _first_crossing(ta, z, 0.1), _first_crossing(ta, z, 0.9)
         out["rise_time_s"] = t90 - t10
@@ -194,8 +201,9 @@ def step_metrics(ds: xr.Dataset, channel: str, t_step_s: float, *, band: float =
     out["settled"] = True
     out["settling_time_s"] = t_settle - t_step
     if abs(r_f - y_f) > width:
-        out["reason"] = (f"{y_name} settled {abs(r_f - y_f):.4g} {u} away from the command, more "
-                         f"than the {100 * band:g} % band")
+        why = (f"{y_name} settled {abs(r_f - y_f):.4g} {u} away from the command, more than the "
+               f"{100 * band:g} % band")
+        out["reason"] = why if out["reason"] is None else f"{out['reason']}; {why}"
 
     f_flex = flex_frequency_hz
     if f_flex is None:

@@ -142,3 +142,15 @@ def test_bad_input_raises():
         step_metrics(ds.drop_vars("h_cmd"), "altitude", 50.0)
     with pytest.raises(ParameterError, match="band"):
         step_metrics(ds, "gamma", 50.0, band=0.0)
+
+
+def test_a_response_that_returns_does_not_get_an_overshoot():
+    """A response that rises to 30 % of the step and comes back (the faithful gamma step) has
+    its peak reported and no rise time or overshoot."""
+    s = np.clip(T - 50.0, 0.0, None)
+    g = 0.3 * G3 * (s / 40.0) * np.exp(1.0 - s / 40.0)       # peak 0.3 G3 at t = 90 s, back to 0
+    m = step_metrics(make_result(T, gamma=g, gamma_cmd=np.where(T >= 50, G3, 0)), "gamma", 50.0)
+    assert math.isnan(m["rise_time_s"]) and math.isnan(m["overshoot_pct"])
+    assert m["peak_value_rad"] == pytest.approx(0.3 * G3, rel=1e-4)
+    assert "does not follow the command" in m["reason"]
+    assert m["steady_state_error_pct"] > 95.0
