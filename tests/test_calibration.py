@@ -30,3 +30,11 @@ def test_fitted_values_are_physically_plausible():
     assert p.CL_alpha > 0                  # lift grows with angle of attack
     assert p.CM_alpha > 0                  # statically unstable, as the paper's +6.79 root says
     assert math.isfinite(p.CM_delta) and p.CM_delta < 0
+
+
+def test_implausible_inertia_is_stated_where_it_is_used():
+    p = paper_params()
+    k = math.sqrt(p.I0 / p.m0)            # radius of gyration of the mid-fuselage
+    assert 16.0 < k < 18.0                # "17 m" in its provenance and docs/calibration.md
+    assert "radius of gyration 17 m" in p.provenance["I0"]
+    assert "near its bound" in p.provenance["mt"] and p.mt > 90.0

@@ -28,6 +28,13 @@ def _check(n_modes, dt=2e-4, t_final=100.0, tol=1e-8):
     E = np.array([v.energy(x) for x in X])
     drift = np.max(np.abs(E - E[0])) / abs(E[0])
     assert drift <= tol, drift
+    # the total is mostly m g h and translational kinetic energy: hold the drift also against
+    # the beam's strain energy, so that an error in the flexible terms cannot hide (measured
+    # 1.2e-4 J against 416 J for one mode)
+    p = v.params
+    n = v.n_modes
+    strain = [0.5 * p.EI * x[7 : 7 + n] @ p.modes.K3 @ x[7 : 7 + n] for x in X]
+    assert np.max(np.abs(E - E[0])) <= 1e-5 * max(strain)
     # the motion is not trivial: the vehicle climbed and fell, the beam vibrated
     assert np.ptp(X[:, 0]) > 1e3
     assert np.ptp(X[:, 7]) > 1e-3

@@ -59,3 +59,19 @@ def test_key_covers_what_compiled_code_depends_on():
     # front-end modules do not force a recompile when edited
     for f in ("cli.py", "plots.py", "report.py", "sim/cli.py", "vehicle/cli.py"):
         assert f not in rel, f
+
+
+def test_old_caches_are_pruned(tmp_path):
+    import time
+
+    for i in range(12):
+        d = tmp_path / f"{i:016x}"
+        d.mkdir()
+        t = time.time() - 1000 + i
+        os.utime(d, (t, t))
+    env = {**os.environ, "L1HSV_CACHE_DIR": str(tmp_path)}
+    key = subprocess.run([sys.executable, "-c", "import l1hsv._numba as n; print(n.SOURCE_KEY)"],
+                         env=env, capture_output=True, text=True, check=True).stdout.strip()
+    left = sorted(d.name for d in tmp_path.iterdir())
+    assert key in left and len(left) == 8
+    assert f"{11:016x}" in left and f"{0:016x}" not in left   # the newest kept, the oldest gone

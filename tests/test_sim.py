@@ -71,8 +71,9 @@ def test_short_period_is_held_from_t0():
 def test_speed_step(runs):
     ds = runs["speed-step"].dataset
     m = scenario_metrics(ds, BUILTIN["speed-step"])
-    # paper: about 200 s; issue range 120-280 s; measured 148.7 s
-    assert 120.0 <= m["settling_time_s"] <= 280.0
+    # paper: about 200 s; issue range 120-280 s; measured 149.8 s (to the command)
+    assert m["reaches_command"]
+    assert 120.0 <= m["settling_time_to_command_s"] <= 280.0
     assert abs(m["steady_state_error_pct"]) < 1.0             # measured 0.11 %
     # the speed change disturbs gamma (measured peak 0.10 deg) and the loop recovers level flight
     g = np.degrees(ds.gamma.values)
@@ -99,8 +100,9 @@ def test_gamma_step_faithful_behaviour(runs):
 def test_altitude_step_faithful_behaviour(runs):
     ds = runs["altitude-step"].dataset
     m = scenario_metrics(ds, BUILTIN["altitude-step"])
-    # measured: settles (to its own final value) in 120.5 s, 21 % short of the 3000 ft command:
+    # measured: settles on its own final value in 120.5 s, 21 % short of the 3000 ft command:
     # C(0) = 0.909 in the altitude loop and the flight-path loop's own steady-state error
+    assert not m["reaches_command"] and math.isnan(m["settling_time_to_command_s"])
     assert 100.0 <= m["settling_time_s"] <= 280.0
     assert 15.0 < m["steady_state_error_pct"] < 30.0
     assert float(ds.h.max()) - float(ds.h[0]) > 600.0

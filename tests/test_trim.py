@@ -39,10 +39,15 @@ def test_climb_trim_and_more_modes():
 
 
 def test_trim_outside_aero_range_raises_with_diagnostics():
-    with pytest.raises(TrimError) as exc:
+    with pytest.raises(TrimError, match=r"Mach 3\.01, outside") as exc:
         trim(speed_m_s=900.0)
-    assert "alpha" in str(exc.value) or "delta_e" in str(exc.value) or "converge" in str(exc.value)
     assert "residuals" in exc.value.diagnostics
+    with pytest.raises(TrimError, match="Mach 334, outside"):
+        trim(speed_m_s=1e5)
+    # inside the Mach range, but the thin air needs more elevator than it has (50 deg)
+    with pytest.raises(TrimError, match=r"delta_e = 49\.99.* deg, outside") as exc:
+        trim(speed_m_s=1900.0, altitude_ft=115000)
+    assert exc.value.diagnostics["delta_e_rad"] > 0.5
 
 
 @pytest.mark.parametrize("kw,field", [({"speed_m_s": -1.0}, "speed"),

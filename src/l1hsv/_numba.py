@@ -133,8 +133,34 @@ def _install_locator() -> bool:
     return True
 
 
+#: How many source keys' caches to keep (older ones, from earlier versions, are removed).
+KEEP_CACHES = 8
+
+
+def prune_caches(keep: int = KEEP_CACHES) -> None:
+    """Remove all but the ``keep`` most recently used key folders under :func:`cache_root`."""
+    import shutil
+
+    root = cache_root()
+    try:
+        dirs = [d for d in root.iterdir() if d.is_dir() and len(d.name) == 16]
+    except OSError:
+        return
+    dirs.sort(key=lambda d: d.stat().st_mtime, reverse=True)
+    for d in dirs[keep:]:
+        if d.name != SOURCE_KEY:
+            shutil.rmtree(d, ignore_errors=True)
+
+
 #: Whether compiled functions are cached on disk (False if numba's internals changed).
 CACHING = _install_locator()
+if CACHING:
+    try:
+        (cache_root() / SOURCE_KEY).mkdir(parents=True, exist_ok=True)
+        os.utime(cache_root() / SOURCE_KEY)   # mark this key as the most recently used
+    except OSError:
+        pass
+    prune_caches()
 
 #: Options shared by every compiled function. ``fastmath`` stays off: the energy-conservation
 #: and linearisation tests compare results to 1e-8 and reassociation would blur them.

@@ -19,6 +19,9 @@ Definitions (``t_s`` the step time, ``y`` the response, ``r`` the command, run `
 - **control effort**: for ``delta_e`` [rad], ``T`` [N] and ``M_a`` [N m], the peak and the RMS of
   the deviation from the first sample, over ``[t_s, t_end]``.
 - **xi1 peak-to-peak** [m]: ``max - min`` of ``xi1`` over ``[t_s, t_end]``.
+- **settling time to the command** (5 %): the same, with the band around the final command
+  ``r_f`` instead of ``y_f``; NaN when the response ends outside it (``reaches_command`` False).
+  This is the number to set beside a "response time" of the paper.
 - **flexible oscillation left on gamma** [rad]: the RMS, over ``[t_s + settling time, t_end]``,
   of ``gamma`` minus its centred moving average over one period of the flexible mode
   ``1 / f_flex``. A moving average over ``P = 1/f_flex`` has gain ``sinc(f P)``, so this
@@ -85,7 +88,11 @@ def moving_average_residual(t: np.ndarray, y: np.ndarray, period_s: float):
     even ``n`` the centre falls between two samples and ``y(t_c)`` is their mean. Returns empty
     arrays if the window does not fit or has fewer than 3 samples.
     """
+    if t.size < 3:
+        return np.empty(0), np.empty(0)
     dt = float(np.median(np.diff(t)))
+    if not (math.isfinite(dt) and dt > 0 and math.isfinite(period_s) and period_s > 0):
+        return np.empty(0), np.empty(0)
     n = round(period_s / dt)
     if n < 3 or n > t.size:
         return np.empty(0), np.empty(0)
@@ -100,7 +107,8 @@ def moving_average_residual(t: np.ndarray, y: np.ndarray, period_s: float):
 def _nan_metrics(channel: str) -> dict:
     u = CHANNEL_UNIT[channel]
     keys = [f"initial_value_{u}", f"final_value_{u}", f"command_final_{u}", f"step_size_{u}",
-            f"peak_value_{u}", "rise_time_s", "settling_time_s", "overshoot_pct",
+            f"peak_value_{u}", "rise_time_s", "settling_time_s", "settling_time_to_command_s",
+            "overshoot_pct",
             f"steady_state_error_{u}", "steady_state_error_pct", "xi1_peak_to_peak_m",
             "gamma_flex_rms_rad"]
     for name, unit in EFFORT_VARS.items():
@@ -131,7 +139,7 @@ def step_metrics(ds: xr.Dataset, channel: str, t_step_s: float, *, band: float =
     y, r = _var(ds, y_name), _var(ds, r_name)
     u = CHANNEL_UNIT[channel]
     out = {"channel": channel, "t_step_s": t_step, "status": str(ds.attrs.get("status", "ok")),
-           "settled": False, "reason": None}
+           "settled": False, "reaches_command": False, "reason": None}
     out.update(_nan_metrics(channel))
 
     after = t >= t_step
@@ -200,6 +208,16 @@ def step_metrics(ds: xr.Dataset, channel: str, t_step_s: float, *, band: float =
         t_settle = float(ta[j] + e0 / (e0 - e1) * (ta[j + 1] - ta[j]))
     out["settled"] = True
     out["settling_time_s"] = t_settle - t_step
+    out["reaches_command"] = bool(abs(r_f - y_f) <= width)
+    # settling to the command: from when on the response stays within the band around it
+    off = np.flatnonzero(np.abs(ya - r_f) > width)
+    if off.size == 0:
+        out["settling_time_to_command_s"] = 0.0
+    elif int(off[-1]) < ta.size - 1 and ta[int(off[-1])] < t[final][0]:
+        j = int(off[-1])
+        e0, e1 = abs(ya[j] - r_f) - width, abs(ya[j + 1] - r_f) - width
+        out["settling_time_to_command_s"] = float(ta[j] + e0 / (e0 - e1) * (ta[j + 1] - ta[j])
+                                                  - t_step)
     if abs(r_f - y_f) > width:
         why = (f"{y_name} settled {abs(r_f - y_f):.4g} {u} away from the command, more than the "
                f"{100 * band:g} % band")

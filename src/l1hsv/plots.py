@@ -76,8 +76,8 @@ def plot_scenario(ds: xr.Dataset, scenario: Scenario, out_dir, *, stem: str | No
     stem = stem or scenario.name
     t = np.asarray(ds["time"].values, float)
     t_step = scenario.event_time_s()
-    if math.isnan(t_step):
-        t_step = float(t[0])
+    if math.isnan(t_step) or not t[0] <= t_step < t[-1]:
+        t_step = float(t[0])   # no event inside the run: zoom on its start
     if zoom is None:
         zoom = zoom_window(ds, t_step)
 

@@ -110,20 +110,34 @@ def _section(entry: ReportEntry, out_dir: Path) -> list[str]:
         rtf = sim / float(wall) if float(wall) > 0 else math.inf
         lines.append(f"- wall time {float(wall):.3g} s for {sim:g} s simulated: "
                      f"real-time factor {rtf:.3g}")
+    if not m:
+        lines += ["- no command change inside the run: no step metrics", ""]
+        return lines + _links(entry, out_dir)
     if m.get("reason"):
         lines.append(f"- note: {m['reason']}")
     lines += ["", "| metric | this run | paper (Section V) |", "| --- | --- | --- |"]
     paper_cell = "-" if paper is None else f"response time about {paper:g} s"
+    to_cmd = m.get("settling_time_to_command_s")
+    cell = (_fmt(to_cmd) if m.get("reaches_command")
+            else "does not reach the command")
+    lines.append(f"| settling_time_to_command_s | {cell} | {paper_cell} |")
     for key in ("settling_time_s", "rise_time_s"):
-        lines.append(f"| {key} | {_fmt(m.get(key))} | "
-                     f"{paper_cell if key == 'settling_time_s' else '-'} |")
-    skip = {"settling_time_s", "rise_time_s", "scenario", "primary", "channel", "reason"}
+        label = "settling_time_own_final_s" if key == "settling_time_s" else key
+        lines.append(f"| {label} | {_fmt(m.get(key))} | - |")
+    skip = {"settling_time_s", "settling_time_to_command_s", "rise_time_s", "scenario",
+            "primary", "channel", "reason"}
     for key, value in m.items():
         if key in skip:
             continue
         k, v = _display(key, value)
         lines.append(f"| {k} | {_fmt(v)} | - |")
     lines.append("")
+    return lines + _links(entry, out_dir)
+
+
+def _links(entry: ReportEntry, out_dir: Path) -> list[str]:
+    s = entry.scenario
+    lines = []
     links = [Path(os.path.relpath(Path(p), out_dir)).as_posix() for p in entry.figures]
     for link in links:
         if link.endswith(".png"):
@@ -145,8 +159,9 @@ def write_report(entries: Iterable[ReportEntry], out_dir, *,
     out_dir = Path(out_dir)
     lines = [f"# {title}", "",
              "The paper (Section V) gives one \"response time\" per manoeuvre without defining "
-             "it; it is shown beside our 5 % settling time (band: 5 % of the command step around "
-             "the final value, the mean of the last 5 % of the run). Definitions: "
+             "it; it is shown beside our 5 % settling time to the command (band: 5 % of the "
+             "command step around the final command); the settling time to the response's own "
+             "final value (the mean of the last 5 % of the run) is listed too. Definitions: "
              "`docs/scenarios.md`. Angles in deg, forces in kN in these tables.", ""]
     for entry in entries:
         lines += _section(entry, out_dir)

@@ -271,7 +271,8 @@ def performance_bounds(design: L1Design, L2: float, r_max: float, x0=None,
     rho_r = (cond.G_l1_norm * L2 + hck * r_max + r0) / (1.0 - cond.value)
     # k D/(1 + k D F) with F = 1 is C(s)
     filt = l1_norm(design.C_ss()).value if F is None else _kdf_norm(design, F)
-    rho_ur = filt * (design.theta_bound * rho_r + L2 + abs(design.k_g) * r_max)
+    # the L1 of (4): the bound on |theta^T x| / ||x||_inf (sqrt(n) theta_bound for a vector theta)
+    rho_ur = filt * (design.theta_l1_bound * rho_r + L2 + abs(design.k_g) * r_max)
     rho_u = rho_ur + gamma_margin
     wc = 0.5 * sum(design.omega_bounds)
     if F is None:

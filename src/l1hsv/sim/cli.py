@@ -16,7 +16,7 @@ from pathlib import Path
 
 def _common(p):
     p.add_argument("--dt", type=float, default=None, metavar="S",
-                   help="integration step [s] (default 0.001)")
+                   help="integration step [s] (default 0.002)")
     p.add_argument("--out", default="out", metavar="DIR", help="output folder (default ./out)")
     p.add_argument("--autopilot", default=None, metavar="TOML",
                    help="autopilot configuration file (default: the paper's)")
@@ -61,7 +61,11 @@ def _run_one(scenario, args, vehicle, autopilot, out_dir: Path):
     metrics = scenario_metrics(ds, scenario) if _has_event(scenario, ds) else {}
     row = {
         "name": scenario.name, "status": result.status, "message": result.message,
-        "settling_time_s": _num(metrics.get("settling_time_s")),
+        # settling to the command: None when the response does not reach it (then the time it
+        # takes to settle to its own final value is settling_time_own_final_s)
+        "settling_time_s": _num(metrics.get("settling_time_to_command_s")),
+        "settling_time_own_final_s": _num(metrics.get("settling_time_s")),
+        "reaches_command": metrics.get("reaches_command"),
         "overshoot_pct": _num(metrics.get("overshoot_pct")),
         "rise_time_s": _num(metrics.get("rise_time_s")),
         "steady_state_error_pct": _num(metrics.get("steady_state_error_pct")),
@@ -102,13 +106,26 @@ def _setup(args):
         raise ParameterError("--out", f"{str(out_dir)!r} exists and is not a folder")
     vehicle = Vehicle.paper(args.modes)
     autopilot = load_autopilot(args.autopilot)
-    out_dir.mkdir(parents=True, exist_ok=True)
+    try:
+        out_dir.mkdir(parents=True, exist_ok=True)
+        probe = out_dir / ".l1hsv-write-test"
+        probe.write_text("")
+        probe.unlink()
+    except OSError as exc:
+        raise ParameterError("--out", f"cannot write to {str(out_dir)!r}: {exc.strerror}") from exc
     return vehicle, autopilot, out_dir
 
 
 def _print_row(row):
     sse = row["steady_state_error_pct"]
-    print(f"{row['name']:15s} {row['status']:9s} settling {_fmt(row['settling_time_s']):>6} s"
+    own = _fmt(row["settling_time_own_final_s"])
+    if not row["metrics"]:
+        settle = "no command change inside the run"
+    elif row.get("reaches_command"):
+        settle = f"settling {_fmt(row['settling_time_s']):>6} s"
+    else:
+        settle = f"does not reach the command (settles on its own final value in {own} s)"
+    print(f"{row['name']:15s} {row['status']:9s} {settle}"
           f"  overshoot {_fmt(row['overshoot_pct'])} %  steady-state error {_fmt(sse)} %"
           f"  wall {row['wall_time_s']:.2f} s ({row['real_time_factor']:.0f}x real time)")
     if row["status"] != "ok":
@@ -147,7 +164,7 @@ def run_reproduce(args) -> int:
                                                              out_dir)
         rows.append(row)
         entries.append(ReportEntry(scenario, result.dataset, figures=figures,
-                                   data_files=data_files, metrics=metrics or None))
+                                   data_files=data_files, metrics=metrics))
         if not args.json:
             _print_row(row)
     report = write_report(entries, out_dir)

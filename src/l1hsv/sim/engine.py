@@ -99,7 +99,7 @@ def closed_loop_deriv(t, z, P, atm, pp, pg, pv, pa, ap, ct, cv, co, dz, aux, M, 
         for i in range(oa, nz):
             dz[i] = 0.0
         gam_cmd = g_c
-    gam_cmd = _clamp(gam_cmd, -ap[A_GMAX], ap[A_GMAX])
+    gam_cmd = _clamp(gam_cmd, ap[A_G0] - ap[A_GMAX], ap[A_G0] + ap[A_GMAX])
 
     # flight-path loop -> pitch command
     xm[0] = ap[A_SXG] * (gam - ap[A_G0])

@@ -30,6 +30,8 @@ from l1hsv.vehicle.trim import OperatingPoint, trim
 #: Default integration step [s]: chosen from the dt / dt/2 study (docs/simulation.md,
 #: ``tests/test_sim.py::test_step_halving``).
 DEFAULT_DT = 2e-3
+#: Largest |lambda| dt allowed (explicit RK4 is stable to about 2.8 on both axes).
+RK4_STABILITY_MARGIN = 2.5
 #: Default logging interval [s] (decimated logging; 20 samples per period of a 2.5 Hz mode).
 DEFAULT_LOG_DT = 0.02
 
@@ -175,13 +177,19 @@ def simulate(vehicle: Vehicle | None = None, autopilot: AutopilotConfig | None =
     autopilot = autopilot or paper_autopilot()
     t_final = float(scenario.t_final_s if t_final is None else t_final)
     _check_step(dt, t_final)
-    if not (math.isfinite(log_dt) and log_dt >= dt):
+    if not (isinstance(log_dt, (int, float)) and math.isfinite(log_dt) and log_dt >= dt):
         raise ParameterError("log_dt", f"must be >= dt = {dt!r} s, got {log_dt!r}")
     if scenario.outer not in ("gamma", "altitude"):
         raise ParameterError("outer", f"must be 'gamma' or 'altitude', got {scenario.outer!r}")
     s = scenario.start
     op = trim(vehicle, speed_m_s=s.speed_m_s, altitude_m=s.altitude_m, gamma_rad=s.gamma_rad)
     lin = linearize(op)
+    fastest = max(float(np.max(np.abs(lin.eigenvalues))), autopilot.servo_omega_rad_s)
+    if fastest * dt > RK4_STABILITY_MARGIN:
+        limit = RK4_STABILITY_MARGIN / fastest
+        raise ParameterError(
+            "dt", f"{dt:g} s is too long for the fastest mode of this model ({fastest:.4g} "
+                  f"rad/s: RK4 needs |lambda| dt < 2.8); use dt <= {limit:.3g} s")
     gains = synthesize(autopilot, op, lin)
     pk = pack_autopilot(vehicle, autopilot, gains, op, scenario, scenario.outer == "altitude")
     if initial_offset:
@@ -220,6 +228,7 @@ def simulate(vehicle: Vehicle | None = None, autopilot: AutopilotConfig | None =
         last = dict(zip(names[:7], np.round(Z[n_logged - 1, :7], 5).tolist(), strict=True))
         msg = f"diverged at t = {t_fail:.4g} s: {what} {kind} (last logged {last})"
     flex = [m for m in lin.modes() if m.dominant_state.startswith("xi")]
+    t_final = n_steps * dt   # the run length actually integrated
     ds.attrs.update({"flex_frequency_hz": float(flex[0].frequency_hz) if flex else float("nan"),
                      "scenario": scenario.name, "status": st, "message": msg, "dt_s": float(dt),
                      "t_final_s": t_final, "t_simulated_s": float(fail_step * dt),
@@ -246,8 +255,8 @@ def _dataset(vehicle, autopilot, pk: Packed, t, Z, AUX) -> xr.Dataset:
         parts = autopilot.designs[loop].split_state(Z[:, a:b])
         for key in ("theta_hat", "sigma_hat", "omega_hat"):
             arr = np.asarray(parts[key])
-            if arr.ndim == 2:
-                arr = arr[:, 0]
-            data[f"{loop}_{key}"] = ("time", arr, {"units": "1",
-                                                   "long_name": f"{loop} loop {key}"})
+            cols = [arr] if arr.ndim == 1 else [arr[:, i] for i in range(arr.shape[1])]
+            for i, col in enumerate(cols):
+                name = f"{loop}_{key}" if len(cols) == 1 else f"{loop}_{key}{i + 1}"
+                data[name] = ("time", col, {"units": "1", "long_name": f"{loop} loop {key}"})
     return xr.Dataset(data, coords={"time": ("time", t, {"units": "s", "long_name": "time"})})

@@ -14,7 +14,7 @@ reflective) in the free parameters :data:`FREE` at the paper's trim state
 
 Published numbers the fit cannot meet together (NOTES.md section 4) are reported with their
 residuals, not forced: the text's flexible mode (1.9 Hz, zeta 0.013) against the appendix's
-(2.45 Hz, zeta 0.0098), ``B[V, T] = 0.0001`` against ``1/m = 2.3e-4`` (m = 4400 kg is given), and
+(2.45 Hz, zeta 0.0098), ``B[V, T] = 0.0001`` against ``1/m = 2.2e-4`` (4400 kg given + m_t), and
 the stated EI = 1.9e6 N m^2 against the published trim deflection (it gives xi = 0.52 m; see
 docs/calibration.md).
 """
@@ -64,6 +64,15 @@ FREE: dict[str, tuple[float, float, bool]] = {
     "CM0": (-1.0, 1.0, False),
     "CM_alpha": (-20.0, 20.0, False),
     "CM_delta": (-20.0, 20.0, False),
+}
+
+#: What a fitted value's provenance must add (its plausibility)
+NOTES = {
+    "I0": "; large (radius of gyration 17 m for the 2800 kg mid-fuselage): the published trim "
+          "deflection and flexible frequency need it together in the free-free mechanics "
+          "(docs/calibration.md, item 3)",
+    "mt": "; near its bound of 100 kg (2.2 % of the vehicle's mass), the 'small elevator' the "
+          "paper assumes",
 }
 
 #: rows and columns of the appendix A used as targets (indices in PAPER_STATES)
@@ -198,7 +207,7 @@ def evaluate(params: VehicleParams) -> tuple[list[Target], list[dict[str, Any]]]
          "model": -fb[1, 1] / (2 * wn) if wn else float("nan"), "scale": 1.0, "weight": 0.0,
          "source": "Sec. IV-A-3 (report only)"},
         {"name": "B[V,T]", "paper": B_PAPER[0, 0], "model": B8[0, 0], "scale": 1.0,
-         "weight": 0.0, "source": "appendix B (report only: 1/m = 2.3e-4)"},
+         "weight": 0.0, "source": "appendix B (report only: 1/m = 2.2e-4)"},
         {"name": "EI [N m^2] (stated)", "paper": 1.9e6, "model": p.EI, "scale": 1.0,
          "weight": 0.0, "source": "Sec. V (report only: gives xi = 0.52 m)"},
     ]
@@ -238,7 +247,7 @@ def calibrate(start: VehicleParams | None = None, max_nfev: int = 400) -> Calibr
         raise CalibrationError(f"calibration failed: {sol.message}")
     fitted = _from_vector(base, sol.x)
     prov = {k: "fitted: `l1hsv calibrate` to the paper's trim, appendix A/B and Sec. IV-A "
-               "eigenvalues (docs/calibration.md)" for k in FREE}
+               "eigenvalues (docs/calibration.md)" + NOTES.get(k, "") for k in FREE}
     fitted = fitted.replace(provenance=prov)
     targets, report = evaluate(fitted)
     return CalibrationResult(fitted, targets, report, float(sol.cost), int(sol.nfev),

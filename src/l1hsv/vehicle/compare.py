@@ -21,6 +21,8 @@ from l1hsv.vehicle.reference import (
 )
 from l1hsv.vehicle.trim import OperatingPoint
 
+_FIT = "fit target: equilibrium at this state is calibrated (docs/calibration.md)"
+
 
 def _row(name, ours, paper, unit, source, note=""):
     return {"name": name, "ours": ours, "paper": paper, "unit": unit, "source": source,
@@ -58,11 +60,13 @@ def paper_comparison(op: OperatingPoint, lm: LinearModel) -> list[dict[str, Any]
              "fitted: the stated EI gives xi = 0.52 m at trim (NOTES 4.1)"),
         _row("beta_1 l", eigenvalue_parameters(1)[0], 1.875, "1", "Sec. IV-A", "root of "
              "cosh cos + 1 = 0; the paper rounds"),
-        _row("trim theta", d["theta_deg"], TRIM_PAPER["theta_deg"][0], "deg", "Sec. IV-A"),
+        _row("trim theta", d["theta_deg"], TRIM_PAPER["theta_deg"][0], "deg", "Sec. IV-A",
+             _FIT),
         _row("trim delta_e", d["delta_e_deg"], TRIM_PAPER["delta_e_deg"][0], "deg",
-             "Sec. IV-A"),
-        _row("trim xi", d["xi_m"][0], TRIM_PAPER["xi_m"][0], "m", "Sec. IV-A"),
-        _row("trim T", d["thrust_N"], TRIM_PAPER["thrust_N"][0], "N", "Sec. IV-A"),
+             "Sec. IV-A", _FIT),
+        _row("trim xi", d["xi_m"][0], TRIM_PAPER["xi_m"][0], "m", "Sec. IV-A",
+             "fit target (through EI)"),
+        _row("trim T", d["thrust_N"], TRIM_PAPER["thrust_N"][0], "N", "Sec. IV-A", _FIT),
     ]
     lm8 = lm.without_altitude() if "h" in lm.states else lm
     r = rigid_block_eigs(lm8)
@@ -98,7 +102,7 @@ def paper_comparison(op: OperatingPoint, lm: LinearModel) -> list[dict[str, Any]
              "appendix B"),
         _row("B[xi_dot, M_a]", float(lm8.B[ix, 1]), B_PAPER[7, 1], "1/(kg m)", "appendix B"),
         _row("B[V, T]", float(lm8.B[lm8.index("V"), 0]), B_PAPER[0, 0], "1/kg", "appendix B",
-             "1/m = 2.3e-4 with the given masses"),
+             "1/m = 2.2e-4 with the given masses and the fitted m_t"),
     ]
     full = lm8.eigenvalues
     paper_full = np.linalg.eigvals(A_PAPER)

@@ -64,6 +64,8 @@ class VehicleParams:
     alpha_max: float = _p("rad", "upper end of the aero model's validity range in alpha", "any")
     delta_min: float = _p("rad", "lower end of the validity range in delta_e", "any")
     delta_max: float = _p("rad", "upper end of the validity range in delta_e", "any")
+    mach_min: float = _p("1", "lower end of the aero model's validity range in Mach number")
+    mach_max: float = _p("1", "upper end of the aero model's validity range in Mach number")
     # --- environment ---
     g0: float = _p("m/s^2", "standard gravity at sea level")
     earth_radius: float = _p("m", "Earth radius of the inverse-square gravity model")
@@ -96,7 +98,8 @@ class VehicleParams:
             if sign == "nonnegative" and value < 0:
                 raise ParameterError(f.name, f"must be >= 0 [{f.metadata['unit']}], got {value!r}")
             object.__setattr__(self, f.name, float(value))
-        for lo, hi in (("alpha_min", "alpha_max"), ("delta_min", "delta_max")):
+        for lo, hi in (("alpha_min", "alpha_max"), ("delta_min", "delta_max"),
+                       ("mach_min", "mach_max")):
             if not getattr(self, lo) < getattr(self, hi):
                 raise ParameterError(lo, f"must be below {hi} ({getattr(self, hi)!r}), "
                                          f"got {getattr(self, lo)!r}")

@@ -108,6 +108,11 @@ def trim(vehicle: Vehicle | None = None, speed_m_s: float = PAPER_SPEED_M_S,
     p = vehicle.params
     n = p.n_modes
     P, atm = vehicle.packed
+    mach = V / air_data(h, p.g0, p.earth_radius).speed_of_sound_m_s
+    if not p.mach_min <= mach <= p.mach_max:
+        raise TrimError(f"trim at V = {V:g} m/s, h = {h:g} m is at Mach {mach:.3g}, outside the "
+                        f"aero model's range [{p.mach_min:g}, {p.mach_max:g}]",
+                        {"speed_m_s": V, "altitude_m": h, "mach": mach, "residuals": []})
     scales = np.concatenate([[_ANGLE_SCALE, _ANGLE_SCALE], np.full(n, _XI_SCALE),
                              [_T_SCALE, _MA_SCALE]])
     rscale = np.concatenate([[1.0, V, 1.0, 1.0], np.full(n, 1.0)])
