@@ -72,26 +72,24 @@ def _time(value, where: str) -> float:
 # --------------------------------------------------------------------------------------------
 # signals
 
-def _eval_right(tb: np.ndarray, vb: np.ndarray, t: float) -> float:
-    """Value of the piecewise-linear (tb, vb) at ``t``, the later value at a jump."""
-    i = int(np.searchsorted(tb, t, side="right"))
+def _eval(tb: np.ndarray, vb: np.ndarray, t: float, side: str) -> float:
+    """Value of the piecewise-linear (tb, vb) at ``t``; at a jump the later value
+    (``side="right"``) or the limit from the left (``side="left"``)."""
+    i = int(np.searchsorted(tb, t, side=side))
     if i == 0:
         return float(vb[0])
     if i == len(tb):
         return float(vb[-1])
     t0, t1 = tb[i - 1], tb[i]
     return float(vb[i - 1] + (vb[i] - vb[i - 1]) * (t - t0) / (t1 - t0))
+
+
+def _eval_right(tb: np.ndarray, vb: np.ndarray, t: float) -> float:
+    return _eval(tb, vb, t, "right")
 
 
 def _eval_left(tb: np.ndarray, vb: np.ndarray, t: float) -> float:
-    """Limit from the left of the piecewise-linear (tb, vb) at ``t`` (the earlier value)."""
-    i = int(np.searchsorted(tb, t, side="left"))
-    if i == 0:
-        return float(vb[0])
-    if i == len(tb):
-        return float(vb[-1])
-    t0, t1 = tb[i - 1], tb[i]
-    return float(vb[i - 1] + (vb[i] - vb[i - 1]) * (t - t0) / (t1 - t0))
+    return _eval(tb, vb, t, "left")
 
 
 def _clip(tb: list[float], vb: list[float], t_final: float) -> tuple[np.ndarray, np.ndarray]:

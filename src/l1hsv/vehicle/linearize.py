@@ -172,27 +172,24 @@ def jacobians(vehicle, x, u) -> tuple[np.ndarray, np.ndarray]:
     x = np.array(x, dtype=float)
     u = np.array(u, dtype=float)
     n = x.size
-    A = np.empty((n, n))
-    B = np.empty((n, 2))
     fp = np.empty(n)
     fm = np.empty(n)
-    typ = _typical_state(vehicle.n_modes)
-    for j in range(n):
-        hstep = _STEP * max(abs(x[j]), typ[j])
-        xp, xm = x.copy(), x.copy()
-        xp[j] += hstep
-        xm[j] -= hstep
-        kernel.vehicle_rhs(xp, u, P, atm, fp)
-        kernel.vehicle_rhs(xm, u, P, atm, fm)
-        A[:, j] = (fp - fm) / (xp[j] - xm[j])
-    for j in range(2):
-        hstep = _STEP * max(abs(u[j]), _TYPICAL_INPUT[j])
-        up, um = u.copy(), u.copy()
-        up[j] += hstep
-        um[j] -= hstep
-        kernel.vehicle_rhs(x, up, P, atm, fp)
-        kernel.vehicle_rhs(x, um, P, atm, fm)
-        B[:, j] = (fp - fm) / (up[j] - um[j])
+
+    def columns(v, typical, call):
+        out = np.empty((n, v.size))
+        for j in range(v.size):
+            hstep = _STEP * max(abs(v[j]), typical[j])
+            vp, vm = v.copy(), v.copy()
+            vp[j] += hstep
+            vm[j] -= hstep
+            call(vp, fp)
+            call(vm, fm)
+            out[:, j] = (fp - fm) / (vp[j] - vm[j])
+        return out
+
+    A = columns(x, _typical_state(vehicle.n_modes),
+                lambda xv, f: kernel.vehicle_rhs(xv, u, P, atm, f))
+    B = columns(u, _TYPICAL_INPUT, lambda uv, f: kernel.vehicle_rhs(x, uv, P, atm, f))
     return A, B
 
 
