@@ -64,7 +64,8 @@ def bench_engine(pk, dt, t_final=400.0, repeat=3):
     assert out[4] == E.STATUS_OK
     return {"dt_s": dt, "steps": n, "wall_s": best, "us_per_step": best / n * 1e6,
             "real_time_factor": t_final / best, "wall_per_sim_s": best / t_final,
-            "gamma_at_100s_rad": float(out[1][round(100.0 / (dt * log_every)), 2])}
+            "gamma_at_100s_rad": float(out[1][min(round(100.0 / (dt * log_every)),
+                                                 out[3] - 1), 2])}
 
 
 def _python_rhs(pk):
@@ -76,12 +77,13 @@ def _python_rhs(pk):
     M = np.empty((N, N))
     zb = np.empty(N)
     xm = np.empty(4)
+    ub = np.empty(2)
     aux = np.empty(E.N_AUX)
     args = (pk.P, pk.atm, *pk.l1, pk.ap, pk.ct, pk.cv, pk.co)
 
     def rhs(t, z):
         dz = np.empty(nz)
-        E.closed_loop_deriv(t, z, *args, dz, aux, M, zb, xm)
+        E.closed_loop_deriv(t, z, *args, dz, aux, M, zb, xm, ub)
         return dz
 
     return rhs
