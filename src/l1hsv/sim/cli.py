@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import json
 import math
-import sys
 import time
 from pathlib import Path
 
@@ -174,6 +173,3 @@ def run_reproduce(args) -> int:
         print(f"report: {report}")
     return 0 if all(r["status"] == "ok" for r in rows) else 1
 
-
-if __name__ == "__main__":  # pragma: no cover
-    sys.exit(1)
