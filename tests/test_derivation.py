@@ -79,3 +79,34 @@ def test_paper_H_differs_only_where_documented():
     rows = compare_with_paper()
     differing = {(r, c) for r, c, _, _, diff in rows if diff != "0"}
     assert differing == set(PAPER_H_MISPRINTS)
+
+
+def test_paper_forcing_differs_only_where_documented():
+    """f1 + f2 + G u as printed against the derivation (docs/model.md): the translational rows
+    agree; theta has the opposite sign of the gravity term in sin(theta); delta_e the opposite
+    sign of a4 theta'^2; xi has a3 where a8 = sigma K1 + m_t phi(l)^2 belongs and c b1 xi'
+    where the damping's virtual work gives c K1 xi'."""
+    import sympy as sp
+
+    from l1hsv.vehicle.derivation import compare_forcing_with_paper, paper_forcing
+
+    diff = compare_forcing_with_paper()
+    _, _, sym = paper_forcing()
+    der = sym["der"]
+    X, Y, th, de, xi = sym["pos"]
+    Xd, Yd, thd, ded, xid = sym["vel"]
+    P = der.params
+    sig, l, a, mt, d, c, g = (P[k] for k in "sigma l a mt d c g".split())
+    b1, phl, K1 = der.b1[0], der.phi_tip[0], der.K1[0, 0]
+    a3 = (a + l) * mt * d * sp.cos(de) + mt * d * phl * xi * sp.sin(de)
+    a4 = (a + l) * mt * d * sp.sin(de) - mt * d * phl * xi * sp.cos(de)
+    a8 = sig * K1 + mt * phl**2
+    expected = {
+        "V": 0,
+        "gamma": 0,
+        "theta": -2 * sig * g * b1 * xi * sp.sin(th),
+        "delta_e": -2 * a4 * thd**2,
+        "xi": (a8 - a3) * thd**2 * xi - c * (K1 - b1) * xid,
+    }
+    for row, exp in expected.items():
+        assert sp.simplify(sp.expand_trig(sp.expand(diff[row] - exp))) == 0, (row, diff[row])

@@ -287,3 +287,57 @@ def compare_with_paper():
             diff = sp.simplify(sp.expand_trig(sp.expand(Hp[i, j] - H[i, j])))
             out.append((rows[i], cols[j], str(Hp[i, j]), str(H[i, j]), str(diff)))
     return out
+
+
+def paper_forcing():
+    """The paper's printed ``f1 + f2 + G u`` (eq. (2), one mode) beside the derivation's forcing.
+
+    With ``H = -M`` the paper's ``H q' + f1 + f2 + G u = 0`` reads ``M q'' = f1 + f2 + G u``, the
+    derivation's ``M q'' = F``. Returns ``(paper, derived, symbols)`` as lists over the rows
+    ``[V, gamma, theta, delta_e, xi]`` (translational rows resolved along and normal to the
+    velocity, ``X' = V cos(gamma)``, ``Y' = V sin(gamma)``).
+    """
+    der = derive(1)
+    subs, pos, vel = _plain_symbols(der)
+    V = sp.Symbol("V", positive=True)
+    gam = sp.Symbol("gamma", real=True)
+    X, Y, th, de, xi = pos
+    Xd, Yd, thd, ded, xid = vel
+    F = der.forcing.subs(subs).subs({Xd: V * sp.cos(gam), Yd: V * sp.sin(gam)})
+    cg, sg = sp.cos(gam), sp.sin(gam)
+    derived = [cg * F[0] + sg * F[1], -sg * F[0] + cg * F[1], F[2], F[3], F[4]]
+    P = der.params
+    m0, sig, l, a, mt, d, c, g, EI = (P[k] for k in "m0 sigma l a mt d c g EI".split())
+    b1, phl, dphl, K1, K3 = der.b1[0], der.phi_tip[0], der.dphi_tip[0], der.K1[0, 0], \
+        der.K3[0, 0]
+    Lf, Df, Mf = der.aero
+    T, Ma = der.inputs
+    alpha = th - gam
+    sa, ca = sp.sin(alpha), sp.cos(alpha)
+    wl = phl * xi
+    am = sig * l**2 / 2 + mt * l + a * sig * l + a * mt
+    a1 = -am * sa - (mt * wl + sig * xi * b1) * ca
+    a2 = am * ca - (mt * wl + sig * xi * b1) * sa
+    a3 = (a + l) * mt * d * sp.cos(de) + mt * d * wl * sp.sin(de)
+    a4 = (a + l) * mt * d * sp.sin(de) - mt * d * wl * sp.cos(de)
+    c1 = -2 * mt * phl * xid - 2 * b1 * xid * sig
+    c2 = -2 * phl * xid * mt * (d * sp.sin(de) + phl * xi) - 2 * xid * K1 * xi * sig
+    f1 = [c1 * ca * thd - a2 * thd**2 - d * mt * sp.cos(de + alpha) * (ded + thd) ** 2,
+          c1 * sa * thd + a1 * thd**2 - d * mt * sp.sin(de + alpha) * (ded + thd) ** 2,
+          c2 * thd + a4 * ded**2 + 2 * a4 * thd * ded,
+          -2 * d * mt * sp.sin(de) * phl * xid * thd + a4 * thd**2,
+          a3 * thd**2 * xi + phl * d * mt * sp.sin(de) * (ded + thd) ** 2 - c * b1 * xid]
+    f2 = [-Df - g * (m0 + l * sig) * sp.sin(gam), Lf - g * (m0 + l * sig) * sp.cos(gam),
+          (a * g * l * sig + sig * g * l**2 / 2) * sp.cos(th) + sig * g * b1 * xi * sp.sin(th) + Mf,
+          sp.Integer(0), sig * b1 * g * sp.cos(th) - EI * K3 * xi]
+    Gu = [ca * T, sa * T, sp.Integer(0), Ma, -dphl * Ma]
+    paper = [f1[i] + f2[i] + Gu[i] for i in range(5)]
+    return paper, derived, {"V": V, "gamma": gam, "pos": pos, "vel": vel, "der": der}
+
+
+def compare_forcing_with_paper():
+    """Row by row ``derived - paper`` of the forcing (simplified; ``0`` where they agree)."""
+    paper, derived, _ = paper_forcing()
+    names = ["V", "gamma", "theta", "delta_e", "xi"]
+    return {n: sp.simplify(sp.expand_trig(sp.expand(derived[i] - paper[i])))
+            for i, n in enumerate(names)}
