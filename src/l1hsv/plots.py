@@ -97,23 +97,34 @@ def plot_scenario(ds: xr.Dataset, scenario: Scenario, out_dir, *, stem: str | No
         ax.ticklabel_format(axis="y", useOffset=False)
     axes[-2].set_xlabel("t [s]")
 
+    # zoom: the flexible-band part of gamma and delta_e (each minus its moving average over one
+    # flexible period), so that the oscillation is visible beside the manoeuvre's trend
     ax = axes[8]
-    sel = (t >= zoom[0]) & (t <= zoom[1])
-    if "gamma" in ds and np.any(sel):
-        ax.plot(t[sel], np.asarray(ds["gamma"].values, float)[sel] * _DEG, "-", lw=1.0,
-                color="C0", label=r"$\gamma$")
-        ax.set_ylabel(r"$\gamma$ [deg] (zoom)")
-        ax.ticklabel_format(axis="y", useOffset=False)
+    f_flex = float(ds.attrs.get("flex_frequency_hz", DEFAULT_FLEX_FREQUENCY_HZ))
+    pad = 1.0 / f_flex
+    win = (t >= zoom[0] - pad) & (t <= zoom[1] + pad)
+    drawn = False
+    if "gamma" in ds and np.count_nonzero(win) > 3:
+        tc, rg = moving_average_residual(t[win], np.asarray(ds["gamma"].values, float)[win],
+                                         1.0 / f_flex)
+        keep = (tc >= zoom[0]) & (tc <= zoom[1])
+        if np.any(keep):
+            ax.plot(tc[keep], rg[keep] * _DEG, "-", lw=1.0, color="C0")
+            ax.set_ylabel(r"$\gamma$, flexible part [deg]", color="C0")
+            drawn = True
         if "delta_e" in ds:
-            ax2 = ax.twinx()
-            ax2.plot(t[sel], np.asarray(ds["delta_e"].values, float)[sel] * _DEG, "-", lw=0.8,
-                     color="C2", label=r"$\delta_e$")
-            if "delta_e_cmd" in ds:
-                ax2.plot(t[sel], np.asarray(ds["delta_e_cmd"].values, float)[sel] * _DEG, "--",
-                         lw=0.8, color="C3")
-            ax2.set_ylabel(r"$\delta_e$ [deg]", color="C2")
-            ax2.ticklabel_format(axis="y", useOffset=False)
-    ax.set_xlabel(f"t [s], zoom {zoom[0]:.1f}-{zoom[1]:.1f} s")
+            tc, rd = moving_average_residual(t[win], np.asarray(ds["delta_e"].values, float)[win],
+                                             1.0 / f_flex)
+            keep = (tc >= zoom[0]) & (tc <= zoom[1])
+            if np.any(keep):
+                ax2 = ax.twinx()
+                ax2.plot(tc[keep], rd[keep] * _DEG, "-", lw=0.8, color="C2")
+                ax2.set_ylabel(r"$\delta_e$, flexible part [deg]", color="C2")
+    if not drawn:
+        ax.text(0.5, 0.5, "no flexible-band data in the window", ha="center",
+                transform=ax.transAxes, fontsize=8)
+    ax.set_xlabel(f"t [s], zoom {zoom[0]:.1f}-{zoom[1]:.1f} s (minus a {pad:.2f} s moving "
+                  "average)")
     ax.grid(True, alpha=0.3)
     axes[9].axis("off")
     status = ds.attrs.get("status", "ok")
