@@ -159,3 +159,19 @@ def test_result_is_labelled(runs):
         assert "units" in ds[v].attrs, v
     assert ds["V"].attrs["units"] == "m/s" and ds["T"].attrs["units"] == "N"
     assert ds.attrs["status"] == "ok" and ds.attrs["dt_s"] == 2e-3
+
+
+def test_result_exports(runs, tmp_path):
+    import xarray as xr
+
+    r = runs["speed-step"]
+    nc = r.to_netcdf(tmp_path / "speed.nc")
+    csv = r.to_csv(tmp_path / "speed.csv")
+    back = xr.open_dataset(nc)
+    np.testing.assert_array_equal(back["V"].values, r.dataset["V"].values)
+    assert back.attrs["status"] == "ok"
+    back.close()
+    header = csv.read_text().splitlines()[0].split(",")
+    assert header[:3] == ["time_s", "h_m", "V_m_s"]
+    data = np.loadtxt(csv, delimiter=",", skiprows=1)
+    assert data.shape == (r.dataset.sizes["time"], len(header))

@@ -30,3 +30,33 @@ def atomic_write(path: str | Path, write: Callable[[str], object]) -> Path:
         Path(tmp).unlink(missing_ok=True)
         raise
     return path
+
+
+def _unit_suffix(units: str) -> str:
+    units = (units or "").strip()
+    if units in ("", "1"):
+        return "1"
+    return units.replace("/", "_").replace(" ", "_").replace("^", "")
+
+
+def write_netcdf(ds, path: str | Path) -> Path:
+    """``ds`` as netCDF4 (every variable and attribute; booleans and None made storable)."""
+    clean = ds.copy()
+    clean.attrs = {k: (int(v) if isinstance(v, bool) else "" if v is None else v)
+                   for k, v in ds.attrs.items()}
+    return atomic_write(path, lambda p: clean.to_netcdf(p, engine="netcdf4", format="NETCDF4"))
+
+
+def write_csv(ds, path: str | Path) -> Path:
+    """The variables of ``ds`` along ``time`` as CSV, one column each named ``<name>_<unit>``
+    (e.g. ``gamma_rad``, ``V_m_s``, ``M_a_N_m``), first column ``time_s``; ten digits."""
+    import numpy as np
+
+    names = [n for n in ds.data_vars if ds[n].dims == ("time",)]
+    header = ",".join(["time_s", *(f"{n}_{_unit_suffix(ds[n].attrs.get('units', ''))}"
+                                   for n in names)])
+    table = np.column_stack([np.asarray(ds["time"].values, dtype=float),
+                             *(np.asarray(ds[n].values, dtype=float) for n in names)])
+    # numpy's writer: about ten times faster than pandas' formatter
+    return atomic_write(path, lambda p: np.savetxt(p, table, fmt="%.10g", delimiter=",",
+                                                   header=header, comments=""))

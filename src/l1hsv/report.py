@@ -12,10 +12,9 @@ from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
-import numpy as np
 import xarray as xr
 
-from l1hsv._io import atomic_write
+from l1hsv._io import atomic_write, write_csv, write_netcdf
 from l1hsv.metrics import scenario_metrics
 from l1hsv.scenarios import BUILTIN, Scenario
 
@@ -38,32 +37,13 @@ class ReportEntry:
     metrics: dict | None = None
 
 
-def _unit_suffix(units: str) -> str:
-    units = (units or "").strip()
-    if units in ("", "1"):
-        return "1"
-    return units.replace("/", "_").replace(" ", "_").replace("^", "")
-
-
 def save_dataset(ds: xr.Dataset, out_dir, stem: str) -> tuple[Path, Path]:
     """Write ``<stem>.nc`` (netCDF4, every variable and attribute) and ``<stem>.csv`` (the
     variables along ``time`` only, one column each named ``<name>_<unit>``, e.g. ``gamma_rad``,
     ``V_m_s``, ``M_a_N_m``; first column ``time_s``). Returns both paths."""
     out_dir = Path(out_dir)
-    clean = ds.copy()
-    clean.attrs = {k: (int(v) if isinstance(v, bool) else "" if v is None else v)
-                   for k, v in ds.attrs.items()}
-    nc = atomic_write(out_dir / f"{stem}.nc",
-                       lambda p: clean.to_netcdf(p, engine="netcdf4", format="NETCDF4"))
-    names = [n for n in ds.data_vars if ds[n].dims == ("time",)]
-    header = ",".join(["time_s", *(f"{n}_{_unit_suffix(ds[n].attrs.get('units', ''))}"
-                                   for n in names)])
-    table = np.column_stack([np.asarray(ds["time"].values, dtype=float),
-                             *(np.asarray(ds[n].values, dtype=float) for n in names)])
-    # numpy's writer: ten significant digits, about ten times faster than pandas' formatter
-    csv = atomic_write(out_dir / f"{stem}.csv",
-                        lambda p: np.savetxt(p, table, fmt="%.10g", delimiter=",",
-                                             header=header, comments=""))
+    nc = write_netcdf(ds, out_dir / f"{stem}.nc")
+    csv = write_csv(ds, out_dir / f"{stem}.csv")
     return nc, csv
 
 

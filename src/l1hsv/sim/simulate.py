@@ -89,8 +89,17 @@ class SimResult:
         t = float(self.dataset.attrs["t_simulated_s"])
         return t / self.wall_time_s if self.wall_time_s > 0 else float("inf")
 
-    def to_netcdf(self, path) -> None:
-        self.dataset.to_netcdf(path)
+    def to_netcdf(self, path):
+        """Write the dataset as netCDF4 (atomically); returns the path."""
+        from l1hsv._io import write_netcdf
+
+        return write_netcdf(self.dataset, path)
+
+    def to_csv(self, path):
+        """Write the time series as CSV with units in the column names; returns the path."""
+        from l1hsv._io import write_csv
+
+        return write_csv(self.dataset, path)
 
     def summary(self) -> dict[str, Any]:
         return {"scenario": self.dataset.attrs.get("scenario"), "status": self.status,
