@@ -175,3 +175,18 @@ def test_result_exports(runs, tmp_path):
     assert header[:3] == ["time_s", "h_m", "V_m_s"]
     data = np.loadtxt(csv, delimiter=",", skiprows=1)
     assert data.shape == (r.dataset.sizes["time"], len(header))
+
+
+def test_a_saturated_command_does_not_wind_up():
+    # with thrust limited to 14 kN the 100 m/s speed step needs the limit for about 80 s;
+    # without anti-windup this run diverged at t = 61.6 s (measured before the fix)
+    ap = paper_autopilot().replace(thrust_max_N=14000.0)
+    r = simulate(autopilot=ap, scenario=BUILTIN["speed-step"], t_final=600.0)
+    assert r.ok, r.message
+    ds = r.dataset
+    assert float(ds["T"].max()) <= 14000.0 + 1e-6
+    assert float((ds["T"] >= 14000.0 - 1e-3).mean()) > 0.1     # it really was saturated
+    m = scenario_metrics(ds, BUILTIN["speed-step"])
+    assert m["reaches_command"]
+    assert m["overshoot_pct"] < 1.0                             # measured 0.002 %
+    assert float(np.abs(ds.u_velocity).max()) < 200.0           # measured 94

@@ -53,6 +53,15 @@ def l1_deriv_at(z, o, x, r, p, dz):
     """:func:`l1_deriv_into` for the controller state stored at ``z[o:]``, its derivative
     written to ``dz[o:]`` (no array views: the compiled simulator packs several loops in one
     state vector)."""
+    return l1_deriv_applied_at(z, o, x, r, p, dz, l1_control_at(z, o, p))
+
+
+@njit(inline="always")
+def l1_deriv_applied_at(z, o, x, r, p, dz, u):
+    """:func:`l1_deriv_at` with the control signal the plant actually receives, ``u``, in the
+    predictor, the omega law and the filter input (equal to the law's own output (10) unless
+    an actuator limit clipped it: then the predictor keeps describing the real plant input).
+    Returns ``u``."""
     n = int(p[L.N])
     nd = int(p[L.ND])
     nth = int(p[L.NTH])
@@ -68,7 +77,6 @@ def l1_deriv_at(z, o, x, r, p, dz):
     k_g = p[L.KG]
     eps = p[L.EPS]
 
-    u = l1_control_at(z, o, p)
     # x_tilde^T P b
     e = 0.0
     for i in range(n):
@@ -116,6 +124,26 @@ def l1_deriv_at(z, o, x, r, p, dz):
             acc += p[oad + i * nd + j] * z[o + i_d + j]
         dz[o + i_d + i] = acc + p[obd + i] * rbar
     return u
+
+
+@njit(inline="always")
+def l1_filter_hold_at(dz, o, p, direction):
+    """Anti-windup by conditional integration: if the filter's motion would drive the control
+    signal further in ``direction`` (+1 or -1, the side of a limit the command is held at),
+    stop it (``dz`` of the filter set to zero). Returns True if it held the filter."""
+    n = int(p[L.N])
+    nd = int(p[L.ND])
+    nth = int(p[L.NTH])
+    i_d = n + nth + 2
+    off_c = L.HEADER + n * n + 2 * n + nd * nd + nd
+    du = 0.0
+    for i in range(nd):
+        du -= p[L.K] * p[off_c + i] * dz[o + i_d + i]
+    if du * direction > 0.0:
+        for i in range(nd):
+            dz[o + i_d + i] = 0.0
+        return True
+    return False
 
 
 @njit

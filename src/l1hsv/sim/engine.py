@@ -19,7 +19,10 @@ filter state only, D(s) being strictly proper, so there is no algebraic loop):
 7. the vehicle's equations of motion with u = [T, M_a].
 
 Each outer loop's state is its deviation times a unit factor ``s_x`` (``ap[A_SXG]``, ...: e.g.
-1e-3 for an altitude loop in km). Commands are clipped to the limits in ``ap``. After each step
+1e-3 for an altitude loop in km). Commands are clipped to the limits in ``ap``; a loop whose
+command is clipped drives its predictor and adaptive laws with the clipped signal (what the
+plant receives) and holds its filter while it would push further into the limit (anti-windup).
+After each step
 every L1 state is put back into its projection sets (:func:`l1hsv.l1.core.l1_clip`), counted.
 """
 
@@ -28,7 +31,7 @@ from __future__ import annotations
 import numpy as np
 
 from l1hsv._numba import njit
-from l1hsv.l1.core import l1_clip_at, l1_deriv_at
+from l1hsv.l1.core import l1_clip_at, l1_control_at, l1_deriv_applied_at, l1_filter_hold_at
 from l1hsv.vehicle.kernel import DDE, DE, GAMMA, THETA, XI0, H, Q, V, vehicle_rhs_ws
 
 # ---- autopilot vector layout ------------------------------------------------------------------
@@ -79,6 +82,22 @@ def _clamp(v, lo, hi):
     return v
 
 
+@njit(inline="always")
+def _limited_loop(z, o, p, xm, r, nominal, s, lo, hi, dz):
+    """One loop: its L1 signal u, the physical command ``nominal + s u`` clipped to [lo, hi],
+    and the loop's derivative driven by the signal the plant really gets (the clipped one), with
+    the filter held while it would push further into the limit (anti-windup)."""
+    u = l1_control_at(z, o, p)
+    raw = nominal + s * u
+    cmd = _clamp(raw, lo, hi)
+    if cmd == raw:
+        l1_deriv_applied_at(z, o, xm, r, p, dz, u)
+    else:
+        l1_deriv_applied_at(z, o, xm, r, p, dz, (cmd - nominal) / s)
+        l1_filter_hold_at(dz, o, p, (1.0 if raw > cmd else -1.0) * (1.0 if s > 0 else -1.0))
+    return cmd, u
+
+
 @njit
 def closed_loop_deriv(t, z, P, atm, pp, pg, pv, pa, ap, ct, cv, co, dz, aux, M, zb, xm, ub):
     """dz/dt of the whole closed loop; fills ``aux`` (see :data:`AUX_NAMES`)."""
@@ -90,34 +109,34 @@ def closed_loop_deriv(t, z, P, atm, pp, pg, pv, pa, ap, ct, cv, co, dz, aux, M, 
     h_c = interp_command(t, ct, cv, int(co[2]), int(co[3]))
 
     # altitude loop -> gamma command
+    g0, gmax = ap[A_G0], ap[A_GMAX]
     xm[0] = ap[A_SXH] * (h - ap[A_H0])
     if ap[A_OUTER_ALT] != 0.0:
-        u_a = l1_deriv_at(z, oa, xm, ap[A_SXH] * (h_c - ap[A_H0]), pa, dz)
-        gam_cmd = ap[A_G0] + ap[A_KH] * xm[0] + ap[A_SH] * u_a
+        gam_cmd, u_a = _limited_loop(z, oa, pa, xm, ap[A_SXH] * (h_c - ap[A_H0]),
+                                     g0 + ap[A_KH] * xm[0], ap[A_SH], g0 - gmax, g0 + gmax, dz)
     else:
         u_a = 0.0
         for i in range(oa, nz):
             dz[i] = 0.0
-        gam_cmd = g_c
-    gam_cmd = _clamp(gam_cmd, ap[A_G0] - ap[A_GMAX], ap[A_G0] + ap[A_GMAX])
+        gam_cmd = _clamp(g_c, g0 - gmax, g0 + gmax)
 
     # flight-path loop -> pitch command
-    xm[0] = ap[A_SXG] * (gam - ap[A_G0])
-    u_g = l1_deriv_at(z, og, xm, ap[A_SXG] * (gam_cmd - ap[A_G0]), pg, dz)
-    th_cmd = ap[A_TH0] + ap[A_KG] * xm[0] + ap[A_SG] * u_g
-    th_cmd = _clamp(th_cmd, ap[A_TH0] - ap[A_THMAX], ap[A_TH0] + ap[A_THMAX])
+    th0, thmax = ap[A_TH0], ap[A_THMAX]
+    xm[0] = ap[A_SXG] * (gam - g0)
+    th_cmd, u_g = _limited_loop(z, og, pg, xm, ap[A_SXG] * (gam_cmd - g0),
+                                th0 + ap[A_KG] * xm[0], ap[A_SG], th0 - thmax, th0 + thmax, dz)
 
     # speed loop -> thrust
     xm[0] = ap[A_SXV] * (Vt - ap[A_V0])
-    u_v = l1_deriv_at(z, ov, xm, ap[A_SXV] * (v_c - ap[A_V0]), pv, dz)
-    T = _clamp(ap[A_T0] + ap[A_KV] * xm[0] + ap[A_SV] * u_v, ap[A_TMIN], ap[A_TMAX])
+    T, u_v = _limited_loop(z, ov, pv, xm, ap[A_SXV] * (v_c - ap[A_V0]),
+                           ap[A_T0] + ap[A_KV] * xm[0], ap[A_SV], ap[A_TMIN], ap[A_TMAX], dz)
 
     # pitch loop -> elevator command
-    xm[0] = th - ap[A_TH0]
+    xm[0] = th - th0
     xm[1] = q
-    u_p = l1_deriv_at(z, op, xm, th_cmd - ap[A_TH0], pp, dz)
-    de_cmd = ap[A_DE0] + ap[A_KP_TH] * xm[0] + ap[A_KP_Q] * xm[1] + ap[A_SP] * u_p
-    de_cmd = _clamp(de_cmd, -ap[A_DEMAX], ap[A_DEMAX])
+    de_cmd, u_p = _limited_loop(z, op, pp, xm, th_cmd - th0,
+                                ap[A_DE0] + ap[A_KP_TH] * xm[0] + ap[A_KP_Q] * xm[1], ap[A_SP],
+                                -ap[A_DEMAX], ap[A_DEMAX], dz)
 
     # servo -> actuator moment
     ws = ap[A_WS]
