@@ -178,7 +178,7 @@ def test_result_exports(runs, tmp_path):
 
 
 def test_a_saturated_command_does_not_wind_up():
-    # with thrust limited to 14 kN the 100 m/s speed step needs the limit for about 80 s;
+    # with thrust limited to 14 kN the 100 m/s speed step holds the limit for about 120 s;
     # without anti-windup this run diverged at t = 61.6 s (measured before the fix)
     ap = paper_autopilot().replace(thrust_max_N=14000.0)
     r = simulate(autopilot=ap, scenario=BUILTIN["speed-step"], t_final=600.0)

@@ -8,7 +8,7 @@ against ``ambiance`` to 2e-6).
 
 Gravity is the inverse-square law of US-76, ``g(h) = g0 (R / (R + h))^2`` with ``R = 6 356 766 m``:
 9.7272 m/s^2 at 85,000 ft. The paper's appendix matrix implies 9.7297 m/s^2 (NOTES.md section 1):
-the 0.03 % difference is documented in docs/model.md and left as is.
+the 0.02 % difference is documented in docs/model.md and left as is.
 """
 
 from __future__ import annotations
