@@ -29,13 +29,18 @@ from l1hsv.l1.projection import clip_ball, clip_interval, proj_ball_into, proj_s
 
 
 @njit(inline="always")
-def l1_control_at(z, o, p):
-    """Control law (10) for the controller state stored at ``z[o:]``."""
+def _filter_layout(p):
+    """(filter order, offset of the filter state in x_l1, offset of C_D in p)."""
     n = int(p[L.N])
     nd = int(p[L.ND])
     nth = int(p[L.NTH])
-    off_x = n + nth + 2
-    off_c = L.HEADER + n * n + 2 * n + nd * nd + nd
+    return nd, n + nth + 2, L.HEADER + n * n + 2 * n + nd * nd + nd
+
+
+@njit(inline="always")
+def l1_control_at(z, o, p):
+    """Control law (10) for the controller state stored at ``z[o:]``."""
+    nd, off_x, off_c = _filter_layout(p)
     chi = 0.0
     for i in range(nd):
         chi += p[off_c + i] * z[o + off_x + i]
@@ -131,11 +136,7 @@ def l1_filter_hold_at(dz, o, p, direction):
     """Anti-windup by conditional integration: if the filter's motion would drive the control
     signal further in ``direction`` (+1 or -1, the side of a limit the command is held at),
     stop it (``dz`` of the filter set to zero). Returns True if it held the filter."""
-    n = int(p[L.N])
-    nd = int(p[L.ND])
-    nth = int(p[L.NTH])
-    i_d = n + nth + 2
-    off_c = L.HEADER + n * n + 2 * n + nd * nd + nd
+    nd, i_d, off_c = _filter_layout(p)
     du = 0.0
     for i in range(nd):
         du -= p[L.K] * p[off_c + i] * dz[o + i_d + i]
