@@ -31,7 +31,9 @@ class _Parser(argparse.ArgumentParser):
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = _Parser(prog="l1hsv", description=__doc__.splitlines()[0])
+    parser = _Parser(prog="l1hsv", description="Flexible air-breathing hypersonic vehicle with "
+                     "L1 adaptive control: model, trim, linearisation, L1 design checks and the "
+                     "paper's manoeuvres. `l1hsv COMMAND --help` for each command.")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
     sub.required = True
     seen = set()
