@@ -265,15 +265,6 @@ def vehicle_rhs_ws(x, u, P, atm, dx, M, z):
 
 
 @njit
-def accelerations(x, u, P, atm, z):
-    """Generalised accelerations ``z = [R''.b1, R''.b2, theta'', delta_e'', xi'']``."""
-    n = int(P[P_N])
-    M = np.empty((4 + n, 4 + n))
-    assemble(x, u, P, atm, M, z)
-    solve_spd(M, z)
-
-
-@njit
 def energy(x, P, atm):
     """Kinetic + strain + gravitational potential energy [J] (gravity of m0 and the beam)."""
     n, b1, b2, phl, dphl, K1, K3 = _mode_views(P)

@@ -30,8 +30,8 @@ def _typical_state(n_modes: int) -> np.ndarray:
 _TYPICAL_INPUT = np.array([1e3, 100.0])
 
 
-def _rigid_names():
-    return ("V", "gamma", "theta", "q")
+#: The rigid-body subsystem's states (paper, Section IV-A).
+RIGID_STATES = ("V", "gamma", "theta", "q")
 
 
 @dataclass(frozen=True)
@@ -138,7 +138,7 @@ class LinearModel:
             idx = [self.index(s) for s in states]
             return Subsystem(name, tuple(states), self.A[np.ix_(idx, idx)].copy())
 
-        return {"rigid": block("rigid", list(_rigid_names())),
+        return {"rigid": block("rigid", list(RIGID_STATES)),
                 "actuator": block("actuator", ["delta_e", "delta_e_dot"]),
                 "flexible": block("flexible", xi + dxi),
                 "flexible_modes": [block(f"mode{i + 1}", [xi[i], dxi[i]]) for i in range(n)]}
