@@ -75,3 +75,34 @@ def test_old_caches_are_pruned(tmp_path):
     left = sorted(d.name for d in tmp_path.iterdir())
     assert key in left and len(left) == 8
     assert f"{11:016x}" in left and f"{0:016x}" not in left   # the newest kept, the oldest gone
+
+
+def test_hot_kernels_run_without_reference_counting():
+    """The closed loop's derivative, its stepping loop and the vehicle's right-hand side are
+    compiled without numba's runtime (see ``l1hsv._numba.kernel``)."""
+    import numba
+    import numpy as np
+    import pytest
+
+    from l1hsv import _numba
+    from l1hsv.sim import engine
+    from l1hsv.vehicle import kernel
+
+    if not _numba.NO_REFCOUNT:
+        pytest.skip("this numba has no _nrt option")
+    for f in (engine.closed_loop_deriv, engine._integrate, kernel.vehicle_rhs_ws):
+        assert f.targetoptions.get("_nrt") is False, f
+
+    @_numba.kernel(cache=False)
+    def allocates(n):
+        a = np.ones(n)
+        return a[0]
+
+    @_numba.njit(cache=False)
+    def allocates_with_runtime(n):
+        a = np.ones(n)
+        return a[0]
+
+    assert allocates_with_runtime(3) == 1.0
+    with pytest.raises(numba.core.errors.TypingError):   # no runtime: no array creation
+        allocates(3)

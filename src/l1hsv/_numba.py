@@ -173,3 +173,32 @@ def njit(*args, **kwargs):
     if args and callable(args[0]) and len(args) == 1:
         return numba.njit(**options)(args[0])
     return numba.njit(*args, **options)
+
+
+#: Whether numba accepts the ``_nrt`` target option (its runtime switched off per function).
+try:
+    from numba.core.cpu import CPUTargetOptions as _CPUOptions
+
+    NO_REFCOUNT = hasattr(_CPUOptions, "_nrt")
+except ImportError:  # pragma: no cover - numba internals moved
+    NO_REFCOUNT = False
+
+
+def kernel(func=None, **kwargs):
+    """:func:`njit` for hot functions that neither allocate nor return arrays: compiled without
+    numba's reference-counting runtime (``_nrt=False``).
+
+    Why: every array a compiled function receives, and every array argument of a function
+    inlined into it, is incref'ed and decref'ed (atomic calls into the runtime); numba's
+    refcount-pruning pass removes those pairs only when the control flow between them is
+    simple, and an inlined function with a branch defeats it. Measured on the closed loop's
+    derivative: one L1 loop cost 56 ns with the pairs left inside, 15 ns without; the whole
+    derivative 510 ns against 284 ns. A kernel may take arrays, index and slice them; it may
+    not create arrays (numba refuses to compile that without the runtime) and must not return
+    one. Each function's flags must be fixed: the cache does not key on them. Falls back to a
+    plain :func:`njit` if numba drops the option."""
+    if NO_REFCOUNT:
+        kwargs = {"_nrt": False, **kwargs}
+    if func is None:
+        return lambda f: njit(f, **kwargs)
+    return njit(func, **kwargs)

@@ -25,7 +25,7 @@ import numpy as np
 
 from l1hsv._numba import njit
 from l1hsv.l1 import layout as L
-from l1hsv.l1.projection import clip_ball, clip_interval, proj_ball_into, proj_scalar
+from l1hsv.l1.projection import clip_ball_at, clip_interval, proj_ball_at, proj_scalar
 
 
 @njit(inline="always")
@@ -102,13 +102,7 @@ def l1_deriv_applied_at(z, o, x, r, p, dz, u):
         thr = 0.0
         for i in range(nth):
             thr += z[o + i_th + i] * x[i]
-        y = np.empty(nth)
-        for i in range(nth):
-            y[i] = -e * x[i]
-        proj_ball_into(z[o + i_th:o + i_th + nth], y, p[L.TH_MAX], eps,
-                       dz[o + i_th:o + i_th + nth])
-        for i in range(nth):
-            dz[o + i_th + i] *= p[L.G_TH]
+        proj_ball_at(z, o + i_th, nth, -e, x, p[L.TH_MAX], eps, p[L.G_TH], dz, o + i_th)
     eta = omega * u + thr + sigma
     # predictor (8)
     for i in range(n):
@@ -173,7 +167,7 @@ def l1_clip_at(z, o, p):
         z[o + n] = v
         count += c
     else:
-        count += clip_ball(z[o + n:o + n + nth], p[L.TH_MAX])
+        count += clip_ball_at(z, o + n, nth, p[L.TH_MAX])
     v, c = clip_interval(z[o + i_si], -p[L.SI_B], p[L.SI_B])
     z[o + i_si] = v
     count += c

@@ -43,27 +43,31 @@ def proj_scalar(theta, y, centre, half_width, eps):
     return y * (1.0 - num / (eps * w2))
 
 
-@njit
-def proj_ball_into(theta, y, theta_max, eps, out):
-    """Proj for a vector estimate on the ball ||theta||_2 <= theta_max; writes into ``out``."""
-    m = theta.shape[0]
+@njit(inline="always")
+def proj_ball_at(theta, o, m, s, x, theta_max, eps, gain, out, o_out):
+    """``out[o_out:o_out+m] = gain Proj(theta[o:o+m], s x[:m])`` on the ball
+    ||theta||_2 <= theta_max, by offsets: no views, no allocation (a compiled caller that
+    inlines this keeps no reference-counted temporaries)."""
     nrm2 = 0.0
     for i in range(m):
-        nrm2 += theta[i] * theta[i]
+        nrm2 += theta[o + i] * theta[o + i]
     tm2 = theta_max * theta_max
     f = ((eps + 1.0) * nrm2 - tm2) / (eps * tm2)
     c = 2.0 * (eps + 1.0) / (eps * tm2)
     ytg = 0.0
     for i in range(m):
-        ytg += y[i] * c * theta[i]
+        ytg += s * x[i] * c * theta[o + i]
+    scale = 0.0
     if f > 0.0 and ytg > 0.0:
-        g2 = c * c * nrm2
-        scale = ytg * f / g2
-        for i in range(m):
-            out[i] = y[i] - c * theta[i] * scale
-    else:
-        for i in range(m):
-            out[i] = y[i]
+        scale = ytg * f / (c * c * nrm2)
+    for i in range(m):
+        out[o_out + i] = gain * (s * x[i] - c * theta[o + i] * scale)
+
+
+@njit
+def proj_ball_into(theta, y, theta_max, eps, out):
+    """Proj for a vector estimate on the ball ||theta||_2 <= theta_max; writes into ``out``."""
+    proj_ball_at(theta, 0, theta.shape[0], 1.0, y, theta_max, eps, 1.0, out, 0)
     return out
 
 
@@ -94,17 +98,23 @@ def clip_interval(theta, lo, hi):
 
 
 @njit(inline="always")
-def clip_ball(theta, theta_max):
-    """Discrete-time safeguard: scale theta (in place) onto the ball if it left it."""
+def clip_ball_at(theta, o, m, theta_max):
+    """Discrete-time safeguard: scale ``theta[o:o+m]`` (in place) onto the ball if it left it."""
     nrm2 = 0.0
-    for i in range(theta.shape[0]):
-        nrm2 += theta[i] * theta[i]
+    for i in range(m):
+        nrm2 += theta[o + i] * theta[o + i]
     if nrm2 > theta_max * theta_max:
         s = theta_max / np.sqrt(nrm2)
-        for i in range(theta.shape[0]):
-            theta[i] *= s
+        for i in range(m):
+            theta[o + i] *= s
         return True
     return False
+
+
+@njit
+def clip_ball(theta, theta_max):
+    """Discrete-time safeguard: scale theta (in place) onto the ball if it left it."""
+    return clip_ball_at(theta, 0, theta.shape[0], theta_max)
 
 
 @njit

@@ -30,7 +30,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from l1hsv._numba import njit
+from l1hsv._numba import kernel, njit
 from l1hsv.l1.core import l1_clip_at, l1_control_at, l1_deriv_applied_at, l1_filter_hold_at
 from l1hsv.vehicle.kernel import DDE, DE, GAMMA, THETA, XI0, H, Q, V, vehicle_rhs_ws
 
@@ -98,7 +98,7 @@ def _limited_loop(z, o, p, xm, r, nominal, s, lo, hi, dz):
     return cmd, u
 
 
-@njit
+@kernel
 def closed_loop_deriv(t, z, P, atm, pp, pg, pv, pa, ap, ct, cv, co, dz, aux, M, zb, xm, ub):
     """dz/dt of the whole closed loop; fills ``aux`` (see :data:`AUX_NAMES`)."""
     op, og, ov, oa, nz = (int(ap[A_OFF_P]), int(ap[A_OFF_G]), int(ap[A_OFF_V]),
@@ -159,7 +159,7 @@ def closed_loop_deriv(t, z, P, atm, pp, pg, pv, pa, ap, ct, cv, co, dz, aux, M, 
     aux[10] = u_p
 
 
-@njit
+@njit(inline="always")
 def _outside(z, env, n_modes):
     """Index of the first state outside the envelope, or -1."""
     if not (env[E_VMIN] <= z[V] <= env[E_VMAX]):
@@ -186,68 +186,78 @@ def run_closed_loop(z0, dt, n_steps, log_every, P, atm, pp, pg, pv, pa, ap, ct, 
     clip_count): times, states and aux outputs logged every ``log_every`` steps (row 0 is
     t = 0) and at the step where a run leaves its envelope."""
     nz = z0.size
-    nx = int(ap[A_NX])
-    n_modes = (nx - 7) // 2
+    n_modes = (int(ap[A_NX]) - 7) // 2
     N = 4 + n_modes
     n_log = n_steps // log_every + 1
     TL = np.empty(n_log + 1)
     Z = np.empty((n_log + 1, nz))
     AUX = np.empty((n_log + 1, N_AUX))
-    M = np.empty((N, N))
-    zb = np.empty(N)
-    xm = np.empty(4)
-    ub = np.empty(2)
     z = z0.copy()
-    k1 = np.empty(nz)
-    k2 = np.empty(nz)
-    k3 = np.empty(nz)
-    k4 = np.empty(nz)
-    zt = np.empty(nz)
-    aux = np.empty(N_AUX)
+    work = np.empty((6, nz))
+    n_logged, status, fail_step, fail_index, clips = _integrate(
+        z, dt, n_steps, log_every, P, atm, pp, pg, pv, pa, ap, ct, cv, co, env, TL, Z, AUX,
+        work, np.empty(N_AUX), np.empty((N, N)), np.empty(N), np.empty(4), np.empty(2))
+    return TL, Z, AUX, n_logged, status, fail_step, fail_index, clips
+
+
+@kernel
+def _integrate(z, dt, n_steps, log_every, P, atm, pp, pg, pv, pa, ap, ct, cv, co, env, TL, Z,
+               AUX, work, aux, M, zb, xm, ub):
+    """The stepping of :func:`run_closed_loop` on preallocated arrays (a kernel: no reference
+    counting in the loop). Advances ``z`` in place, fills the logs; returns (n_logged, status,
+    fail_step, fail_index, clip_count)."""
+    nz = z.size
+    n_modes = (int(ap[A_NX]) - 7) // 2
+    n_log_rows = TL.size
+    k1, k2, k3, k4, zt = work[0], work[1], work[2], work[3], work[4]
     op, og, ov, oa = int(ap[A_OFF_P]), int(ap[A_OFF_G]), int(ap[A_OFF_V]), int(ap[A_OFF_A])
     closed_loop_deriv(0.0, z, P, atm, pp, pg, pv, pa, ap, ct, cv, co, k1, aux, M, zb, xm, ub)
     TL[0] = 0.0
-    Z[0] = z
-    AUX[0] = aux
+    for i in range(nz):
+        Z[0, i] = z[i]
+    for i in range(N_AUX):
+        AUX[0, i] = aux[i]
     n_logged = 1
     clips = 0
+    h2 = 0.5 * dt
+    h6 = dt / 6.0
     for step in range(1, n_steps + 1):
         t = (step - 1) * dt
         closed_loop_deriv(t, z, P, atm, pp, pg, pv, pa, ap, ct, cv, co, k1, aux, M, zb, xm, ub)
         for i in range(nz):
-            zt[i] = z[i] + 0.5 * dt * k1[i]
-        closed_loop_deriv(t + 0.5 * dt, zt, P, atm, pp, pg, pv, pa, ap, ct, cv, co, k2, aux, M,
-                          zb, xm, ub)
+            zt[i] = z[i] + h2 * k1[i]
+        closed_loop_deriv(t + h2, zt, P, atm, pp, pg, pv, pa, ap, ct, cv, co, k2, aux, M, zb,
+                          xm, ub)
         for i in range(nz):
-            zt[i] = z[i] + 0.5 * dt * k2[i]
-        closed_loop_deriv(t + 0.5 * dt, zt, P, atm, pp, pg, pv, pa, ap, ct, cv, co, k3, aux, M,
-                          zb, xm, ub)
+            zt[i] = z[i] + h2 * k2[i]
+        closed_loop_deriv(t + h2, zt, P, atm, pp, pg, pv, pa, ap, ct, cv, co, k3, aux, M, zb,
+                          xm, ub)
         for i in range(nz):
             zt[i] = z[i] + dt * k3[i]
         closed_loop_deriv(t + dt, zt, P, atm, pp, pg, pv, pa, ap, ct, cv, co, k4, aux, M, zb,
                           xm, ub)
+        bad = -1
         for i in range(nz):
-            z[i] += dt / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
+            z[i] += h6 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
+            if bad < 0 and not np.isfinite(z[i]):
+                bad = i
+        if bad >= 0:
+            return n_logged, STATUS_NONFINITE, step, bad, clips
         clips += l1_clip_at(z, op, pp)
         clips += l1_clip_at(z, og, pg)
         clips += l1_clip_at(z, ov, pv)
         clips += l1_clip_at(z, oa, pa)
-        bad = -1
-        for i in range(nz):
-            if not np.isfinite(z[i]):
-                bad = i
-                break
-        if bad >= 0:
-            return TL, Z, AUX, n_logged, STATUS_NONFINITE, step, bad, clips
         out = _outside(z, env, n_modes)
         if step % log_every == 0 or out >= 0:
             closed_loop_deriv(step * dt, z, P, atm, pp, pg, pv, pa, ap, ct, cv, co, zt, aux, M,
                               zb, xm, ub)
-            if n_logged < n_log + 1:
+            if n_logged < n_log_rows:
                 TL[n_logged] = step * dt
-                Z[n_logged] = z
-                AUX[n_logged] = aux
+                for i in range(nz):
+                    Z[n_logged, i] = z[i]
+                for i in range(N_AUX):
+                    AUX[n_logged, i] = aux[i]
                 n_logged += 1
         if out >= 0:
-            return TL, Z, AUX, n_logged, STATUS_ENVELOPE, step, out, clips
-    return TL, Z, AUX, n_logged, STATUS_OK, n_steps, -1, clips
+            return n_logged, STATUS_ENVELOPE, step, out, clips
+    return n_logged, STATUS_OK, n_steps, -1, clips

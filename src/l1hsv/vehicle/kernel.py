@@ -27,7 +27,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from l1hsv._numba import njit
+from l1hsv._numba import kernel, njit
 from l1hsv.vehicle.atmosphere import density_and_sound_speed, gravity
 
 # ---- state and input layout -------------------------------------------------------------------
@@ -241,10 +241,11 @@ def vehicle_rhs(x, u, P, atm, dx):
     vehicle_rhs_ws(x, u, P, atm, dx, np.empty((4 + n, 4 + n)), np.empty(4 + n))
 
 
-@njit
+@kernel
 def vehicle_rhs_ws(x, u, P, atm, dx, M, z):
     """:func:`vehicle_rhs` with caller-provided work arrays ``M`` (N x N) and ``z`` (N),
-    ``N = 4 + n_modes``: no allocation, for the compiled simulation loop."""
+    ``N = 4 + n_modes``: no allocation, for the compiled simulation loop (a
+    :func:`~l1hsv._numba.kernel`: no reference counting)."""
     n = int(P[P_N])
     Vt, gam, th, de = x[V], x[GAMMA], x[THETA], x[DE]
     sth, cth = np.sin(th), np.cos(th)
