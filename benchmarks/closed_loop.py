@@ -53,13 +53,12 @@ def bench_engine(pk, dt, t_final=400.0, repeat=3):
 
     n = round(t_final / dt)
     log_every = max(1, round(0.02 / dt))
-    E.run_closed_loop(pk.z0, dt, 10, 1, pk.P, pk.atm, *pk.l1, pk.ap, pk.ct, pk.cv, pk.co,
-                      pk.env)
+    D = pk.data
+    E.run_closed_loop(pk.z0, dt, 10, 1, D, pk.env, pk.code)
     best = np.inf
     for _ in range(repeat):
         t0 = time.perf_counter()
-        out = E.run_closed_loop(pk.z0, dt, n, log_every, pk.P, pk.atm, *pk.l1, pk.ap, pk.ct,
-                                pk.cv, pk.co, pk.env)
+        out = E.run_closed_loop(pk.z0, dt, n, log_every, D, pk.env, pk.code)
         best = min(best, time.perf_counter() - t0)
     assert out[4] == E.STATUS_OK
     return {"dt_s": dt, "steps": n, "wall_s": best, "us_per_step": best / n * 1e6,
@@ -71,22 +70,7 @@ def bench_engine(pk, dt, t_final=400.0, repeat=3):
 def _python_rhs(pk):
     from l1hsv.sim import engine as E
 
-    nz = pk.z0.size
-    n_modes = (int(pk.ap[E.A_NX]) - 7) // 2
-    N = 4 + n_modes
-    M = np.empty((N, N))
-    zb = np.empty(N)
-    xm = np.empty(4)
-    ub = np.empty(2)
-    aux = np.empty(E.N_AUX)
-    args = (pk.P, pk.atm, *pk.l1, pk.ap, pk.ct, pk.cv, pk.co)
-
-    def rhs(t, z):
-        dz = np.empty(nz)
-        E.closed_loop_deriv(t, z, *args, dz, aux, M, zb, xm, ub)
-        return dz
-
-    return rhs
+    return E.closed_loop_rhs(pk.data, pk.code)
 
 
 def _state_at(pk, t_start):
@@ -94,8 +78,8 @@ def _state_at(pk, t_start):
     from l1hsv.sim import engine as E
 
     dt = 1e-3
-    out = E.run_closed_loop(pk.z0, dt, round(t_start / dt), round(t_start / dt), pk.P, pk.atm,
-                            *pk.l1, pk.ap, pk.ct, pk.cv, pk.co, pk.env)
+    out = E.run_closed_loop(pk.z0, dt, round(t_start / dt), round(t_start / dt), pk.data,
+                            pk.env, pk.code)
     return out[1][out[3] - 1].copy()
 
 

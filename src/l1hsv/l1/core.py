@@ -29,18 +29,25 @@ from l1hsv.l1.projection import clip_ball_at, clip_interval, proj_ball_at, proj_
 
 
 @njit(inline="always")
-def _filter_layout(p):
-    """(filter order, offset of the filter state in x_l1, offset of C_D in p)."""
-    n = int(p[L.N])
-    nd = int(p[L.ND])
-    nth = int(p[L.NTH])
-    return nd, n + nth + 2, L.HEADER + n * n + 2 * n + nd * nd + nd
+def l1_sizes(p):
+    """(n, nd, n_theta): state size, filter order and size of theta of the packed design.
+
+    The ``*_at`` kernels take these as arguments: a caller that knows them at compile time
+    (the closed-loop simulator) gets loops of constant length and constant offsets; the
+    generic entry points read them from ``p`` with this function."""
+    return int(p[L.N]), int(p[L.ND]), int(p[L.NTH])
 
 
 @njit(inline="always")
-def l1_control_at(z, o, p):
-    """Control law (10) for the controller state stored at ``z[o:]``."""
-    nd, off_x, off_c = _filter_layout(p)
+def _filter_layout(n, nd, nth):
+    """(offset of the filter state in x_l1, offset of C_D in p)."""
+    return n + nth + 2, L.HEADER + n * n + 2 * n + nd * nd + nd
+
+
+@njit(inline="always")
+def l1_control_at(z, o, p, n, nd, nth):
+    """Control law (10) for the controller state stored at ``z[o:]`` (sizes: :func:`l1_sizes`)."""
+    off_x, off_c = _filter_layout(n, nd, nth)
     chi = 0.0
     for i in range(nd):
         chi += p[off_c + i] * z[o + off_x + i]
@@ -50,7 +57,8 @@ def l1_control_at(z, o, p):
 @njit
 def l1_control(x_l1, p):
     """Control law (10): u = -k C_D x_D (D(s) strictly proper, so u depends on x_D only)."""
-    return l1_control_at(x_l1, 0, p)
+    n, nd, nth = l1_sizes(p)
+    return l1_control_at(x_l1, 0, p, n, nd, nth)
 
 
 @njit(inline="always")
@@ -58,18 +66,17 @@ def l1_deriv_at(z, o, x, r, p, dz):
     """:func:`l1_deriv_into` for the controller state stored at ``z[o:]``, its derivative
     written to ``dz[o:]`` (no array views: the compiled simulator packs several loops in one
     state vector)."""
-    return l1_deriv_applied_at(z, o, x, r, p, dz, l1_control_at(z, o, p))
+    n, nd, nth = l1_sizes(p)
+    return l1_deriv_applied_at(z, o, x, r, p, dz, l1_control_at(z, o, p, n, nd, nth), n, nd,
+                               nth)
 
 
 @njit(inline="always")
-def l1_deriv_applied_at(z, o, x, r, p, dz, u):
+def l1_deriv_applied_at(z, o, x, r, p, dz, u, n, nd, nth):
     """:func:`l1_deriv_at` with the control signal the plant actually receives, ``u``, in the
     predictor, the omega law and the filter input (equal to the law's own output (10) unless
-    an actuator limit clipped it: then the predictor keeps describing the real plant input).
-    Returns ``u``."""
-    n = int(p[L.N])
-    nd = int(p[L.ND])
-    nth = int(p[L.NTH])
+    an actuator limit clipped it: then the predictor keeps describing the real plant input),
+    and the sizes (:func:`l1_sizes`) given. Returns ``u``."""
     oa = L.HEADER
     ob = oa + n * n
     opb = ob + n
@@ -126,11 +133,11 @@ def l1_deriv_applied_at(z, o, x, r, p, dz, u):
 
 
 @njit(inline="always")
-def l1_filter_hold_at(dz, o, p, direction):
+def l1_filter_hold_at(dz, o, p, direction, n, nd, nth):
     """Anti-windup by conditional integration: if the filter's motion would drive the control
     signal further in ``direction`` (+1 or -1, the side of a limit the command is held at),
     stop it (``dz`` of the filter set to zero). Returns True if it held the filter."""
-    nd, i_d, off_c = _filter_layout(p)
+    i_d, off_c = _filter_layout(n, nd, nth)
     du = 0.0
     for i in range(nd):
         du -= p[L.K] * p[off_c + i] * dz[o + i_d + i]
@@ -156,10 +163,8 @@ def l1_deriv(x_l1, x, r, p):
 
 
 @njit(inline="always")
-def l1_clip_at(z, o, p):
-    """:func:`l1_clip` for the controller state stored at ``z[o:]``."""
-    n = int(p[L.N])
-    nth = int(p[L.NTH])
+def l1_clip_at(z, o, p, n, nth):
+    """:func:`l1_clip` for the controller state stored at ``z[o:]`` (sizes: :func:`l1_sizes`)."""
     i_si = n + nth
     count = 0
     if nth == 1:
@@ -183,7 +188,8 @@ def l1_clip(x_l1, p):
 
     Acts in place; returns the number of estimates that had stepped outside (0 normally).
     """
-    return l1_clip_at(x_l1, 0, p)
+    n, _, nth = l1_sizes(p)
+    return l1_clip_at(x_l1, 0, p, n, nth)
 
 
 @njit

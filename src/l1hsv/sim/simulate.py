@@ -21,6 +21,7 @@ import xarray as xr
 from l1hsv.autopilot.config import AutopilotConfig, paper_autopilot
 from l1hsv.autopilot.synthesis import AutopilotGains, synthesize
 from l1hsv.errors import ParameterError
+from l1hsv.l1 import layout as L
 from l1hsv.sim import engine as E
 from l1hsv.vehicle.atmosphere import H_MAX_M, H_MIN_M
 from l1hsv.vehicle.linearize import linearize
@@ -67,6 +68,12 @@ class Packed:
     co: np.ndarray
     env: np.ndarray
     offsets: dict[str, tuple[int, int]]
+    code: int
+
+    @property
+    def data(self) -> np.ndarray:
+        """The compiled loop's data vector (:func:`l1hsv.sim.engine.pack_data`)."""
+        return E.pack_data(self.P, self.atm, self.l1, self.ap, self.ct, self.cv, self.co)
 
 
 @dataclass
@@ -157,8 +164,10 @@ def pack_autopilot(vehicle: Vehicle, config: AutopilotConfig, gains: AutopilotGa
                     ENVELOPE["xi_max"]])
     names = ("pitch", "gamma", "velocity", "altitude")
     offsets = {names[i]: (int(offs[i]), int(offs[i + 1])) for i in range(4)}
+    code = E.structure_code(vehicle.params.n_modes,
+                            [(int(p[L.N]), int(p[L.ND]), int(p[L.NTH])) for p in l1])
     return Packed(z0, P, atm, l1, ap, np.concatenate(ts), np.concatenate(vs),
-                  np.array(co, dtype=np.int64), env, offsets)
+                  np.array(co, dtype=np.int64), env, offsets, code)
 
 
 def _check_step(dt, t_final):
@@ -222,8 +231,7 @@ def simulate(vehicle: Vehicle | None = None, autopilot: AutopilotConfig | None =
     log_every = max(1, round(log_dt / dt))
     t0 = time.perf_counter()
     TL, Z, AUX, n_logged, status, fail_step, fail_index, clips = E.run_closed_loop(
-        pk.z0, float(dt), int(n_steps), int(log_every), pk.P, pk.atm, *pk.l1, pk.ap, pk.ct,
-        pk.cv, pk.co, pk.env)
+        pk.z0, float(dt), int(n_steps), int(log_every), pk.data, pk.env, pk.code)
     wall = time.perf_counter() - t0
     ds = _dataset(vehicle, autopilot, pk, TL[:n_logged], Z[:n_logged], AUX[:n_logged])
     t_fail = fail_step * dt

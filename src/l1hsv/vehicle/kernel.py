@@ -104,14 +104,15 @@ def assemble(x, u, P, atm, M, rhs):
     sth, cth = np.sin(th), np.cos(th)
     sg, cg = np.sin(gam), np.cos(gam)
     assemble_trig(x, u, P, atm, M, rhs, np.sin(de), np.cos(de), sth, cth,
-                  sth * cg - cth * sg, cth * cg + sth * sg)
+                  sth * cg - cth * sg, cth * cg + sth * sg, int(P[P_N]))
 
 
 @njit(inline="always")
-def assemble_trig(x, u, P, atm, M, rhs, sd, cd, sth, cth, sa, ca):
-    """:func:`assemble` with the sines and cosines of delta_e, theta and alpha given."""
+def assemble_trig(x, u, P, atm, M, rhs, sd, cd, sth, cth, sa, ca, n):
+    """:func:`assemble` with the sines and cosines of delta_e, theta and alpha and the number
+    of modes ``n`` (= ``P[P_N]``) given: a caller that knows ``n`` at compile time gets loops
+    of constant length."""
     # mode data read in place from P (views would cost more than the arithmetic)
-    n = int(P[P_N])
     ob1 = N_SCALARS
     ob2, ophl, odphl = ob1 + n, ob1 + 2 * n, ob1 + 3 * n
     oK1 = ob1 + 4 * n
@@ -146,11 +147,10 @@ def assemble_trig(x, u, P, atm, M, rhs, sd, cd, sth, cth, sa, ca):
     mass = m0 + sig * l + mt
     lx = a + l + d * cd          # b1-lever of the elevator centre of mass
     ly = wl + d * sd             # b2-offset of the elevator centre of mass
-    # ---- mass matrix (symmetric) ----
-    for i in range(N):
-        for j in range(N):
-            M[i, j] = 0.0
+    # ---- mass matrix (symmetric): the upper triangle entry by entry, then mirrored (no
+    # zeroing pass: for small N, LLVM turns it into one memset call per row) ----
     M[0, 0] = mass
+    M[0, 1] = 0.0
     M[1, 1] = mass
     M[0, 2] = -(sig * b1xi + mt * ly)
     M[1, 2] = sig * Sb + mt * lx
@@ -160,6 +160,7 @@ def assemble_trig(x, u, P, atm, M, rhs, sd, cd, sth, cth, sa, ca):
     M[2, 3] = It + mt * d * (ly * sd + lx * cd)
     M[3, 3] = It + mt * d * d
     for i in range(n):
+        M[0, 4 + i] = 0.0
         M[1, 4 + i] = sig * P[ob1 + i] + mt * P[ophl + i]
         M[2, 4 + i] = sig * (a * P[ob1 + i] + P[ob2 + i]) + mt * lx * P[ophl + i]
         M[3, 4 + i] = mt * d * cd * P[ophl + i]
@@ -201,10 +202,10 @@ def assemble_trig(x, u, P, atm, M, rhs, sd, cd, sth, cth, sa, ca):
 
 
 @njit(inline="always")
-def solve_spd(M, b):
-    """Solve ``M y = b`` in place (``b`` becomes ``y``) by an LDL^T factorisation (no square
-    roots); ``M`` (symmetric positive definite) is overwritten. A non-positive pivot gives NaN."""
-    N = b.shape[0]
+def solve_spd(M, b, N):
+    """Solve ``M y = b`` (``N x N``) in place (``b`` becomes ``y``) by an LDL^T factorisation (no
+    square roots) that reads the lower triangle; ``M`` (symmetric positive definite) is
+    overwritten. A non-positive pivot gives NaN."""
     for j in range(N):
         s = M[j, j]
         for k in range(j):
@@ -215,6 +216,8 @@ def solve_spd(M, b):
             return
         M[j, j] = s
         inv = 1.0 / s
+        if j > 0:
+            M[0, j] = inv         # 1/d_j kept in the (unread) upper triangle, row 0
         for i in range(j + 1, N):
             s2 = M[i, j]
             for k in range(j):
@@ -225,8 +228,9 @@ def solve_spd(M, b):
         for k in range(i):
             s -= M[i, k] * b[k]
         b[i] = s
-    for i in range(N):          # D z = y
-        b[i] /= M[i, i]
+    b[0] /= M[0, 0]             # D z = y
+    for i in range(1, N):
+        b[i] *= M[0, i]
     for i in range(N - 1, -1, -1):   # L^T x = z
         s = b[i]
         for k in range(i + 1, N):
@@ -244,15 +248,22 @@ def vehicle_rhs(x, u, P, atm, dx):
 @kernel
 def vehicle_rhs_ws(x, u, P, atm, dx, M, z):
     """:func:`vehicle_rhs` with caller-provided work arrays ``M`` (N x N) and ``z`` (N),
-    ``N = 4 + n_modes``: no allocation, for the compiled simulation loop (a
-    :func:`~l1hsv._numba.kernel`: no reference counting)."""
-    n = int(P[P_N])
+    ``N = 4 + n_modes``: no allocation (a :func:`~l1hsv._numba.kernel`: no reference
+    counting)."""
+    vehicle_rhs_sized(x, u, P, atm, dx, M, z, int(P[P_N]))
+
+
+@njit(inline="always")
+def vehicle_rhs_sized(x, u, P, atm, dx, M, z, n):
+    """:func:`vehicle_rhs_ws` with the number of modes ``n`` (= ``P[P_N]``) given, inlined: the
+    compiled simulator passes a compile-time constant, and the loops over the modes and the
+    mass matrix get constant lengths (measured: 121 -> 91 ns per evaluation with one mode)."""
     Vt, gam, th, de = x[V], x[GAMMA], x[THETA], x[DE]
     sth, cth = np.sin(th), np.cos(th)
     sg, cg = np.sin(gam), np.cos(gam)
     sa, ca = sth * cg - cth * sg, cth * cg + sth * sg     # alpha = theta - gamma
-    assemble_trig(x, u, P, atm, M, z, np.sin(de), np.cos(de), sth, cth, sa, ca)
-    solve_spd(M, z)
+    assemble_trig(x, u, P, atm, M, z, np.sin(de), np.cos(de), sth, cth, sa, ca, n)
+    solve_spd(M, z, 4 + n)
     dx[H] = Vt * sg
     dx[V] = -z[0] * ca + z[1] * sa
     dx[GAMMA] = (-z[0] * sa - z[1] * ca) / Vt
