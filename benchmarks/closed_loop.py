@@ -5,12 +5,13 @@ The paper's flight-path manoeuvre (``gamma-step``) on the same model in the same
 * **engine**: :func:`l1hsv.sim.engine.run_closed_loop`, one Numba-compiled fixed-step RK4 loop
   over plant + servo + the four L1 loops (dt = 1 ms and the default 2 ms, 400 s);
 * **solve_ivp**: ``scipy.integrate.solve_ivp(RK45)`` over 60 s from t = 40 s (the step at 50 s
-  included), twice: with a Python right-hand side that calls the same compiled derivative (the
-  fastest a Python right-hand side of this model can be), and with the pure-Python right-hand
-  side (the same source run with ``NUMBA_DISABLE_JIT=1``, in a subprocess, over 4 s around the
-  step, scaled per simulated second);
-* **nlsys**: ``control.nlsys`` + ``control.input_output_response`` on that right-hand side, same
-  window.
+  included), with a Python right-hand side: the model as plain Python (the same sources run
+  with ``NUMBA_DISABLE_JIT=1``, in a subprocess, started from the engine's state at t = 40 s),
+  and, for reference, a Python function that calls the compiled derivative
+  (:func:`l1hsv.sim.engine.closed_loop_rhs`; the fastest a Python right-hand side of this
+  model can be);
+* **nlsys**: ``control.nlsys`` + ``control.input_output_response`` on the same two right-hand
+  sides, same window.
 
 It prints microseconds per step (per RK4 step for the engine; per accepted step for the
 adaptive solvers, with their function evaluations), the real-time factor, the ratios of wall
@@ -83,11 +84,11 @@ def _state_at(pk, t_start):
     return out[1][out[3] - 1].copy()
 
 
-def bench_solve_ivp(pk, t0=40.0, t1=100.0):
+def bench_solve_ivp(pk, t0=40.0, t1=100.0, rhs=None, z0=None):
     from scipy.integrate import solve_ivp
 
-    rhs = _python_rhs(pk)
-    z0 = _state_at(pk, t0)
+    rhs = rhs or _python_rhs(pk)
+    z0 = _state_at(pk, t0) if z0 is None else z0
     rhs(t0, z0)
     start = time.perf_counter()
     sol = solve_ivp(rhs, (t0, t1), z0, method="RK45", rtol=1e-6, atol=1e-9, max_step=0.01)
@@ -99,11 +100,11 @@ def bench_solve_ivp(pk, t0=40.0, t1=100.0):
             "success": bool(sol.success)}
 
 
-def bench_nlsys(pk, t0=40.0, t1=100.0):
+def bench_nlsys(pk, t0=40.0, t1=100.0, rhs=None, z0=None):
     import control
 
-    rhs = _python_rhs(pk)
-    z0 = _state_at(pk, t0)
+    rhs = rhs or _python_rhs(pk)
+    z0 = _state_at(pk, t0) if z0 is None else z0
     nz = z0.size
     sys_ = control.nlsys(lambda t, x, u, params: rhs(t, x), None, inputs=1, states=nz,
                          outputs=nz, name="l1hsv_closed_loop")
@@ -119,36 +120,35 @@ def bench_nlsys(pk, t0=40.0, t1=100.0):
             "final_gamma_rad": float(resp.states[2, -1])}
 
 
+# run with NUMBA_DISABLE_JIT=1: the same sources as plain Python; the start state (t = 40 s)
+# comes from the compiled engine in the parent process
 _PURE = """
-import json, time
+import json, sys
 import numpy as np
-from scipy.integrate import solve_ivp
 import benchmarks.closed_loop as B
 pk = B._setup()
+z0 = np.load(sys.argv[1])
 rhs = B._python_rhs(pk)
-z0 = B._state_at(pk, 48.0)
-t0 = time.perf_counter()
-sol = solve_ivp(rhs, (48.0, 52.0), z0, method="RK45", rtol=1e-6, atol=1e-9, max_step=0.01)
-wall = time.perf_counter() - t0
-print(json.dumps({"steps": int(sol.t.size - 1), "nfev": int(sol.nfev), "wall_s": wall,
-                  "window_s": 4.0}))
+s = B.bench_solve_ivp(pk, rhs=rhs, z0=z0)
+n = B.bench_nlsys(pk, rhs=rhs, z0=z0)
+print(json.dumps({"solve_ivp": s, "nlsys": n}))
 """
 
 
-def bench_pure_python():
-    """solve_ivp with the right-hand side run as plain Python (NUMBA_DISABLE_JIT=1)."""
+def bench_pure_python(pk, t0=40.0):
+    """solve_ivp and nlsys over the same window with the right-hand side run as plain Python
+    (``NUMBA_DISABLE_JIT=1``, in a subprocess)."""
     import json
     from pathlib import Path
 
     root = str(Path(__file__).resolve().parents[1])
     env = {**os.environ, "NUMBA_DISABLE_JIT": "1", "PYTHONPATH": root}
-    out = subprocess.run([sys.executable, "-c", _PURE], env=env, capture_output=True, text=True,
-                         check=True, cwd=root).stdout
-    d = json.loads(out.strip().splitlines()[-1])
-    d["us_per_step"] = d["wall_s"] / d["steps"] * 1e6
-    d["wall_per_sim_s"] = d["wall_s"] / d["window_s"]
-    d["real_time_factor"] = d["window_s"] / d["wall_s"]
-    return d
+    with tempfile.TemporaryDirectory() as tmp:
+        start = Path(tmp) / "z0.npy"
+        np.save(start, _state_at(pk, t0))
+        out = subprocess.run([sys.executable, "-c", _PURE, str(start)], env=env,
+                             capture_output=True, text=True, check=True, cwd=root).stdout
+    return json.loads(out.strip().splitlines()[-1])
 
 
 def compile_cost():
@@ -191,29 +191,27 @@ def main():
         print(f"engine  dt = {e['dt_s'] * 1e3:.0f} ms: {e['us_per_step']:.3f} us per RK4 step, "
               f"{e['real_time_factor']:.0f}x real time ({e['wall_s']:.3f} s for 400 s)")
     s = bench_solve_ivp(pk)
-    print(f"solve_ivp {s['method']}: {s['steps']} steps, {s['nfev']} evaluations, "
-          f"{s['us_per_step']:.1f} us per step, {s['real_time_factor']:.1f}x real time "
-          f"({s['wall_s']:.2f} s for 60 s)")
-    pp = bench_pure_python()
-    print(f"solve_ivp, pure-Python right-hand side: {pp['steps']} steps, {pp['nfev']} evaluations "
-          f"in {pp['window_s']:g} s around the step, {pp['us_per_step']:.0f} us per step, "
-          f"{pp['real_time_factor']:.3f}x real time")
     n = bench_nlsys(pk)
-    print(f"nlsys     {n['method']}: {n['real_time_factor']:.1f}x real time "
-          f"({n['wall_s']:.2f} s for 60 s)")
-    print(f"ratio solve_ivp / engine (dt 1 ms), wall per simulated second: "
-          f"{s['wall_per_sim_s'] / e1['wall_per_sim_s']:.0f}x")
-    print(f"ratio solve_ivp (pure Python) / engine (dt 1 ms), wall per simulated second: "
-          f"{pp['wall_per_sim_s'] / e1['wall_per_sim_s']:.0f}x (the window holds the step, "
-          f"where the adaptive solver steps most densely)")
-    print(f"ratio nlsys / engine (dt 1 ms), wall per simulated second: "
-          f"{n['wall_per_sim_s'] / e1['wall_per_sim_s']:.0f}x")
-    r1 = s["us_per_step"] / e1["us_per_step"]
-    r2 = pp["us_per_step"] / e1["us_per_step"]
-    print(f"ratio of microseconds per step: solve_ivp / engine {r1:.0f}x, "
-          f"pure-Python solve_ivp / engine {r2:.0f}x")
+    pure = bench_pure_python(pk)
+    ps, pn = pure["solve_ivp"], pure["nlsys"]
+    print("adaptive solvers over t = 40..100 s (the step at 50 s inside), RK45 rtol 1e-6, "
+          "atol 1e-9, max_step 10 ms:")
+    for label, r in (("solve_ivp, Python right-hand side (the model as plain Python)", ps),
+                     ("nlsys,     Python right-hand side (the model as plain Python)", pn),
+                     ("solve_ivp, compiled derivative called from Python", s),
+                     ("nlsys,     compiled derivative called from Python", n)):
+        steps = f"{r['steps']} steps, {r['us_per_step']:.1f} us per step, " if "steps" in r else ""
+        print(f"  {label}: {steps}{r['real_time_factor']:.1f}x real time "
+              f"({r['wall_s']:.2f} s for 60 s)")
+    base = e1["wall_per_sim_s"]
+    print("ratio of wall time per simulated second against the engine at dt = 1 ms:")
+    for label, r in (("solve_ivp, Python right-hand side", ps), ("nlsys, Python right-hand side",
+                                                                   pn),
+                     ("solve_ivp, compiled derivative", s), ("nlsys, compiled derivative", n)):
+        print(f"  {label}: {r['wall_per_sim_s'] / base:.0f}x")
     print(f"gamma at t = 100 s: engine {e1['gamma_at_100s_rad']:.6g}, "
-          f"solve_ivp {s['final_gamma_rad']:.6g}, nlsys {n['final_gamma_rad']:.6g} rad")
+          f"solve_ivp {s['final_gamma_rad']:.6g}, nlsys {n['final_gamma_rad']:.6g}, plain Python "
+          f"solve_ivp {ps['final_gamma_rad']:.6g} rad")
     c = compile_cost()
     print(f"first compile (fresh cache): {c['cold_first_call_s']:.1f} s; warm first call "
           f"{c['warm_first_call_s']:.2f} s; imports {c['import_s']:.2f} s")

@@ -190,3 +190,16 @@ def test_a_saturated_command_does_not_wind_up():
     assert m["reaches_command"]
     assert m["overshoot_pct"] < 1.0                             # measured 0.002 %
     assert float(np.abs(ds.u_velocity).max()) < 200.0           # measured 94
+
+
+def test_structure_code_round_trips_and_validates():
+    from l1hsv.sim import engine as E
+
+    code = E.structure_code(2, [(2, 1, 1), (1, 1, 1), (1, 2, 1), (1, 1, 1)])
+    n_modes, nz, offs, sp, sg, sv, sa = E._layout.py_func(code)
+    assert (n_modes, sp, sg, sv, sa) == (2, (2, 1, 1), (1, 1, 1), (1, 2, 1), (1, 1, 1))
+    assert offs == (11, 17, 22, 28) and nz == 33           # 7 + 2*2 plant states, then loops
+    with pytest.raises(ParameterError, match="pitch_n"):
+        E.structure_code(1, [(16, 1, 1), (1, 1, 1), (1, 1, 1), (1, 1, 1)])
+    with pytest.raises(ParameterError, match="structure"):
+        E.structure_code(1, [(1, 1, 1)])

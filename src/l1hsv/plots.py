@@ -36,6 +36,29 @@ PANELS = (
 )
 
 
+#: Most points a drawn line keeps (min/max per bin beyond that; see :func:`envelope`).
+MAX_LINE_POINTS = 4000
+
+
+def envelope(t: np.ndarray, y: np.ndarray, max_points: int = MAX_LINE_POINTS):
+    """``(t, y)`` thinned to at most about ``max_points`` for drawing without changing the picture:
+    the samples are cut into ``max_points // 2`` bins and each bin keeps its minimum and its
+    maximum, in time order. The drawn envelope of an oscillation faster than a bin (the
+    flexible mode over a 400 s run) is kept; plain decimation would alias it. A bin holding a NaN
+    keeps it (``argmin``/``argmax`` return a NaN's index), so the line still breaks there."""
+    n = t.size
+    if n <= max_points:
+        return t, y
+    per = -(-n // max(1, max_points // 2))      # samples per bin, rounded up
+    m = n // per * per
+    tb, yb = t[:m].reshape(-1, per), y[:m].reshape(-1, per)
+    i_lo, i_hi = np.argmin(yb, axis=1), np.argmax(yb, axis=1)
+    idx = np.stack([np.minimum(i_lo, i_hi), np.maximum(i_lo, i_hi)], axis=1)
+    tt = np.take_along_axis(tb, idx, axis=1).ravel()
+    yy = np.take_along_axis(yb, idx, axis=1).ravel()
+    return np.concatenate([tt, t[m:]]), np.concatenate([yy, y[m:]])
+
+
 def _savefig_atomic(fig: Figure, path: Path) -> Path:
     return atomic_write(path, lambda tmp: fig.savefig(tmp, format=path.suffix.lstrip("."),
                                                       dpi=150))
@@ -81,17 +104,22 @@ def plot_scenario(ds: xr.Dataset, scenario: Scenario, out_dir, *, stem: str | No
     if zoom is None:
         zoom = zoom_window(ds, t_step)
 
-    fig = Figure(figsize=(11.0, 11.0), layout="constrained")
+    # a fixed layout: constrained layout measured every tick label again for each file
+    # (1 s of the 2.5 s a figure took)
+    fig = Figure(figsize=(11.0, 11.0))
+    fig.subplots_adjust(left=0.08, right=0.92, bottom=0.05, top=0.95, wspace=0.3, hspace=0.35)
     FigureCanvasAgg(fig)
     axes = fig.subplots(5, 2).ravel()
     for ax, (name, cmd, scale, label) in zip(axes, PANELS, strict=False):
         if name in ds:
-            ax.plot(t, np.asarray(ds[name].values, float) * scale, "-", lw=1.0, color="C0")
+            ax.plot(*envelope(t, np.asarray(ds[name].values, float) * scale), "-", lw=1.0,
+                    color="C0")
         else:
             ax.text(0.5, 0.5, f"{name}: not in result", ha="center", va="center",
                     transform=ax.transAxes)
         if cmd is not None and cmd in ds:
-            ax.plot(t, np.asarray(ds[cmd].values, float) * scale, "--", lw=1.0, color="C3")
+            ax.plot(*envelope(t, np.asarray(ds[cmd].values, float) * scale), "--", lw=1.0,
+                    color="C3")
         ax.set_ylabel(label)
         ax.grid(True, alpha=0.3)
         ax.ticklabel_format(axis="y", useOffset=False)

@@ -96,3 +96,23 @@ def test_save_dataset_round_trips(tmp_path):
     assert not any(c.startswith("extra_2d") for c in frame.columns)
     np.testing.assert_allclose(frame["gamma_rad"].to_numpy(), ds["gamma"].values, rtol=1e-9)
     assert not [p for p in tmp_path.iterdir() if p.name.startswith(".")]
+
+
+def test_envelope_keeps_each_bins_extremes_in_time_order():
+    from l1hsv.plots import envelope
+
+    t = np.arange(20001) * 0.02
+    y = np.sin(2 * np.pi * 2.3 * t) * (1 + t / 400)      # a flexible-band oscillation
+    y[12345] = np.nan
+    te, ye = envelope(t, y, max_points=4000)
+    assert te.size <= 4000 + 20 and np.all(np.diff(te) >= 0)
+    per = -(-t.size // 2000)
+    for b in (0, 777, t.size // per - 1):                # per bin: its own min and max
+        seg = y[b * per:(b + 1) * per]
+        if np.all(np.isfinite(seg)):
+            got = ye[2 * b:2 * b + 2]
+            assert sorted(got) == sorted([seg.min(), seg.max()])
+    assert np.isnan(ye).sum() >= 1                       # the gap stays a gap
+    assert float(np.nanmax(ye)) == float(np.nanmax(y))
+    short = np.arange(10.0)
+    assert envelope(short, short)[0] is short            # short lines are drawn as they are

@@ -31,6 +31,8 @@ every L1 state is put back into its projection sets (:func:`l1hsv.l1.core.l1_cli
 
 from __future__ import annotations
 
+import functools
+
 import numba
 import numpy as np
 
@@ -293,6 +295,19 @@ def _outside(z, env, n_modes):
         if abs(z[XI0 + i]) > env[E_XI]:
             return XI0 + i
     return -1
+
+
+@functools.cache
+def runner(code: int):
+    """:func:`run_closed_loop` with ``code`` bound: ``runner(code)(z0, dt, n_steps, log_every,
+    D, env)``. A compiled wrapper holding ``code`` as a constant (numba caches it on disk per
+    value), so that a call from Python goes straight to the specialisation instead of
+    re-dispatching on the literal (80 ms a call)."""
+    @njit
+    def run(z0, dt, n_steps, log_every, D, env):
+        return run_closed_loop(z0, dt, n_steps, log_every, D, env, code)
+
+    return run
 
 
 @njit

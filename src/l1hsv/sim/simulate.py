@@ -230,8 +230,8 @@ def simulate(vehicle: Vehicle | None = None, autopilot: AutopilotConfig | None =
     n_steps = round(t_final / dt)
     log_every = max(1, round(log_dt / dt))
     t0 = time.perf_counter()
-    TL, Z, AUX, n_logged, status, fail_step, fail_index, clips = E.run_closed_loop(
-        pk.z0, float(dt), int(n_steps), int(log_every), pk.data, pk.env, pk.code)
+    TL, Z, AUX, n_logged, status, fail_step, fail_index, clips = E.runner(pk.code)(
+        pk.z0, float(dt), int(n_steps), int(log_every), pk.data, pk.env)
     wall = time.perf_counter() - t0
     ds = _dataset(vehicle, autopilot, pk, TL[:n_logged], Z[:n_logged], AUX[:n_logged])
     t_fail = fail_step * dt
