@@ -85,12 +85,14 @@ def test_hot_kernels_run_without_reference_counting():
     import pytest
 
     from l1hsv import _numba
+    from l1hsv.l1 import core
     from l1hsv.sim import engine
     from l1hsv.vehicle import kernel
 
     if not _numba.NO_REFCOUNT:
         pytest.skip("this numba has no _nrt option")
-    for f in (engine.closed_loop_deriv, engine._integrate, kernel.vehicle_rhs_ws):
+    for f in (engine.closed_loop_deriv, engine._integrate, kernel.vehicle_rhs_ws,
+              core.l1_deriv_into, core.l1_control, core.l1_clip):
         assert f.targetoptions.get("_nrt") is False, f
 
     @_numba.kernel(cache=False)

@@ -23,7 +23,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from l1hsv._numba import njit
+from l1hsv._numba import kernel, njit
 from l1hsv.l1 import layout as L
 from l1hsv.l1.projection import clip_ball_at, clip_interval, proj_ball_at, proj_scalar
 
@@ -54,7 +54,7 @@ def l1_control_at(z, o, p, n, nd, nth):
     return -p[L.K] * chi
 
 
-@njit
+@kernel
 def l1_control(x_l1, p):
     """Control law (10): u = -k C_D x_D (D(s) strictly proper, so u depends on x_D only)."""
     n, nd, nth = l1_sizes(p)
@@ -148,7 +148,7 @@ def l1_filter_hold_at(dz, o, p, direction, n, nd, nth):
     return False
 
 
-@njit
+@kernel
 def l1_deriv_into(x_l1, x, r, p, out):
     """d x_l1/dt for measured plant state ``x`` and reference ``r``; writes ``out``, returns u."""
     return l1_deriv_at(x_l1, 0, x, r, p, out)
@@ -182,7 +182,7 @@ def l1_clip_at(z, o, p, n, nth):
     return count
 
 
-@njit
+@kernel
 def l1_clip(x_l1, p):
     """Discrete-time safeguard after an integration step: put estimates back into their sets.
 
