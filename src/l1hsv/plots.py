@@ -107,7 +107,7 @@ def plot_scenario(ds: xr.Dataset, scenario: Scenario, out_dir, *, stem: str | No
     # a fixed layout: constrained layout measured every tick label again for each file
     # (1 s of the 2.5 s a figure took)
     fig = Figure(figsize=(11.0, 11.0))
-    fig.subplots_adjust(left=0.08, right=0.92, bottom=0.05, top=0.95, wspace=0.3, hspace=0.35)
+    fig.subplots_adjust(left=0.09, right=0.92, bottom=0.05, top=0.95, wspace=0.32, hspace=0.35)
     FigureCanvasAgg(fig)
     axes = fig.subplots(5, 2).ravel()
     for ax, (name, cmd, scale, label) in zip(axes, PANELS, strict=False):
@@ -139,6 +139,7 @@ def plot_scenario(ds: xr.Dataset, scenario: Scenario, out_dir, *, stem: str | No
         if np.any(keep):
             ax.plot(tc[keep], rg[keep] * _DEG, "-", lw=1.0, color="C0")
             ax.set_ylabel(r"$\gamma$, flexible part [deg]", color="C0")
+            ax.ticklabel_format(axis="y", style="sci", scilimits=(-2, 3))
             drawn = True
         if "delta_e" in ds:
             tc, rd = moving_average_residual(t[win], np.asarray(ds["delta_e"].values, float)[win],
@@ -148,6 +149,7 @@ def plot_scenario(ds: xr.Dataset, scenario: Scenario, out_dir, *, stem: str | No
                 ax2 = ax.twinx()
                 ax2.plot(tc[keep], rd[keep] * _DEG, "-", lw=0.8, color="C2")
                 ax2.set_ylabel(r"$\delta_e$, flexible part [deg]", color="C2")
+                ax2.ticklabel_format(axis="y", style="sci", scilimits=(-2, 3))
     if not drawn:
         ax.text(0.5, 0.5, "no flexible-band data in the window", ha="center",
                 transform=ax.transAxes, fontsize=8)
