@@ -196,7 +196,7 @@ def test_structure_code_round_trips_and_validates():
     from l1hsv.sim import engine as E
 
     code = E.structure_code(2, [(2, 1, 1), (1, 1, 1), (1, 2, 1), (1, 1, 1)])
-    n_modes, nz, offs, sp, sg, sv, sa = E._layout.py_func(code)
+    n_modes, nz, offs, sp, sg, sv, sa = E._layout(code)
     assert (n_modes, sp, sg, sv, sa) == (2, (2, 1, 1), (1, 1, 1), (1, 2, 1), (1, 1, 1))
     assert offs == (11, 17, 22, 28) and nz == 33           # 7 + 2*2 plant states, then loops
     with pytest.raises(ParameterError, match="pitch_n"):

@@ -166,6 +166,11 @@ def pack_autopilot(vehicle: Vehicle, config: AutopilotConfig, gains: AutopilotGa
     offsets = {names[i]: (int(offs[i]), int(offs[i + 1])) for i in range(4)}
     code = E.structure_code(vehicle.params.n_modes,
                             [(int(p[L.N]), int(p[L.ND]), int(p[L.NTH])) for p in l1])
+    # the compiled loop indexes z by the code's offsets without bounds checks: they must agree
+    _, nz, loop_offs, *_ = E._layout(code)
+    if nz != z0.size or tuple(int(o) for o in offs[:4]) != tuple(loop_offs):
+        raise AssertionError(f"structure code {code} gives offsets {loop_offs} and {nz} states; "
+                             f"the packed state has {tuple(offs[:4])} and {z0.size}")
     return Packed(z0, P, atm, l1, ap, np.concatenate(ts), np.concatenate(vs),
                   np.array(co, dtype=np.int64), env, offsets, code)
 
