@@ -28,7 +28,7 @@ import numpy as np
 from l1hsv._numba import njit
 
 
-@njit(inline="always")
+@njit
 def proj_scalar(theta, y, centre, half_width, eps):
     """Proj for a scalar estimate on [centre - half_width, centre + half_width]."""
     d = theta - centre
@@ -87,7 +87,7 @@ def convex_f(theta, theta_max, eps):
     return ((eps + 1.0) * nrm2 - tm2) / (eps * tm2)
 
 
-@njit(inline="always")
+@njit
 def clip_interval(theta, lo, hi):
     """Discrete-time safeguard: the nearest point of [lo, hi]. Returns (value, clipped?)."""
     if theta > hi:

@@ -156,7 +156,7 @@ def interp_command(t, ct, cv, lo, hi):
     return (1.0 - f) * cv[a] + f * cv[a + 1]
 
 
-@njit(inline="always")
+@njit
 def _clamp(v, lo, hi):
     if v < lo:
         return lo

@@ -61,7 +61,7 @@ def density_and_sound_speed(h: float, table: np.ndarray) -> tuple[float, float]:
     return rho, a
 
 
-@njit(inline="always")
+@njit
 def gravity(h: float, g0: float, radius: float) -> float:
     """Inverse-square gravity [m/s^2] at geometric altitude ``h`` [m]."""
     r = radius / (radius + h)
