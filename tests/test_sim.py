@@ -203,3 +203,64 @@ def test_structure_code_round_trips_and_validates():
         E.structure_code(1, [(16, 1, 1), (1, 1, 1), (1, 1, 1), (1, 1, 1)])
     with pytest.raises(ParameterError, match="structure"):
         E.structure_code(1, [(1, 1, 1)])
+
+
+_PURE_DERIVS = """
+import sys
+import numpy as np
+from tests.test_sim import _packed
+from l1hsv.sim import engine as E
+for n_modes, name in ((1, "gamma-step"), (2, "altitude-step")):
+    pk = _packed(n_modes, name)
+    Z = np.load(f"{sys.argv[1]}/z_{n_modes}.npy")
+    f = E.closed_loop_rhs(pk.data, pk.code)
+    np.save(f"{sys.argv[1]}/dz_{n_modes}.npy", np.array([f(60.0, z) for z in Z]))
+"""
+
+
+def _packed(n_modes, name):
+    from l1hsv.autopilot.synthesis import synthesize
+    from l1hsv.sim.simulate import pack_autopilot
+    from l1hsv.vehicle.linearize import linearize
+    from l1hsv.vehicle.model import Vehicle
+
+    sc = BUILTIN[name]
+    v = Vehicle.paper(n_modes)
+    ap = paper_autopilot()
+    op = trim(v, speed_m_s=sc.start.speed_m_s, altitude_m=sc.start.altitude_m)
+    return pack_autopilot(v, ap, synthesize(ap, op, linearize(op)), op, sc,
+                          outer_altitude=sc.outer == "altitude")
+
+
+def test_specialised_derivative_equals_the_plain_python_source(tmp_path):
+    """The compiled derivative, specialised on its structure code (constant sizes and offsets),
+    equals the same source run as plain Python (NUMBA_DISABLE_JIT=1, where every size is read at
+    run time), at states around trim and far enough from it that commands hit their limits (the
+    anti-windup branch), for 1 mode with the flight-path outer loop and 2 modes with the
+    altitude loop."""
+    import os
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    from l1hsv.sim import engine as E
+
+    rng = np.random.default_rng(4)
+    want = {}
+    for n_modes, name in ((1, "gamma-step"), (2, "altitude-step")):
+        pk = _packed(n_modes, name)
+        scale = np.maximum(np.abs(pk.z0), 1e-3)
+        Z = pk.z0 + scale * rng.normal(0.0, 1e-3, (12, pk.z0.size))
+        Z[6:] = pk.z0 + scale * rng.normal(0.0, 0.5, (6, pk.z0.size))   # limits reached
+        np.save(tmp_path / f"z_{n_modes}.npy", Z)
+        f = E.closed_loop_rhs(pk.data, pk.code)
+        want[n_modes] = np.array([f(60.0, z) for z in Z])
+    root = Path(__file__).resolve().parents[1]
+    env = {**os.environ, "NUMBA_DISABLE_JIT": "1",
+           "PYTHONPATH": os.pathsep.join([str(root), os.environ.get("PYTHONPATH", "")])}
+    subprocess.run([sys.executable, "-c", _PURE_DERIVS, str(tmp_path)], env=env, check=True,
+                   cwd=root, timeout=600)
+    for n_modes, d in want.items():
+        got = np.load(tmp_path / f"dz_{n_modes}.npy")
+        assert np.all(np.isfinite(d))
+        np.testing.assert_allclose(d, got, rtol=1e-12, atol=1e-12 * np.abs(d).max())
