@@ -27,6 +27,11 @@ command is clipped drives its predictor and adaptive laws with the clipped signa
 plant receives) and holds its filter while it would push further into the limit (anti-windup).
 After each step
 every L1 state is put back into its projection sets (:func:`l1hsv.l1.core.l1_clip`), counted.
+
+Sizes and offsets (the number of modes, each loop's sizes and place in ``z``) come from the
+structure code (:func:`structure_code`), a numba literal: the kernels are compiled once per
+structure with all of them constants. ``ap`` records the offsets too; packing checks that they
+agree with the code, since the compiled loop indexes without bounds checks.
 """
 
 from __future__ import annotations
