@@ -69,3 +69,22 @@ def test_bad_options_exit_nonzero_with_one_line(args, needle):
     assert "Traceback" not in r.stderr
     lines = [ln for ln in r.stderr.splitlines() if ln.strip()]
     assert len(lines) == 1 and needle in lines[0], r.stderr
+
+
+def test_lost_output_is_an_error_not_a_silent_success():
+    """The console entry point exits without the interpreter's teardown; output it cannot
+    write (a full disk) still gives an error and a non-zero status."""
+    import os
+    import subprocess
+    import sys
+
+    import pytest
+
+    if not os.path.exists("/dev/full"):
+        pytest.skip("no /dev/full here")
+    env = {k: v for k, v in os.environ.items() if k != "PYTHONUNBUFFERED"}
+    with open("/dev/full", "w") as full:
+        res = subprocess.run([sys.executable, "-m", "l1hsv.cli", "trim"], stdout=full,
+                             stderr=subprocess.PIPE, text=True, env=env, timeout=300)
+    assert res.returncode == 120
+    assert "could not write the output" in res.stderr

@@ -76,11 +76,20 @@ def run() -> None:  # pragma: no cover - exercised by the CLI tests in subproces
     0.4 s of a 4.5 s ``reproduce``; peak memory is unchanged (364 MB in ``reproduce``)."""
     gc.set_threshold(50_000, 20, 100)
     code = main()
-    for stream in (sys.stdout, sys.stderr):
-        try:
-            stream.flush()
-        except (OSError, ValueError):   # a closed or broken pipe: nothing more to say
-            pass
+    try:
+        if sys.stdout is not None:
+            sys.stdout.flush()
+    except BrokenPipeError:          # output piped into e.g. `head`: not an error of ours
+        pass
+    except (OSError, ValueError) as exc:   # e.g. a full disk: the output is lost, say so
+        if sys.stderr is not None:
+            sys.stderr.write(f"l1hsv: error: could not write the output: {exc}\n")
+        code = code or 120
+    try:
+        if sys.stderr is not None:
+            sys.stderr.flush()
+    except (OSError, ValueError):
+        pass
     os._exit(code)
 
 

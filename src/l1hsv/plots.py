@@ -41,15 +41,18 @@ MAX_LINE_POINTS = 4000
 
 
 def envelope(t: np.ndarray, y: np.ndarray, max_points: int = MAX_LINE_POINTS):
-    """``(t, y)`` thinned to at most about ``max_points`` for drawing without changing the picture:
+    """``(t, y)`` thinned to about ``max_points`` (at most one more) for drawing without changing
+    the picture:
     the samples are cut into ``max_points // 2`` bins and each bin keeps its minimum and its
     maximum, in time order. The drawn envelope of an oscillation faster than a bin (the
     flexible mode over a 400 s run) is kept; plain decimation would alias it. A bin holding a NaN
     keeps it (``argmin``/``argmax`` return a NaN's index), so the line still breaks there."""
+    if not (isinstance(max_points, int) and max_points >= 2):
+        raise ParameterError("max_points", f"must be an integer >= 2, got {max_points!r}")
     n = t.size
     if n <= max_points:
         return t, y
-    per = -(-n // max(1, max_points // 2))      # samples per bin, rounded up
+    per = -(-n // (max_points // 2))      # samples per bin, rounded up
     m = n // per * per
     tb, yb = t[:m].reshape(-1, per), y[:m].reshape(-1, per)
     i_lo, i_hi = np.argmin(yb, axis=1), np.argmax(yb, axis=1)

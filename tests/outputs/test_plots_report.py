@@ -116,3 +116,9 @@ def test_envelope_keeps_each_bins_extremes_in_time_order():
     assert float(np.nanmax(ye)) == float(np.nanmax(y))
     short = np.arange(10.0)
     assert envelope(short, short)[0] is short            # short lines are drawn as they are
+    import pytest
+
+    from l1hsv.errors import ParameterError
+
+    with pytest.raises(ParameterError, match="max_points"):
+        envelope(t, y, max_points=1)

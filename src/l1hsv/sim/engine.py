@@ -258,22 +258,55 @@ def closed_loop_deriv(t, z, D, dz, aux, M, ws, code):
     aux[10] = u_p
 
 
-def closed_loop_rhs(D, code):
-    """``f(t, z) -> dz/dt``: the compiled derivative as a Python function (for adaptive
-    solvers such as ``scipy.integrate.solve_ivp``; ``D`` and ``code`` as for
-    :func:`run_closed_loop`). Called from Python, :func:`closed_loop_deriv` would re-dispatch
-    on the literal ``code`` at every call; this binds ``code`` as a compile-time constant in a
-    small compiled wrapper, once."""
-    n_modes, nz = _field(code, 0), _layout(code)[1]
-    ws = np.empty(scratch_size(n_modes))
-    M = np.empty((4 + n_modes, 4 + n_modes))
-    aux = np.empty(N_AUX)
+def check_structure(D, code, nz) -> None:
+    """Raise :class:`~l1hsv.errors.ParameterError` unless the data vector ``D``, a state of size
+    ``nz`` and the structure ``code`` describe the same loop (the compiled kernels index by the
+    code's constants without bounds checks)."""
+    from l1hsv.l1 import layout as L
+    from l1hsv.vehicle.kernel import P_N
 
+    n_modes, nz_code, _, *sizes = _layout(code)
+    if int(nz) != nz_code:
+        raise ParameterError("z", f"has {int(nz)} states; structure code {code} needs {nz_code}")
+    if int(_block(D, D_P)[P_N]) != n_modes:
+        raise ParameterError("D", f"holds a vehicle with {int(_block(D, D_P)[P_N])} modes; "
+                                  f"structure code {code} has {n_modes}")
+    for name, blk, sz in zip(("pitch", "gamma", "velocity", "altitude"),
+                             (D_PP, D_PG, D_PV, D_PA), sizes, strict=True):
+        p = _block(D, blk)
+        got = (int(p[L.N]), int(p[L.ND]), int(p[L.NTH]))
+        if got != tuple(sz):
+            raise ParameterError(f"D.{name}", f"design sizes (n, nd, n_theta) {got}; structure "
+                                              f"code {code} has {tuple(sz)}")
+
+
+@functools.cache
+def _bound_deriv(code: int):
+    """A compiled wrapper of :func:`closed_loop_deriv` with ``code`` a constant (one per code)."""
     @njit(cache=False)
     def deriv(t, z, D, dz, aux, M, ws):
         closed_loop_deriv(t, z, D, dz, aux, M, ws, code)
 
+    return deriv
+
+
+def closed_loop_rhs(D, code):
+    """``f(t, z) -> dz/dt``: the compiled derivative as a Python function (for adaptive
+    solvers such as ``scipy.integrate.solve_ivp``; ``D`` and ``code`` as for
+    :func:`run_closed_loop`, checked by :func:`check_structure`). Called from Python,
+    :func:`closed_loop_deriv` would re-dispatch on the literal ``code`` at every call; this binds
+    ``code`` as a compile-time constant in a small compiled wrapper, once per code."""
+    n_modes, nz = _field(code, 0), _layout(code)[1]
+    check_structure(D, code, nz)
+    ws = np.empty(scratch_size(n_modes))
+    M = np.empty((4 + n_modes, 4 + n_modes))
+    aux = np.empty(N_AUX)
+    deriv = _bound_deriv(code)
+
     def f(t, z):
+        z = np.ascontiguousarray(z, dtype=float)
+        if z.shape != (nz,):
+            raise ParameterError("z", f"must have shape ({nz},), got {z.shape}")
         dz = np.empty(nz)
         deriv(t, z, D, dz, aux, M, ws)
         return dz
@@ -307,7 +340,8 @@ def runner(code: int):
     """:func:`run_closed_loop` with ``code`` bound: ``runner(code)(z0, dt, n_steps, log_every,
     D, env)``. A compiled wrapper holding ``code`` as a constant (numba caches it on disk per
     value), so that a call from Python goes straight to the specialisation instead of
-    re-dispatching on the literal (80 ms a call)."""
+    re-dispatching on the literal (about 12 ms a call). Inputs are trusted: check them with
+    :func:`check_structure` (``simulate`` packs them consistently)."""
     @njit
     def run(z0, dt, n_steps, log_every, D, env):
         return run_closed_loop(z0, dt, n_steps, log_every, D, env, code)

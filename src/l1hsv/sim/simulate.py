@@ -167,10 +167,11 @@ def pack_autopilot(vehicle: Vehicle, config: AutopilotConfig, gains: AutopilotGa
     code = E.structure_code(vehicle.params.n_modes,
                             [(int(p[L.N]), int(p[L.ND]), int(p[L.NTH])) for p in l1])
     # the compiled loop indexes z by the code's offsets without bounds checks: they must agree
-    _, nz, loop_offs, *_ = E._layout(code)
-    if nz != z0.size or tuple(int(o) for o in offs[:4]) != tuple(loop_offs):
-        raise AssertionError(f"structure code {code} gives offsets {loop_offs} and {nz} states; "
-                             f"the packed state has {tuple(offs[:4])} and {z0.size}")
+    D = E.pack_data(P, atm, l1, ap, np.concatenate(ts), np.concatenate(vs), co)
+    E.check_structure(D, code, z0.size)
+    if tuple(int(o) for o in offs[:4]) != tuple(E._layout(code)[2]):
+        raise AssertionError(f"structure code {code} gives loop offsets {E._layout(code)[2]}; "
+                             f"the packed state has {tuple(offs[:4])}")
     return Packed(z0, P, atm, l1, ap, np.concatenate(ts), np.concatenate(vs),
                   np.array(co, dtype=np.int64), env, offsets, code)
 
