@@ -75,10 +75,6 @@ def test_lost_output_is_an_error_not_a_silent_success():
     """The console entry point exits without the interpreter's teardown; output it cannot
     write (a full disk) still gives an error and a non-zero status."""
     import os
-    import subprocess
-    import sys
-
-    import pytest
 
     if not os.path.exists("/dev/full"):
         pytest.skip("no /dev/full here")
