@@ -42,6 +42,7 @@ import math
 import numpy as np
 import xarray as xr
 
+from l1hsv._signal import DEFAULT_FLEX_FREQUENCY_HZ, moving_average_residual
 from l1hsv.errors import ParameterError
 from l1hsv.scenarios import CHANNEL_UNIT, CHANNELS, Scenario
 
@@ -50,8 +51,6 @@ CHANNEL_VARS = {"gamma": ("gamma", "gamma_cmd"), "speed": ("V", "V_cmd"),
                 "altitude": ("h", "h_cmd")}
 #: Control-effort variables and the units in their metric names.
 EFFORT_VARS = {"delta_e": "rad", "T": "N", "M_a": "N_m"}
-#: Flexible-mode frequency used when the result does not carry one (paper text, 1.9 Hz).
-DEFAULT_FLEX_FREQUENCY_HZ = 1.9
 
 
 def _time(ds: xr.Dataset) -> np.ndarray:
@@ -78,30 +77,6 @@ def _first_crossing(t: np.ndarray, y: np.ndarray, level: float) -> float:
     if i == 0:
         return float(t[0])
     return float(t[i - 1] + (level - y[i - 1]) * (t[i] - t[i - 1]) / (y[i] - y[i - 1]))
-
-
-def moving_average_residual(t: np.ndarray, y: np.ndarray, period_s: float):
-    """``(t_c, y(t_c) - mean of y over the n samples centred on t_c)`` where a full window fits.
-
-    The samples must be (nearly) uniform with step ``dt``; ``n = round(period_s / dt)``, so the
-    window spans ``n dt`` (exactly one period when ``period_s`` is a multiple of ``dt``). For an
-    even ``n`` the centre falls between two samples and ``y(t_c)`` is their mean. Returns empty
-    arrays if the window does not fit or has fewer than 3 samples.
-    """
-    if t.size < 3:
-        return np.empty(0), np.empty(0)
-    dt = float(np.median(np.diff(t)))
-    if not (math.isfinite(dt) and dt > 0 and math.isfinite(period_s) and period_s > 0):
-        return np.empty(0), np.empty(0)
-    n = round(period_s / dt)
-    if n < 3 or n > t.size:
-        return np.empty(0), np.empty(0)
-    avg = np.convolve(y, np.full(n, 1.0 / n), mode="valid")
-    lo, hi = (n - 1) // 2, n // 2
-    m = avg.size
-    y_c = 0.5 * (y[lo:lo + m] + y[hi:hi + m])
-    t_c = 0.5 * (t[lo:lo + m] + t[hi:hi + m])
-    return t_c, y_c - avg
 
 
 def _nan_metrics(channel: str) -> dict:

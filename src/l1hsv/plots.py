@@ -1,7 +1,13 @@
 """Figures like the paper's Figs. 2-4, drawn from a result Dataset only (command dashed, response
 solid).
 
-Uses ``matplotlib.figure.Figure`` directly (Agg canvas, no pyplot, no global state, no
+Two steps: :func:`figure_data` takes what a figure shows out of a result into a
+:class:`FigureData` (numpy arrays and strings: picklable, no matplotlib), and :func:`render` draws
+it and writes the files; :func:`plot_scenario` does both. The split lets the CLI draw in a worker
+process while it simulates and writes the data files (:mod:`l1hsv._figure_worker`), so this module
+imports matplotlib only inside :func:`render` and nothing heavier than numpy at its top.
+
+Drawing uses ``matplotlib.figure.Figure`` directly (Agg canvas, no pyplot, no global state, no
 ``show``); files are written to a temporary name in the target directory and renamed, so a
 reader never sees a half-written figure.
 """
@@ -9,18 +15,23 @@ reader never sees a half-written figure.
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
+from dataclasses import dataclass, field
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
-import xarray as xr
-from matplotlib.backends.backend_agg import FigureCanvasAgg
-from matplotlib.figure import Figure
 
 from l1hsv._io import atomic_write
+from l1hsv._signal import DEFAULT_FLEX_FREQUENCY_HZ, moving_average_residual
 from l1hsv.errors import ParameterError
-from l1hsv.metrics import DEFAULT_FLEX_FREQUENCY_HZ, moving_average_residual
-from l1hsv.scenarios import Scenario
-from l1hsv.vehicle.atmosphere import FT
+from l1hsv.units import FT
+
+if TYPE_CHECKING:
+    import xarray as xr
+    from matplotlib.figure import Figure
+
+    from l1hsv.scenarios import Scenario
 
 _DEG = 180.0 / math.pi
 #: (response, command or None, scale to display unit, label) per panel, the paper's order.
@@ -72,19 +83,63 @@ def zoom_window(ds: xr.Dataset, t_step_s: float, width_s: float = 5.0) -> tuple[
     ``delta_e`` (its residual about a one-period moving average; see :mod:`l1hsv.metrics`),
     starting 1 s before that peak; ``[t_step_s, t_step_s + width_s]`` if it cannot be found."""
     t = np.asarray(ds["time"].values, float)
+    delta_e = np.asarray(ds["delta_e"].values, float) if "delta_e" in ds else None
+    f = float(ds.attrs.get("flex_frequency_hz", DEFAULT_FLEX_FREQUENCY_HZ))
+    return _zoom(t, delta_e, f, t_step_s, width_s)
+
+
+def _zoom(t, delta_e, f_flex_hz, t_step_s, width_s=5.0):
     t_end = float(t[-1])
     default = (t_step_s, min(t_step_s + width_s, t_end))
-    if "delta_e" not in ds:
+    if delta_e is None:
         return default
-    f = float(ds.attrs.get("flex_frequency_hz", DEFAULT_FLEX_FREQUENCY_HZ))
     keep = t >= t_step_s
-    tc, res = moving_average_residual(t[keep], np.asarray(ds["delta_e"].values, float)[keep],
-                                      1.0 / f)
+    tc, res = moving_average_residual(t[keep], delta_e[keep], 1.0 / f_flex_hz)
     if res.size == 0 or not np.all(np.isfinite(res)) or np.max(np.abs(res)) == 0.0:
         return default
     t0 = max(t_step_s, float(tc[int(np.argmax(np.abs(res)))]) - 1.0)
     t0 = min(t0, max(t_step_s, t_end - width_s))
     return t0, min(t0 + width_s, t_end)
+
+
+@dataclass(frozen=True)
+class FigureData:
+    """What one scenario figure shows, as plain data (SI units; :func:`render` converts to the
+    display units of :data:`PANELS`).
+
+    ``series`` maps the result variables the panels draw (responses and commands present in the
+    result) to arrays along ``time_s``; ``zoom_s`` is the zoom panel's window [s]."""
+
+    time_s: np.ndarray = field(repr=False)
+    series: Mapping[str, np.ndarray] = field(repr=False)
+    scenario: str
+    title: str
+    status: str = "ok"
+    message: str = ""
+    flex_frequency_hz: float = DEFAULT_FLEX_FREQUENCY_HZ
+    zoom_s: tuple[float, float] = (0.0, 5.0)
+
+
+def figure_data(ds: xr.Dataset, scenario: Scenario,
+                zoom: tuple[float, float] | None = None) -> FigureData:
+    """The :class:`FigureData` of a result ``ds`` of ``scenario``. ``zoom`` is the zoom panel's
+    time window [s] (default :func:`zoom_window` after the scenario's event, or after the run's
+    start when the event is not inside the run)."""
+    if "time" not in ds.coords:
+        raise ParameterError("ds.time", "the result has no 'time' coordinate")
+    t = np.asarray(ds["time"].values, float)
+    t_step = scenario.event_time_s()
+    if math.isnan(t_step) or not t[0] <= t_step < t[-1]:
+        t_step = float(t[0])   # no event inside the run: zoom on its start
+    if zoom is None:
+        zoom = zoom_window(ds, t_step)
+    names = {n for panel in PANELS for n in panel[:2] if n is not None}
+    return FigureData(
+        time_s=t, series={n: np.asarray(ds[n].values, float) for n in sorted(names) if n in ds},
+        scenario=scenario.name, title=scenario.description or scenario.name,
+        status=str(ds.attrs.get("status", "ok")), message=str(ds.attrs.get("message", "")),
+        flex_frequency_hz=float(ds.attrs.get("flex_frequency_hz", DEFAULT_FLEX_FREQUENCY_HZ)),
+        zoom_s=(float(zoom[0]), float(zoom[1])))
 
 
 def plot_scenario(ds: xr.Dataset, scenario: Scenario, out_dir, *, stem: str | None = None,
@@ -95,18 +150,30 @@ def plot_scenario(ds: xr.Dataset, scenario: Scenario, out_dir, *, stem: str | No
     ``zoom`` is the zoom panel's time window [s] (default :func:`zoom_window` after the
     scenario's event). Missing variables leave their panel empty with a note. Returns the paths.
     """
-    if "time" not in ds.coords:
-        raise ParameterError("ds.time", "the result has no 'time' coordinate")
+    return render(figure_data(ds, scenario, zoom), out_dir, stem=stem)
+
+
+def render(data: FigureData, out_dir, *, stem: str | None = None,
+           formats: tuple[str, ...] = ("png", "pdf")) -> list[Path]:
+    """Draw ``data`` and write ``<stem>.<format>`` for each of ``formats`` (stem defaults to the
+    scenario name) into ``out_dir``, each atomically. Returns the paths."""
+    bad = [f for f in formats if f not in ("png", "pdf")]
+    if bad or not formats:
+        raise ParameterError("formats", f"must be a non-empty selection of 'png' and 'pdf', got "
+                             f"{formats!r}")
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
-    stem = stem or scenario.name
-    t = np.asarray(ds["time"].values, float)
-    t_step = scenario.event_time_s()
-    if math.isnan(t_step) or not t[0] <= t_step < t[-1]:
-        t_step = float(t[0])   # no event inside the run: zoom on its start
-    if zoom is None:
-        zoom = zoom_window(ds, t_step)
+    fig = draw(data)
+    return [_savefig_atomic(fig, out_dir / f"{stem or data.scenario}.{ext}") for ext in formats]
 
+
+def draw(data: FigureData) -> Figure:
+    """The figure of ``data`` (an Agg-backed ``matplotlib.figure.Figure``), not yet written."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    t, series = data.time_s, data.series
+    zoom = data.zoom_s
     # a fixed layout: constrained layout measured every tick label again for each file
     # (1 s of the 2.5 s a figure took)
     fig = Figure(figsize=(11.0, 11.0))
@@ -114,39 +181,42 @@ def plot_scenario(ds: xr.Dataset, scenario: Scenario, out_dir, *, stem: str | No
     FigureCanvasAgg(fig)
     axes = fig.subplots(5, 2).ravel()
     for ax, (name, cmd, scale, label) in zip(axes, PANELS, strict=False):
-        if name in ds:
-            ax.plot(*envelope(t, np.asarray(ds[name].values, float) * scale), "-", lw=1.0,
-                    color="C0")
+        if name in series:
+            ax.plot(*envelope(t, series[name] * scale), "-", lw=1.0, color="C0")
         else:
             ax.text(0.5, 0.5, f"{name}: not in result", ha="center", va="center",
                     transform=ax.transAxes)
-        if cmd is not None and cmd in ds:
-            ax.plot(*envelope(t, np.asarray(ds[cmd].values, float) * scale), "--", lw=1.0,
-                    color="C3")
+        if cmd is not None and cmd in series:
+            ax.plot(*envelope(t, series[cmd] * scale), "--", lw=1.0, color="C3")
         ax.set_ylabel(label)
         ax.grid(True, alpha=0.3)
         ax.ticklabel_format(axis="y", useOffset=False)
-    axes[-2].set_xlabel("t [s]")
+    # one time axis for the eight panels, labelled on their bottom row (fewer tick labels to lay
+    # out: 13 % of the drawing time)
+    for ax in axes[1:8]:
+        ax.sharex(axes[0])
+    for ax in axes[:6]:
+        ax.tick_params(labelbottom=False)
+    for ax in axes[6:8]:
+        ax.set_xlabel("t [s]")
 
     # zoom: the flexible-band part of gamma and delta_e (each minus its moving average over one
     # flexible period), so that the oscillation is visible beside the manoeuvre's trend
     ax = axes[8]
-    f_flex = float(ds.attrs.get("flex_frequency_hz", DEFAULT_FLEX_FREQUENCY_HZ))
+    f_flex = data.flex_frequency_hz
     pad = 1.0 / f_flex
     win = (t >= zoom[0] - pad) & (t <= zoom[1] + pad)
     drawn = False
-    if "gamma" in ds and np.count_nonzero(win) > 3:
-        tc, rg = moving_average_residual(t[win], np.asarray(ds["gamma"].values, float)[win],
-                                         1.0 / f_flex)
+    if "gamma" in series and np.count_nonzero(win) > 3:
+        tc, rg = moving_average_residual(t[win], series["gamma"][win], 1.0 / f_flex)
         keep = (tc >= zoom[0]) & (tc <= zoom[1])
         if np.any(keep):
             ax.plot(tc[keep], rg[keep] * _DEG, "-", lw=1.0, color="C0")
             ax.set_ylabel(r"$\gamma$, flexible part [deg]", color="C0")
             ax.ticklabel_format(axis="y", style="sci", scilimits=(-2, 3))
             drawn = True
-        if "delta_e" in ds:
-            tc, rd = moving_average_residual(t[win], np.asarray(ds["delta_e"].values, float)[win],
-                                             1.0 / f_flex)
+        if "delta_e" in series:
+            tc, rd = moving_average_residual(t[win], series["delta_e"][win], 1.0 / f_flex)
             keep = (tc >= zoom[0]) & (tc <= zoom[1])
             if np.any(keep):
                 ax2 = ax.twinx()
@@ -160,9 +230,8 @@ def plot_scenario(ds: xr.Dataset, scenario: Scenario, out_dir, *, stem: str | No
                   "average)")
     ax.grid(True, alpha=0.3)
     axes[9].axis("off")
-    status = ds.attrs.get("status", "ok")
-    axes[9].text(0.0, 0.9, f"scenario: {scenario.name}\nstatus: {status}\n"
-                 f"{ds.attrs.get('message', '')}\nsolid: response, dashed: command",
+    axes[9].text(0.0, 0.9, f"scenario: {data.scenario}\nstatus: {data.status}\n"
+                 f"{data.message}\nsolid: response, dashed: command",
                  va="top", transform=axes[9].transAxes, fontsize=9)
-    fig.suptitle(scenario.description or scenario.name)
-    return [_savefig_atomic(fig, out_dir / f"{stem}.{ext}") for ext in ("png", "pdf")]
+    fig.suptitle(data.title)
+    return fig

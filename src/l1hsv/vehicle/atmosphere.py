@@ -20,8 +20,7 @@ import numpy as np
 
 from l1hsv._numba import njit
 from l1hsv.errors import AtmosphereRangeError
-
-FT = 0.3048  # m per ft, exact
+from l1hsv.units import FT  # m per ft (also imported from here)
 
 #: Table range [m]: the range of ambiance's model, on a 10 m grid.
 H_MIN_M = -5000.0
