@@ -20,6 +20,7 @@ from l1hsv.errors import (
     L1HSVError,
     ParameterError,
     TrimError,
+    WorkerError,
 )
 
 __version__ = "0.1.0"
@@ -31,5 +32,6 @@ __all__ = [
     "L1HSVError",
     "ParameterError",
     "TrimError",
+    "WorkerError",
     "__version__",
 ]

@@ -2,7 +2,8 @@
 
 Every error raised for bad user input derives from :class:`L1HSVError` and from the
 matching builtin (``ValueError`` or ``RuntimeError``), so callers can catch either.
-Messages name the offending field or value and what is allowed.
+Messages name the offending field or value and what is allowed. They pickle (so that they
+cross process boundaries, e.g. from the CLI's figure worker or a pool of runs) with their fields.
 """
 
 from __future__ import annotations
@@ -17,7 +18,11 @@ class ParameterError(L1HSVError, ValueError):
 
     def __init__(self, field: str, message: str):
         self.field = field
+        self.message = message
         super().__init__(f"{field}: {message}")
+
+    def __reduce__(self):
+        return type(self), (self.field, self.message), self.__dict__
 
 
 class AtmosphereRangeError(ParameterError):
@@ -34,6 +39,9 @@ class TrimError(L1HSVError, RuntimeError):
         self.diagnostics = diagnostics or {}
         super().__init__(message)
 
+    def __reduce__(self):
+        return type(self), (self.args[0], self.diagnostics), self.__dict__
+
 
 class DesignError(ParameterError):
     """An L1 design is invalid (A_m not Hurwitz, mixed-sign bounds, D(s) not strictly proper...)."""
@@ -41,3 +49,7 @@ class DesignError(ParameterError):
 
 class CalibrationError(L1HSVError, RuntimeError):
     """The calibration fit failed."""
+
+
+class WorkerError(L1HSVError, RuntimeError):
+    """A helper process (the CLI's figure worker) exited before it answered."""

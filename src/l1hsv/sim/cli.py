@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import json
 import math
+import sys
 import time
 from pathlib import Path
 
@@ -40,7 +41,27 @@ def add_parser(sub):
     p.set_defaults(run=run_reproduce)
 
 
-def _run_one(scenario, args, vehicle, autopilot, out_dir: Path):
+def _start_workers(args) -> list:
+    """The figure worker process, started before the heavy imports (none: draw here).
+
+    One worker draws both files of a figure: a second one (PNG and PDF apart) measured no
+    faster on two cores, where three processes share them."""
+    if args.no_figures:
+        return []
+    from l1hsv._figure_worker import FigureWorker
+
+    worker = FigureWorker.start()
+    return [] if worker is None else [worker]
+
+
+def _close(workers):
+    for w in workers:
+        w.close()
+
+
+def _run_one(scenario, args, vehicle, autopilot, out_dir: Path, workers):
+    """Simulate ``scenario`` and write its data files; its figures are being drawn when this
+    returns (in ``workers`` if there are any): call the returned ``figures()`` for their paths."""
     from l1hsv.metrics import scenario_metrics
     from l1hsv.report import save_dataset
     from l1hsv.sim.simulate import DEFAULT_DT, simulate
@@ -51,12 +72,8 @@ def _run_one(scenario, args, vehicle, autopilot, out_dir: Path):
     wall = time.perf_counter() - t0
     ds = result.dataset
     stem = scenario.name
+    figures = _draw_figures(ds, scenario, out_dir, stem, args, workers)
     data_files = save_dataset(ds, out_dir, stem)
-    figures = []
-    if not args.no_figures:
-        from l1hsv.plots import plot_scenario  # matplotlib only when figures are wanted
-
-        figures = plot_scenario(ds, scenario, out_dir, stem=stem)
     metrics = scenario_metrics(ds, scenario) if _has_event(scenario, ds) else {}
     row = {
         "name": scenario.name, "status": result.status, "message": result.message,
@@ -69,13 +86,45 @@ def _run_one(scenario, args, vehicle, autopilot, out_dir: Path):
         "rise_time_s": _num(metrics.get("rise_time_s")),
         "steady_state_error_pct": _num(metrics.get("steady_state_error_pct")),
         "metrics": {k: _num(v) for k, v in metrics.items()},
-        "figure_files": [str(f) for f in figures],
+        "figure_files": [],   # filled in by _finish
         "data_files": [str(f) for f in data_files],
         "wall_time_s": wall, "engine_time_s": result.wall_time_s,
         "real_time_factor": float(ds.attrs["t_simulated_s"]) / wall if wall > 0 else None,
         "dt_s": dt, "projection_clips": int(ds.attrs["projection_clips"]),
     }
-    return result, metrics, figures, data_files, row
+    return result, metrics, data_files, row, figures
+
+
+def _draw_figures(ds, scenario, out_dir, stem, args, workers):
+    """Start drawing the figures of ``ds``; returns a function that waits for their paths."""
+    if args.no_figures:
+        return list
+    from l1hsv.plots import figure_data, render  # matplotlib itself only inside render
+
+    data = figure_data(ds, scenario)
+    if not workers:
+        return lambda: render(data, out_dir, stem=stem)
+    from l1hsv.errors import WorkerError
+
+    for w in workers:
+        w.submit(data, out_dir, stem)
+
+    def wait():
+        files = []
+        for w in workers:
+            try:
+                files += w.result()
+            except WorkerError as exc:   # the worker died: nothing is lost, draw here instead
+                sys.stderr.write(f"l1hsv: {exc}; drawing its figures in the main process\n")
+                files += render(data, out_dir, stem=stem, formats=w.formats)
+        return files
+    return wait
+
+
+def _finish(row, figures):
+    files = figures()
+    row["figure_files"] = [str(f) for f in files]
+    return files
 
 
 def _has_event(scenario, ds) -> bool:
@@ -136,40 +185,51 @@ def _fmt(v):
 
 
 def run_simulate(args) -> int:
-    from l1hsv.scenarios import load_scenario
+    workers = _start_workers(args)   # first, so that the fork copies a small process
+    try:
+        from l1hsv.scenarios import load_scenario
 
-    scenario = load_scenario(args.scenario)
-    vehicle, autopilot, out_dir = _setup(args)
-    result, metrics, figures, data_files, row = _run_one(scenario, args, vehicle, autopilot,
-                                                         out_dir)
+        scenario = load_scenario(args.scenario)
+        vehicle, autopilot, out_dir = _setup(args)
+        result, metrics, data_files, row, figures = _run_one(scenario, args, vehicle, autopilot,
+                                                             out_dir, workers)
+        figure_files = _finish(row, figures)
+    finally:
+        _close(workers)
     if args.json:
         print(json.dumps(row))
     else:
         _print_row(row)
-        for f in [*figures, *data_files]:
+        for f in [*figure_files, *data_files]:
             print(f"  wrote {f}")
     return 0 if result.ok else 1
 
 
 def run_reproduce(args) -> int:
-    from l1hsv.report import ReportEntry, write_report
-    from l1hsv.scenarios import BUILTIN
+    workers = _start_workers(args)
+    try:
+        from l1hsv.report import ReportEntry, write_report
+        from l1hsv.scenarios import BUILTIN
 
-    vehicle, autopilot, out_dir = _setup(args)
-    rows, entries = [], []
-    for name in ("gamma-step", "speed-step", "altitude-step"):
-        scenario = BUILTIN[name]
-        result, metrics, figures, data_files, row = _run_one(scenario, args, vehicle, autopilot,
-                                                             out_dir)
-        rows.append(row)
-        entries.append(ReportEntry(scenario, result.dataset, figures=figures,
-                                   data_files=data_files, metrics=metrics))
-        if not args.json:
-            _print_row(row)
+        vehicle, autopilot, out_dir = _setup(args)
+        runs = []
+        for name in ("gamma-step", "speed-step", "altitude-step"):
+            # each scenario's figures are drawn (in the worker) while the next one simulates
+            scenario = BUILTIN[name]
+            runs.append((scenario, *_run_one(scenario, args, vehicle, autopilot, out_dir,
+                                             workers)))
+            if not args.json:
+                _print_row(runs[-1][4])
+        rows, entries = [], []
+        for scenario, result, metrics, data_files, row, figures in runs:
+            rows.append(row)
+            entries.append(ReportEntry(scenario, result.dataset, figures=_finish(row, figures),
+                                       data_files=data_files, metrics=metrics))
+    finally:
+        _close(workers)
     report = write_report(entries, out_dir)
     if args.json:
         print(json.dumps({"scenarios": rows, "report": str(report)}))
     else:
         print(f"report: {report}")
     return 0 if all(r["status"] == "ok" for r in rows) else 1
-

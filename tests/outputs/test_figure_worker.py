@@ -1,0 +1,118 @@
+"""The CLI's figure worker process (l1hsv._figure_worker) and the picklable figure data."""
+
+from __future__ import annotations
+
+import math
+import pickle
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from l1hsv._figure_worker import ENV_VAR, FigureWorker, worker_wanted
+from l1hsv.errors import ParameterError, WorkerError
+from l1hsv.plots import figure_data, render
+from l1hsv.scenarios import BUILTIN
+from tests.outputs.synth import first_order, make_result
+
+T = np.arange(0.0, 120.0 + 0.025, 0.05)
+
+
+def _data():
+    s = BUILTIN["gamma-step"]
+    flex = 1e-4 * np.sin(2 * np.pi * 2.0 * T) * (T >= 60)
+    ds = make_result(T, gamma=first_order(T, 50.0, math.radians(3), 20.0),
+                     gamma_cmd=s.command("gamma", T), delta_e=0.2 + 50 * flex)
+    return figure_data(ds, s)
+
+
+@pytest.fixture
+def worker():
+    w = FigureWorker.start()
+    if w is None:
+        pytest.skip("the figure worker needs Linux and two CPUs")
+    yield w
+    w.close()
+
+
+def test_figure_modules_import_neither_numba_xarray_nor_matplotlib():
+    # the worker is forked before the heavy imports; what it imports itself must stay light
+    code = ("import sys, l1hsv.plots, l1hsv._figure_worker; "
+            "print(sorted(m for m in ('numba', 'xarray', 'scipy', 'pandas', 'matplotlib') "
+            "if m in sys.modules))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         check=True).stdout.strip()
+    assert out == "[]"
+
+
+def test_figure_data_pickles_and_names_the_scenario():
+    data = _data()
+    back = pickle.loads(pickle.dumps(data))
+    assert back.scenario == "gamma-step" and back.status == "ok"
+    assert set(back.series) >= {"gamma", "gamma_cmd", "delta_e", "V", "h", "xi1"}
+    np.testing.assert_array_equal(back.series["gamma"], data.series["gamma"])
+    assert 50.0 <= back.zoom_s[0] < back.zoom_s[1] <= 120.0
+
+
+def test_worker_draws_the_same_picture_as_the_main_process(worker, tmp_path):
+    data = _data()
+    worker.submit(data, tmp_path / "w", "fig")
+    worker.submit(data, tmp_path / "w", "fig2")     # jobs are answered in order
+    paths = worker.result()
+    assert [p.name for p in paths] == ["fig.png", "fig.pdf"]
+    assert [p.name for p in worker.result()] == ["fig2.png", "fig2.pdf"]
+    here = render(data, tmp_path / "m", stem="fig")
+    assert paths[0].read_bytes() == here[0].read_bytes()          # identical PNG
+    assert paths[1].read_bytes()[:4] == b"%PDF" and paths[1].stat().st_size > 1000
+    assert not [p for p in (tmp_path / "w").iterdir() if p.name.startswith(".")]
+
+
+def test_a_drawing_error_comes_back_with_its_type_and_the_workers_traceback(worker, tmp_path):
+    blocker = tmp_path / "file"
+    blocker.write_text("not a folder")
+    worker.submit(_data(), blocker, "fig")
+    with pytest.raises(FileExistsError) as info:
+        worker.result()
+    assert any("raised in the figure worker process" in n for n in info.value.__notes__)
+    worker.submit(_data(), tmp_path, "next")       # the worker goes on after an error
+    assert worker.result()[0].is_file()
+
+
+def test_typed_errors_keep_their_fields_across_the_process(tmp_path):
+    w = FigureWorker.start(formats=("png", "gif"))
+    if w is None:
+        pytest.skip("the figure worker needs Linux and two CPUs")
+    with w:
+        w.submit(_data(), tmp_path, "fig")
+        with pytest.raises(ParameterError) as info:
+            w.result()
+    assert info.value.field == "formats" and "'gif'" in str(info.value)
+
+
+def test_a_dead_worker_raises_worker_error(worker, tmp_path):
+    worker._process.kill()
+    worker._process.join()
+    with pytest.raises(WorkerError, match="exited"):
+        worker.submit(_data(), tmp_path, "fig")
+        worker.result()
+    worker.close()
+    worker.close()                                  # idempotent
+
+
+def test_result_without_a_job_is_an_error(worker):
+    with pytest.raises(WorkerError, match="no figure job"):
+        worker.result()
+
+
+def test_environment_variable_turns_the_worker_off(monkeypatch):
+    monkeypatch.setenv(ENV_VAR, "0")
+    assert not worker_wanted() and FigureWorker.start() is None
+
+
+def test_render_rejects_unknown_formats(tmp_path):
+    with pytest.raises(ParameterError, match="formats"):
+        render(_data(), tmp_path, formats=("svg",))
+    with pytest.raises(ParameterError, match="formats"):
+        render(_data(), tmp_path, formats=())
+    assert list(tmp_path.iterdir()) == []

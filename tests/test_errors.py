@@ -1,0 +1,34 @@
+"""Typed errors cross process boundaries (figure worker, pools of runs) with their fields."""
+
+import pickle
+
+import pytest
+
+from l1hsv.errors import (
+    AtmosphereRangeError,
+    CalibrationError,
+    DesignError,
+    L1HSVError,
+    ParameterError,
+    TrimError,
+    WorkerError,
+)
+
+
+@pytest.mark.parametrize("exc", [
+    ParameterError("dt", "must be in (0, 0.02] s, got -1"),
+    DesignError("Am", "is not Hurwitz"),
+    AtmosphereRangeError("altitude_m", "above 81000 m"),
+    TrimError("trim did not converge", {"residual": [1.0, 2.0]}),
+    CalibrationError("calibration failed"),
+    WorkerError("the figure worker process exited (-9)"),
+])
+def test_errors_pickle_with_type_message_and_fields(exc):
+    exc.add_note("a note")
+    back = pickle.loads(pickle.dumps(exc))
+    assert type(back) is type(exc) and str(back) == str(exc) and isinstance(back, L1HSVError)
+    assert back.__notes__ == ["a note"]
+    if isinstance(exc, ParameterError):
+        assert (back.field, back.message) == (exc.field, exc.message)
+    if isinstance(exc, TrimError):
+        assert back.diagnostics == exc.diagnostics
