@@ -1,6 +1,7 @@
 """``l1hsv simulate`` and ``l1hsv reproduce``: the command-line contract of issue 4."""
 
 import json
+import os
 import subprocess
 import sys
 from pathlib import Path
@@ -38,37 +39,114 @@ def _figures(d):
     return [Path(f).name for f in d["figure_files"]]
 
 
-def test_simulate_figures_are_the_same_with_and_without_the_worker(tmp_path, capsys,
-                                                                   monkeypatch):
+def _two_cpus():
+    try:
+        return len(os.sched_getaffinity(0)) >= 2
+    except AttributeError:
+        return False
+
+
+def _cli(*args, env):
+    return subprocess.run([sys.executable, "-m", "l1hsv.cli", *args], capture_output=True,
+                          text=True, timeout=300, env={**os.environ, **env})
+
+
+@pytest.mark.skipif(not (sys.platform.startswith("linux") and _two_cpus()),
+                    reason="the CLI uses its figure worker on Linux with two CPUs")
+def test_the_cli_process_draws_in_its_worker_the_same_files(tmp_path):
     args = ["simulate", "gamma-step", "--t-final", "60", "--dt", "0.004", "--json"]
-    assert main([*args, "--out", str(tmp_path / "w")]) == 0
-    with_worker = json.loads(capsys.readouterr().out)
-    monkeypatch.setenv("L1HSV_FIGURE_WORKER", "0")
-    assert main([*args, "--out", str(tmp_path / "m")]) == 0
-    here = json.loads(capsys.readouterr().out)
-    assert _figures(with_worker) == _figures(here) == ["gamma-step.png", "gamma-step.pdf"]
-    for d in (with_worker, here):
-        assert all(Path(f).stat().st_size > 1000 for f in d["figure_files"])
+    runs = {}
+    for name, env in (("worker", {}), ("main", {"L1HSV_FIGURE_WORKER": "0"})):
+        r = _cli(*args, "--out", str(tmp_path / name), env=env)
+        assert r.returncode == 0, r.stderr
+        runs[name] = json.loads(r.stdout)
+    assert runs["worker"]["figure_worker"] is True and runs["main"]["figure_worker"] is False
+    assert _figures(runs["worker"]) == _figures(runs["main"]) == ["gamma-step.png",
+                                                                  "gamma-step.pdf"]
+    png = [Path(runs[n]["figure_files"][0]).read_bytes() for n in ("worker", "main")]
+    assert png[0] == png[1]
+    drop = ("wall_time_s", "engine_time_s", "real_time_factor", "figure_files", "data_files",
+            "figure_worker")
+    assert ({k: v for k, v in runs["worker"].items() if k not in drop}
+            == {k: v for k, v in runs["main"].items() if k not in drop})
 
 
-def test_simulate_draws_in_the_main_process_when_the_worker_dies(tmp_path, capsys,
-                                                                  monkeypatch):
-    from l1hsv._figure_worker import FigureWorker, worker_wanted
-    from l1hsv.errors import WorkerError
+@pytest.fixture
+def forced_worker(monkeypatch):
+    """Let the in-process CLI use a worker (pytest's process has numpy's thread, so it would
+    not), and return the workers it starts."""
+    import l1hsv._figure_worker as fw
 
-    def dead(self):
-        self._pending.pop(0)
-        raise WorkerError("the figure worker process exited (-9) before drawing 'gamma-step'")
+    started = []
+    start = fw.FigureWorker.start.__func__
 
-    monkeypatch.setattr(FigureWorker, "result", dead)
+    def start_and_keep(cls, *a, **k):
+        w = start(cls, *a, **{**k, "check": False})
+        started.append(w)
+        return w
+
+    monkeypatch.setattr(fw.FigureWorker, "start", classmethod(start_and_keep))
+    return started
+
+
+def _no_temporaries(folder):
+    return not [p for p in Path(folder).iterdir() if p.name.startswith(".")]
+
+
+def test_the_cli_draws_here_when_its_worker_died_before_the_job(tmp_path, capsys,
+                                                                forced_worker, monkeypatch):
+    import l1hsv._figure_worker as fw
+
+    submit = fw.FigureWorker.submit
+
+    def die_first(self, *a):
+        self._process.kill()
+        self._process.join()
+        return submit(self, *a)
+
+    monkeypatch.setattr(fw.FigureWorker, "submit", die_first)
     assert main(["simulate", "gamma-step", "--t-final", "60", "--dt", "0.004", "--json",
                  "--out", str(tmp_path)]) == 0
     out = capsys.readouterr()
     d = json.loads(out.out)
-    if worker_wanted():                         # a worker was used (Linux, two CPUs)
-        assert "drawing its figures in the main process" in out.err
+    assert forced_worker and "drawing its figures in the main process" in out.err
+    assert d["figure_worker"] is False
     assert _figures(d) == ["gamma-step.png", "gamma-step.pdf"]
-    assert all(Path(f).is_file() for f in d["figure_files"])
+    assert all(Path(f).stat().st_size > 1000 for f in d["figure_files"] + d["data_files"])
+    assert _no_temporaries(tmp_path)
+
+
+def test_the_cli_draws_here_when_its_worker_dies_with_the_job(tmp_path, capsys, forced_worker,
+                                                              monkeypatch):
+    import l1hsv._figure_worker as fw
+
+    submit = fw.FigureWorker.submit
+
+    def die_after(self, *a):
+        submit(self, *a)
+        self._process.kill()
+        self._process.join()
+
+    monkeypatch.setattr(fw.FigureWorker, "submit", die_after)
+    assert main(["reproduce", "--t-final", "60", "--dt", "0.004", "--json",
+                 "--out", str(tmp_path)]) == 0
+    out = capsys.readouterr()
+    d = json.loads(out.out)
+    assert out.err.count("drawing its figures in the main process") == 3
+    for s in d["scenarios"]:
+        assert s["figure_worker"] is False
+        assert _figures(s) == [f"{s['name']}.png", f"{s['name']}.pdf"]
+        assert all(Path(f).stat().st_size > 1000 for f in s["figure_files"])
+    assert _no_temporaries(tmp_path)
+
+
+def test_the_cli_uses_a_working_worker_in_process_too(tmp_path, capsys, forced_worker):
+    assert main(["reproduce", "--t-final", "60", "--dt", "0.004", "--json",
+                 "--out", str(tmp_path)]) == 0
+    d = json.loads(capsys.readouterr().out)
+    assert len(forced_worker) == 1 and forced_worker[0]._conn.closed
+    assert [s["figure_worker"] for s in d["scenarios"]] == [True, True, True]
+    assert _no_temporaries(tmp_path)
 
 
 def test_reproduce_links_each_scenarios_figures(tmp_path, capsys):

@@ -32,6 +32,14 @@ def atomic_write(path: str | Path, write: Callable[[str], object]) -> Path:
     return path
 
 
+def remove_partial(path: str | Path) -> None:
+    """Remove the temporary files :func:`atomic_write` leaves beside ``path`` when its writer is
+    killed mid-write (e.g. a dead worker process); ``path`` itself is untouched."""
+    path = Path(path)
+    for tmp in path.parent.glob(f".{path.name}.*{path.suffix}"):
+        tmp.unlink(missing_ok=True)
+
+
 def _unit_suffix(units: str) -> str:
     units = (units or "").strip()
     if units in ("", "1"):

@@ -3,7 +3,9 @@
 from __future__ import annotations
 
 import math
+import os
 import pickle
+import signal
 import subprocess
 import sys
 
@@ -27,11 +29,24 @@ def _data():
     return figure_data(ds, s)
 
 
+def _tiny():   # a job small enough to sit in the pipe's buffer of a stopped worker
+    t = np.linspace(0.0, 10.0, 200)
+    from l1hsv.plots import FigureData
+
+    return FigureData(time_s=t, series={"gamma": np.sin(t)}, scenario="tiny", title="tiny",
+                      zoom_s=(2.0, 7.0))
+
+
+def _start(**kw):
+    w = FigureWorker.start(check=False, **kw)   # here even where the CLI would not use one
+    if w is None:
+        pytest.skip("the figure worker needs os.fork")
+    return w
+
+
 @pytest.fixture
 def worker():
-    w = FigureWorker.start()
-    if w is None:
-        pytest.skip("the figure worker needs Linux and two CPUs")
+    w = _start()
     yield w
     w.close()
 
@@ -80,24 +95,78 @@ def test_a_drawing_error_comes_back_with_its_type_and_the_workers_traceback(work
 
 
 def test_typed_errors_keep_their_fields_across_the_process(tmp_path):
-    w = FigureWorker.start(formats=("png", "gif"))
-    if w is None:
-        pytest.skip("the figure worker needs Linux and two CPUs")
-    with w:
+    with _start(formats=("png", "gif")) as w:
         w.submit(_data(), tmp_path, "fig")
         with pytest.raises(ParameterError) as info:
             w.result()
     assert info.value.field == "formats" and "'gif'" in str(info.value)
 
 
-def test_a_dead_worker_raises_worker_error(worker, tmp_path):
+def test_submitting_to_a_dead_worker_raises_worker_error(worker, tmp_path):
     worker._process.kill()
     worker._process.join()
-    with pytest.raises(WorkerError, match="exited"):
-        worker.submit(_data(), tmp_path, "fig")
-        worker.result()
+    with pytest.raises(WorkerError, match=r"exited \(-9\) before drawing 'fig'"):
+        worker.submit(_tiny(), tmp_path, "fig")
+    with pytest.raises(WorkerError, match="closed"):
+        worker.submit(_tiny(), tmp_path, "again")
     worker.close()
     worker.close()                                  # idempotent
+
+
+def test_a_worker_dying_with_a_job_raises_worker_error(worker, tmp_path):
+    os.kill(worker.pid, signal.SIGSTOP)             # cannot finish the job before it dies
+    worker.submit(_tiny(), tmp_path, "fig")
+    worker._process.kill()
+    worker._process.join()
+    with pytest.raises(WorkerError, match=r"exited \(-9\) before drawing 'fig'"):
+        worker.result()
+
+
+def test_a_hung_worker_times_out_and_is_stopped(worker, tmp_path):
+    os.kill(worker.pid, signal.SIGSTOP)
+    worker.submit(_tiny(), tmp_path, "fig")
+    with pytest.raises(WorkerError, match=r"did not answer within 0\.5 s"):
+        worker.result(timeout_s=0.5)
+    worker._process.join(timeout=5.0)
+    assert worker._process.exitcode == -signal.SIGKILL
+
+
+def test_the_worker_ends_when_the_main_process_does(tmp_path):
+    # the worker must not hold the main process's end of the pipe: else it never sees EOF and
+    # outlives a main process that was killed
+    code = ("import sys, time; from l1hsv._figure_worker import FigureWorker; "
+            "w = FigureWorker.start(check=False); print(w.pid, flush=True); time.sleep(60)")
+    main = subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE, text=True)
+    pid = None
+    try:
+        pid = int(main.stdout.readline())
+        assert _alive(pid)
+        main.kill()
+        main.wait()
+        assert _gone_within(pid, 10.0)
+    finally:
+        main.kill()
+        if pid is not None and _alive(pid):
+            os.kill(pid, signal.SIGKILL)            # leave no orphan when the test fails
+
+
+def _alive(pid):
+    try:
+        with open(f"/proc/{pid}/stat") as f:
+            return f.read().split(")")[-1].split()[0] != "Z"
+    except FileNotFoundError:
+        return False
+
+
+def _gone_within(pid, seconds):
+    import time
+
+    end = time.monotonic() + seconds
+    while time.monotonic() < end:
+        if not _alive(pid):
+            return True
+        time.sleep(0.05)
+    return False
 
 
 def test_result_without_a_job_is_an_error(worker):
@@ -108,6 +177,19 @@ def test_result_without_a_job_is_an_error(worker):
 def test_environment_variable_turns_the_worker_off(monkeypatch):
     monkeypatch.setenv(ENV_VAR, "0")
     assert not worker_wanted() and FigureWorker.start() is None
+
+
+def test_no_worker_where_another_thread_runs():
+    import threading
+
+    stop = threading.Event()
+    t = threading.Thread(target=stop.wait)
+    t.start()
+    try:
+        assert not worker_wanted()
+    finally:
+        stop.set()
+        t.join()
 
 
 def test_render_rejects_unknown_formats(tmp_path):

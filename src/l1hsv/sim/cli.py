@@ -54,14 +54,16 @@ def _start_workers(args) -> list:
     return [] if worker is None else [worker]
 
 
-def _close(workers):
+def _close(workers, *, failed: bool):
+    # on an error, leave at once: the worker finishes its current figure (written atomically)
+    # and exits on its own
     for w in workers:
-        w.close()
+        w.close(wait=not failed)
 
 
 def _run_one(scenario, args, vehicle, autopilot, out_dir: Path, workers):
-    """Simulate ``scenario`` and write its data files; its figures are being drawn when this
-    returns (in ``workers`` if there are any): call the returned ``figures()`` for their paths."""
+    """Simulate ``scenario`` and write its data files; its figures are drawn, or being drawn in
+    the worker, when this returns (``_finish`` waits for them)."""
     from l1hsv.metrics import scenario_metrics
     from l1hsv.report import save_dataset
     from l1hsv.sim.simulate import DEFAULT_DT, simulate
@@ -72,8 +74,11 @@ def _run_one(scenario, args, vehicle, autopilot, out_dir: Path, workers):
     wall = time.perf_counter() - t0
     ds = result.dataset
     stem = scenario.name
-    figures = _draw_figures(ds, scenario, out_dir, stem, args, workers)
+    figures = None if args.no_figures else _Figures(ds, scenario, out_dir, stem,
+                                                    workers[0] if workers else None)
     data_files = save_dataset(ds, out_dir, stem)
+    if figures is not None and not workers:
+        figures.paths()   # drawn here, now: each scenario's figures exist before the next runs
     metrics = scenario_metrics(ds, scenario) if _has_event(scenario, ds) else {}
     row = {
         "name": scenario.name, "status": result.status, "message": result.message,
@@ -86,7 +91,7 @@ def _run_one(scenario, args, vehicle, autopilot, out_dir: Path, workers):
         "rise_time_s": _num(metrics.get("rise_time_s")),
         "steady_state_error_pct": _num(metrics.get("steady_state_error_pct")),
         "metrics": {k: _num(v) for k, v in metrics.items()},
-        "figure_files": [],   # filled in by _finish
+        "figure_files": [], "figure_worker": False,   # filled in by _finish
         "data_files": [str(f) for f in data_files],
         "wall_time_s": wall, "engine_time_s": result.wall_time_s,
         "real_time_factor": float(ds.attrs["t_simulated_s"]) / wall if wall > 0 else None,
@@ -95,35 +100,50 @@ def _run_one(scenario, args, vehicle, autopilot, out_dir: Path, workers):
     return result, metrics, data_files, row, figures
 
 
-def _draw_figures(ds, scenario, out_dir, stem, args, workers):
-    """Start drawing the figures of ``ds``; returns a function that waits for their paths."""
-    if args.no_figures:
-        return list
-    from l1hsv.plots import figure_data, render  # matplotlib itself only inside render
+class _Figures:
+    """One scenario's figures, drawn in the worker when there is one, else here; ``paths()``
+    returns them once written. A worker that dies, before or after the job reached it, is
+    replaced by drawing here (nothing is lost; it says so on stderr)."""
 
-    data = figure_data(ds, scenario)
-    if not workers:
-        return lambda: render(data, out_dir, stem=stem)
-    from l1hsv.errors import WorkerError
+    def __init__(self, ds, scenario, out_dir, stem, worker):
+        from l1hsv.errors import WorkerError
+        from l1hsv.plots import figure_data  # matplotlib itself only inside render
 
-    for w in workers:
-        w.submit(data, out_dir, stem)
-
-    def wait():
-        files = []
-        for w in workers:
+        self.data, self.out_dir, self.stem = figure_data(ds, scenario), out_dir, stem
+        self.worker, self.in_worker, self._paths = worker, False, None
+        if worker is not None:
             try:
-                files += w.result()
-            except WorkerError as exc:   # the worker died: nothing is lost, draw here instead
-                sys.stderr.write(f"l1hsv: {exc}; drawing its figures in the main process\n")
-                files += render(data, out_dir, stem=stem, formats=w.formats)
-        return files
-    return wait
+                worker.submit(self.data, out_dir, stem)
+                self.in_worker = True
+            except WorkerError as exc:
+                self._lost(exc)
+
+    def paths(self) -> list[Path]:
+        from l1hsv.errors import WorkerError
+        from l1hsv.plots import render
+
+        if self._paths is None and self.in_worker:
+            try:
+                self._paths = self.worker.result()
+            except WorkerError as exc:
+                self._lost(exc)
+        if self._paths is None:
+            self._paths = render(self.data, self.out_dir, stem=self.stem)
+        return self._paths
+
+    def _lost(self, exc):
+        from l1hsv._io import remove_partial
+
+        self.in_worker = False
+        sys.stderr.write(f"l1hsv: {exc}; drawing its figures in the main process\n")
+        for fmt in self.worker.formats:
+            remove_partial(Path(self.out_dir) / f"{self.stem}.{fmt}")
 
 
-def _finish(row, figures):
-    files = figures()
+def _finish(row, figures: _Figures | None):
+    files = [] if figures is None else figures.paths()
     row["figure_files"] = [str(f) for f in files]
+    row["figure_worker"] = figures is not None and figures.in_worker
     return files
 
 
@@ -194,8 +214,10 @@ def run_simulate(args) -> int:
         result, metrics, data_files, row, figures = _run_one(scenario, args, vehicle, autopilot,
                                                              out_dir, workers)
         figure_files = _finish(row, figures)
-    finally:
-        _close(workers)
+    except BaseException:
+        _close(workers, failed=True)
+        raise
+    _close(workers, failed=False)
     if args.json:
         print(json.dumps(row))
     else:
@@ -225,8 +247,10 @@ def run_reproduce(args) -> int:
             rows.append(row)
             entries.append(ReportEntry(scenario, result.dataset, figures=_finish(row, figures),
                                        data_files=data_files, metrics=metrics))
-    finally:
-        _close(workers)
+    except BaseException:
+        _close(workers, failed=True)
+        raise
+    _close(workers, failed=False)
     report = write_report(entries, out_dir)
     if args.json:
         print(json.dumps({"scenarios": rows, "report": str(report)}))
