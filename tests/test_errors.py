@@ -4,31 +4,23 @@ import pickle
 
 import pytest
 
-from l1hsv.errors import (
-    AtmosphereRangeError,
-    CalibrationError,
-    DesignError,
-    L1HSVError,
-    ParameterError,
-    TrimError,
-    WorkerError,
-)
+from l1hsv import errors as E
 
 
 @pytest.mark.parametrize("exc", [
-    ParameterError("dt", "must be in (0, 0.02] s, got -1"),
-    DesignError("Am", "is not Hurwitz"),
-    AtmosphereRangeError("altitude_m", "above 81000 m"),
-    TrimError("trim did not converge", {"residual": [1.0, 2.0]}),
-    CalibrationError("calibration failed"),
-    WorkerError("the figure worker process exited (-9)"),
+    E.ParameterError("dt", "must be in (0, 0.02] s, got -1"),
+    E.DesignError("Am", "is not Hurwitz"),
+    E.AtmosphereRangeError("altitude_m", "above 81000 m"),
+    E.TrimError("trim did not converge", {"residual": [1.0, 2.0]}),
+    E.CalibrationError("calibration failed"),
+    E.WorkerError("the figure worker process exited (-9)"),
 ])
 def test_errors_pickle_with_type_message_and_fields(exc):
     exc.add_note("a note")
     back = pickle.loads(pickle.dumps(exc))
-    assert type(back) is type(exc) and str(back) == str(exc) and isinstance(back, L1HSVError)
+    assert type(back) is type(exc) and str(back) == str(exc) and isinstance(back, E.L1HSVError)
     assert back.__notes__ == ["a note"]
-    if isinstance(exc, ParameterError):
+    if isinstance(exc, E.ParameterError):
         assert (back.field, back.message) == (exc.field, exc.message)
-    if isinstance(exc, TrimError):
+    if isinstance(exc, E.TrimError):
         assert back.diagnostics == exc.diagnostics
