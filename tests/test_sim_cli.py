@@ -122,12 +122,14 @@ def test_the_cli_draws_here_when_its_worker_dies_with_the_job(tmp_path, capsys, 
 
     submit = fw.FigureWorker.submit
 
-    def die_after(self, *a):
-        submit(self, *a)
+    def die_after_a_partial_write(self, data, out_dir, stem):
+        submit(self, data, out_dir, stem)
         self._process.kill()
         self._process.join()
+        # what a worker killed inside atomic_write leaves (plots -> _io.atomic_write names)
+        (Path(out_dir) / f".{stem}.png.x1y2z3.png").write_bytes(b"\x89PNG partial")
 
-    monkeypatch.setattr(fw.FigureWorker, "submit", die_after)
+    monkeypatch.setattr(fw.FigureWorker, "submit", die_after_a_partial_write)
     assert main(["reproduce", "--t-final", "60", "--dt", "0.004", "--json",
                  "--out", str(tmp_path)]) == 0
     out = capsys.readouterr()
@@ -138,6 +140,41 @@ def test_the_cli_draws_here_when_its_worker_dies_with_the_job(tmp_path, capsys, 
         assert _figures(s) == [f"{s['name']}.png", f"{s['name']}.pdf"]
         assert all(Path(f).stat().st_size > 1000 for f in s["figure_files"])
     assert _no_temporaries(tmp_path)
+
+
+def test_a_broken_stderr_does_not_cost_the_files(tmp_path, forced_worker, monkeypatch):
+    import l1hsv._figure_worker as fw
+
+    class Broken:      # writing fails; flushing nothing does not (as with a closed pipe)
+        def write(self, _):
+            raise BrokenPipeError(32, "Broken pipe")
+
+        def flush(self):
+            pass
+
+    submit = fw.FigureWorker.submit
+
+    def die_first(self, *a):
+        self._process.kill()
+        self._process.join()
+        return submit(self, *a)
+
+    monkeypatch.setattr(fw.FigureWorker, "submit", die_first)
+    monkeypatch.setattr(sys, "stderr", Broken())
+    out = tmp_path / "out"
+    assert main(["simulate", "gamma-step", "--t-final", "60", "--dt", "0.004", "--out",
+                 str(out)]) == 0
+    assert sorted(p.name for p in out.iterdir()) == [
+        "gamma-step.csv", "gamma-step.nc", "gamma-step.pdf", "gamma-step.png"]
+
+
+def test_serial_reproduce_draws_each_scenario_before_the_next_runs(tmp_path, capsys,
+                                                                    monkeypatch):
+    monkeypatch.setenv("L1HSV_FIGURE_WORKER", "0")
+    assert main(["reproduce", "--t-final", "60", "--dt", "0.004", "--out", str(tmp_path)]) == 0
+    t = {p.name: p.stat().st_mtime_ns for p in tmp_path.iterdir()}
+    assert t["gamma-step.pdf"] <= t["speed-step.nc"] and t["speed-step.pdf"] <= t[
+        "altitude-step.nc"]
 
 
 def test_the_cli_uses_a_working_worker_in_process_too(tmp_path, capsys, forced_worker):

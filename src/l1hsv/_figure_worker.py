@@ -6,8 +6,8 @@ figure pair, all on one core. Forked at the start of the command, before any hea
 fork copies a small interpreter with one thread), the worker imports matplotlib and draws a small
 figure to load the fonts and the mathtext parser while the main process works on the other core;
 then it draws each :class:`~l1hsv.plots.FigureData` it is sent, in order, while the main process
-writes the netCDF and CSV files or simulates the next scenario. A thread in the worker takes jobs
-off the pipe as they come, so the main process never waits to send one.
+writes the netCDF and CSV files or simulates the next scenario. A thread of the main process
+sends each job (a job is larger than the pipe's buffer), so submitting one never waits.
 
 :meth:`FigureWorker.start` returns ``None`` where that is not safe or gains nothing: not Linux,
 fewer than two CPUs in the process's affinity mask, more than one thread in the process (native
@@ -29,6 +29,7 @@ import os
 import pickle
 import sys
 import threading
+import time
 import traceback
 from pathlib import Path
 
@@ -65,7 +66,14 @@ class FigureWorker:
         self.formats = formats
         self._conn = conn
         self._process = process
-        self._pending: list[str] = []   # stems submitted and not yet answered, oldest first
+        # (stem, its sending thread) of each job not yet answered, oldest first
+        self._pending: list[tuple[str, threading.Thread]] = []
+        self._last_sender: threading.Thread | None = None
+        self._send_error: BaseException | None = None
+        self._lock = threading.Lock()
+        self._sending = 0          # sender threads that have not finished
+        self._closing = False
+        self._submitted = 0
 
     @classmethod
     def start(cls, formats: tuple[str, ...] = ("png", "pdf"), *,
@@ -90,44 +98,90 @@ class FigureWorker:
         return self._process.pid
 
     def submit(self, data, out_dir, stem: str) -> None:
-        """Queue one figure: ``<out_dir>/<stem>.<format>`` for each of the worker's formats."""
-        if self._conn.closed:
+        """Queue one figure: ``<out_dir>/<stem>.<format>`` for each of the worker's formats.
+
+        Returns at once: a thread sends the job (a job is larger than the pipe's buffer, and
+        the worker reads it only when it is done with the one before), one at a time in order.
+        """
+        if self._conn.closed or self._closing:
             raise WorkerError(f"the figure worker is closed; cannot draw {stem!r}")
-        try:
-            self._conn.send((data, str(out_dir), stem))
-        except (BrokenPipeError, ConnectionResetError, EOFError, OSError) as exc:
-            raise self._died(stem) from exc
-        self._pending.append(stem)
+        if self._send_error is not None:
+            raise self._died(stem)
+        job, before = (data, str(out_dir), stem), self._last_sender
+
+        def send():
+            try:
+                if before is not None:
+                    before.join()
+                if self._send_error is None:
+                    self._conn.send(job)
+            except Exception as exc:   # a dead worker (OSError), or a job that does not pickle
+                self._send_error = exc
+            finally:
+                with self._lock:
+                    self._sending -= 1
+                    if self._closing and self._sending == 0 and not self._conn.closed:
+                        self._conn.close()
+
+        sender = threading.Thread(target=send, name="l1hsv-figure-send", daemon=True)
+        with self._lock:
+            self._sending += 1
+        sender.start()
+        self._last_sender = sender
+        self._pending.append((stem, sender))
+        self._submitted += 1
 
     def result(self, timeout_s: float = RESULT_TIMEOUT_S) -> list[Path]:
-        """The written paths of the oldest unanswered job; raises what drawing it raised."""
+        """The written paths of the oldest unanswered job; raises what drawing it raised, or
+        :class:`~l1hsv.errors.WorkerError` if the worker died or took more than ``timeout_s``
+        to take and answer the job (it is then stopped)."""
         if not self._pending:
             raise WorkerError("no figure job is pending")
-        stem = self._pending.pop(0)
+        stem, sender = self._pending.pop(0)
+        deadline = time.monotonic() + timeout_s
+        sender.join(timeout_s)
+        if sender.is_alive():
+            raise self._hung(stem, timeout_s)
+        if self._send_error is not None:
+            if not isinstance(self._send_error, OSError):
+                raise self._send_error
+            raise self._died(stem) from self._send_error
         try:
-            if not self._conn.poll(timeout_s):
-                self._process.kill()
-                raise WorkerError(f"the figure worker did not answer within {timeout_s:g} s "
-                                  f"while drawing {stem!r}; it was stopped")
+            if not self._conn.poll(max(0.0, deadline - time.monotonic())):
+                raise self._hung(stem, timeout_s)
             kind, payload = self._conn.recv()
-        except (EOFError, ConnectionResetError, OSError) as exc:
+        except (EOFError, OSError) as exc:
             raise self._died(stem) from exc
         if kind == "ok":
             return [Path(p) for p in payload]
         raise pickle.loads(payload)
 
     def close(self, *, wait: bool = True) -> None:
-        """Ask the worker to exit after its current job; with ``wait``, wait for it (up to 5 s,
-        then stop it). Without, return at once: the worker finishes on its own. Idempotent."""
-        if self._conn.closed:
+        """End the worker. With ``wait``: after every job sent, waiting for it (up to 5 s, then it
+        is stopped). Without: return at once; a worker that was sent a job finishes the figure it
+        is drawing (files are written atomically) and exits, one that was sent none is stopped
+        now. Idempotent."""
+        if self._conn.closed or self._closing:
             return
-        try:
-            self._conn.send(None)
-        except OSError:
-            pass
-        self._conn.close()
         if not wait:
+            if self._submitted == 0:
+                self._process.kill()
+            with self._lock:           # the pipe closes when the last sender is done with it
+                self._closing = True
+                if self._sending == 0:
+                    self._conn.close()
             return
+        if self._last_sender is not None:
+            self._last_sender.join(5.0)
+        with self._lock:
+            self._closing = True
+            busy = self._sending > 0
+        if not busy:
+            try:
+                self._conn.send(None)
+            except OSError:
+                pass
+            self._conn.close()
         self._process.join(timeout=5.0)
         if self._process.is_alive():
             self._process.kill()
@@ -139,14 +193,28 @@ class FigureWorker:
     def __exit__(self, *exc):
         self.close()
 
+    def _stop(self) -> None:
+        """Kill the worker and close the pipe: no late reply can be taken for another job."""
+        if self._process.is_alive():
+            self._process.kill()
+        self._process.join()
+        if self._last_sender is not None:   # its send fails now that the worker is gone
+            self._last_sender.join(5.0)
+        with self._lock:
+            self._closing = True
+            if self._sending == 0 and not self._conn.closed:
+                self._conn.close()
+
     def _died(self, stem: str) -> WorkerError:
         self._process.join(timeout=1.0)
-        if self._process.is_alive():       # alive but unreachable: stop it
-            self._process.kill()
-            self._process.join()
-        self._conn.close()
+        self._stop()
         return WorkerError(f"the figure worker process exited ({self._process.exitcode}) "
                            f"before drawing {stem!r}")
+
+    def _hung(self, stem: str, timeout_s: float) -> WorkerError:
+        self._stop()
+        return WorkerError(f"the figure worker did not answer within {timeout_s:g} s while "
+                           f"drawing {stem!r}; it was stopped")
 
 
 def _error_payload(exc: BaseException) -> bytes:
@@ -184,28 +252,19 @@ def _warm_up(formats) -> None:
 def _serve(conn, parent_end, formats) -> None:  # pragma: no cover - runs in the worker
     parent_end.close()     # else the main process's end stays open here and no EOF ever comes
     try:
-        import queue
-
         from l1hsv import plots
 
-        jobs: queue.SimpleQueue = queue.SimpleQueue()
-
-        def read():        # take jobs off the pipe as they come: the sender never waits
-            while True:
-                try:
-                    job = conn.recv()
-                except (EOFError, OSError):
-                    job = None
-                jobs.put(job)
-                if job is None:
-                    return
-
-        threading.Thread(target=read, name="l1hsv-figure-jobs", daemon=True).start()
         try:
             _warm_up(formats)
         except Exception:   # a real job will raise the same error and report it
             pass
-        while (job := jobs.get()) is not None:
+        while True:
+            try:
+                job = conn.recv()
+            except Exception:   # end of file, or a job cut off when the main process left
+                return
+            if job is None:
+                return
             data, out_dir, stem = job
             try:
                 paths = plots.render(data, out_dir, stem=stem, formats=formats)

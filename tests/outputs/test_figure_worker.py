@@ -102,15 +102,69 @@ def test_typed_errors_keep_their_fields_across_the_process(tmp_path):
     assert info.value.field == "formats" and "'gif'" in str(info.value)
 
 
-def test_submitting_to_a_dead_worker_raises_worker_error(worker, tmp_path):
+def test_a_job_for_a_dead_worker_raises_worker_error(worker, tmp_path):
     worker._process.kill()
     worker._process.join()
+    worker.submit(_tiny(), tmp_path, "fig")        # returns at once: a thread sends
     with pytest.raises(WorkerError, match=r"exited \(-9\) before drawing 'fig'"):
-        worker.submit(_tiny(), tmp_path, "fig")
+        worker.result()
     with pytest.raises(WorkerError, match="closed"):
         worker.submit(_tiny(), tmp_path, "again")
     worker.close()
     worker.close()                                  # idempotent
+
+
+def test_submit_does_not_wait_for_a_stopped_worker(worker, tmp_path):
+    import threading
+
+    os.kill(worker.pid, signal.SIGSTOP)             # it reads no job: the pipe's buffer fills
+    done = threading.Event()
+
+    def submit_three():
+        for stem in ("a", "b", "c"):
+            worker.submit(_data(), tmp_path, stem)  # each far larger than the buffer
+        done.set()
+
+    threading.Thread(target=submit_three, daemon=True).start()
+    assert done.wait(10.0), "submit waited for the worker"
+    with pytest.raises(WorkerError, match=r"did not answer within 0\.5 s while drawing 'a'"):
+        worker.result(timeout_s=0.5)
+    assert worker._process.exitcode == -signal.SIGKILL and worker._conn.closed
+    with pytest.raises(WorkerError, match="closed"):
+        worker.submit(_data(), tmp_path, "d")
+    assert not list(tmp_path.iterdir())
+
+
+def test_close_without_waiting_returns_at_once(tmp_path):
+    import time
+
+    idle = _start()
+    idle.close(wait=False)                          # sent nothing: stopped now
+    idle._process.join(timeout=5.0)
+    assert idle._process.exitcode == -signal.SIGKILL
+    busy = _start()
+    try:
+        os.kill(busy.pid, signal.SIGSTOP)
+        busy.submit(_data(), tmp_path, "fig")
+        t0 = time.monotonic()
+        busy.close(wait=False)                      # waiting would take 5 s, then kill it
+        assert time.monotonic() - t0 < 2.0 and busy._process.is_alive()
+    finally:
+        os.kill(busy.pid, signal.SIGKILL)
+        busy._process.join()
+
+
+def test_the_thread_check_counts_native_threads():
+    # numpy's OpenBLAS starts native threads, which threading.active_count() does not see
+    code = ("import os; import l1hsv._figure_worker as w; a = w._threads(); import numpy; "
+            "print(a, w._threads(), len(os.listdir('/proc/self/task')), w.worker_wanted())")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         check=True).stdout.split()
+    before, after, tasks, wanted = int(out[0]), int(out[1]), int(out[2]), out[3]
+    assert before == 1 and after == tasks
+    if tasks == 1:
+        pytest.skip("numpy started no native thread here")
+    assert wanted == "False"
 
 
 def test_a_worker_dying_with_a_job_raises_worker_error(worker, tmp_path):

@@ -122,3 +122,15 @@ def test_envelope_keeps_each_bins_extremes_in_time_order():
 
     with pytest.raises(ParameterError, match="max_points"):
         envelope(t, y, max_points=1)
+
+
+def test_remove_partial_removes_only_the_temporaries_of_that_file(tmp_path):
+    from l1hsv._io import remove_partial
+
+    names = ["fig.png", ".fig.png.k3j2_x.png", ".fig.png.abc.png", ".fig.pdf.abc.pdf",
+             ".other.png.abc.png", "fig.png.abc.png"]
+    for n in names:
+        (tmp_path / n).write_text("x")
+    remove_partial(tmp_path / "fig.png")
+    assert sorted(p.name for p in tmp_path.iterdir()) == sorted(
+        ["fig.png", ".fig.pdf.abc.pdf", ".other.png.abc.png", "fig.png.abc.png"])

@@ -135,9 +135,13 @@ class _Figures:
         from l1hsv._io import remove_partial
 
         self.in_worker = False
-        sys.stderr.write(f"l1hsv: {exc}; drawing its figures in the main process\n")
         for fmt in self.worker.formats:
             remove_partial(Path(self.out_dir) / f"{self.stem}.{fmt}")
+        try:     # a note only: a closed or broken stderr must not cost the files
+            sys.stderr.write(f"l1hsv: {exc}; drawing its figures in the main process\n")
+            sys.stderr.flush()
+        except (OSError, ValueError, AttributeError):
+            pass
 
 
 def _finish(row, figures: _Figures | None):
