@@ -93,8 +93,7 @@ def _no_temporaries(folder):
     return not [p for p in Path(folder).iterdir() if p.name.startswith(".")]
 
 
-def test_the_cli_draws_here_when_its_worker_died_before_the_job(tmp_path, capsys,
-                                                                forced_worker, monkeypatch):
+def _kill_before_each_job(monkeypatch):
     import l1hsv._figure_worker as fw
 
     submit = fw.FigureWorker.submit
@@ -105,6 +104,12 @@ def test_the_cli_draws_here_when_its_worker_died_before_the_job(tmp_path, capsys
         return submit(self, *a)
 
     monkeypatch.setattr(fw.FigureWorker, "submit", die_first)
+
+
+def test_the_cli_draws_here_when_its_worker_died_before_the_job(tmp_path, capsys,
+                                                                forced_worker, monkeypatch):
+
+    _kill_before_each_job(monkeypatch)
     assert main(["simulate", "gamma-step", "--t-final", "60", "--dt", "0.004", "--json",
                  "--out", str(tmp_path)]) == 0
     out = capsys.readouterr()
@@ -143,7 +148,6 @@ def test_the_cli_draws_here_when_its_worker_dies_with_the_job(tmp_path, capsys, 
 
 
 def test_a_broken_stderr_does_not_cost_the_files(tmp_path, forced_worker, monkeypatch):
-    import l1hsv._figure_worker as fw
 
     class Broken:      # writing fails; flushing nothing does not (as with a closed pipe)
         def write(self, _):
@@ -152,14 +156,7 @@ def test_a_broken_stderr_does_not_cost_the_files(tmp_path, forced_worker, monkey
         def flush(self):
             pass
 
-    submit = fw.FigureWorker.submit
-
-    def die_first(self, *a):
-        self._process.kill()
-        self._process.join()
-        return submit(self, *a)
-
-    monkeypatch.setattr(fw.FigureWorker, "submit", die_first)
+    _kill_before_each_job(monkeypatch)
     monkeypatch.setattr(sys, "stderr", Broken())
     out = tmp_path / "out"
     assert main(["simulate", "gamma-step", "--t-final", "60", "--dt", "0.004", "--out",
