@@ -108,7 +108,6 @@ def _kill_before_each_job(monkeypatch):
 
 def test_the_cli_draws_here_when_its_worker_died_before_the_job(tmp_path, capsys,
                                                                 forced_worker, monkeypatch):
-
     _kill_before_each_job(monkeypatch)
     assert main(["simulate", "gamma-step", "--t-final", "60", "--dt", "0.004", "--json",
                  "--out", str(tmp_path)]) == 0
