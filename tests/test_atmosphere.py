@@ -31,3 +31,35 @@ def test_paper_point_air_data():
 def test_outside_table_raises(h):
     with pytest.raises(AtmosphereRangeError, match="altitude"):
         air_data(h)
+
+
+def test_a_frozen_run_holds_density_sound_speed_and_gravity():
+    from l1hsv.scenarios import BUILTIN
+    from l1hsv.sim.simulate import simulate
+
+    r = simulate(scenario=BUILTIN["gamma-step"], atmosphere="frozen")
+    ds = r.dataset
+    assert ds.attrs["atmosphere"].startswith("frozen@")
+    assert float(ds.h.max() - ds.h.min()) > 1000.0        # it climbs, the air does not change
+    for k in ("air_density", "speed_of_sound", "gravity"):
+        v = ds[k].values
+        assert np.all(np.abs(v - v[0]) <= 1e-12 * abs(v[0])), k
+    us = simulate(scenario=BUILTIN["gamma-step"], t_final=1.0).dataset
+    for k in ("air_density", "speed_of_sound", "gravity"):   # the values at the trim point
+        assert float(ds[k][0]) == pytest.approx(float(us[k][0]), rel=1e-12)
+
+
+def test_frozen_trim_and_linearisation_agree_with_us76_at_the_trim_point():
+    from l1hsv.vehicle.linearize import linearize
+    from l1hsv.vehicle.model import Vehicle
+    from l1hsv.vehicle.trim import trim
+
+    v = Vehicle.paper()
+    op = trim(v)
+    opf = trim(v.with_atmosphere("frozen", op.x[0]))
+    np.testing.assert_allclose(opf.x, op.x, rtol=1e-12, atol=0)     # measured: equal
+    np.testing.assert_allclose(opf.u, op.u, rtol=1e-12, atol=0)
+    la, lf = linearize(op), linearize(opf)
+    np.testing.assert_allclose(lf.A[:, 1:], la.A[:, 1:], rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(lf.B, la.B, rtol=1e-12, atol=1e-15)
+    assert np.all(lf.A[:, 0] == 0.0) and np.abs(la.A[:, 0]).max() > 0   # the altitude column

@@ -28,7 +28,7 @@ from __future__ import annotations
 import numpy as np
 
 from l1hsv._numba import kernel, njit
-from l1hsv.vehicle.atmosphere import density_and_sound_speed, gravity
+from l1hsv.vehicle.atmosphere import density_and_sound_speed, table_gravity
 
 # ---- state and input layout -------------------------------------------------------------------
 H, V, GAMMA, THETA, Q, DE, DDE, XI0 = range(8)
@@ -180,7 +180,7 @@ def assemble_trig(x, u, P, atm, M, rhs, sd, cd, sth, cth, sa, ca, n):
     hb3 = mt * d * (-sd * t1 + cd * t2)
 
     # ---- generalised forces Q ----
-    g = gravity(h, P[P_G0], P[P_RE])
+    g = table_gravity(h, atm, P[P_G0], P[P_RE])
     L, D, Mom = aero_forces(h, Vt, alpha, de, P, atm)
     F1 = D * ca - L * sa              # aerodynamic force along b1
     F2 = -L * ca - D * sa             # ... along b2
@@ -296,11 +296,15 @@ def energy(x, P, atm):
     xi = x[XI0 : XI0 + n]
     strain = 0.5 * P[P_EI] * (xi @ (K3 @ xi))
     h = x[H]
-    # potential of inverse-square gravity, referenced to h = 0: g0 R h / (R + h)
+    # potential of inverse-square gravity, referenced to h = 0: g0 R h / (R + h); of a held
+    # gravity (frozen atmosphere): g h
     Re = P[P_RE]
     sig, l = P[P_SIGMA], P[P_L]
-    g_h = gravity(h, P[P_G0], Re)
-    pot = (P[P_M0] + sig * l) * P[P_G0] * Re * h / (Re + h)
+    g_h = table_gravity(h, atm, P[P_G0], Re)
+    if atm[3] > 0.0:
+        pot = (P[P_M0] + sig * l) * g_h * h
+    else:
+        pot = (P[P_M0] + sig * l) * P[P_G0] * Re * h / (Re + h)
     # beam points sit (a+x) sin(theta) + w cos(theta) below the reference centre of mass
     pot += -sig * g_h * (P[P_SB] * np.sin(x[THETA]) + np.cos(x[THETA]) * (b1 @ xi))
     return kin + strain + pot

@@ -13,7 +13,7 @@ import numpy as np
 
 from l1hsv.errors import ParameterError
 from l1hsv.vehicle import kernel
-from l1hsv.vehicle.atmosphere import atmosphere_table
+from l1hsv.vehicle.atmosphere import US76, Atmosphere, Frozen, air_data
 from l1hsv.vehicle.params import VehicleParams, paper_params
 
 INPUT_NAMES = ("T", "M_a")
@@ -33,20 +33,47 @@ def state_units(n_modes: int) -> tuple[str, ...]:
 
 @dataclass(frozen=True)
 class Vehicle:
-    """The flexible vehicle: parameters plus the packed arrays of the compiled core."""
+    """The flexible vehicle: parameters and atmosphere, plus the packed arrays of the compiled
+    core. Trim, linearisation, the envelope check and simulation all use its atmosphere."""
 
     params: VehicleParams = field(default_factory=paper_params)
+    atmosphere: Atmosphere = field(default_factory=US76)
 
     def __post_init__(self):
         if not isinstance(self.params, VehicleParams):
             raise ParameterError("params", f"must be a VehicleParams, got {type(self.params)!r}")
+        if not isinstance(self.atmosphere, Atmosphere):
+            raise ParameterError("atmosphere", f"must be an Atmosphere (US76() or Frozen(h)), "
+                                               f"got {self.atmosphere!r}")
         object.__setattr__(self, "_P", kernel.pack_params(self.params))
-        object.__setattr__(self, "_atm", atmosphere_table())
+        object.__setattr__(self, "_atm", self.atmosphere.table(self.params.g0,
+                                                                self.params.earth_radius))
 
     @classmethod
-    def paper(cls, n_modes: int = 1) -> Vehicle:
+    def paper(cls, n_modes: int = 1, atmosphere: Atmosphere | None = None) -> Vehicle:
         """The paper's vehicle (shipped parameter set) with ``n_modes`` modes."""
-        return cls(paper_params(n_modes))
+        return cls(paper_params(n_modes), atmosphere or US76())
+
+    def with_atmosphere(self, atmosphere: Atmosphere | str, altitude_m: float | None = None
+                        ) -> Vehicle:
+        """The same vehicle in another atmosphere: an :class:`Atmosphere`, or its name
+        ("us76"; "frozen" with the ``altitude_m`` it is frozen at)."""
+        if isinstance(atmosphere, str):
+            if atmosphere == "frozen":
+                if altitude_m is None:
+                    raise ParameterError("atmosphere", "'frozen' needs the altitude it is "
+                                                       "frozen at")
+                atmosphere = Frozen(altitude_m)
+            elif atmosphere == "us76":
+                atmosphere = US76()
+            else:
+                raise ParameterError("atmosphere", f"must be 'us76' or 'frozen', got "
+                                                   f"{atmosphere!r}")
+        return Vehicle(self.params, atmosphere)
+
+    def air_data(self, h_m: float):
+        """Density, speed of sound and gravity of this vehicle's atmosphere at ``h_m``."""
+        return air_data(h_m, self.params.g0, self.params.earth_radius, self._atm)
 
     @property
     def packed(self) -> tuple[np.ndarray, np.ndarray]:

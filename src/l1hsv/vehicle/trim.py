@@ -17,17 +17,17 @@ import numpy as np
 from scipy.optimize import OptimizeResult, root
 
 from l1hsv.errors import ParameterError, TrimError
+from l1hsv.units import FT
 from l1hsv.vehicle import kernel
-from l1hsv.vehicle.atmosphere import FT, air_data, check_altitude
+from l1hsv.vehicle.atmosphere import check_altitude
 from l1hsv.vehicle.model import INPUT_NAMES, Vehicle
+from l1hsv.vehicle.reference import PAPER_ALTITUDE_FT, PAPER_SPEED_M_S
 
 #: Residual norm above which a converged-looking solution is still rejected.
 TRIM_TOLERANCE = 1e-9
 #: Scales of the unknowns [theta rad, delta rad, xi m..., T N, M_a N m] for the solver.
 _T_SCALE, _MA_SCALE, _XI_SCALE, _ANGLE_SCALE = 1e4, 1e3, 0.1, 0.1
 
-PAPER_SPEED_M_S = 2380.0
-PAPER_ALTITUDE_FT = 85000.0
 
 
 @dataclass(frozen=True)
@@ -56,13 +56,14 @@ class OperatingPoint:
     def to_dict(self) -> dict[str, Any]:
         """Labelled summary with units in the keys (JSON-ready)."""
         x, u = self.x, self.u
-        air = air_data(x[kernel.H], self.vehicle.params.g0, self.vehicle.params.earth_radius)
+        air = self.vehicle.air_data(x[kernel.H])
         return {
             "speed_m_s": float(x[kernel.V]),
             "altitude_m": float(x[kernel.H]),
             "altitude_ft": float(x[kernel.H] / FT),
             "gamma_deg": math.degrees(x[kernel.GAMMA]),
             "mach": float(x[kernel.V] / air.speed_of_sound_m_s),
+            "atmosphere": self.vehicle.atmosphere.to_attr(),
             "density_kg_m3": air.density_kg_m3,
             "gravity_m_s2": air.gravity_m_s2,
             "theta_deg": math.degrees(x[kernel.THETA]),
@@ -108,7 +109,7 @@ def trim(vehicle: Vehicle | None = None, speed_m_s: float = PAPER_SPEED_M_S,
     p = vehicle.params
     n = p.n_modes
     P, atm = vehicle.packed
-    mach = V / air_data(h, p.g0, p.earth_radius).speed_of_sound_m_s
+    mach = V / vehicle.air_data(h).speed_of_sound_m_s
     if not p.mach_min <= mach <= p.mach_max:
         raise TrimError(f"trim at V = {V:g} m/s, h = {h:g} m is at Mach {mach:.3g}, outside the "
                         f"aero model's range [{p.mach_min:g}, {p.mach_max:g}]",
