@@ -57,7 +57,7 @@ def test_paper_form_drops_altitude(lin):
 
 def test_elevator_keeps_inertial_angle_when_d_is_zero():
     # with the elevator's centre of mass on the hinge (d = 0) and M_a = 0 nothing turns the
-    # elevator: delta_e'' = -q' exactly, the appendix's pattern (NOTES.md section 1)
+    # elevator: delta_e'' = -q' exactly, the appendix's pattern (docs/paper-notes.md section 1)
     from l1hsv.vehicle.model import Vehicle
 
     op = trim(Vehicle(Vehicle.paper().params.replace(d=0.0)))

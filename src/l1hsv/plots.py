@@ -3,9 +3,9 @@ solid).
 
 Two steps: :func:`figure_data` takes what a figure shows out of a result into a
 :class:`FigureData` (numpy arrays and strings: picklable, no matplotlib), and :func:`render` draws
-it and writes the files; :func:`plot_scenario` does both. The split lets the CLI draw in a worker
-process while it simulates and writes the data files (:mod:`l1hsv._figure_worker`), so this module
-imports matplotlib only inside :func:`render` and nothing heavier than numpy at its top.
+it and writes the files; :func:`plot_scenario` does both. This module imports matplotlib only
+inside :func:`render` and nothing heavier than numpy at its top, so a command that draws no
+figure never pays for matplotlib's import.
 
 Drawing uses ``matplotlib.figure.Figure`` directly (Agg canvas, no pyplot, no global state, no
 ``show``); files are written to a temporary name in the target directory and renamed, so a
@@ -25,7 +25,7 @@ import numpy as np
 from l1hsv._io import atomic_write
 from l1hsv._signal import DEFAULT_FLEX_FREQUENCY_HZ, moving_average_residual
 from l1hsv.errors import ParameterError
-from l1hsv.units import FT
+from l1hsv.units import DEG, FT
 
 if TYPE_CHECKING:
     import xarray as xr
@@ -33,7 +33,7 @@ if TYPE_CHECKING:
 
     from l1hsv.scenarios import Scenario
 
-_DEG = 180.0 / math.pi
+_DEG = 1.0 / DEG
 #: (response, command or None, scale to display unit, label) per panel, the paper's order.
 PANELS = (
     ("gamma", "gamma_cmd", _DEG, r"$\gamma$ [deg]"),

@@ -17,12 +17,13 @@ import xarray as xr
 from l1hsv._io import atomic_write, write_csv, write_netcdf
 from l1hsv.metrics import scenario_metrics
 from l1hsv.scenarios import BUILTIN, Scenario
+from l1hsv.units import DEG
 
 #: The paper's response times, Section V (text: "about 170 s", "about 200 s", "about 200 s").
 PAPER_RESPONSE_TIME_S = {"gamma-step": 170.0, "speed-step": 200.0, "altitude-step": 200.0}
 
 #: metric-name suffix -> (display suffix, factor) for the report's tables.
-_DISPLAY = (("_rad", "_deg", 180.0 / math.pi), ("_N_m", "_kN_m", 1e-3), ("_N", "_kN", 1e-3))
+_DISPLAY = (("_rad", "_deg", 1.0 / DEG), ("_N_m", "_kN_m", 1e-3), ("_N", "_kN", 1e-3))
 
 
 @dataclass(frozen=True)

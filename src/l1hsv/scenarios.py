@@ -39,7 +39,9 @@ from types import MappingProxyType
 import numpy as np
 
 from l1hsv.errors import ParameterError
-from l1hsv.vehicle.atmosphere import FT, check_altitude
+from l1hsv.units import DEG, FT
+from l1hsv.vehicle.atmosphere import check_altitude
+from l1hsv.vehicle.reference import PAPER_ALTITUDE_FT, PAPER_SPEED_M_S
 
 CHANNELS = ("gamma", "speed", "altitude")
 OUTER_MODES = ("gamma", "altitude")
@@ -47,7 +49,7 @@ OUTER_MODES = ("gamma", "altitude")
 CHANNEL_UNIT = {"gamma": "rad", "speed": "m_s", "altitude": "m"}
 #: Units accepted at the edges (TOML keys, CSV headers): suffix -> factor to SI.
 UNITS = {
-    "gamma": {"rad": 1.0, "deg": math.pi / 180.0},
+    "gamma": {"rad": 1.0, "deg": DEG},
     "speed": {"m_s": 1.0, "ft_s": FT},
     "altitude": {"m": 1.0, "ft": FT},
 }
@@ -413,19 +415,19 @@ class Scenario:
 
 
 def _paper_start(speed_m_s: float) -> Start:
-    return Start(speed_m_s=speed_m_s, altitude_m=85000.0 * FT, gamma_rad=0.0)
+    return Start(speed_m_s=speed_m_s, altitude_m=PAPER_ALTITUDE_FT * FT, gamma_rad=0.0)
 
 
 #: The paper's three manoeuvres (Section V), 400 s each.
 BUILTIN: Mapping[str, Scenario] = MappingProxyType({
-    "gamma-step": Scenario("gamma-step", _paper_start(2380.0),
+    "gamma-step": Scenario("gamma-step", _paper_start(PAPER_SPEED_M_S),
                            {"gamma": Step(50.0, math.radians(3.0))},
                            outer="gamma", primary="gamma",
                            description="Flight-path angle step 0 -> 3 deg at 50 s (Fig. 2)"),
     "speed-step": Scenario("speed-step", _paper_start(2400.0), {"speed": Step(50.0, 2500.0)},
                            outer="gamma", primary="speed",
                            description="Speed step 2400 -> 2500 m/s at 50 s (Fig. 3)"),
-    "altitude-step": Scenario("altitude-step", _paper_start(2380.0),
+    "altitude-step": Scenario("altitude-step", _paper_start(PAPER_SPEED_M_S),
                               {"altitude": Step(50.0, 88000.0 * FT)},
                               outer="altitude", primary="altitude",
                               description="Altitude step 85,000 -> 88,000 ft at 50 s (Fig. 4)"),

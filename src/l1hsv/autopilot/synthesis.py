@@ -17,8 +17,8 @@ Outer loops work on ``x = s_x (deviation)`` with a unit factor ``s_x`` from the 
 (the altitude loop in km: see docs/autopilot.md); the known model then has input gain
 ``s_x b_p``. The physical command is ``u* + k_x^T x + s u_L1``. With
 ``nominal_feedback = "linear-model"`` the static gain ``k_x = (A_m - a_p) / b_p`` puts the known
-dynamics at the design's A_m (paper eq. (3) assumes it is there; NOTES.md section 5); with
-``"none"`` it is zero. With
+dynamics at the design's A_m (paper eq. (3) assumes it is there; docs/paper-notes.md
+section 5); with ``"none"`` it is zero. With
 ``scaling = "match-b"`` the scale ``s = b_L1 / b_p`` makes the loop's input gain omega nominally
 1; with ``"unit"``, ``s = 1`` (the L1 signal is the command in SI). What the model leaves out
 (cross-couplings, the flexible mode, the servo, nonlinearity, the other loops) is the

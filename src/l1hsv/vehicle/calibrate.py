@@ -12,8 +12,8 @@ reflective) in the free parameters :data:`FREE` at the paper's trim state
   row's largest entry, since they are printed to four decimals;
 * the rigid-body block's eigenvalues of Section IV-A (the short-period pair and the slow pair).
 
-Published numbers the fit cannot meet together (NOTES.md section 4) are reported with their
-residuals, not forced: the text's flexible mode (1.9 Hz, zeta 0.013) against the appendix's
+Published numbers the fit cannot meet together (docs/paper-notes.md section 4) are reported with
+their residuals, not forced: the text's flexible mode (1.9 Hz, zeta 0.013) against the appendix's
 (2.45 Hz, zeta 0.0098), ``B[V, T] = 0.0001`` against ``1/m = 2.2e-4`` (4400 kg given + m_t), and
 the stated EI = 1.9e6 N m^2 against the published trim deflection (it gives xi = 0.52 m; see
 docs/calibration.md).
@@ -32,8 +32,8 @@ import numpy as np
 from scipy.optimize import least_squares
 
 from l1hsv.errors import CalibrationError
+from l1hsv.units import FT
 from l1hsv.vehicle import kernel
-from l1hsv.vehicle.atmosphere import FT
 from l1hsv.vehicle.linearize import jacobians
 from l1hsv.vehicle.model import Vehicle
 from l1hsv.vehicle.params import VehicleParams, paper_params
@@ -43,6 +43,8 @@ from l1hsv.vehicle.reference import (
     B_PAPER,
     FLEX_DAMPING_PAPER,
     FLEX_FREQ_HZ_PAPER,
+    PAPER_ALTITUDE_FT,
+    PAPER_SPEED_M_S,
     RIGID_EIGS_PAPER,
     TRIM_PAPER,
     flex_block_paper,
@@ -88,7 +90,7 @@ _SLOW_SCALE = 1e-3
 
 
 def _paper_state(vehicle: Vehicle, xi: np.ndarray) -> np.ndarray:
-    return vehicle.state(h=85000 * FT, V=2380.0, gamma=0.0,
+    return vehicle.state(h=PAPER_ALTITUDE_FT * FT, V=PAPER_SPEED_M_S, gamma=0.0,
                          theta=math.radians(TRIM_PAPER["theta_deg"][0]),
                          delta_e=math.radians(TRIM_PAPER["delta_e_deg"][0]), xi=xi)
 
@@ -140,7 +142,7 @@ def evaluate(params: VehicleParams) -> tuple[list[Target], list[dict[str, Any]]]
     v = Vehicle(params.with_modes(1) if params.n_modes != 1 else params)
     p = v.params
     P, atm = v.packed
-    h = 85000 * FT
+    h = PAPER_ALTITUDE_FT * FT
     g = p.g0 * (p.earth_radius / (p.earth_radius + h)) ** 2
     theta = math.radians(TRIM_PAPER["theta_deg"][0])
     xi = _static_xi(p, theta, g)

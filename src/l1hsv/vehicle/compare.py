@@ -1,4 +1,4 @@
-"""Our numbers beside the paper's (NOTES.md section 2), for the CLI, the docs and the tests."""
+"""Our numbers beside the paper's (docs/paper-notes.md, section 2), for the CLI, docs and tests."""
 
 from __future__ import annotations
 
@@ -48,7 +48,7 @@ def rigid_block_eigs(lm: LinearModel) -> dict[str, Any]:
 
 
 def paper_comparison(op: OperatingPoint, lm: LinearModel) -> list[dict[str, Any]]:
-    """Each published number of NOTES.md section 2 with ours beside it."""
+    """Each published number of docs/paper-notes.md section 2 with ours beside it."""
     p = op.vehicle.params
     d = op.to_dict()
     rows = [
@@ -57,7 +57,7 @@ def paper_comparison(op: OperatingPoint, lm: LinearModel) -> list[dict[str, Any]
         _row("beam length l", p.length, 10.0, "m", "Sec. V", "used as given"),
         _row("root offset a", p.a, 2.0, "m", "Sec. V", "used as given"),
         _row("EI", p.EI, 1.9e6, "N m^2", "Sec. V",
-             "fitted: the stated EI gives xi = 0.52 m at trim (NOTES 4.1)"),
+             "fitted: the stated EI gives xi = 0.52 m at trim (docs/paper-notes.md 4.1)"),
         _row("beta_1 l", eigenvalue_parameters(1)[0], 1.875, "1", "Sec. IV-A", "root of "
              "cosh cos + 1 = 0; the paper rounds"),
         _row("trim theta", d["theta_deg"], TRIM_PAPER["theta_deg"][0], "deg", "Sec. IV-A",
@@ -79,7 +79,7 @@ def paper_comparison(op: OperatingPoint, lm: LinearModel) -> list[dict[str, Any]
         _row("rigid block slow pair Re", slow.real, RIGID_EIGS_PAPER[0].real, "1/s",
              "Sec. IV-A-1"),
         _row("rigid block slow pair |Im|", abs(slow.imag), abs(RIGID_EIGS_PAPER[0].imag),
-             "rad/s", "Sec. IV-A-1", "printed A_sas gives a real pair (NOTES 4.3)"),
+             "rad/s", "Sec. IV-A-1", "printed A_sas gives a real pair (docs/paper-notes.md 4.3)"),
         _row("rigid block slow pair |lambda|", r["slow_frequency_rad_s"],
              abs(RIGID_EIGS_PAPER[0]), "rad/s", "Sec. IV-A-1"),
     ]
@@ -91,7 +91,8 @@ def paper_comparison(op: OperatingPoint, lm: LinearModel) -> list[dict[str, Any]
     fa, za = flex_block_paper()
     rows += [
         _row("flexible block frequency", f, FLEX_FREQ_HZ_PAPER, "Hz", "Sec. IV-A-3",
-             f"the appendix's block gives {fa:.3f} Hz (NOTES 4.2); fitted to the appendix"),
+             f"the appendix's block gives {fa:.3f} Hz (docs/paper-notes.md 4.2); fitted to the "
+             "appendix"),
         _row("flexible block damping ratio", z, FLEX_DAMPING_PAPER, "1", "Sec. IV-A-3",
              f"the appendix's block gives {za:.4f}; fitted to the appendix"),
     ]

@@ -1,4 +1,4 @@
-"""The paper's published numbers (NOTES.md sections 1-2), each with where it is printed.
+"""The paper's published numbers (docs/paper-notes.md), each with where it is printed.
 
 State order of the appendix matrices: ``[V, gamma, theta, q, delta_e, delta_e_dot, xi, xi_dot]``,
 inputs ``[T, M_a]``. The extraction split ``A`` in two blocks; it is put back together here.
@@ -30,8 +30,12 @@ B_PAPER = np.array([
 ])
 B_PAPER.setflags(write=False)
 
-#: Appendix B_sas (inconsistent with A's delta_e column: NOTES.md section 4 item 4).
+#: Appendix B_sas (inconsistent with A's delta_e column: docs/paper-notes.md).
 B_SAS_PAPER = np.array([0.0126, -0.0054, 0, -0.4315])
+
+#: Section IV-A: the trim point, level flight at Mach 8 (the one place it is written).
+PAPER_SPEED_M_S = 2380.0
+PAPER_ALTITUDE_FT = 85000.0
 
 #: Section IV-A: trim at V = 2380 m/s, 85,000 ft, gamma = 0.
 TRIM_PAPER = {
