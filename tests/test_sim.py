@@ -15,7 +15,7 @@ from l1hsv.autopilot.config import paper_autopilot
 from l1hsv.errors import ParameterError
 from l1hsv.metrics import moving_average_residual, scenario_metrics
 from l1hsv.scenarios import BUILTIN
-from l1hsv.sim.simulate import simulate
+from l1hsv.sim.simulate import Cause, Status, simulate
 from l1hsv.vehicle.integrate import simulate_open_loop
 from l1hsv.vehicle.trim import trim
 
@@ -33,10 +33,17 @@ def _bounded(ds):
     assert float(np.abs(ds.xi1 - ds.xi1[0]).max()) < 0.05
 
 
+#: How each faithful run at the default 2 ms ends: the flight-path and altitude steps run to the
+#: end, but the step check marks them (measured: rate x dt up to 2.86 from t = 52.75 s and 2.67
+#: from t = 73.82 s, above the 2.5 margin: the speed loop's omega projection at its bound).
+EXPECTED_STATUS = {"gamma-step": Status.STIFF, "speed-step": Status.OK,
+                   "altitude-step": Status.STIFF}
+
+
 @pytest.mark.parametrize("name", list(BUILTIN))
 def test_manoeuvres_stay_stable_and_bounded(runs, name):
     r = runs[name]
-    assert r.status == "ok", r.message
+    assert r.ok and r.status is EXPECTED_STATUS[name], r.message
     assert r.dataset.attrs["projection_clips"] == 0
     assert float(r.dataset.time[-1]) == pytest.approx(400.0)
     _bounded(r.dataset)
@@ -136,11 +143,15 @@ def test_divergence_is_reported_with_time_and_state():
     # a servo far slower than the short period cannot hold it
     ap = paper_autopilot().replace(servo_omega_rad_s=0.5)
     r = simulate(autopilot=ap, scenario=BUILTIN["gamma-step"], t_final=60.0)
-    assert r.status == "diverged"
-    assert "diverged at t =" in r.message
-    assert any(s in r.message for s in ("theta", "q", "delta_e", "gamma", "V"))
-    t_fail = float(r.message.split("t = ")[1].split(" s")[0])
-    assert float(r.dataset.time[-1]) == pytest.approx(t_fail, abs=0.021)
+    assert r.status is Status.DIVERGED and not r.ok
+    assert r.cause in (Cause.LEFT_ENVELOPE, Cause.NON_FINITE)
+    # measured: the pitch loop's predictor turns non-finite first, at 6.7 s
+    assert r.cause is Cause.NON_FINITE and r.failed_state == "pitch controller state 0"
+    assert f"diverged at t = {r.t_fail_s:.4g} s" in r.message
+    assert r.dataset.attrs["t_fail_s"] == r.t_fail_s
+    assert r.dataset.attrs["failed_state"] == r.failed_state
+    assert set(r.last_state) >= {"h", "V", "theta"}
+    assert float(r.dataset.time[-1]) == pytest.approx(r.t_fail_s, abs=0.021)
     assert np.all(np.isfinite(r.dataset.theta.values))     # what was logged is kept
 
 
@@ -193,16 +204,22 @@ def test_a_saturated_command_does_not_wind_up():
 
 
 def test_structure_code_round_trips_and_validates():
+    from l1hsv.autopilot import cascade as C
     from l1hsv.sim import engine as E
 
-    code = E.structure_code(2, [(2, 1, 1), (1, 1, 1), (1, 2, 1), (1, 1, 1)])
-    n_modes, nz, offs, sp, sg, sv, sa = E._layout(code)
-    assert (n_modes, sp, sg, sv, sa) == (2, (2, 1, 1), (1, 1, 1), (1, 2, 1), (1, 1, 1))
-    assert offs == (11, 17, 22, 28) and nz == 33           # 7 + 2*2 plant states, then loops
+    ccode = C.structure_code([(2, 1, 1), (1, 1, 1), (1, 2, 1), (1, 1, 1)])
+    code = E.structure_code(2, ccode)
+    n_modes, nx, nz, back = E._layout(code)
+    end, offs, sp, sg, sv, sa = C.layout(back, nx)
+    assert (n_modes, back, sp, sg, sv, sa) == (2, ccode, (2, 1, 1), (1, 1, 1), (1, 2, 1),
+                                                (1, 1, 1))
+    assert offs == (11, 17, 22, 28) and nz == end == 33    # 7 + 2*2 plant states, then loops
     with pytest.raises(ParameterError, match="pitch_n"):
-        E.structure_code(1, [(16, 1, 1), (1, 1, 1), (1, 1, 1), (1, 1, 1)])
+        C.structure_code([(16, 1, 1), (1, 1, 1), (1, 1, 1), (1, 1, 1)])
     with pytest.raises(ParameterError, match="structure"):
-        E.structure_code(1, [(1, 1, 1)])
+        C.structure_code([(1, 1, 1)])
+    with pytest.raises(ParameterError, match="n_modes"):
+        E.structure_code(0, ccode)
 
 
 _PURE_DERIVS = """
@@ -220,7 +237,7 @@ for n_modes, name in ((1, "gamma-step"), (2, "altitude-step")):
 
 def _packed(n_modes, name):
     from l1hsv.autopilot.synthesis import synthesize
-    from l1hsv.sim.simulate import pack_autopilot
+    from l1hsv.sim.simulate import pack
     from l1hsv.vehicle.linearize import linearize
     from l1hsv.vehicle.model import Vehicle
 
@@ -228,8 +245,7 @@ def _packed(n_modes, name):
     v = Vehicle.paper(n_modes)
     ap = paper_autopilot()
     op = trim(v, speed_m_s=sc.start.speed_m_s, altitude_m=sc.start.altitude_m)
-    return pack_autopilot(v, ap, synthesize(ap, op, linearize(op)), op, sc,
-                          outer_altitude=sc.outer == "altitude")
+    return pack(v, ap, synthesize(ap, op, linearize(op)), op, sc)
 
 
 def test_specialised_derivative_equals_the_plain_python_source(tmp_path):

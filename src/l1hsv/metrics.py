@@ -131,9 +131,11 @@ def step_metrics(ds: xr.Dataset, channel: str, t_step_s: float, *, band: float =
         if np.all(np.isfinite(xi)):
             out["xi1_peak_to_peak_m"] = float(np.max(xi) - np.min(xi))
 
-    if out["status"] != "ok":
+    if out["status"] == "diverged":
         out["reason"] = f"run {out['status']}: {ds.attrs.get('message', '')}".strip()
         return out
+    if out["status"] != "ok":     # ran to the end, with a warning: the metrics hold, noted
+        out["reason"] = f"run {out['status']}: {ds.attrs.get('message', '')}".strip()
     if not (np.all(np.isfinite(y)) and np.all(np.isfinite(r))):
         out["reason"] = f"{y_name} or {r_name} has non-finite samples"
         return out

@@ -13,8 +13,16 @@ from types import MappingProxyType
 from l1hsv.autopilot.l1_designs import LOOPS, load_l1_designs
 from l1hsv.errors import DesignError, ParameterError
 from l1hsv.l1.design import L1Design
+from l1hsv.units import DEG, FT, KM
 
 NOMINAL_MODES = ("linear-model", "none")
+#: The control laws a configuration may run in every loop (``[controller] law``): the paper's
+#: L1 laws, MRAC (the filter removed, C(s) = 1) or the non-adaptive baseline (adaptation off).
+CONTROLLER_LAWS = {"l1": "l1", "mrac": "mrac", "baseline": "fixed"}
+#: The shipped autopilots by name: (file in the package, law).
+SHIPPED = {"paper-l1": ("paper_autopilot.toml", "l1"),
+           "mrac": ("paper_autopilot.toml", "mrac"),
+           "baseline": ("paper_autopilot.toml", "baseline")}
 SCALING_MODES = ("match-b", "unit")
 
 _SCHEMA = {
@@ -28,9 +36,9 @@ _SCHEMA = {
 }
 
 #: unit names an outer loop's state may be expressed in -> factor from SI
-UNIT_FACTORS = {"gamma": {"rad": 1.0, "deg": 180.0 / math.pi},
+UNIT_FACTORS = {"gamma": {"rad": 1.0, "deg": 1.0 / DEG},
                 "velocity": {"m/s": 1.0, "km/s": 1e-3},
-                "altitude": {"m": 1.0, "km": 1e-3, "ft": 1.0 / 0.3048, "kft": 1.0 / 304.8}}
+                "altitude": {"m": 1.0, "km": 1.0 / KM, "ft": 1.0 / FT, "kft": 1.0 / (1000.0 * FT)}}
 
 
 @dataclass(frozen=True)
@@ -38,6 +46,7 @@ class AutopilotConfig:
     """Validated autopilot configuration (SI inside; the TOML file carries degrees)."""
 
     designs: MappingProxyType            # loop name -> L1Design
+    controller: str = "l1"               # l1 | mrac | baseline (CONTROLLER_LAWS)
     nominal_feedback: str = "linear-model"
     scaling: str = "match-b"
     servo_omega_rad_s: float = 100.0
@@ -66,6 +75,9 @@ class AutopilotConfig:
             if designs[loop].n != 1:
                 raise DesignError(f"designs.{loop}", "outer loops are scalar (n = 1)")
         object.__setattr__(self, "designs", MappingProxyType(designs))
+        if self.controller not in CONTROLLER_LAWS:
+            raise ParameterError("controller.law", f"must be one of {sorted(CONTROLLER_LAWS)}, "
+                                 f"got {self.controller!r}")
         if self.nominal_feedback not in NOMINAL_MODES:
             raise ParameterError("nominal_feedback.mode", f"must be one of {NOMINAL_MODES}, "
                                  f"got {self.nominal_feedback!r}")
@@ -89,19 +101,41 @@ class AutopilotConfig:
         if not isinstance(self.provenance, MappingProxyType):
             object.__setattr__(self, "provenance", MappingProxyType(dict(self.provenance)))
 
+    @property
+    def law(self) -> str:
+        """The library's law every loop runs (:data:`l1hsv.l1.layout.LAWS`)."""
+        return CONTROLLER_LAWS[self.controller]
+
     def replace(self, **changes) -> AutopilotConfig:
         import dataclasses
 
         return dataclasses.replace(self, **changes)
 
+    def to_dict(self) -> dict:
+        """Every choice of the configuration, SI (JSON-ready; designs as their parameters)."""
+        import dataclasses
+
+        out = {}
+        for f in dataclasses.fields(self):
+            v = getattr(self, f.name)
+            if f.name == "designs":
+                v = {k: d.to_dict() for k, d in v.items()}
+            elif isinstance(v, MappingProxyType):
+                v = dict(v)
+            out[f.name] = v
+        return out
+
 
 def load_autopilot(path: str | Path | None = None) -> AutopilotConfig:
-    """Load an autopilot TOML file (``None``: the paper's, shipped with the package)."""
-    if path is None:
-        res = resources.files("l1hsv.autopilot").joinpath("data/paper_autopilot.toml")
+    """Load a shipped autopilot by name (:data:`SHIPPED`: ``paper-l1``, ``mrac``,
+    ``baseline``) or an autopilot TOML file (``None``: ``paper-l1``)."""
+    law = None
+    if path is None or (isinstance(path, str) and path in SHIPPED):
+        fname, law = SHIPPED["paper-l1" if path is None else path]
+        res = resources.files("l1hsv.autopilot").joinpath(f"data/{fname}")
         data = tomllib.loads(res.read_text())
         base = None
-        source = "paper_autopilot.toml"
+        source = fname
     else:
         path = Path(path)
         try:
@@ -113,9 +147,12 @@ def load_autopilot(path: str | Path | None = None) -> AutopilotConfig:
         base = path.parent
         source = str(path)
     for section in data:
-        if section not in _SCHEMA:
+        if section not in _SCHEMA and section != "controller":
             raise ParameterError(section, f"unknown section in {source}; known: "
-                                 + ", ".join(_SCHEMA))
+                                 + ", ".join(["controller", *_SCHEMA]))
+    controller = _controller(data.get("controller", {}), source)
+    if law is not None:
+        controller = law
     values = {}
     prov = {}
     for section, keys in _SCHEMA.items():
@@ -149,6 +186,7 @@ def load_autopilot(path: str | Path | None = None) -> AutopilotConfig:
         designs = load_l1_designs(dpath)
     return AutopilotConfig(
         designs=MappingProxyType(designs),
+        controller=controller,
         nominal_feedback=values[("nominal_feedback", "mode")],
         scaling=values[("scaling", "mode")],
         servo_omega_rad_s=values[("servo", "omega_rad_s")],
@@ -163,6 +201,20 @@ def load_autopilot(path: str | Path | None = None) -> AutopilotConfig:
     )
 
 
+def _controller(table, source) -> str:
+    """The optional ``[controller]`` table: ``law`` (default "l1")."""
+    if not isinstance(table, dict):
+        raise ParameterError("controller", f"must be a table in {source}")
+    for key in table:
+        if key not in ("law", "provenance"):
+            raise ParameterError(f"controller.{key}", f"unknown key in {source}; known: law")
+    law = table.get("law", "l1")
+    if law not in CONTROLLER_LAWS:
+        raise ParameterError("controller.law", f"must be one of {sorted(CONTROLLER_LAWS)}, "
+                             f"got {law!r}")
+    return law
+
+
 def _unit_factors(values) -> dict[str, float]:
     out = {}
     for loop, table in UNIT_FACTORS.items():
@@ -175,5 +227,20 @@ def _unit_factors(values) -> dict[str, float]:
 
 
 def paper_autopilot() -> AutopilotConfig:
-    """The paper's autopilot with the shipped choices."""
+    """The paper's autopilot with the shipped choices (``paper-l1``)."""
     return load_autopilot(None)
+
+
+def config_from_dict(data: dict) -> AutopilotConfig:
+    """The configuration :meth:`AutopilotConfig.to_dict` wrote (validated again)."""
+    data = dict(data)
+    designs = {}
+    for name, d in dict(data.pop("designs")).items():
+        d = dict(d)
+        D = d.pop("D")
+        designs[name] = L1Design(D=(D["num"], D["den"]),
+                                 omega_bounds=tuple(d.pop("omega_bounds")), **d)
+    for key in ("state_units", "provenance"):
+        if key in data:
+            data[key] = MappingProxyType(dict(data[key]))
+    return AutopilotConfig(designs=MappingProxyType(designs), **data)

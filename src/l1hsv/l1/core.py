@@ -17,6 +17,12 @@ Equations (paper Section III):
 
 with ``x_tilde = x_hat - x``. With ``regressor = state`` the term theta_hat ||x||_inf becomes
 theta_hat^T x and the theta law's signal is -x_tilde^T P b x (vector projection on a ball).
+
+The same kernels run the two comparison laws of :data:`l1hsv.l1.layout.LAWS` (``p[LAW]``):
+"mrac" (C(s) = 1, the control cancels the whole estimate) and "fixed" (adaptation off). Every
+law shares one small interface: :func:`law_control_at` (control output),
+:func:`l1_deriv_applied_at` (derivative), :func:`l1_filter_hold_at` (anti-windup),
+:func:`l1_clip_at` (after a step) and :func:`law_rate_at` (the rate a step must resolve).
 """
 
 from __future__ import annotations
@@ -39,19 +45,44 @@ def l1_sizes(p):
 
 
 @njit(inline="always")
-def _filter_layout(n, nd, nth):
-    """(offset of the filter state in x_l1, offset of C_D in p)."""
-    return n + nth + 2, L.HEADER + n * n + 2 * n + nd * nd + nd
+def _regressor(z, o, x, p, n, nth):
+    """(||x||_inf, theta_hat ||x||_inf) or (0, theta_hat^T x), by the design's regressor."""
+    i_th = o + n
+    if p[L.REG] == 0.0:
+        reg = 0.0
+        for i in range(n):
+            a = abs(x[i])
+            if a > reg:
+                reg = a
+        return reg, z[i_th] * reg
+    thr = 0.0
+    for i in range(nth):
+        thr += z[i_th + i] * x[i]
+    return 0.0, thr
 
 
 @njit(inline="always")
 def l1_control_at(z, o, p, n, nd, nth):
-    """Control law (10) for the controller state stored at ``z[o:]`` (sizes: :func:`l1_sizes`)."""
-    off_x, off_c = _filter_layout(n, nd, nth)
+    """Control law (10) for the controller state stored at ``z[o:]`` (sizes: :func:`l1_sizes`):
+    ``u = -k C_D x_D``. For the "l1" and "fixed" laws only: see :func:`law_control_at`."""
+    off_c = L.param_offsets(n, nd)[5]
+    off_x = L.state_offsets(n, nth)[3]
     chi = 0.0
     for i in range(nd):
         chi += p[off_c + i] * z[o + off_x + i]
     return -p[L.K] * chi
+
+
+@njit(inline="always")
+def law_control_at(z, o, p, x, r, n, nd, nth):
+    """The law's control signal at the controller state ``z[o:]``, measured state ``x`` and
+    reference ``r``: the filter's output ``-k C_D x_D`` ("l1", "fixed"), or the estimate-
+    cancelling ``(k_g r - theta_hat ||x|| - sigma_hat) / omega_hat`` ("mrac", C(s) = 1)."""
+    if p[L.LAW] == L.LAW_MRAC:
+        _, thr = _regressor(z, o, x, p, n, nth)
+        i_si = L.state_offsets(n, nth)[1]
+        return (p[L.KG] * r - thr - z[o + i_si]) / z[o + i_si + 1]
+    return l1_control_at(z, o, p, n, nd, nth)
 
 
 @kernel
@@ -67,27 +98,22 @@ def l1_deriv_at(z, o, x, r, p, dz):
     written to ``dz[o:]`` (no array views: the compiled simulator packs several loops in one
     state vector)."""
     n, nd, nth = l1_sizes(p)
-    return l1_deriv_applied_at(z, o, x, r, p, dz, l1_control_at(z, o, p, n, nd, nth), n, nd,
-                               nth)
+    return l1_deriv_applied_at(z, o, x, r, p, dz, law_control_at(z, o, p, x, r, n, nd, nth),
+                               n, nd, nth)
 
 
 @njit(inline="always")
 def l1_deriv_applied_at(z, o, x, r, p, dz, u, n, nd, nth):
     """:func:`l1_deriv_at` with the control signal the plant actually receives, ``u``, in the
-    predictor, the omega law and the filter input (equal to the law's own output (10) unless
-    an actuator limit clipped it: then the predictor keeps describing the real plant input),
-    and the sizes (:func:`l1_sizes`) given. Returns ``u``."""
-    oa = L.HEADER
-    ob = oa + n * n
-    opb = ob + n
-    oad = opb + n
-    obd = oad + nd * nd
-    i_th = n
-    i_si = n + nth
-    i_om = i_si + 1
-    i_d = i_om + 1
+    predictor, the omega law and the filter input (equal to the law's own output unless an
+    actuator limit clipped it: then the predictor keeps describing the real plant input),
+    and the sizes (:func:`l1_sizes`) given. The "fixed" law holds the estimates; "mrac" holds
+    the (unused) filter states at zero. Returns ``u``."""
+    oa, ob, opb, oad, obd, _ = L.param_offsets(n, nd)
+    i_th, i_si, i_om, i_d = L.state_offsets(n, nth)
     k_g = p[L.KG]
     eps = p[L.EPS]
+    law = p[L.LAW]
 
     # x_tilde^T P b
     e = 0.0
@@ -96,20 +122,21 @@ def l1_deriv_applied_at(z, o, x, r, p, dz, u, n, nd, nth):
     sigma = z[o + i_si]
     omega = z[o + i_om]
     # regressor term and theta law
-    if p[L.REG] == 0.0:
-        reg = 0.0
-        for i in range(n):
-            a = abs(x[i])
-            if a > reg:
-                reg = a
-        th = z[o + i_th]
-        thr = th * reg
-        dz[o + i_th] = p[L.G_TH] * proj_scalar(th, -e * reg, 0.0, p[L.TH_MAX], eps)
+    reg, thr = _regressor(z, o, x, p, n, nth)
+    if law == L.LAW_FIXED:
+        for i in range(nth + 2):
+            dz[o + i_th + i] = 0.0
     else:
-        thr = 0.0
-        for i in range(nth):
-            thr += z[o + i_th + i] * x[i]
-        proj_ball_at(z, o + i_th, nth, -e, x, p[L.TH_MAX], eps, p[L.G_TH], dz, o + i_th)
+        if p[L.REG] == 0.0:
+            dz[o + i_th] = p[L.G_TH] * proj_scalar(z[o + i_th], -e * reg, 0.0, p[L.TH_MAX], eps)
+        else:
+            proj_ball_at(z, o + i_th, nth, -e, x, p[L.TH_MAX], eps, p[L.G_TH], dz, o + i_th)
+        # sigma and omega laws (9)
+        dz[o + i_si] = p[L.G_SI] * proj_scalar(sigma, -e, 0.0, p[L.SI_B], eps)
+        lo = p[L.OM_LO]
+        hi = p[L.OM_HI]
+        dz[o + i_om] = p[L.G_OM] * proj_scalar(omega, -e * u, 0.5 * (lo + hi), 0.5 * (hi - lo),
+                                               eps)
     eta = omega * u + thr + sigma
     # predictor (8)
     for i in range(n):
@@ -117,27 +144,79 @@ def l1_deriv_applied_at(z, o, x, r, p, dz, u, n, nd, nth):
         for j in range(n):
             acc += p[oa + i * n + j] * z[o + j]
         dz[o + i] = acc + p[ob + i] * eta
-    # sigma and omega laws (9)
-    dz[o + i_si] = p[L.G_SI] * proj_scalar(sigma, -e, 0.0, p[L.SI_B], eps)
-    lo = p[L.OM_LO]
-    hi = p[L.OM_HI]
-    dz[o + i_om] = p[L.G_OM] * proj_scalar(omega, -e * u, 0.5 * (lo + hi), 0.5 * (hi - lo), eps)
     # filter of the control law (10)
-    rbar = eta - k_g * r
-    for i in range(nd):
-        acc = 0.0
-        for j in range(nd):
-            acc += p[oad + i * nd + j] * z[o + i_d + j]
-        dz[o + i_d + i] = acc + p[obd + i] * rbar
+    if law == L.LAW_MRAC:
+        for i in range(nd):
+            dz[o + i_d + i] = 0.0
+    else:
+        rbar = eta - k_g * r
+        for i in range(nd):
+            acc = 0.0
+            for j in range(nd):
+                acc += p[oad + i * nd + j] * z[o + i_d + j]
+            dz[o + i_d + i] = acc + p[obd + i] * rbar
     return u
+
+
+@njit(inline="always")
+def _layer_rate(theta, y, centre, half_width, eps, gain):
+    """|d theta'/d theta| of ``theta' = gain Proj(theta, y)`` where the projection acts (the
+    boundary layer, pushed outward), else 0: gain |y| 2 (1 + eps) |d| / (eps w^2)."""
+    d = theta - centre
+    w2 = half_width * half_width
+    if d * y <= 0.0 or (eps + 1.0) * d * d <= w2:
+        return 0.0
+    return gain * abs(y) * 2.0 * (eps + 1.0) * abs(d) / (eps * w2)
+
+
+@njit(inline="always")
+def law_rate_at(z, o, x, p, u, n, nd, nth):
+    """The fastest rate [1/s] the adaptive laws add to the closed loop at this state: the
+    larger of the prediction-error/estimate oscillation, sqrt((Gamma_theta ||x||^2 +
+    Gamma_sigma + Gamma_omega u^2) b^T P b), and the projection's boundary layer where an
+    estimate is pushed against its bound (:func:`_layer_rate`). A fixed-step integrator needs
+    ``rate * dt`` inside its stability region; 0 for the "fixed" law."""
+    if p[L.LAW] == L.LAW_FIXED:
+        return 0.0
+    _, ob, opb, _, _, _ = L.param_offsets(n, nd)
+    i_th, i_si, i_om, _ = L.state_offsets(n, nth)
+    e = 0.0
+    bpb = 0.0
+    x2 = 0.0
+    for i in range(n):
+        e += (z[o + i] - x[i]) * p[opb + i]
+        bpb += p[ob + i] * p[opb + i]
+        x2 += x[i] * x[i]
+    reg, _ = _regressor(z, o, x, p, n, nth)
+    if p[L.REG] != 0.0:
+        reg = np.sqrt(x2)
+    osc = np.sqrt(abs(bpb) * (p[L.G_TH] * reg * reg + p[L.G_SI] + p[L.G_OM] * u * u))
+    eps = p[L.EPS]
+    lo, hi = p[L.OM_LO], p[L.OM_HI]
+    rate = osc
+    r = _layer_rate(z[o + i_si], -e, 0.0, p[L.SI_B], eps, p[L.G_SI])
+    if r > rate:
+        rate = r
+    r = _layer_rate(z[o + i_om], -e * u, 0.5 * (lo + hi), 0.5 * (hi - lo), eps, p[L.G_OM])
+    if r > rate:
+        rate = r
+    if p[L.REG] == 0.0:
+        r = _layer_rate(z[o + i_th], -e * reg, 0.0, p[L.TH_MAX], eps, p[L.G_TH])
+        if r > rate:
+            rate = r
+    return rate
 
 
 @njit(inline="always")
 def l1_filter_hold_at(dz, o, p, direction, n, nd, nth):
     """Anti-windup by conditional integration: if the filter's motion would drive the control
     signal further in ``direction`` (+1 or -1, the side of a limit the command is held at),
-    stop it (``dz`` of the filter set to zero). Returns True if it held the filter."""
-    i_d, off_c = _filter_layout(n, nd, nth)
+    stop it (``dz`` of the filter set to zero). Returns True if it held the filter. The
+    "mrac" law has no filter: nothing to hold."""
+    if p[L.LAW] == L.LAW_MRAC:
+        return False
+    i_d = L.state_offsets(n, nth)[3]
+    off_c = L.param_offsets(n, nd)[5]
     du = 0.0
     for i in range(nd):
         du -= p[L.K] * p[off_c + i] * dz[o + i_d + i]
@@ -150,7 +229,8 @@ def l1_filter_hold_at(dz, o, p, direction, n, nd, nth):
 
 @kernel
 def l1_deriv_into(x_l1, x, r, p, out):
-    """d x_l1/dt for measured plant state ``x`` and reference ``r``; writes ``out``, returns u."""
+    """d x_l1/dt for measured plant state ``x`` and reference ``r``; writes ``out``, returns u
+    (the law's own output, :func:`law_control_at`)."""
     return l1_deriv_at(x_l1, 0, x, r, p, out)
 
 
@@ -165,7 +245,7 @@ def l1_deriv(x_l1, x, r, p):
 @njit(inline="always")
 def l1_clip_at(z, o, p, n, nth):
     """:func:`l1_clip` for the controller state stored at ``z[o:]`` (sizes: :func:`l1_sizes`)."""
-    i_si = n + nth
+    i_si = L.state_offsets(n, nth)[1]
     count = 0
     if nth == 1:
         v, c = clip_interval(z[o + n], -p[L.TH_MAX], p[L.TH_MAX])

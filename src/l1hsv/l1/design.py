@@ -262,8 +262,12 @@ class L1Design:
         return a, b * self.k_g, c, d * self.k_g
 
     # ------------------------------------------------------------------ compiled boundary
-    def pack(self) -> np.ndarray:
-        """Flat float64 parameter array read by the compiled kernels (layout in ``layout.py``)."""
+    def pack(self, law: str = "l1") -> np.ndarray:
+        """Flat float64 parameter array read by the compiled kernels (layout in ``layout.py``),
+        for one of the laws of :data:`~l1hsv.l1.layout.LAWS`: "l1" (the design's own), "mrac"
+        (the same predictor and adaptive laws, C(s) = 1) or "fixed" (adaptation off)."""
+        if law not in L.LAWS:
+            raise DesignError("law", f"must be one of {sorted(L.LAWS)}, got {law!r}")
         a_d, b_d, c_d = self.D.state_space()
         n, nd = self.n, a_d.shape[0]
         head = np.zeros(L.HEADER)
@@ -280,12 +284,13 @@ class L1Design:
         head[L.SI_B] = self.sigma_bound
         head[L.OM_LO], head[L.OM_HI] = self.omega_bounds
         head[L.EPS] = self.projection_eps
+        head[L.LAW] = L.LAWS[law]
         return np.concatenate(
             [head, self.Am.ravel(), self.b, self.P @ self.b, a_d.ravel(), b_d, c_d]
         )
 
     def state_size(self) -> int:
-        return self.n + self.n_theta + 2 + self.D.order
+        return L.state_size(self.n, self.D.order, self.n_theta)
 
     def initial_state(self, x0=None) -> np.ndarray:
         """Controller state [x_hat, theta_hat, sigma_hat, omega_hat, x_D] at t = 0.
@@ -299,15 +304,32 @@ class L1Design:
 
     def split_state(self, x_l1: np.ndarray) -> dict[str, np.ndarray]:
         """Name the parts of a controller state (or of a time series of states, last axis)."""
-        n, nth = self.n, self.n_theta
+        i_th, i_si, i_om, i_d = L.state_offsets(self.n, self.n_theta)
         x_l1 = np.asarray(x_l1)
         return {
-            "x_hat": x_l1[..., :n],
-            "theta_hat": x_l1[..., n:n + nth],
-            "sigma_hat": x_l1[..., n + nth],
-            "omega_hat": x_l1[..., n + nth + 1],
-            "x_filter": x_l1[..., n + nth + 2:],
+            "x_hat": x_l1[..., :i_th],
+            "theta_hat": x_l1[..., i_th:i_si],
+            "sigma_hat": x_l1[..., i_si],
+            "omega_hat": x_l1[..., i_om],
+            "x_filter": x_l1[..., i_d:],
         }
+
+    def to_dict(self) -> dict:
+        """Every field (arrays as lists, D(s) as its numerator and denominator; JSON-ready)."""
+        import dataclasses
+
+        out = {}
+        for f in dataclasses.fields(self):
+            v = getattr(self, f.name)
+            if f.name == "D":
+                v = {"num": np.asarray(v.num, dtype=float).tolist(),
+                     "den": np.asarray(v.den, dtype=float).tolist()}
+            elif isinstance(v, np.ndarray):
+                v = v.tolist()
+            elif f.name == "provenance":
+                v = dict(v)
+            out[f.name] = list(v) if isinstance(v, tuple) else v
+        return out
 
     def replace(self, **changes) -> L1Design:
         """A copy with some fields changed (validated again)."""

@@ -1,38 +1,38 @@
 """One entry point: ``simulate(vehicle, autopilot, scenario, dt=..., t_final=...)``.
 
-It trims the vehicle at the scenario's start, synthesises the loop gains from the trim
-linearisation, packs everything into plain arrays, runs the compiled closed loop
-(:mod:`l1hsv.sim.engine`) and returns a :class:`SimResult` whose ``dataset`` is an
-``xarray.Dataset`` with units on every variable and a status. A run that diverges (a non-finite
-state, or a state outside :data:`ENVELOPE`) stops there, keeps what was logged and names the
-time and the state.
+It trims the vehicle at the scenario's start (in the run's atmosphere), synthesises the loop
+gains from the trim linearisation, packs plant, controller and commands into plain arrays once
+(the one boundary), checks the step against the closed loop, runs the compiled loop
+(:mod:`l1hsv.sim.engine`) and returns a :class:`SimResult`: an ``xarray.Dataset`` with units on
+every variable, a :class:`Status`, and in its attributes everything needed to run it again
+(:meth:`SimResult.from_netcdf`).
 """
 
 from __future__ import annotations
 
+import json
 import math
 import time
 from dataclasses import dataclass, field
+from enum import StrEnum
 from typing import Any
 
 import numpy as np
-import xarray as xr
 
-from l1hsv.autopilot.config import AutopilotConfig, paper_autopilot
+from l1hsv.autopilot.cascade import AUX_UNITS, pack_cascade
+from l1hsv.autopilot.config import AutopilotConfig, load_autopilot
 from l1hsv.autopilot.synthesis import AutopilotGains, synthesize
 from l1hsv.errors import ParameterError
-from l1hsv.l1 import layout as L
 from l1hsv.sim import engine as E
-from l1hsv.vehicle.atmosphere import H_MAX_M, H_MIN_M
+from l1hsv.vehicle.atmosphere import H_MAX_M, H_MIN_M, Atmosphere
 from l1hsv.vehicle.linearize import linearize
 from l1hsv.vehicle.model import Vehicle
 from l1hsv.vehicle.trim import OperatingPoint, trim
 
-#: Default integration step [s]: chosen from the dt / dt/2 study (docs/simulation.md,
-#: ``tests/test_sim.py::test_step_halving``).
+#: Default integration step [s]: chosen from the dt / dt/2 study (docs/simulation.md).
 DEFAULT_DT = 2e-3
-#: Largest |lambda| dt allowed (explicit RK4 is stable to about 2.8 on both axes).
-RK4_STABILITY_MARGIN = 2.5
+#: Largest |lambda| dt allowed at the start (explicit RK4 is stable to about 2.8 on both axes).
+RK4_STABILITY_MARGIN = E.STIFF_LIMIT
 #: Default logging interval [s] (decimated logging; 20 samples per period of a 2.5 Hz mode).
 DEFAULT_LOG_DT = 0.02
 
@@ -41,55 +41,56 @@ ENVELOPE = {"V_min": 500.0, "V_max": 6000.0, "h_min": H_MIN_M, "h_max": H_MAX_M,
             "angle_max": 1.2, "q_max": 10.0, "delta_e_max": 1.5, "xi_max": 10.0}
 
 CHANNELS = ("gamma", "speed", "altitude")
-_UNITS_AUX = {"gamma_cmd": "rad", "theta_cmd": "rad", "delta_e_cmd": "rad", "V_cmd": "m/s",
-              "h_cmd": "m", "T": "N", "M_a": "N m", "u_altitude": "1", "u_gamma": "1",
-              "u_velocity": "1", "u_pitch": "1"}
+_UNITS_AUX = dict(zip(E.AUX_NAMES, AUX_UNITS, strict=True))
 _LONG = {"h": "altitude", "V": "speed", "gamma": "flight-path angle", "theta": "pitch angle",
          "q": "pitch rate", "delta_e": "elevator deflection",
          "delta_e_dot": "elevator deflection rate", "T": "thrust", "M_a": "actuator moment",
          "gamma_cmd": "flight-path command", "theta_cmd": "pitch command",
          "delta_e_cmd": "elevator command", "V_cmd": "speed command", "h_cmd": "altitude command",
-         "u_altitude": "L1 control signal, altitude loop", "u_gamma": "L1 control signal, "
-         "flight-path loop", "u_velocity": "L1 control signal, speed loop",
-         "u_pitch": "L1 control signal, pitch loop"}
+         "u_altitude": "control signal, altitude loop", "u_gamma": "control signal, "
+         "flight-path loop", "u_velocity": "control signal, speed loop",
+         "u_pitch": "control signal, pitch loop",
+         "adaptation_rate": "fastest adaptive-law rate (step check)"}
 
 
-@dataclass(frozen=True)
-class Packed:
-    """Everything the compiled loop takes, built once from validated objects."""
+class Status(StrEnum):
+    """How a run ended."""
 
-    z0: np.ndarray
-    P: np.ndarray
-    atm: np.ndarray
-    l1: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]
-    ap: np.ndarray
-    ct: np.ndarray
-    cv: np.ndarray
-    co: np.ndarray
-    env: np.ndarray
-    offsets: dict[str, tuple[int, int]]
-    code: int
+    OK = "ok"                  #: ran to the end
+    STIFF = "stiff"            #: ran to the end, but met a rate its step cannot resolve
+    DIVERGED = "diverged"      #: stopped: a state became non-finite or left the envelope
 
-    @property
-    def data(self) -> np.ndarray:
-        """The compiled loop's data vector (:func:`l1hsv.sim.engine.pack_data`)."""
-        return E.pack_data(self.P, self.atm, self.l1, self.ap, self.ct, self.cv, self.co)
+
+class Cause(StrEnum):
+    """Why a run diverged."""
+
+    NON_FINITE = "non-finite"
+    LEFT_ENVELOPE = "left-envelope"
 
 
 @dataclass
 class SimResult:
-    """A simulation's labelled result: ``dataset`` (xarray), status and what produced it."""
+    """A simulation's labelled result: ``dataset`` (xarray), :class:`Status` and what produced
+    it. For a diverged run, ``cause``, ``t_fail_s``, ``failed_state`` and ``last_state`` (the
+    plant's state at the failing step, SI) say what happened; ``t_stiff_s`` is the first time
+    the step check found the step too long for the adaptive laws (None if never)."""
 
-    dataset: xr.Dataset
-    status: str
+    dataset: Any
+    status: Status
     message: str
     gains: AutopilotGains = field(repr=False)
+    cause: Cause | None = None
+    t_fail_s: float | None = None
+    failed_state: str | None = None
+    last_state: dict[str, float] | None = None
+    t_stiff_s: float | None = None
+    max_rate_dt: float = 0.0
     wall_time_s: float = 0.0
-    compile_time_s: float = 0.0
 
     @property
     def ok(self) -> bool:
-        return self.status == "ok"
+        """Ran to the end (:attr:`Status.OK` or :attr:`Status.STIFF`)."""
+        return self.status is not Status.DIVERGED
 
     @property
     def real_time_factor(self) -> float:
@@ -108,45 +109,37 @@ class SimResult:
 
         return write_csv(self.dataset, path)
 
+    @classmethod
+    def from_netcdf(cls, path) -> SimResult:
+        """Re-create the run a netCDF file of :meth:`to_netcdf` records and run it again (same
+        vehicle, autopilot, scenario, step, atmosphere and initial offset): the same numbers."""
+        import xarray as xr
+
+        with xr.open_dataset(path) as ds:
+            attrs = dict(ds.attrs)
+        return rerun(attrs)
+
     def summary(self) -> dict[str, Any]:
-        return {"scenario": self.dataset.attrs.get("scenario"), "status": self.status,
-                "message": self.message, "wall_time_s": self.wall_time_s,
-                "real_time_factor": self.real_time_factor}
+        return {"scenario": self.dataset.attrs.get("scenario"), "status": str(self.status),
+                "cause": None if self.cause is None else str(self.cause),
+                "t_fail_s": self.t_fail_s, "failed_state": self.failed_state,
+                "t_stiff_s": self.t_stiff_s, "message": self.message,
+                "wall_time_s": self.wall_time_s, "real_time_factor": self.real_time_factor}
 
 
-def pack_autopilot(vehicle: Vehicle, config: AutopilotConfig, gains: AutopilotGains,
-                   op: OperatingPoint, scenario, outer_altitude: bool) -> Packed:
-    """Pack plant, loops and commands into the compiled loop's arrays (the one boundary)."""
-    P, atm = vehicle.packed
-    d = config.designs
-    l1 = tuple(np.ascontiguousarray(d[k].pack()) for k in ("pitch", "gamma", "velocity",
-                                                           "altitude"))
-    nx = vehicle.n_states
-    sizes = [d[k].state_size() for k in ("pitch", "gamma", "velocity", "altitude")]
-    offs = np.cumsum([nx, *sizes])
-    z0 = np.concatenate([op.x, *(d[k].initial_state() for k in ("pitch", "gamma", "velocity",
-                                                               "altitude"))])
-    g = gains.loops
-    x, u = op.x, op.u
-    ap = np.zeros(E.N_AP)
-    ap[E.A_H0], ap[E.A_V0], ap[E.A_G0] = x[0], x[1], x[2]
-    ap[E.A_TH0], ap[E.A_DE0], ap[E.A_T0], ap[E.A_MA0] = x[3], x[5], u[0], u[1]
-    ap[E.A_KP_TH], ap[E.A_KP_Q] = g["pitch"].k_x
-    ap[E.A_SP] = g["pitch"].scale
-    ap[E.A_KG], ap[E.A_SG] = g["gamma"].k_x[0], g["gamma"].scale
-    ap[E.A_KV], ap[E.A_SV] = g["velocity"].k_x[0], g["velocity"].scale
-    ap[E.A_KH], ap[E.A_SH] = g["altitude"].k_x[0], g["altitude"].scale
-    ap[E.A_WS], ap[E.A_ZS], ap[E.A_JS] = (config.servo_omega_rad_s, config.servo_zeta,
-                                          gains.servo_J)
-    ap[E.A_DEMAX], ap[E.A_TMIN], ap[E.A_TMAX] = (config.delta_e_max_rad, config.thrust_min_N,
-                                                 config.thrust_max_N)
-    ap[E.A_THMAX], ap[E.A_GMAX] = config.theta_cmd_max_rad, config.gamma_cmd_max_rad
-    ap[E.A_OUTER_ALT] = 1.0 if outer_altitude else 0.0
-    ap[E.A_NX] = nx
-    ap[E.A_OFF_P], ap[E.A_OFF_G], ap[E.A_OFF_V], ap[E.A_OFF_A], ap[E.A_NZ] = offs
-    ap[E.A_SXG] = g["gamma"].state_unit
-    ap[E.A_SXV] = g["velocity"].state_unit
-    ap[E.A_SXH] = g["altitude"].state_unit
+@dataclass(frozen=True)
+class Packed:
+    """Everything the compiled loop takes, built once from validated objects."""
+
+    z0: np.ndarray
+    data: np.ndarray
+    env: np.ndarray
+    code: int
+    nx: int
+    cascade: Any
+
+
+def _command_tables(scenario):
     ts, vs, co = [], [], [0]
     for ch in CHANNELS:
         t, v = (np.asarray(a, dtype=float) for a in scenario.breakpoints(ch))
@@ -159,21 +152,29 @@ def pack_autopilot(vehicle: Vehicle, config: AutopilotConfig, gains: AutopilotGa
         ts.append(t)
         vs.append(v)
         co.append(co[-1] + t.size)
+    ct = np.concatenate(ts)
+    # the times where a step is split: every breakpoint (a jump or a kink) after t = 0
+    tb = np.unique(ct[ct > 0.0])
+    return ct, np.concatenate(vs), np.array(co, dtype=float), tb
+
+
+def pack(vehicle: Vehicle, config: AutopilotConfig, gains: AutopilotGains, op: OperatingPoint,
+         scenario, x_start=None) -> Packed:
+    """Pack plant, controller and commands into the compiled loop's arrays (the one boundary);
+    the plant starts at ``x_start`` (default: the trim state) and the predictors at the
+    measured loop states there."""
+    P, atm = vehicle.packed
+    x0 = op.x.copy() if x_start is None else np.asarray(x_start, dtype=float)
+    casc = pack_cascade(config, gains, op, scenario.outer == "altitude", x0)
+    ct, cv, co, tb = _command_tables(scenario)
     env = np.array([ENVELOPE["V_min"], ENVELOPE["V_max"], ENVELOPE["h_min"], ENVELOPE["h_max"],
                     ENVELOPE["angle_max"], ENVELOPE["q_max"], ENVELOPE["delta_e_max"],
                     ENVELOPE["xi_max"]])
-    names = ("pitch", "gamma", "velocity", "altitude")
-    offsets = {names[i]: (int(offs[i]), int(offs[i + 1])) for i in range(4)}
-    code = E.structure_code(vehicle.params.n_modes,
-                            [(int(p[L.N]), int(p[L.ND]), int(p[L.NTH])) for p in l1])
-    # the compiled loop indexes z by the code's offsets without bounds checks: they must agree
-    D = E.pack_data(P, atm, l1, ap, np.concatenate(ts), np.concatenate(vs), co)
+    z0 = np.concatenate([x0, casc.x0])
+    code = E.structure_code(vehicle.n_modes, casc.code)
+    D = E.pack_data(P, atm, casc.C, ct, cv, co, tb)
     E.check_structure(D, code, z0.size)
-    if tuple(int(o) for o in offs[:4]) != tuple(E._layout(code)[2]):
-        raise AssertionError(f"structure code {code} gives loop offsets {E._layout(code)[2]}; "
-                             f"the packed state has {tuple(offs[:4])}")
-    return Packed(z0, P, atm, l1, ap, np.concatenate(ts), np.concatenate(vs),
-                  np.array(co, dtype=np.int64), env, offsets, code)
+    return Packed(z0, D, env, code, vehicle.n_states, casc)
 
 
 def _check_step(dt, t_final):
@@ -183,22 +184,66 @@ def _check_step(dt, t_final):
         raise ParameterError("t_final", f"must be finite and >= dt, got {t_final!r}")
 
 
-def simulate(vehicle: Vehicle | None = None, autopilot: AutopilotConfig | None = None,
+def closed_loop_jacobian(pk: Packed, t: float = 0.0, z=None) -> np.ndarray:
+    """d(dz/dt)/dz of the whole closed loop (plant, servo, loops, adaptive laws) at ``z``
+    (default: the start), by central differences."""
+    f = E.closed_loop_rhs(pk.data, pk.code)
+    z = pk.z0 if z is None else np.asarray(z, dtype=float)
+    n = z.size
+    J = np.empty((n, n))
+    for j in range(n):
+        h = 1e-7 * max(1.0, abs(z[j]))
+        zp, zm = z.copy(), z.copy()
+        zp[j] += h
+        zm[j] -= h
+        J[:, j] = (f(t, zp) - f(t, zm)) / (2 * h)
+    return J
+
+
+def _start_check(pk: Packed, dt: float) -> float:
+    """The fastest closed-loop rate at the start [1/s]; raises when dt is too long for it."""
+    fastest = float(np.max(np.abs(np.linalg.eigvals(closed_loop_jacobian(pk)))))
+    if fastest * dt > RK4_STABILITY_MARGIN:
+        limit = RK4_STABILITY_MARGIN / fastest
+        raise ParameterError(
+            "dt", f"{dt:g} s is too long for the fastest mode of this closed loop ({fastest:.4g} "
+                  f"rad/s: RK4 needs |lambda| dt < {RK4_STABILITY_MARGIN:g}); use dt <= "
+                  f"{limit:.3g} s")
+    return fastest
+
+
+def _vehicle_in(vehicle: Vehicle, atmosphere, scenario) -> Vehicle:
+    if atmosphere is None:
+        return vehicle
+    if isinstance(atmosphere, Atmosphere):
+        return vehicle.with_atmosphere(atmosphere)
+    if atmosphere == "frozen":
+        return vehicle.with_atmosphere("frozen", scenario.start.altitude_m)
+    return vehicle.with_atmosphere(atmosphere)
+
+
+def simulate(vehicle: Vehicle | None = None, autopilot: AutopilotConfig | str | None = None,
              scenario=None, dt: float = DEFAULT_DT, t_final: float | None = None,
-             log_dt: float = DEFAULT_LOG_DT,
-             initial_offset: dict[str, float] | None = None) -> SimResult:
+             log_dt: float = DEFAULT_LOG_DT, initial_offset: dict[str, float] | None = None,
+             atmosphere: Atmosphere | str | None = None) -> SimResult:
     """Simulate ``scenario`` with the closed loop of ``vehicle`` and ``autopilot``.
 
-    ``scenario`` provides ``name``, ``start`` (``speed_m_s``, ``altitude_m``, ``gamma_rad``),
-    ``outer`` ("gamma" or "altitude"), ``t_final_s`` and ``breakpoints(channel)`` for the
-    channels "gamma" [rad], "speed" [m/s], "altitude" [m] (see :mod:`l1hsv.scenarios`).
+    ``autopilot`` is an :class:`~l1hsv.autopilot.config.AutopilotConfig`, a shipped name
+    ("paper-l1", "mrac", "baseline") or a TOML path (default "paper-l1"). ``scenario`` provides
+    ``name``, ``start`` (``speed_m_s``, ``altitude_m``, ``gamma_rad``), ``outer`` ("gamma" or
+    "altitude"), ``t_final_s`` and ``breakpoints(channel)`` for the channels "gamma" [rad],
+    "speed" [m/s], "altitude" [m] (see :mod:`l1hsv.scenarios`). ``atmosphere``: "us76",
+    "frozen" (held at the scenario's start altitude) or an
+    :class:`~l1hsv.vehicle.atmosphere.Atmosphere`; default: the vehicle's own.
     ``initial_offset`` adds deviations (SI, rad) to named plant states of the trim state at
     t = 0, e.g. ``{"theta": 0.01}``: a disturbance the loops must reject.
     """
     if scenario is None:
         raise ParameterError("scenario", "a scenario is required (e.g. 'gamma-step')")
     vehicle = vehicle or Vehicle.paper()
-    autopilot = autopilot or paper_autopilot()
+    if autopilot is None or isinstance(autopilot, str):
+        autopilot = load_autopilot(autopilot)
+    vehicle = _vehicle_in(vehicle, atmosphere, scenario)
     t_final = float(scenario.t_final_s if t_final is None else t_final)
     _check_step(dt, t_final)
     if not (isinstance(log_dt, (int, float)) and math.isfinite(log_dt) and log_dt >= dt):
@@ -208,74 +253,140 @@ def simulate(vehicle: Vehicle | None = None, autopilot: AutopilotConfig | None =
     s = scenario.start
     op = trim(vehicle, speed_m_s=s.speed_m_s, altitude_m=s.altitude_m, gamma_rad=s.gamma_rad)
     lin = linearize(op)
-    fastest = max(float(np.max(np.abs(lin.eigenvalues))), autopilot.servo_omega_rad_s)
-    if fastest * dt > RK4_STABILITY_MARGIN:
-        limit = RK4_STABILITY_MARGIN / fastest
-        raise ParameterError(
-            "dt", f"{dt:g} s is too long for the fastest mode of this model ({fastest:.4g} "
-                  f"rad/s: RK4 needs |lambda| dt < 2.8); use dt <= {limit:.3g} s")
     gains = synthesize(autopilot, op, lin)
-    pk = pack_autopilot(vehicle, autopilot, gains, op, scenario, scenario.outer == "altitude")
-    if initial_offset:
-        names = vehicle.state_names
-        for key, value in initial_offset.items():
-            if key not in names:
-                raise ParameterError("initial_offset", f"unknown state {key!r}; states: "
-                                     + ", ".join(names))
-            if not math.isfinite(float(value)):
-                raise ParameterError(f"initial_offset.{key}", f"must be finite, got {value!r}")
-            pk.z0[names.index(key)] += float(value)
-        # the predictors start at the measured loop states, x_hat(0) = x(0) (paper eq. (8))
-        x = pk.z0
-        meas = {"pitch": [x[3] - op.x[3], x[4]],
-                "gamma": [gains.loops["gamma"].state_unit * (x[2] - op.x[2])],
-                "velocity": [gains.loops["velocity"].state_unit * (x[1] - op.x[1])],
-                "altitude": [gains.loops["altitude"].state_unit * (x[0] - op.x[0])]}
-        for loop, (a, _) in pk.offsets.items():
-            pk.z0[a : a + len(meas[loop])] = meas[loop]
+    x_start = op.x.copy()
+    names = vehicle.state_names
+    offsets = {}
+    for key, value in (initial_offset or {}).items():
+        if key not in names:
+            raise ParameterError("initial_offset", f"unknown state {key!r}; states: "
+                                 + ", ".join(names))
+        if not math.isfinite(float(value)):
+            raise ParameterError(f"initial_offset.{key}", f"must be finite, got {value!r}")
+        x_start[names.index(key)] += float(value)
+        offsets[key] = float(value)
+    pk = pack(vehicle, autopilot, gains, op, scenario, x_start)
+    fastest = _start_check(pk, dt)
     n_steps = round(t_final / dt)
     log_every = max(1, round(log_dt / dt))
     t0 = time.perf_counter()
-    TL, Z, AUX, n_logged, status, fail_step, fail_index, clips = E.runner(pk.code)(
-        pk.z0, float(dt), int(n_steps), int(log_every), pk.data, pk.env)
+    (TL, Z, AUX, n_logged, status, fail_step, fail_index, clips, stiff_step,
+     max_rate_dt) = E.runner(pk.code)(pk.z0, float(dt), int(n_steps), int(log_every), pk.data,
+                                      pk.env)
     wall = time.perf_counter() - t0
-    ds = _dataset(vehicle, autopilot, pk, TL[:n_logged], Z[:n_logged], AUX[:n_logged])
-    t_fail = fail_step * dt
-    names = vehicle.state_names
-    if status == E.STATUS_OK:
-        st, msg = "ok", f"completed {t_final:g} s"
-    else:
-        st = "diverged"
-        what = names[fail_index] if fail_index < len(names) else _l1_state_name(pk, fail_index)
-        kind = "non-finite" if status == E.STATUS_NONFINITE else "outside the envelope"
-        last = dict(zip(names[:7], np.round(Z[n_logged - 1, :7], 5).tolist(), strict=True))
-        msg = f"diverged at t = {t_fail:.4g} s: {what} {kind} (last logged {last})"
+    ds = _dataset(vehicle, pk, TL[:n_logged], Z[:n_logged], AUX[:n_logged])
+    res = SimResult(ds, Status.OK, f"completed {n_steps * dt:g} s", gains, wall_time_s=wall,
+                    max_rate_dt=float(max_rate_dt))
+    if stiff_step >= 0:
+        res.t_stiff_s = stiff_step * dt
+    if status != E.STATUS_OK:
+        res.status = Status.DIVERGED
+        res.cause = Cause.NON_FINITE if status == E.STATUS_NONFINITE else Cause.LEFT_ENVELOPE
+        res.t_fail_s = fail_step * dt
+        res.failed_state = (names[fail_index] if fail_index < len(names)
+                            else _l1_state_name(pk, fail_index))
+        res.last_state = dict(zip(names, (float(v) for v in Z[n_logged - 1, :len(names)]),
+                                  strict=True))
+        kind = "non-finite" if res.cause is Cause.NON_FINITE else "outside the envelope"
+        res.message = f"diverged at t = {res.t_fail_s:.4g} s: {res.failed_state} {kind}"
+    if res.t_stiff_s is not None:
+        if res.status is Status.OK:
+            res.status = Status.STIFF
+        res.message += (f"; from t = {res.t_stiff_s:.4g} s the adaptive laws reached a rate "
+                        f"the step cannot resolve (rate x dt up to {max_rate_dt:.3g} > "
+                        f"{E.STIFF_LIMIT:g}): run again with dt <= "
+                        f"{dt * E.STIFF_LIMIT / max(max_rate_dt, 1e-300):.3g} s")
     flex = [m for m in lin.modes() if m.dominant_state.startswith("xi")]
-    t_final = n_steps * dt   # the run length actually integrated
-    ds.attrs.update({"flex_frequency_hz": float(flex[0].frequency_hz) if flex else float("nan"),
-                     "scenario": scenario.name, "status": st, "message": msg, "dt_s": float(dt),
-                     "t_final_s": t_final, "t_simulated_s": float(fail_step * dt),
-                     "n_modes": vehicle.n_modes, "projection_clips": int(clips),
-                     "outer": scenario.outer, "wall_time_s": wall})
-    return SimResult(ds, st, msg, gains, wall_time_s=wall)
+    ds.attrs.update({
+        "flex_frequency_hz": float(flex[0].frequency_hz) if flex else float("nan"),
+        "scenario": scenario.name, "status": str(res.status), "message": res.message,
+        "cause": "" if res.cause is None else str(res.cause),
+        "t_fail_s": float("nan") if res.t_fail_s is None else res.t_fail_s,
+        "failed_state": res.failed_state or "",
+        "t_stiff_s": float("nan") if res.t_stiff_s is None else res.t_stiff_s,
+        "max_rate_dt": float(max_rate_dt), "fastest_rate_at_start_rad_s": fastest,
+        "dt_s": float(dt), "t_final_s": n_steps * dt, "log_dt_s": float(log_dt),
+        "t_simulated_s": float(fail_step * dt), "n_modes": vehicle.n_modes,
+        "projection_clips": int(clips), "outer": scenario.outer,
+        "atmosphere": vehicle.atmosphere.to_attr(), "controller": autopilot.controller,
+        "wall_time_s": wall, **_provenance_attrs(vehicle, autopilot, scenario, offsets)})
+    return res
+
+
+def _provenance_attrs(vehicle, autopilot, scenario, offsets) -> dict[str, str]:
+    """The attributes that re-create a run (JSON strings: netCDF attributes are flat)."""
+    import dataclasses
+
+    import l1hsv
+
+    params = {f.name: getattr(vehicle.params, f.name) for f in dataclasses.fields(vehicle.params)
+              if f.name != "provenance"}
+    atm = vehicle.atmosphere
+    spec = {"name": scenario.name, "outer": scenario.outer, "primary": scenario.primary,
+            "t_final_s": scenario.t_final_s,
+            "start": {"speed_m_s": scenario.start.speed_m_s,
+                      "altitude_m": scenario.start.altitude_m,
+                      "gamma_rad": scenario.start.gamma_rad},
+            "commands": {ch: [a.tolist() for a in scenario.breakpoints(ch)] for ch in CHANNELS}}
+    return {"l1hsv_version": l1hsv.__version__,
+            "vehicle_params_json": json.dumps(params),
+            "atmosphere_json": json.dumps({"name": atm.name, "frozen_at_m": atm.frozen_at_m}),
+            "autopilot_json": json.dumps(autopilot.to_dict()),
+            "scenario_json": json.dumps(spec),
+            "initial_offset_json": json.dumps(offsets)}
+
+
+def rerun(attrs: dict) -> SimResult:
+    """Run again the simulation whose dataset attributes are ``attrs``."""
+    from l1hsv.autopilot.config import config_from_dict
+    from l1hsv.scenarios import Hold, Scenario, Series, Start
+    from l1hsv.vehicle.atmosphere import Atmosphere as Atm
+    from l1hsv.vehicle.params import VehicleParams
+
+    try:
+        params = VehicleParams(**json.loads(attrs["vehicle_params_json"]))
+        atm = Atm(**json.loads(attrs["atmosphere_json"]))
+        ap = config_from_dict(json.loads(attrs["autopilot_json"]))
+        spec = json.loads(attrs["scenario_json"])
+        offsets = json.loads(attrs["initial_offset_json"])
+    except (KeyError, TypeError, ValueError) as exc:
+        raise ParameterError("netcdf", f"the file does not record a run of this version "
+                                       f"({exc})") from exc
+    untracked = "altitude" if spec["outer"] == "gamma" else "gamma"
+    commands = {ch: Hold() if ch == untracked else Series(tuple(t), tuple(v))
+                for ch, (t, v) in spec["commands"].items()}
+    sc = Scenario(spec["name"], Start(**spec["start"]), commands, outer=spec["outer"],
+                  primary=spec["primary"], t_final_s=spec["t_final_s"])
+    return simulate(Vehicle(params, atm), ap, sc, dt=float(attrs["dt_s"]),
+                    t_final=float(attrs["t_final_s"]), log_dt=float(attrs["log_dt_s"]),
+                    initial_offset=offsets or None)
 
 
 def _l1_state_name(pk: Packed, i: int) -> str:
-    for name, (a, b) in pk.offsets.items():
-        if a <= i < b:
-            return f"{name} L1 state {i - a}"
+    for name, (a, b) in pk.cascade.slices.items():
+        if pk.nx + a <= i < pk.nx + b:
+            return f"{name} controller state {i - pk.nx - a}"
     return f"state {i}"
 
 
-def _dataset(vehicle, autopilot, pk: Packed, t, Z, AUX) -> xr.Dataset:
+def _dataset(vehicle, pk: Packed, t, Z, AUX):
+    import xarray as xr
+
     data = {}
     for i, (name, unit) in enumerate(zip(vehicle.state_names, vehicle.state_units, strict=True)):
         data[name] = ("time", Z[:, i], {"units": unit, "long_name": _LONG.get(name, name)})
     for i, name in enumerate(E.AUX_NAMES):
         data[name] = ("time", AUX[:, i], {"units": _UNITS_AUX[name],
                                           "long_name": _LONG.get(name, name)})
-    for loop, (a, b) in pk.offsets.items():
-        parts = autopilot.designs[loop].split_state(Z[:, a:b])
+    from l1hsv.vehicle.atmosphere import air_series
+
+    P, atm = vehicle.packed
+    rho, a, g = air_series(np.ascontiguousarray(Z[:, 0]), atm, vehicle.params.g0,
+                           vehicle.params.earth_radius)
+    data["air_density"] = ("time", rho, {"units": "kg/m^3", "long_name": "air density"})
+    data["speed_of_sound"] = ("time", a, {"units": "m/s", "long_name": "speed of sound"})
+    data["gravity"] = ("time", g, {"units": "m/s^2", "long_name": "gravity"})
+    for loop, parts in pk.cascade.split(Z[:, pk.nx:]).items():
         for key in ("theta_hat", "sigma_hat", "omega_hat"):
             arr = np.asarray(parts[key])
             cols = [arr] if arr.ndim == 1 else [arr[:, i] for i in range(arr.shape[1])]

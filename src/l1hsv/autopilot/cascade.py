@@ -1,0 +1,324 @@
+"""The paper's cascaded autopilot as a compiled part: its packed data, its state layout and its
+kernel, written and read in this module only.
+
+Per evaluation, outer to inner (each loop's control signal depends on its own state and on
+signals computed before it, so there is no algebraic loop):
+
+1. altitude loop (when the run's outer loop is altitude): x = s_x (h - h*),
+   r = s_x (h_c - h*) -> gamma_cmd = gamma* + k x + s u; otherwise gamma_cmd = gamma_c(t) and
+   the loop's state is frozen;
+2. flight-path loop: x = s_x (gamma - gamma*), r = s_x (gamma_cmd - gamma*) -> theta_cmd;
+3. speed loop: x = s_x (V - V*), r = s_x (V_c - V*) -> thrust T;
+4. pitch loop: x = [theta - theta*, q], r = theta_cmd - theta* -> delta_e_cmd;
+5. servo: M_a = M_a* + J (omega^2 (delta_e_cmd - delta_e) - 2 zeta omega delta_e').
+
+Each loop runs one law of :data:`l1hsv.l1.layout.LAWS` through the library's small interface
+(:mod:`l1hsv.l1.core`): "l1" (the paper's), "mrac" (the same predictor and adaptive laws,
+C(s) = 1) or "fixed" (adaptation off: the non-adaptive baseline). Commands are clipped to the
+limits; a clipped loop drives its predictor and adaptive laws with the clipped signal (what the
+plant receives) and holds its filter while it would push further into the limit (anti-windup).
+
+The engine (:mod:`l1hsv.sim.engine`) composes this part with the plant and the integrator: it
+passes the commands ``rc = [gamma_c, V_c, h_c]`` and receives ``u = [T, M_a]``, the derivative
+of the controller's states and the logged signals :data:`AUX_NAMES`.
+
+Packed data ``C`` (one float vector): a header of block offsets, then the autopilot vector
+``ap`` (layout ``A_*`` below) and the four loops' packed designs. Sizes come from the structure
+code (:func:`structure_code`), a compile-time constant of the engine.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from l1hsv._numba import njit
+from l1hsv.errors import ParameterError
+from l1hsv.l1 import layout as L
+from l1hsv.l1.core import (
+    l1_clip_at,
+    l1_deriv_applied_at,
+    l1_filter_hold_at,
+    law_control_at,
+    law_rate_at,
+)
+
+#: The loops, in the order of their states and packed designs.
+LOOPS = ("pitch", "gamma", "velocity", "altitude")
+
+# ---- autopilot vector layout ------------------------------------------------------------------
+(A_H0, A_V0, A_G0, A_TH0, A_DE0, A_T0, A_MA0,
+ A_KP_TH, A_KP_Q, A_SP, A_KG, A_SG, A_KV, A_SV, A_KH, A_SH,
+ A_WS, A_ZS, A_JS, A_DEMAX, A_TMIN, A_TMAX, A_THMAX, A_GMAX, A_OUTER_ALT,
+ A_SXG, A_SXV, A_SXH) = range(28)
+N_AP = 28
+
+#: Signals logged beside the state, with their units.
+AUX_NAMES = ("gamma_cmd", "theta_cmd", "delta_e_cmd", "V_cmd", "h_cmd", "T", "M_a",
+             "u_altitude", "u_gamma", "u_velocity", "u_pitch", "adaptation_rate")
+AUX_UNITS = ("rad", "rad", "rad", "m/s", "m", "N", "N m", "1", "1", "1", "1", "1/s")
+N_AUX = len(AUX_NAMES)
+AUX_RATE = N_AUX - 1
+
+# ---- packed data: C[i] is the offset of block i (ap, then the four designs), C[5] the end -----
+C_AP, C_PP, C_PG, C_PV, C_PA = range(5)
+N_CBLOCKS = 5
+
+
+def pack_block(ap, designs) -> np.ndarray:
+    """One float vector: offsets, ``ap``, the packed designs of :data:`LOOPS` in order."""
+    blocks = [np.asarray(ap, dtype=float), *(np.asarray(p, dtype=float) for p in designs)]
+    if len(blocks) != N_CBLOCKS:
+        raise ParameterError("designs", f"needs {N_CBLOCKS - 1} packed loop designs")
+    offs = np.cumsum([N_CBLOCKS + 1, *(b.size for b in blocks)])
+    return np.concatenate([offs.astype(float), *blocks])
+
+
+@njit(inline="always")
+def _block(C, i):
+    return C[int(C[i]):int(C[i + 1])]
+
+
+# ---- structure code: the loops' sizes as one compile-time constant -----------------------------
+#: The fields of :func:`structure_code`, 4 bits each (values 1..15).
+STRUCTURE_FIELDS = tuple(f"{loop}_{k}" for loop in LOOPS for k in ("n", "nd", "n_theta"))
+#: Bits the code takes.
+CODE_BITS = 4 * len(STRUCTURE_FIELDS)
+
+
+def structure_code(loop_sizes) -> int:
+    """The loops' sizes (state size, filter order, size of theta of the pitch, flight-path,
+    speed and altitude loops), 4 bits each, as one integer: the engine compiles once per value
+    with every length and offset a constant."""
+    fields = [int(v) for sz in loop_sizes for v in sz]
+    if len(fields) != len(STRUCTURE_FIELDS):
+        raise ParameterError("structure", f"needs {len(STRUCTURE_FIELDS)} sizes, got "
+                             f"{len(fields)}")
+    code = 0
+    for k, (name, v) in enumerate(zip(STRUCTURE_FIELDS, fields, strict=True)):
+        if not 1 <= v <= 15:
+            raise ParameterError(name, f"the compiled simulator takes sizes 1..15, got {v}")
+        code |= v << (4 * k)
+    return code
+
+
+@njit(inline="always")
+def _field(code, k):
+    return (code >> (4 * k)) & 15
+
+
+@njit(inline="always")
+def layout(code, o0):
+    """Offsets and sizes from a structure code, the controller's states starting at ``o0``:
+    (end, (op, og, ov, oa), and (n, nd, n_theta) of the pitch, flight-path, speed and
+    altitude loops)."""
+    sp = (_field(code, 0), _field(code, 1), _field(code, 2))
+    sg = (_field(code, 3), _field(code, 4), _field(code, 5))
+    sv = (_field(code, 6), _field(code, 7), _field(code, 8))
+    sa = (_field(code, 9), _field(code, 10), _field(code, 11))
+    op = o0
+    og = op + L.state_size(sp[0], sp[1], sp[2])
+    ov = og + L.state_size(sg[0], sg[1], sg[2])
+    oa = ov + L.state_size(sv[0], sv[1], sv[2])
+    end = oa + L.state_size(sa[0], sa[1], sa[2])
+    return end, (op, og, ov, oa), sp, sg, sv, sa
+
+
+def check_block(C, code) -> None:
+    """Raise :class:`~l1hsv.errors.ParameterError` unless the packed designs in ``C`` have the
+    sizes of ``code`` (the compiled kernel indexes by the code's constants, unchecked)."""
+    _, _, *sizes = layout(code, 0)
+    if int(C[0]) != N_CBLOCKS + 1 or _block(C, C_AP).size != N_AP:
+        raise ParameterError("C", "is not a packed cascade (header or autopilot vector size)")
+    for name, blk, sz in zip(LOOPS, (C_PP, C_PG, C_PV, C_PA), sizes, strict=True):
+        p = _block(C, blk)
+        got = (int(p[L.N]), int(p[L.ND]), int(p[L.NTH]))
+        if got != tuple(sz):
+            raise ParameterError(f"C.{name}", f"design sizes (n, nd, n_theta) {got}; structure "
+                                              f"code {code} has {tuple(sz)}")
+
+
+# ---- the compiled part -------------------------------------------------------------------------
+@njit
+def _clamp(v, lo, hi):
+    if v < lo:
+        return lo
+    if v > hi:
+        return hi
+    return v
+
+
+@njit(inline="always")
+def _limited_loop(z, o, p, sz, xm, r, nominal, s, lo, hi, dz):
+    """One loop (sizes ``sz``): its law's signal u, the physical command ``nominal + s u``
+    clipped to [lo, hi], and the loop's derivative driven by the signal the plant really gets
+    (the clipped one), with the filter held while it would push further into the limit
+    (anti-windup). Returns (command, u, the signal applied)."""
+    n, nd, nth = sz
+    u = law_control_at(z, o, p, xm, r, n, nd, nth)
+    raw = nominal + s * u
+    cmd = _clamp(raw, lo, hi)
+    ua = u if cmd == raw else (cmd - nominal) / s
+    l1_deriv_applied_at(z, o, xm, r, p, dz, ua, n, nd, nth)
+    if cmd != raw:
+        l1_filter_hold_at(dz, o, p, (1.0 if raw > cmd else -1.0) * (1.0 if s > 0 else -1.0),
+                          n, nd, nth)
+    return cmd, u, ua
+
+
+@njit(inline="always")
+def cascade_deriv(t, z, C, rc, dz, aux, ub, xm, code, o0, monitor):
+    """The autopilot at plant state ``z[:o0]`` and controller states ``z[o0:]``: writes the
+    plant input ``ub = [T, M_a]``, the controller's derivative ``dz[o0:]`` and ``aux``
+    (:data:`AUX_NAMES`); ``rc = [gamma_c, V_c, h_c]`` are the commands, ``xm`` a work vector of
+    2 entries. With ``monitor`` it also logs the fastest adaptive-law rate
+    (:func:`~l1hsv.l1.core.law_rate_at`, over the loops) in ``aux[AUX_RATE]``; else that
+    entry is left as it was."""
+    end, (op, og, ov, oa), sp, sg, sv, sa = layout(code, o0)
+    ap = _block(C, C_AP)
+    pp, pg, pv, pa = _block(C, C_PP), _block(C, C_PG), _block(C, C_PV), _block(C, C_PA)
+    h, Vt, gam, th, q, de, dde = z[0], z[1], z[2], z[3], z[4], z[5], z[6]
+    g_c, v_c, h_c = rc[0], rc[1], rc[2]
+    rate = 0.0
+
+    # altitude loop -> gamma command
+    g0, gmax = ap[A_G0], ap[A_GMAX]
+    xm[0] = ap[A_SXH] * (h - ap[A_H0])
+    if ap[A_OUTER_ALT] != 0.0:
+        gam_cmd, u_a, ua = _limited_loop(z, oa, pa, sa, xm, ap[A_SXH] * (h_c - ap[A_H0]),
+                                         g0 + ap[A_KH] * xm[0], ap[A_SH], g0 - gmax, g0 + gmax,
+                                         dz)
+        if monitor:
+            rate = max(rate, law_rate_at(z, oa, xm, pa, ua, sa[0], sa[1], sa[2]))
+    else:
+        u_a = 0.0
+        for i in range(oa, end):
+            dz[i] = 0.0
+        gam_cmd = _clamp(g_c, g0 - gmax, g0 + gmax)
+
+    # flight-path loop -> pitch command
+    th0, thmax = ap[A_TH0], ap[A_THMAX]
+    xm[0] = ap[A_SXG] * (gam - g0)
+    th_cmd, u_g, ua = _limited_loop(z, og, pg, sg, xm, ap[A_SXG] * (gam_cmd - g0),
+                                    th0 + ap[A_KG] * xm[0], ap[A_SG], th0 - thmax, th0 + thmax,
+                                    dz)
+    if monitor:
+        rate = max(rate, law_rate_at(z, og, xm, pg, ua, sg[0], sg[1], sg[2]))
+
+    # speed loop -> thrust
+    xm[0] = ap[A_SXV] * (Vt - ap[A_V0])
+    T, u_v, ua = _limited_loop(z, ov, pv, sv, xm, ap[A_SXV] * (v_c - ap[A_V0]),
+                               ap[A_T0] + ap[A_KV] * xm[0], ap[A_SV], ap[A_TMIN], ap[A_TMAX], dz)
+    if monitor:
+        rate = max(rate, law_rate_at(z, ov, xm, pv, ua, sv[0], sv[1], sv[2]))
+
+    # pitch loop -> elevator command
+    xm[0] = th - th0
+    xm[1] = q
+    de_cmd, u_p, ua = _limited_loop(z, op, pp, sp, xm, th_cmd - th0,
+                                    ap[A_DE0] + ap[A_KP_TH] * xm[0] + ap[A_KP_Q] * xm[1],
+                                    ap[A_SP], -ap[A_DEMAX], ap[A_DEMAX], dz)
+    if monitor:
+        rate = max(rate, law_rate_at(z, op, xm, pp, ua, sp[0], sp[1], sp[2]))
+
+    # servo -> actuator moment
+    w_s = ap[A_WS]
+    Ma = ap[A_MA0] + ap[A_JS] * (w_s * w_s * (de_cmd - de) - 2.0 * ap[A_ZS] * w_s * dde)
+
+    ub[0] = T
+    ub[1] = Ma
+    aux[0] = gam_cmd
+    aux[1] = th_cmd
+    aux[2] = de_cmd
+    aux[3] = v_c
+    aux[4] = h_c
+    aux[5] = T
+    aux[6] = Ma
+    aux[7] = u_a
+    aux[8] = u_g
+    aux[9] = u_v
+    aux[10] = u_p
+    if monitor:
+        aux[AUX_RATE] = rate
+
+
+@njit(inline="always")
+def cascade_post_step(z, C, code, o0):
+    """After a step: every estimate put back into its projection set; returns the count."""
+    _, (op, og, ov, oa), sp, sg, sv, sa = layout(code, o0)
+    clips = l1_clip_at(z, op, _block(C, C_PP), sp[0], sp[2])
+    clips += l1_clip_at(z, og, _block(C, C_PG), sg[0], sg[2])
+    clips += l1_clip_at(z, ov, _block(C, C_PV), sv[0], sv[2])
+    clips += l1_clip_at(z, oa, _block(C, C_PA), sa[0], sa[2])
+    return clips
+
+
+# ---- packing: the one boundary from validated objects to the compiled part ---------------------
+@dataclass(frozen=True)
+class PackedCascade:
+    """The cascade for the compiled loop: its data block ``C``, initial controller state
+    ``x0`` (after the plant's states), structure ``code``, the loops' state slices relative to
+    the controller's first state, and the designs (to name the states of a result)."""
+
+    C: np.ndarray
+    x0: np.ndarray
+    code: int
+    slices: dict[str, tuple[int, int]]
+    designs: dict
+
+    def split(self, X: np.ndarray) -> dict[str, dict[str, np.ndarray]]:
+        """Name the controller's part of a time series of states (``X``: rows of the
+        controller states): loop -> {x_hat, theta_hat, sigma_hat, omega_hat, x_filter}."""
+        return {loop: self.designs[loop].split_state(X[:, a:b])
+                for loop, (a, b) in self.slices.items()}
+
+
+
+def _measured(x, op_x, state_units) -> dict[str, np.ndarray]:
+    """Each loop's measured state at plant state ``x`` (the predictors start there)."""
+    return {"pitch": np.array([x[3] - op_x[3], x[4]]),
+            "gamma": np.array([state_units["gamma"] * (x[2] - op_x[2])]),
+            "velocity": np.array([state_units["velocity"] * (x[1] - op_x[1])]),
+            "altitude": np.array([state_units["altitude"] * (x[0] - op_x[0])])}
+
+
+def pack_cascade(config, gains, op, outer_altitude: bool, x_start=None) -> PackedCascade:
+    """Pack an :class:`~l1hsv.autopilot.config.AutopilotConfig` with its synthesised gains
+    about the operating point ``op``; the predictors start at the measured loop states of
+    ``x_start`` (default: the trim state, where every loop state is zero)."""
+    d = config.designs
+    law = config.law
+    packed = [np.ascontiguousarray(d[k].pack(law)) for k in LOOPS]
+    g = gains.loops
+    x, u = op.x, op.u
+    ap = np.zeros(N_AP)
+    ap[A_H0], ap[A_V0], ap[A_G0] = x[0], x[1], x[2]
+    ap[A_TH0], ap[A_DE0], ap[A_T0], ap[A_MA0] = x[3], x[5], u[0], u[1]
+    ap[A_KP_TH], ap[A_KP_Q] = g["pitch"].k_x
+    ap[A_SP] = g["pitch"].scale
+    ap[A_KG], ap[A_SG] = g["gamma"].k_x[0], g["gamma"].scale
+    ap[A_KV], ap[A_SV] = g["velocity"].k_x[0], g["velocity"].scale
+    ap[A_KH], ap[A_SH] = g["altitude"].k_x[0], g["altitude"].scale
+    ap[A_WS], ap[A_ZS], ap[A_JS] = config.servo_omega_rad_s, config.servo_zeta, gains.servo_J
+    ap[A_DEMAX], ap[A_TMIN], ap[A_TMAX] = (config.delta_e_max_rad, config.thrust_min_N,
+                                           config.thrust_max_N)
+    ap[A_THMAX], ap[A_GMAX] = config.theta_cmd_max_rad, config.gamma_cmd_max_rad
+    ap[A_OUTER_ALT] = 1.0 if outer_altitude else 0.0
+    ap[A_SXG] = g["gamma"].state_unit
+    ap[A_SXV] = g["velocity"].state_unit
+    ap[A_SXH] = g["altitude"].state_unit
+    code = structure_code([(int(p[L.N]), int(p[L.ND]), int(p[L.NTH])) for p in packed])
+    C = pack_block(ap, packed)
+    check_block(C, code)
+    units = {k: g[k].state_unit for k in ("gamma", "velocity", "altitude")}
+    meas = _measured(op.x if x_start is None else x_start, op.x, units)
+    x0 = np.concatenate([d[k].initial_state(meas[k]) for k in LOOPS])
+    end, offs, *_ = layout(code, 0)
+    if end != x0.size:
+        raise ParameterError("designs", f"structure code {code} gives {end} controller states; "
+                                        f"the designs have {x0.size}")
+    bounds = [*offs, end]
+    slices = {LOOPS[i]: (int(bounds[i]), int(bounds[i + 1])) for i in range(4)}
+    C.setflags(write=False)
+    return PackedCascade(C, x0, code, slices, dict(d))
