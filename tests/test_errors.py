@@ -1,4 +1,4 @@
-"""Typed errors cross process boundaries (figure worker, pools of runs) with their fields."""
+"""Typed errors cross process boundaries (pools of runs, campaign workers) with their fields."""
 
 import pickle
 
@@ -13,7 +13,6 @@ from l1hsv import errors as E
     E.AtmosphereRangeError("altitude_m", "above 81000 m"),
     E.TrimError("trim did not converge", {"residual": [1.0, 2.0]}),
     E.CalibrationError("calibration failed"),
-    E.WorkerError("the figure worker process exited (-9)"),
 ])
 def test_errors_pickle_with_type_message_and_fields(exc):
     exc.add_note("a note")

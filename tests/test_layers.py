@@ -33,9 +33,26 @@ def test_vehicle_knows_nothing_of_control():
 
 def test_compiled_core_imports_no_front_end():
     core = ["vehicle/kernel.py", "vehicle/atmosphere.py", "l1/core.py", "l1/projection.py",
-            "sim/engine.py"]
-    front = ("l1hsv.cli", "l1hsv.plots", "l1hsv.report", "l1hsv.scenarios", "l1hsv.metrics",
-             "l1hsv.sim.cli", "l1hsv.vehicle.cli", "l1hsv.autopilot.cli")
+            "sim/engine.py", "autopilot/cascade.py"]
+    front = ("l1hsv.cli", "l1hsv.plots", "l1hsv.report", "l1hsv.scenarios", "l1hsv.metrics")
     for f in core:
         bad = {m for m in _imports(SRC / f) if m.startswith(front)}
         assert not bad, (f, bad)
+
+
+def test_only_the_cli_imports_argparse_and_only_plots_matplotlib():
+    for p in SRC.rglob("*.py"):
+        rel = str(p.relative_to(SRC))
+        text = p.read_text()
+        if not rel.startswith("cli/"):
+            assert not re.search(r"^\s*(?:import|from)\s+argparse", text, re.M), rel
+        if rel != "plots.py":
+            assert not re.search(r"^\s*(?:import|from)\s+matplotlib", text, re.M), rel
+
+
+def test_the_engine_composes_and_the_autopilot_owns_its_layout():
+    """The autopilot vector's layout is written and read in autopilot/cascade.py only."""
+    for p in SRC.rglob("*.py"):
+        rel = str(p.relative_to(SRC))
+        if rel != "autopilot/cascade.py":
+            assert not re.search(r"\bA_(?:KP_TH|OUTER_ALT|SXH)\b", p.read_text()), rel

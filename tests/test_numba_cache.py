@@ -54,10 +54,10 @@ def test_key_covers_what_compiled_code_depends_on():
     rel = {str(p.relative_to(SRC)) for p in compiled_sources()}
     # compiled kernels and the modules whose constants they freeze in
     for f in ("_numba.py", "vehicle/kernel.py", "vehicle/atmosphere.py", "l1/core.py",
-              "l1/layout.py", "l1/projection.py", "sim/engine.py"):
+              "l1/layout.py", "l1/projection.py", "sim/engine.py", "autopilot/cascade.py"):
         assert f in rel, f
     # front-end modules do not force a recompile when edited
-    for f in ("cli.py", "plots.py", "report.py", "sim/cli.py", "vehicle/cli.py"):
+    for f in ("cli/__init__.py", "plots.py", "report.py", "cli/simulate.py", "cli/vehicle.py"):
         assert f not in rel, f
 
 

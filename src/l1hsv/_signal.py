@@ -1,5 +1,4 @@
-"""Signal helpers shared by the metrics and the figures (numpy only: the figure worker process,
-:mod:`l1hsv._figure_worker`, imports this without xarray or numba)."""
+"""Signal helpers shared by the metrics and the figures (numpy only)."""
 
 from __future__ import annotations
 

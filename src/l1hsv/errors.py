@@ -3,7 +3,7 @@
 Every error raised for bad user input derives from :class:`L1HSVError` and from the
 matching builtin (``ValueError`` or ``RuntimeError``), so callers can catch either.
 Messages name the offending field or value and what is allowed. They pickle (so that they
-cross process boundaries, e.g. from the CLI's figure worker or a pool of runs) with their fields.
+cross process boundaries, e.g. from a pool of runs) with their fields.
 """
 
 from __future__ import annotations
@@ -49,7 +49,3 @@ class DesignError(ParameterError):
 
 class CalibrationError(L1HSVError, RuntimeError):
     """The calibration fit failed."""
-
-
-class WorkerError(L1HSVError, RuntimeError):
-    """A helper process (the CLI's figure worker) exited before it answered."""

@@ -82,7 +82,7 @@ def test_loader_names_the_bad_key(tmp_path):
 
 def _main(monkeypatch, argv):
     # the dispatcher imports every registered module; on this branch only ours exists
-    monkeypatch.setattr(l1hsv.cli, "COMMANDS", {"design-check": "l1hsv.autopilot.cli"})
+    monkeypatch.setattr(l1hsv.cli, "COMMANDS", {"design-check": "l1hsv.cli.design_check"})
     return l1hsv.cli.main(argv)
 
 

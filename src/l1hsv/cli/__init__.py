@@ -1,8 +1,9 @@
-"""Command-line interface: ``l1hsv <command> [options]``.
+"""Command-line interface: ``l1hsv <command> [options]`` (the only package that imports argparse).
 
-Each command lives in its own module and registers itself through ``add_parser``; heavy imports
-(numba, scipy) happen only when a command runs, so ``l1hsv --help`` stays fast. Bad options and
-typed l1hsv errors exit non-zero with a one-line message and no traceback.
+Each command lives in its own module of this package and registers itself through
+``add_parser``; heavy imports (numba, scipy) happen only when a command runs, so
+``l1hsv --help`` stays fast. Bad options and typed l1hsv errors exit non-zero with a one-line
+message and no traceback.
 """
 
 from __future__ import annotations
@@ -15,14 +16,14 @@ import sys
 
 from l1hsv.errors import L1HSVError
 
-#: command name -> module that provides ``add_parser(subparsers)`` and ``run(args) -> int``
+#: command name -> module of this package that provides ``add_parser(subparsers)``
 COMMANDS = {
-    "trim": "l1hsv.vehicle.cli",
-    "linearize": "l1hsv.vehicle.cli",
-    "calibrate": "l1hsv.vehicle.cli",
-    "design-check": "l1hsv.autopilot.cli",
-    "simulate": "l1hsv.sim.cli",
-    "reproduce": "l1hsv.sim.cli",
+    "trim": "l1hsv.cli.vehicle",
+    "linearize": "l1hsv.cli.vehicle",
+    "calibrate": "l1hsv.cli.vehicle",
+    "design-check": "l1hsv.cli.design_check",
+    "simulate": "l1hsv.cli.simulate",
+    "reproduce": "l1hsv.cli.simulate",
 }
 
 

@@ -9,28 +9,31 @@ import json
 import math
 import sys
 
+from l1hsv.cli import _common
 
-def _add_point_options(p):
-    p.add_argument("--speed", type=float, default=2380.0, metavar="M_PER_S",
-                   help="speed [m/s] (default 2380, the paper's trim)")
+
+def add_point_options(p):
+    """--speed, --altitude-ft | --altitude-m, --gamma-deg, --modes, --atmosphere, --json."""
+    p.add_argument("--speed", type=float, default=None, metavar="M_PER_S",
+                   help="speed [m/s] (default: the paper's trim, 2380)")
     alt = p.add_mutually_exclusive_group()
     alt.add_argument("--altitude-ft", type=float, default=None, metavar="FT",
-                     help="altitude [ft] (default 85000)")
+                     help="altitude [ft] (default: the paper's trim, 85000)")
     alt.add_argument("--altitude-m", type=float, default=None, metavar="M",
                      help="altitude [m]")
     p.add_argument("--gamma-deg", type=float, default=0.0, metavar="DEG",
                    help="flight-path angle [deg] (default 0)")
-    p.add_argument("--modes", type=int, default=1, metavar="N",
-                   help="number of cantilever modes (default 1, the paper's)")
-    p.add_argument("--json", action="store_true", help="print one JSON object")
+    _common.add_modes(p)
+    _common.add_atmosphere(p)
+    _common.add_json(p)
 
 
 def add_parser(sub):
     p = sub.add_parser("trim", help="trim the vehicle at a speed, altitude and flight-path angle")
-    _add_point_options(p)
+    add_point_options(p)
     p.set_defaults(run=run_trim)
     p = sub.add_parser("linearize", help="linearise about a trim point; modal analysis")
-    _add_point_options(p)
+    add_point_options(p)
     p.set_defaults(run=run_linearize)
     p = sub.add_parser("calibrate", help="fit the unpublished parameters to the paper's numbers")
     p.add_argument("--write", action="store_true",
@@ -39,22 +42,26 @@ def add_parser(sub):
     p.set_defaults(run=run_calibrate)
 
 
-def _trim_from_args(args):
+def trim_from_args(args):
+    """The trim point the point options name, in the chosen atmosphere."""
     from l1hsv.errors import ParameterError
-    from l1hsv.vehicle.model import Vehicle
+    from l1hsv.units import FT
+    from l1hsv.vehicle.reference import PAPER_ALTITUDE_FT, PAPER_SPEED_M_S
     from l1hsv.vehicle.trim import trim
 
-    if not math.isfinite(args.speed) or args.speed <= 0:
-        raise ParameterError("--speed", f"must be a positive speed in m/s, got {args.speed:g}")
-    if not math.isfinite(args.gamma_deg):
-        raise ParameterError("--gamma-deg", f"must be finite, got {args.gamma_deg!r}")
-    vehicle = Vehicle.paper(args.modes)
-    kw = {}
+    speed = PAPER_SPEED_M_S if args.speed is None else args.speed
+    if not math.isfinite(speed) or speed <= 0:
+        raise ParameterError("--speed", f"must be a positive speed in m/s, got {speed:g}")
+    if not (math.isfinite(args.gamma_deg) and abs(args.gamma_deg) < 30.0):
+        raise ParameterError("--gamma-deg", f"must be finite and within +-30 deg, got "
+                                            f"{args.gamma_deg:g}")
     if args.altitude_m is not None:
-        kw["altitude_m"] = args.altitude_m
-    elif args.altitude_ft is not None:
-        kw["altitude_ft"] = args.altitude_ft
-    return trim(vehicle, speed_m_s=args.speed, gamma_rad=math.radians(args.gamma_deg), **kw)
+        h, kw = args.altitude_m, {"altitude_m": args.altitude_m}
+    else:
+        ft = PAPER_ALTITUDE_FT if args.altitude_ft is None else args.altitude_ft
+        h, kw = ft * FT, {"altitude_ft": ft}
+    vehicle = _common.vehicle(args, h if math.isfinite(h) else None)
+    return trim(vehicle, speed_m_s=speed, gamma_rad=math.radians(args.gamma_deg), **kw)
 
 
 def _fmt(v):
@@ -66,9 +73,9 @@ def _fmt(v):
 
 
 def run_trim(args) -> int:
-    from l1hsv.vehicle.reference import TRIM_PAPER
+    from l1hsv.vehicle.reference import PAPER_ALTITUDE_FT, PAPER_SPEED_M_S, TRIM_PAPER
 
-    op = _trim_from_args(args)
+    op = trim_from_args(args)
     d = op.to_dict()
     if args.json:
         print(json.dumps(d))
@@ -76,7 +83,8 @@ def run_trim(args) -> int:
     print(f"Trim at V = {d['speed_m_s']:g} m/s, h = {d['altitude_ft']:.0f} ft "
           f"({d['altitude_m']:.1f} m), gamma = {d['gamma_deg']:g} deg, Mach {d['mach']:.3f}, "
           f"{d['n_modes']} mode(s)")
-    paper_point = (abs(d["speed_m_s"] - 2380) < 1e-9 and abs(d["altitude_ft"] - 85000) < 1e-6
+    paper_point = (abs(d["speed_m_s"] - PAPER_SPEED_M_S) < 1e-9
+                   and abs(d["altitude_ft"] - PAPER_ALTITUDE_FT) < 1e-6
                    and d["gamma_deg"] == 0)
     print(f"{'quantity':22s} {'ours':>14s} {'paper':>10s}")
     for key in ("theta_deg", "alpha_deg", "delta_e_deg", "xi_m", "thrust_N",
@@ -92,7 +100,7 @@ def run_linearize(args) -> int:
     from l1hsv.vehicle.compare import paper_comparison
     from l1hsv.vehicle.linearize import linearize
 
-    op = _trim_from_args(args)
+    op = trim_from_args(args)
     lm = linearize(op)
     comparison = paper_comparison(op, lm)
     if args.json:

@@ -1,0 +1,5 @@
+"""``python -m l1hsv.cli``: the console entry point."""
+
+from l1hsv.cli import run
+
+run()
