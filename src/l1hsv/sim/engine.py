@@ -181,8 +181,9 @@ def closed_loop_deriv(t, z, D, dz, aux, M, ws, code, left, monitor):
 
 @functools.cache
 def _bound_deriv(code: int):
-    """A compiled wrapper of :func:`closed_loop_deriv` with ``code`` a constant (one per code)."""
-    @njit(cache=False)
+    """A compiled wrapper of :func:`closed_loop_deriv` with ``code`` a constant (one per code,
+    cached on disk like :func:`runner`)."""
+    @njit
     def deriv(t, z, D, dz, aux, M, ws):
         closed_loop_deriv(t, z, D, dz, aux, M, ws, code, False, False)
 
