@@ -1,6 +1,8 @@
-"""Autopilot: the paper's cascaded L1 loops (this package holds their designs for now).
+"""The paper's cascaded autopilot as a compiled part of the closed loop.
 
-``l1_designs`` loads the four L1 loop designs of the paper (Section IV B-E) from
-``data/paper_l1.toml``; ``cli`` provides ``l1hsv design-check``. The autopilot itself is built
-in a later issue.
+``config`` loads and validates a configuration (the four L1 designs of ``l1_designs`` plus
+every choice the paper leaves open; the shipped ``paper-l1``, ``mrac`` and ``baseline``);
+``synthesis`` computes each loop's nominal feedback and scaling from the trim linearisation;
+``cascade`` owns the packed data, the state layout and the compiled kernel that the engine
+composes with the plant (docs/autopilot.md).
 """
