@@ -118,19 +118,7 @@ def step_metrics(ds: xr.Dataset, channel: str, t_step_s: float, *, band: float =
     out.update(_nan_metrics(channel))
 
     after = t >= t_step
-    # effort and structure need no settling
-    for name, unit in EFFORT_VARS.items():
-        if name in ds:
-            x = _var(ds, name)
-            dev = x[after] - x[0]
-            if np.all(np.isfinite(dev)):
-                out[f"{name}_peak_dev_{unit}"] = float(np.max(np.abs(dev)))
-                out[f"{name}_rms_dev_{unit}"] = float(np.sqrt(np.mean(dev ** 2)))
-    if "xi1" in ds:
-        xi = _var(ds, "xi1")[after]
-        if np.all(np.isfinite(xi)):
-            out["xi1_peak_to_peak_m"] = float(np.max(xi) - np.min(xi))
-
+    out.update(_effort(ds, after))      # effort and structure need no settling
     if out["status"] == "diverged":
         out["reason"] = f"run {out['status']}: {ds.attrs.get('message', '')}".strip()
         return out
@@ -157,44 +145,24 @@ def step_metrics(ds: xr.Dataset, channel: str, t_step_s: float, *, band: float =
     out["steady_state_error_pct"] = 100.0 * (r_f - y_f) / step
 
     ta, ya = t[after], y[after]
-    change = y_f - y0
-    peak = float(np.max((ya - y0) * np.sign(step))) * np.sign(step) + y0
-    out[f"peak_value_{u}"] = peak
-    if abs(change) <= band * abs(step):
-        out["reason"] = (f"{y_name} ends within +-{100 * band:g} % of the step of where it "
-                         f"started (peak {peak:.4g} {u}): it does not follow the command, so "
-                         f"rise time and overshoot are not defined")
-    elif abs(change) > 1e-12 * scale:
-        z = (ya - y0) / change          # 0 -> 1 in the direction of the response
-        t10, t90 = _first_crossing(ta, z, 0.1), _first_crossing(ta, z, 0.9)
-        out["rise_time_s"] = t90 - t10
-        out["overshoot_pct"] = 100.0 * max(0.0, float(np.max(z)) - 1.0)
+    out.update(_shape(ta, ya, y0, y_f, step, band, scale, y_name, u))
     width = band * abs(step)
-    outside = np.flatnonzero(np.abs(ya - y_f) > width)
-    if outside.size == 0:
-        t_settle = t_step
-    else:
-        j = int(outside[-1])
-        if j == ta.size - 1 or ta[j] >= t[final][0]:
-            out["reason"] = (f"{y_name} does not settle: it is outside +-{100 * band:g} % of the "
-                             f"step around its final value at t = {ta[j]:.6g} s, inside the final "
-                             f"{100 * final_fraction:g} % window")
-            return out
-        # interpolate the band exit between samples j and j+1
-        e0, e1 = abs(ya[j] - y_f) - width, abs(ya[j + 1] - y_f) - width
-        t_settle = float(ta[j] + e0 / (e0 - e1) * (ta[j + 1] - ta[j]))
+    t_window = t[final][0]
+    t_exit = _band_exit(ta, ya, y_f, width, t_window)
+    if math.isnan(t_exit):
+        j = int(np.flatnonzero(np.abs(ya - y_f) > width)[-1])
+        out["reason"] = (f"{y_name} does not settle: it is outside +-{100 * band:g} % of the "
+                         f"step around its final value at t = {ta[j]:.6g} s, inside the final "
+                         f"{100 * final_fraction:g} % window")
+        return out
+    t_settle = max(t_exit, t_step)
     out["settled"] = True
     out["settling_time_s"] = t_settle - t_step
     out["reaches_command"] = bool(abs(r_f - y_f) <= width)
     # settling to the command: from when on the response stays within the band around it
-    off = np.flatnonzero(np.abs(ya - r_f) > width)
-    if off.size == 0:
-        out["settling_time_to_command_s"] = 0.0
-    elif int(off[-1]) < ta.size - 1 and ta[int(off[-1])] < t[final][0]:
-        j = int(off[-1])
-        e0, e1 = abs(ya[j] - r_f) - width, abs(ya[j + 1] - r_f) - width
-        out["settling_time_to_command_s"] = float(ta[j] + e0 / (e0 - e1) * (ta[j + 1] - ta[j])
-                                                  - t_step)
+    t_cmd = _band_exit(ta, ya, r_f, width, t_window)
+    if not math.isnan(t_cmd):
+        out["settling_time_to_command_s"] = max(t_cmd, t_step) - t_step
     if abs(r_f - y_f) > width:
         why = (f"{y_name} settled {abs(r_f - y_f):.4g} {u} away from the command, more than the "
                f"{100 * band:g} % band")
@@ -209,6 +177,54 @@ def step_metrics(ds: xr.Dataset, channel: str, t_step_s: float, *, band: float =
         if res.size:
             out["gamma_flex_rms_rad"] = float(np.sqrt(np.mean(res ** 2)))
     return out
+
+
+def _effort(ds, after) -> dict:
+    """Peak and RMS deviation of the effort variables after the event; the beam's peak-to-peak."""
+    out = {}
+    for name, unit in EFFORT_VARS.items():
+        if name in ds:
+            x = _var(ds, name)
+            dev = x[after] - x[0]
+            if np.all(np.isfinite(dev)):
+                out[f"{name}_peak_dev_{unit}"] = float(np.max(np.abs(dev)))
+                out[f"{name}_rms_dev_{unit}"] = float(np.sqrt(np.mean(dev ** 2)))
+    if "xi1" in ds:
+        xi = _var(ds, "xi1")[after]
+        if np.all(np.isfinite(xi)):
+            out["xi1_peak_to_peak_m"] = float(np.max(xi) - np.min(xi))
+    return out
+
+
+def _shape(ta, ya, y0, y_f, step, band, scale, y_name, u) -> dict:
+    """Peak, and the 10-90 % rise time and overshoot when the response follows the step."""
+    change = y_f - y0
+    peak = float(np.max((ya - y0) * np.sign(step))) * np.sign(step) + y0
+    out = {f"peak_value_{u}": peak}
+    if abs(change) <= band * abs(step):
+        out["reason"] = (f"{y_name} ends within +-{100 * band:g} % of the step of where it "
+                         f"started (peak {peak:.4g} {u}): it does not follow the command, so "
+                         f"rise time and overshoot are not defined")
+    elif abs(change) > 1e-12 * scale:
+        z = (ya - y0) / change          # 0 -> 1 in the direction of the response
+        t10, t90 = _first_crossing(ta, z, 0.1), _first_crossing(ta, z, 0.9)
+        out["rise_time_s"] = t90 - t10
+        out["overshoot_pct"] = 100.0 * max(0.0, float(np.max(z)) - 1.0)
+    return out
+
+
+def _band_exit(ta, ya, target, width, t_window) -> float:
+    """The time from which ``ya`` stays within ``+-width`` of ``target`` (interpolated between
+    samples); ``-inf`` if it never leaves the band, NaN if it is still outside it in the final
+    window (from ``t_window``) or at the last sample."""
+    outside = np.flatnonzero(np.abs(ya - target) > width)
+    if outside.size == 0:
+        return -math.inf
+    j = int(outside[-1])
+    if j == ta.size - 1 or ta[j] >= t_window:
+        return math.nan
+    e0, e1 = abs(ya[j] - target) - width, abs(ya[j + 1] - target) - width
+    return float(ta[j] + e0 / (e0 - e1) * (ta[j + 1] - ta[j]))
 
 
 def held_deviation(ds: xr.Dataset, channel: str, t_from_s: float = 0.0) -> float:

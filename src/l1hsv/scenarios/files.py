@@ -1,0 +1,157 @@
+"""Scenario files: TOML with the units in the keys (``docs/scenarios.md``), and
+:func:`load_scenario` for a built-in name or a file. Part of :mod:`l1hsv.scenarios`."""
+
+from __future__ import annotations
+
+import tomllib
+from collections.abc import Mapping
+from pathlib import Path
+
+from l1hsv.errors import ParameterError
+from l1hsv.scenarios.scenario import BUILTIN, Scenario, Start
+from l1hsv.scenarios.signals import (
+    UNITS,
+    Doublet,
+    Hold,
+    Ramp,
+    Series,
+    Step,
+    Sum,
+    _check_channel,
+    _finite,
+)
+
+_SIGNAL_KEYS = {
+    "hold": (),
+    "step": ("t_s", "to"),
+    "ramp": ("t_start_s", "t_end_s", "to"),
+    "doublet": ("t_s", "amplitude", "width_s"),
+    "csv": ("path",),
+    "sum": ("terms",),
+}
+
+
+def _quantity(table: dict, base: str, channel: str, where: str) -> float:
+    """The value of the one key ``<base>_<unit>`` in ``table``, converted to SI."""
+    found = [(k, u) for u in UNITS[channel] if (k := f"{base}_{u}") in table]
+    if not found:
+        options = [f"{base}_{u}" for u in UNITS[channel]]
+        raise ParameterError(f"{where}.{options[0]}", f"missing; give one of {options}")
+    if len(found) > 1:
+        raise ParameterError(f"{where}.{found[1][0]}",
+                             f"give only one of {[k for k, _ in found]}")
+    key, unit = found[0]
+    return _finite(table[key], f"{where}.{key}") * UNITS[channel][unit]
+
+
+def _signal(table, channel: str, where: str, base_dir: Path):
+    if not isinstance(table, dict):
+        raise ParameterError(where, "must be a table")
+    kind = table.get("type")
+    if kind not in _SIGNAL_KEYS:
+        raise ParameterError(f"{where}.type", f"must be one of {list(_SIGNAL_KEYS)}, got {kind!r}")
+    allowed = {"type"}
+    for base in _SIGNAL_KEYS[kind]:
+        if base in ("to", "amplitude"):
+            allowed |= {f"{base}_{u}" for u in UNITS[channel]}
+        else:
+            allowed.add(base)
+    for key in table:
+        if key not in allowed:
+            raise ParameterError(f"{where}.{key}",
+                                 f"unknown key for type = {kind!r}; allowed {sorted(allowed)}")
+    for key in allowed - {"type"}:
+        if not key.startswith(("to_", "amplitude_")) and key not in table:
+            raise ParameterError(f"{where}.{key}", "missing")
+
+    def t(key):
+        return _finite(table[key], f"{where}.{key}")
+
+    try:
+        if kind == "hold":
+            return Hold()
+        if kind == "step":
+            return Step(t("t_s"), _quantity(table, "to", channel, where))
+        if kind == "ramp":
+            return Ramp(t("t_start_s"), t("t_end_s"), _quantity(table, "to", channel, where))
+        if kind == "doublet":
+            return Doublet(t("t_s"), _quantity(table, "amplitude", channel, where), t("width_s"))
+        if kind == "csv":
+            if not isinstance(table["path"], str):
+                raise ParameterError(f"{where}.path", "must be a string")
+            return Series.from_csv(base_dir / table["path"], channel)
+        terms = table["terms"]
+        if not isinstance(terms, list) or not terms:
+            raise ParameterError(f"{where}.terms", "must be a non-empty array of tables")
+        return Sum(tuple(_signal(term, channel, f"{where}.terms[{i}]", base_dir)
+                         for i, term in enumerate(terms)))
+    except ParameterError as exc:
+        if exc.field.startswith(where):
+            raise
+        raise ParameterError(f"{where}.{exc.field}", str(exc).split(": ", 1)[1]) from exc
+
+
+def _start(table) -> Start:
+    if not isinstance(table, dict):
+        raise ParameterError("start", "missing table [start]")
+    known = {f"speed_{u}" for u in UNITS["speed"]} | {f"altitude_{u}" for u in UNITS["altitude"]}
+    known |= {f"gamma_{u}" for u in UNITS["gamma"]}
+    for key in table:
+        if key not in known:
+            raise ParameterError(f"start.{key}", f"unknown key; allowed {sorted(known)}")
+    gamma = 0.0
+    if any(k.startswith("gamma_") for k in table):
+        gamma = _quantity(table, "gamma", "gamma", "start")
+    return Start(speed_m_s=_quantity(table, "speed", "speed", "start"),
+                 altitude_m=_quantity(table, "altitude", "altitude", "start"), gamma_rad=gamma)
+
+
+def scenario_from_dict(data: Mapping, base_dir=".") -> Scenario:
+    """Build a :class:`Scenario` from a parsed TOML document (see ``docs/scenarios.md``);
+    CSV paths are relative to ``base_dir``."""
+    base_dir = Path(base_dir)
+    known = {"name", "t_final_s", "outer", "primary", "start", "commands", "description"}
+    for key in data:
+        if key not in known:
+            raise ParameterError(key, f"unknown key; allowed {sorted(known)}")
+    if "name" not in data:
+        raise ParameterError("name", "missing")
+    if "description" in data and not isinstance(data["description"], str):
+        raise ParameterError("description", "must be a string")
+    commands_table = data.get("commands", {})
+    if not isinstance(commands_table, dict):
+        raise ParameterError("commands", "must be a table of channel tables")
+    commands = {}
+    for channel, table in commands_table.items():
+        _check_channel(channel, f"commands.{channel}")
+        commands[channel] = _signal(table, channel, f"commands.{channel}", base_dir)
+    for key in ("outer", "primary"):
+        if key in data and not isinstance(data[key], str):
+            raise ParameterError(key, f"must be a string, got {data[key]!r}")
+    return Scenario(
+        name=data["name"], start=_start(data.get("start")), commands=commands,
+        outer=data.get("outer", "gamma"), primary=data.get("primary", "gamma"),
+        t_final_s=_finite(data.get("t_final_s", 400.0), "t_final_s"),
+        description=data.get("description", ""))
+
+
+def load_scenario(path_or_name) -> Scenario:
+    """A built-in scenario by name (:data:`BUILTIN`) or a scenario TOML file.
+
+    Raises :class:`~l1hsv.errors.ParameterError` naming the offending key
+    (e.g. ``commands.gamma.to_deg``) for a bad file.
+    """
+    if isinstance(path_or_name, Scenario):
+        return path_or_name
+    if isinstance(path_or_name, str) and path_or_name in BUILTIN:
+        return BUILTIN[path_or_name]
+    path = Path(path_or_name)
+    if not path.is_file():
+        raise ParameterError("scenario", f"{path_or_name!r} is neither a built-in scenario "
+                                         f"{sorted(BUILTIN)} nor a file")
+    try:
+        with path.open("rb") as fh:
+            data = tomllib.load(fh)
+    except tomllib.TOMLDecodeError as exc:
+        raise ParameterError("scenario", f"{path}: not valid TOML ({exc})") from exc
+    return scenario_from_dict(data, base_dir=path.parent)
