@@ -1,4 +1,4 @@
-"""The command-line contract of issue 2 (other tools rely on it)."""
+"""The command-line contract of trim, linearize and the errors (other tools rely on it)."""
 
 import json
 import subprocess

@@ -94,3 +94,15 @@ def test_parameter_names_cover_the_model():
     for key in ("m0", "I0", "EI", "mt", "It", "d", "S", "cbar", "CM_alpha", "n_modes"):
         assert key in names
     assert math.isfinite(paper_params().EI)
+
+
+def test_write_params_writes_the_named_file_only(tmp_path):
+    from l1hsv.vehicle.calibrate import write_params
+    from l1hsv.vehicle.params import load_params, paper_params
+
+    p = paper_params()
+    path = write_params(p.replace(EI=2.0 * p.EI), tmp_path / "mine.toml")
+    back = load_params(path)
+    assert back.EI == 2.0 * p.EI and back.m0 == p.m0
+    assert paper_params().EI == p.EI           # the shipped file is untouched
+    assert [f.name for f in tmp_path.iterdir()] == ["mine.toml"]   # no temporary left

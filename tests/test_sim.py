@@ -1,4 +1,4 @@
-"""The closed loop: the paper's three manoeuvres with the faithful parameters (issue 4).
+"""The closed loop: the paper's three manoeuvres with the faithful parameters.
 
 Every number asserted here was measured with the shipped parameters; the tolerances beside them
 say how far a change may move it before the test fails. Where the faithful paper design does not

@@ -1,4 +1,4 @@
-"""Trim at the paper's point (issue acceptance numbers) and at the manoeuvres' start points."""
+"""Trim at the paper's point (its published numbers) and at the manoeuvres' start points."""
 
 import math
 

@@ -36,8 +36,9 @@ def add_parser(sub):
     add_point_options(p)
     p.set_defaults(run=run_linearize)
     p = sub.add_parser("calibrate", help="fit the unpublished parameters to the paper's numbers")
-    p.add_argument("--write", action="store_true",
-                   help="store the fitted values in the shipped parameter file")
+    p.add_argument("--write", default=None, metavar="TOML",
+                   help="write the fitted parameter set to this file (a parameter TOML, e.g. "
+                        "src/l1hsv/vehicle/data/paper.toml in a source checkout)")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.set_defaults(run=run_calibrate)
 
@@ -138,7 +139,7 @@ def run_calibrate(args) -> int:
     from l1hsv.vehicle.calibrate import FREE, calibrate, write_params
 
     result = calibrate()
-    path = write_params(result.params) if args.write else None
+    path = write_params(result.params, args.write) if args.write else None
     if args.json:
         print(json.dumps({
             "fitted": {k: getattr(result.params, k) for k in FREE},
@@ -155,5 +156,5 @@ def run_calibrate(args) -> int:
     if path:
         print(f"\nwritten to {path}")
     else:
-        print("\n(not written; pass --write to store them)", file=sys.stderr)
+        print("\n(not written; pass --write FILE to store them)", file=sys.stderr)
     return 0

@@ -1,6 +1,6 @@
 """Calibration: fit the parameters the paper does not publish to the numbers it does publish.
 
-Run ``l1hsv calibrate`` (``--write`` to store the result in the shipped parameter file). The fit is
+Run ``l1hsv calibrate`` (``--write FILE`` to store the result in a parameter file). The fit is
 a bounded nonlinear least-squares problem (``scipy.optimize.least_squares``, trust-region
 reflective) in the free parameters :data:`FREE` at the paper's trim state
 (2380 m/s, 85,000 ft, gamma 0, theta 1.62 deg, delta_e 11.4 deg, T = 1.12e4 N). Its targets:
@@ -256,14 +256,16 @@ def calibrate(start: VehicleParams | None = None, max_nfev: int = 400) -> Calibr
                              str(sol.message))
 
 
-def write_params(params: VehicleParams, path: Path | None = None) -> Path:
-    """Write ``params`` into the shipped TOML file (or ``path``), keeping its layout of entries."""
-    if path is None:
-        path = Path(str(resources.files("l1hsv.vehicle").joinpath("data/paper.toml")))
-    with path.open("rb") as fh:
-        original = tomllib.load(fh)
+def write_params(params: VehicleParams, path) -> Path:
+    """Write ``params`` to the parameter TOML file ``path`` (atomically), in the layout of the
+    shipped file (whose ``[meta]`` description it keeps). Never into the installed package
+    unless that is the path given: a source checkout updates its
+    ``src/l1hsv/vehicle/data/paper.toml`` by naming it."""
+    path = Path(path)
+    shipped = resources.files("l1hsv.vehicle").joinpath("data/paper.toml")
+    original = tomllib.loads(shipped.read_text())
     lines = ["# The paper's vehicle. Each entry: value (SI, rad), unit, provenance.",
-             "# \"fitted\" entries are written by `l1hsv calibrate --write`; see "
+             "# \"fitted\" entries are written by `l1hsv calibrate --write FILE`; see "
              "docs/calibration.md.", "[meta]",
              f"description = {_toml_str(original.get('meta', {}).get('description', ''))}", ""]
     for row in params.table():
@@ -273,10 +275,12 @@ def write_params(params: VehicleParams, path: Path | None = None) -> Path:
         lines += [f"[{name}]", f"value = {value_s}", f"unit = {_toml_str(row['unit'])}",
                   f"provenance = {_toml_str(row['provenance'])}", ""]
     text = "\n".join(lines)
-    tmp = path.with_suffix(".toml.tmp")
-    tmp.write_text(text)
-    tmp.replace(path)   # atomic: never a half-written parameter file
-    return path
+    from l1hsv._io import atomic_write
+
+    try:    # atomic: never a half-written parameter file
+        return atomic_write(path, lambda p: Path(p).write_text(text))
+    except OSError as exc:
+        raise CalibrationError(f"cannot write {str(path)!r}: {exc.strerror}") from exc
 
 
 def _toml_str(s: str) -> str:
