@@ -15,28 +15,48 @@ from l1hsv.scenarios import BUILTIN, Scenario, Series
 from l1hsv.sim.simulate import Status, simulate
 
 
-def _errors(dt, ref, t_final):
-    r = simulate(scenario=BUILTIN["gamma-step"], dt=dt, t_final=t_final, log_dt=0.02)
+def _run(dt, autopilot="paper-l1", t_final=60.0):
+    return simulate(autopilot=autopilot, scenario=BUILTIN["gamma-step"], dt=dt,
+                    t_final=t_final, log_dt=0.02)
+
+
+def _errors(r, ref):
     assert r.ok
     return {k: float(np.max(np.abs(r.dataset[k].values - ref.dataset[k].values)))
             for k in ("h", "gamma", "theta", "V")}
 
 
-def test_rk4_keeps_its_order_through_the_command_step():
-    """The gamma step over 0-60 s (the 3 deg step at 50 s inside), 2 ms and 1 ms against a
-    reference at 0.25 ms (dt/8). Measured orders: h 2.79, gamma 3.27, theta 4.02, V 3.33
-    (errors at 2 ms: 3.0e-9 m, 5.5e-12 rad, 5.8e-12 rad). Before the fix the step's last stage
-    read the command's later value and the run was first order (the h error halved with dt).
-    Below 1 ms the errors reach the loop's round-off floor (1e-13 rad in gamma), and the kinks
-    of the paper's law (|x| at x = 0, the projection's boundary layer, clip switches) allow
-    order 3, not 4, wherever the trajectory crosses them."""
-    ref = simulate(scenario=BUILTIN["gamma-step"], dt=2.5e-4, t_final=60.0, log_dt=0.02)
-    e2, e1 = _errors(2e-3, ref, 60.0), _errors(1e-3, ref, 60.0)
+def test_rk4_is_fourth_order_through_the_command_step_without_adaptation():
+    """The gamma step over 0-60 s (the 3 deg step at 50 s inside) with the adaptation off
+    (``baseline``: a smooth closed loop), 4 ms and 2 ms against 0.5 ms (dt/8). Measured orders:
+    gamma 4.06, theta 4.13, V 4.10. Before the fix the last stage of the step ending at the
+    command step read the command's later value and the run was first order; wrong stage
+    weights make it first order too. (h is at its round-off floor here, 4-5e-10 m: the ulp of
+    26 km times the square root of the number of steps.)"""
+    ref = _run(5e-4, "baseline")
+    e4, e2 = _errors(_run(4e-3, "baseline"), ref), _errors(_run(2e-3, "baseline"), ref)
+    order = {k: math.log2(e4[k] / e2[k]) for k in e4}
+    for k in ("gamma", "theta", "V"):
+        assert order[k] >= 3.8, order
+
+
+def test_rk4_order_with_the_paper_law():
+    """The same with the paper's L1 law, 2 ms and 1 ms against 0.25 ms (dt/8). Measured orders:
+    theta 4.02, gamma 3.27, V 3.33, h 2.79 (errors at 2 ms: 3.0e-9 m, 5.5e-12 rad, 5.8e-12 rad;
+    with the old first-order stepping the h error was 1.3e-2 m at 2 ms). What holds gamma and V
+    near 3: from t = 52.75 s the speed loop's omega estimate sits on its projection bound,
+    whose boundary layer (entered with a kink: the projection is C1, not C2) runs at
+    rate x dt = 2.86 at 2 ms, the edge of RK4's stability; the |x| kinks of the regressor do
+    not (with the smooth theta^T x regressor the orders are the same, 3.21 and 3.26). h: its
+    1 ms error (4.4e-10 m) is at the reference's own round-off floor (the difference of the
+    0.25 ms and 0.125 ms references), so its order reads low."""
+    ref, fine = _run(2.5e-4), _run(1.25e-4)
+    floor_h = float(np.max(np.abs(ref.dataset.h.values - fine.dataset.h.values)))
+    e2, e1 = _errors(_run(2e-3), ref), _errors(_run(1e-3), ref)
     order = {k: math.log2(e2[k] / e1[k]) for k in e2}
     assert order["theta"] >= 3.5, order
-    assert order["gamma"] >= 3.0, order
-    assert order["V"] >= 3.0, order
-    assert order["h"] >= 2.5, order
+    assert order["gamma"] >= 3.0 and order["V"] >= 3.0, order
+    assert order["h"] >= 3.5 or e1["h"] <= 2.0 * floor_h, (order, e1["h"], floor_h)
     assert e2["h"] < 1e-7 and e2["gamma"] < 1e-10      # measured 3.0e-9 m, 5.5e-12 rad
 
 
