@@ -101,3 +101,28 @@ def test_an_unknown_controller_is_rejected_with_the_key():
 
     with pytest.raises(ParameterError, match=r"controller\.law"):
         load_autopilot("paper-l1").replace(controller="lqr")
+
+
+@pytest.mark.parametrize("scenario", list(BUILTIN))
+def test_the_piecewise_constant_law_flies_each_manoeuvre_in_the_autopilot(scenario):
+    """The library's piecewise-constant law in every loop of the cascade, sampling every 2 ms.
+    Measured: the metrics of the projection law within 1 % (gamma step settles on its own final
+    value in 110.9 s against 110.2 s; speed 148.7 s; altitude 120.4 s, 21.1 % short), and no
+    stiffness: it has no continuous adaptation for the step to resolve."""
+    from l1hsv.metrics import scenario_metrics
+
+    r = simulate(autopilot="paper-l1-piecewise", scenario=BUILTIN[scenario])
+    assert r.status is Status.OK, r.message
+    assert r.dataset.attrs["controller"] == "l1-piecewise"
+    m = scenario_metrics(r.dataset, BUILTIN[scenario])
+    ref = {"gamma-step": 110.2, "speed-step": 148.7, "altitude-step": 120.5}[scenario]
+    assert m["settling_time_s"] == pytest.approx(ref, rel=0.01)
+    assert np.abs(r.dataset["pitch_sigma_um_hat"].values).max() > 0    # it samples
+
+
+def test_the_piecewise_law_needs_a_step_that_divides_its_period():
+    from l1hsv.errors import ParameterError
+
+    with pytest.raises(ParameterError, match="divide"):
+        simulate(autopilot="paper-l1-piecewise", scenario=BUILTIN["speed-step"], dt=1.5e-3,
+                 t_final=10.0)

@@ -37,10 +37,10 @@ from l1hsv._numba import njit
 from l1hsv.errors import ParameterError
 from l1hsv.l1 import layout as L
 from l1hsv.l1.core import (
-    l1_clip_at,
     l1_deriv_applied_at,
     l1_filter_hold_at,
     law_control_at,
+    law_post_step_at,
     law_rate_at,
 )
 
@@ -244,13 +244,24 @@ def cascade_deriv(t, z, C, rc, dz, aux, ub, xm, code, o0, monitor):
 
 
 @njit(inline="always")
-def cascade_post_step(z, C, code, o0):
-    """After a step: every estimate put back into its projection set; returns the count."""
+def cascade_post_step(z, C, code, o0, step, dt, xm):
+    """After step number ``step`` (length ``dt``): each loop's law acts on its state (the
+    projection laws put their estimates back into their sets, the piecewise-constant law
+    samples); returns the number of estimates clipped. ``xm``: a work vector of 2."""
     _, (op, og, ov, oa), sp, sg, sv, sa = layout(code, o0)
-    clips = l1_clip_at(z, op, _block(C, C_PP), sp[0], sp[2])
-    clips += l1_clip_at(z, og, _block(C, C_PG), sg[0], sg[2])
-    clips += l1_clip_at(z, ov, _block(C, C_PV), sv[0], sv[2])
-    clips += l1_clip_at(z, oa, _block(C, C_PA), sa[0], sa[2])
+    ap = _block(C, C_AP)
+    xm[0] = z[3] - ap[A_TH0]
+    xm[1] = z[4]
+    clips = law_post_step_at(z, op, _block(C, C_PP), xm, step, dt, sp[0], sp[1], sp[2])
+    xm[0] = ap[A_SXG] * (z[2] - ap[A_G0])
+    clips += law_post_step_at(z, og, _block(C, C_PG), xm, step, dt, sg[0], sg[1], sg[2])
+    xm[0] = ap[A_SXV] * (z[1] - ap[A_V0])
+    clips += law_post_step_at(z, ov, _block(C, C_PV), xm, step, dt, sv[0], sv[1], sv[2])
+    if ap[A_OUTER_ALT] != 0.0:
+        xm[0] = ap[A_SXH] * (z[0] - ap[A_H0])
+        clips += law_post_step_at(z, oa, _block(C, C_PA), xm, step, dt, sa[0], sa[1], sa[2])
+    else:
+        clips += law_post_step_at(z, oa, _block(C, C_PA), xm, -1, dt, sa[0], sa[1], sa[2])
     return clips
 
 
@@ -265,12 +276,13 @@ class PackedCascade:
     x0: np.ndarray
     code: int
     slices: dict[str, tuple[int, int]]
-    designs: dict
+    laws: dict
 
     def split(self, X: np.ndarray) -> dict[str, dict[str, np.ndarray]]:
         """Name the controller's part of a time series of states (``X``: rows of the
-        controller states): loop -> {x_hat, theta_hat, sigma_hat, omega_hat, x_filter}."""
-        return {loop: self.designs[loop].split_state(X[:, a:b])
+        controller states): loop -> {x_hat, theta_hat (or sigma_um_hat), sigma_hat, omega_hat,
+        x_filter}."""
+        return {loop: self.laws[loop].split_state(X[:, a:b])
                 for loop, (a, b) in self.slices.items()}
 
 
@@ -287,9 +299,8 @@ def pack_cascade(config, gains, op, outer_altitude: bool, x_start=None) -> Packe
     """Pack an :class:`~l1hsv.autopilot.config.AutopilotConfig` with its synthesised gains
     about the operating point ``op``; the predictors start at the measured loop states of
     ``x_start`` (default: the trim state, where every loop state is zero)."""
-    d = config.designs
-    law = config.law
-    packed = [np.ascontiguousarray(d[k].pack(law)) for k in LOOPS]
+    laws = config.laws()
+    packed = [np.ascontiguousarray(laws[k].pack(config.law)) for k in LOOPS]
     g = gains.loops
     x, u = op.x, op.u
     ap = np.zeros(N_AP)
@@ -313,7 +324,7 @@ def pack_cascade(config, gains, op, outer_altitude: bool, x_start=None) -> Packe
     check_block(C, code)
     units = {k: g[k].state_unit for k in ("gamma", "velocity", "altitude")}
     meas = _measured(op.x if x_start is None else x_start, op.x, units)
-    x0 = np.concatenate([d[k].initial_state(meas[k]) for k in LOOPS])
+    x0 = np.concatenate([laws[k].initial_state(meas[k]) for k in LOOPS])
     end, offs, *_ = layout(code, 0)
     if end != x0.size:
         raise ParameterError("designs", f"structure code {code} gives {end} controller states; "
@@ -321,4 +332,4 @@ def pack_cascade(config, gains, op, outer_altitude: bool, x_start=None) -> Packe
     bounds = [*offs, end]
     slices = {LOOPS[i]: (int(bounds[i]), int(bounds[i + 1])) for i in range(4)}
     C.setflags(write=False)
-    return PackedCascade(C, x0, code, slices, dict(d))
+    return PackedCascade(C, x0, code, slices, laws)

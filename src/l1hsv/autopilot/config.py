@@ -18,11 +18,17 @@ from l1hsv.units import DEG, FT, KM
 NOMINAL_MODES = ("linear-model", "none")
 #: The control laws a configuration may run in every loop (``[controller] law``): the paper's
 #: L1 laws, MRAC (the filter removed, C(s) = 1) or the non-adaptive baseline (adaptation off).
-CONTROLLER_LAWS = {"l1": "l1", "mrac": "mrac", "baseline": "fixed"}
+#: "l1-piecewise" runs the piecewise-constant (sampled-data) law of the L1 literature in every
+#: loop, sampling every ``sample_time_s``.
+CONTROLLER_LAWS = {"l1": "l1", "mrac": "mrac", "baseline": "fixed", "l1-piecewise": "piecewise"}
+#: The piecewise-constant law's sampling period in the shipped "paper-l1-piecewise" [s]:
+#: chosen: the default integration step (every step samples).
+PIECEWISE_TS_S = 2e-3
 #: The shipped autopilots by name: (file in the package, law).
 SHIPPED = {"paper-l1": ("paper_autopilot.toml", "l1"),
            "mrac": ("paper_autopilot.toml", "mrac"),
-           "baseline": ("paper_autopilot.toml", "baseline")}
+           "baseline": ("paper_autopilot.toml", "baseline"),
+           "paper-l1-piecewise": ("paper_autopilot.toml", "l1-piecewise")}
 SCALING_MODES = ("match-b", "unit")
 
 _SCHEMA = {
@@ -46,7 +52,8 @@ class AutopilotConfig:
     """Validated autopilot configuration (SI inside; the TOML file carries degrees)."""
 
     designs: MappingProxyType            # loop name -> L1Design
-    controller: str = "l1"               # l1 | mrac | baseline (CONTROLLER_LAWS)
+    controller: str = "l1"               # l1 | mrac | baseline | l1-piecewise (CONTROLLER_LAWS)
+    sample_time_s: float | None = None   # the piecewise-constant law's T_s (l1-piecewise only)
     nominal_feedback: str = "linear-model"
     scaling: str = "match-b"
     servo_omega_rad_s: float = 100.0
@@ -78,6 +85,14 @@ class AutopilotConfig:
         if self.controller not in CONTROLLER_LAWS:
             raise ParameterError("controller.law", f"must be one of {sorted(CONTROLLER_LAWS)}, "
                                  f"got {self.controller!r}")
+        if self.controller == "l1-piecewise":
+            ts = self.sample_time_s
+            if isinstance(ts, bool) or not (isinstance(ts, (int, float)) and math.isfinite(ts)
+                                            and ts > 0):
+                raise ParameterError("controller.sample_time_s", f"the piecewise law needs a "
+                                     f"positive sampling period in s, got {ts!r}")
+        elif self.sample_time_s is not None:
+            raise ParameterError("controller.sample_time_s", "only the l1-piecewise law samples")
         if self.nominal_feedback not in NOMINAL_MODES:
             raise ParameterError("nominal_feedback.mode", f"must be one of {NOMINAL_MODES}, "
                                  f"got {self.nominal_feedback!r}")
@@ -105,6 +120,15 @@ class AutopilotConfig:
     def law(self) -> str:
         """The library's law every loop runs (:data:`l1hsv.l1.layout.LAWS`)."""
         return CONTROLLER_LAWS[self.controller]
+
+    def laws(self) -> dict:
+        """Each loop's law object (``pack``, ``initial_state``, ``split_state``): its
+        :class:`L1Design`, or a :class:`~l1hsv.l1.piecewise.PiecewiseConstantLaw` on it."""
+        if self.law != "piecewise":
+            return dict(self.designs)
+        from l1hsv.l1.piecewise import PiecewiseConstantLaw
+
+        return {k: PiecewiseConstantLaw(d, self.sample_time_s) for k, d in self.designs.items()}
 
     def replace(self, **changes) -> AutopilotConfig:
         import dataclasses
@@ -150,9 +174,10 @@ def load_autopilot(path: str | Path | None = None) -> AutopilotConfig:
         if section not in _SCHEMA and section != "controller":
             raise ParameterError(section, f"unknown section in {source}; known: "
                                  + ", ".join(["controller", *_SCHEMA]))
-    controller = _controller(data.get("controller", {}), source)
+    controller, ts = _controller(data.get("controller", {}), source)
     if law is not None:
         controller = law
+        ts = PIECEWISE_TS_S if law == "l1-piecewise" else None
     values = {}
     prov = {}
     for section, keys in _SCHEMA.items():
@@ -187,6 +212,7 @@ def load_autopilot(path: str | Path | None = None) -> AutopilotConfig:
     return AutopilotConfig(
         designs=MappingProxyType(designs),
         controller=controller,
+        sample_time_s=ts,
         nominal_feedback=values[("nominal_feedback", "mode")],
         scaling=values[("scaling", "mode")],
         servo_omega_rad_s=values[("servo", "omega_rad_s")],
@@ -201,18 +227,23 @@ def load_autopilot(path: str | Path | None = None) -> AutopilotConfig:
     )
 
 
-def _controller(table, source) -> str:
-    """The optional ``[controller]`` table: ``law`` (default "l1")."""
+def _controller(table, source) -> tuple[str, float | None]:
+    """The optional ``[controller]`` table: ``law`` (default "l1") and, for "l1-piecewise",
+    ``sample_time_s``."""
     if not isinstance(table, dict):
         raise ParameterError("controller", f"must be a table in {source}")
     for key in table:
-        if key not in ("law", "provenance"):
-            raise ParameterError(f"controller.{key}", f"unknown key in {source}; known: law")
+        if key not in ("law", "sample_time_s", "provenance"):
+            raise ParameterError(f"controller.{key}", f"unknown key in {source}; known: law, "
+                                 "sample_time_s")
     law = table.get("law", "l1")
     if law not in CONTROLLER_LAWS:
         raise ParameterError("controller.law", f"must be one of {sorted(CONTROLLER_LAWS)}, "
                              f"got {law!r}")
-    return law
+    ts = table.get("sample_time_s")
+    if ts is not None and (isinstance(ts, bool) or not isinstance(ts, (int, float))):
+        raise ParameterError("controller.sample_time_s", f"must be a number, got {ts!r}")
+    return law, None if ts is None else float(ts)
 
 
 def _unit_factors(values) -> dict[str, float]:

@@ -30,6 +30,7 @@ from __future__ import annotations
 import numpy as np
 
 from l1hsv._numba import kernel, njit
+from l1hsv._rk4 import combine, stage
 from l1hsv.l1 import layout as L
 from l1hsv.l1.projection import clip_ball_at, clip_interval, proj_ball_at, proj_scalar
 
@@ -123,9 +124,11 @@ def l1_deriv_applied_at(z, o, x, r, p, dz, u, n, nd, nth):
     omega = z[o + i_om]
     # regressor term and theta law
     reg, thr = _regressor(z, o, x, p, n, nth)
-    if law == L.LAW_FIXED:
+    if law == L.LAW_FIXED or law == L.LAW_PIECEWISE:     # estimates held (between samples)
         for i in range(nth + 2):
             dz[o + i_th + i] = 0.0
+        if law == L.LAW_PIECEWISE:
+            thr = 0.0
     else:
         if p[L.REG] == 0.0:
             dz[o + i_th] = p[L.G_TH] * proj_scalar(z[o + i_th], -e * reg, 0.0, p[L.TH_MAX], eps)
@@ -144,6 +147,11 @@ def l1_deriv_applied_at(z, o, x, r, p, dz, u, n, nd, nth):
         for j in range(n):
             acc += p[oa + i * n + j] * z[o + j]
         dz[o + i] = acc + p[ob + i] * eta
+    if law == L.LAW_PIECEWISE:          # + b_perp sigma_um (the unmatched estimate)
+        obp = L.piecewise_offsets(n, nd)[0]
+        for i in range(n):
+            for j in range(n - 1):
+                dz[o + i] += p[obp + i * (n - 1) + j] * z[o + i_th + j]
     # filter of the control law (10)
     if law == L.LAW_MRAC:
         for i in range(nd):
@@ -175,8 +183,9 @@ def law_rate_at(z, o, x, p, u, n, nd, nth):
     larger of the prediction-error/estimate oscillation, sqrt((Gamma_theta ||x||^2 +
     Gamma_sigma + Gamma_omega u^2) b^T P b), and the projection's boundary layer where an
     estimate is pushed against its bound (:func:`_layer_rate`). A fixed-step integrator needs
-    ``rate * dt`` inside its stability region; 0 for the "fixed" law."""
-    if p[L.LAW] == L.LAW_FIXED:
+    ``rate * dt`` inside its stability region; 0 for the "fixed" and "piecewise" laws (no
+    continuous adaptation)."""
+    if p[L.LAW] == L.LAW_FIXED or p[L.LAW] == L.LAW_PIECEWISE:
         return 0.0
     _, ob, opb, _, _, _ = L.param_offsets(n, nd)
     i_th, i_si, i_om, _ = L.state_offsets(n, nth)
@@ -243,8 +252,38 @@ def l1_deriv(x_l1, x, r, p):
 
 
 @njit(inline="always")
+def law_sample_at(z, o, p, x, n, nd, nth):
+    """The "piecewise" law's sampling update at a sample time: [sigma_m; sigma_um] =
+    K (x_hat - x), written into the sigma_hat and theta_hat slots (state in place)."""
+    ok = L.piecewise_offsets(n, nd)[1]
+    i_th, i_si, _, _ = L.state_offsets(n, nth)
+    for i in range(n):
+        acc = 0.0
+        for j in range(n):
+            acc += p[ok + i * n + j] * (z[o + j] - x[j])
+        if i == 0:
+            z[o + i_si] = acc
+        else:
+            z[o + i_th + i - 1] = acc
+
+
+@njit(inline="always")
+def law_post_step_at(z, o, p, x, step, dt, n, nd, nth):
+    """After a step (number ``step``, length ``dt``): the projection laws put their estimates
+    back into their sets (returns the count); the "piecewise" law samples every T_s."""
+    if p[L.LAW] == L.LAW_PIECEWISE:
+        ns = int(p[L.TS] / dt + 0.5)
+        if step % ns == 0:
+            law_sample_at(z, o, p, x, n, nd, nth)
+        return 0
+    return l1_clip_at(z, o, p, n, nth)
+
+
+@njit(inline="always")
 def l1_clip_at(z, o, p, n, nth):
     """:func:`l1_clip` for the controller state stored at ``z[o:]`` (sizes: :func:`l1_sizes`)."""
+    if p[L.LAW] == L.LAW_PIECEWISE:     # its estimates are set by sampling, not projected
+        return 0
     i_si = L.state_offsets(n, nth)[1]
     count = 0
     if nth == 1:
@@ -285,9 +324,9 @@ def l1_step(x_l1, x, r, p, dt):
     k3 = np.empty(m)
     k4 = np.empty(m)
     u = l1_deriv_into(x_l1, x, r, p, k1)
-    l1_deriv_into(x_l1 + 0.5 * dt * k1, x, r, p, k2)
-    l1_deriv_into(x_l1 + 0.5 * dt * k2, x, r, p, k3)
-    l1_deriv_into(x_l1 + dt * k3, x, r, p, k4)
-    new = x_l1 + dt / 6.0 * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
+    l1_deriv_into(stage(x_l1, k1, 0.5 * dt), x, r, p, k2)
+    l1_deriv_into(stage(x_l1, k2, 0.5 * dt), x, r, p, k3)
+    l1_deriv_into(stage(x_l1, k3, dt), x, r, p, k4)
+    new = combine(x_l1, k1, k2, k3, k4, dt)
     clipped = l1_clip(new, p)
     return new, u, clipped

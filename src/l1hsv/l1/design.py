@@ -266,8 +266,10 @@ class L1Design:
         """Flat float64 parameter array read by the compiled kernels (layout in ``layout.py``),
         for one of the laws of :data:`~l1hsv.l1.layout.LAWS`: "l1" (the design's own), "mrac"
         (the same predictor and adaptive laws, C(s) = 1) or "fixed" (adaptation off)."""
-        if law not in L.LAWS:
-            raise DesignError("law", f"must be one of {sorted(L.LAWS)}, got {law!r}")
+        if law not in L.LAWS or law == "piecewise":
+            raise DesignError("law", f"must be one of {sorted(set(L.LAWS) - {'piecewise'})} "
+                                     f"(the piecewise law packs through PiecewiseConstantLaw), "
+                                     f"got {law!r}")
         a_d, b_d, c_d = self.D.state_space()
         n, nd = self.n, a_d.shape[0]
         head = np.zeros(L.HEADER)

@@ -13,7 +13,10 @@ under the error dynamics x_tilde' = A_m x_tilde + Bbar sigma_hat:
 
 The matrices e^{A_m T_s}, Phi(T_s) and the gain K = -Bbar^-1 Phi^-1 e^{A_m T_s} are computed once
 (Van Loan block exponential) when the :class:`PiecewiseConstantLaw` is built. The control law is
-(10) with the matched estimate only: u = -k D(s)(omega_0 u + sigma_hat_m - k_g r). The unmatched
+(10) with the matched estimate only: u = -k D(s)(omega_0 u + sigma_hat_m - k_g r). It packs to the
+layout every law of :mod:`l1hsv.l1.layout` shares, so it runs through the same kernels of
+:mod:`l1hsv.l1.core` (in the library's :func:`~l1hsv.l1.simulate` and in any loop of the
+autopilot). The unmatched
 compensation of the book's output-feedback/unmatched variants is not implemented; for matched
 uncertainty sigma_hat_um only absorbs transients.
 """
@@ -28,9 +31,9 @@ import scipy.linalg
 
 from l1hsv._numba import njit
 from l1hsv.errors import DesignError
+from l1hsv.l1 import layout as L
+from l1hsv.l1.core import l1_control_at, l1_deriv_into, l1_sizes, law_sample_at
 from l1hsv.l1.design import L1Design
-
-_HEADER = 5  # n, nd, k, k_g, omega_0
 
 
 def zoh_matrices(am: np.ndarray, ts: float) -> tuple[np.ndarray, np.ndarray]:
@@ -81,72 +84,63 @@ class PiecewiseConstantLaw:
         ead, phi = self.zoh
         return -np.linalg.solve(self.Bbar, np.linalg.solve(phi, ead))
 
-    def pack(self) -> np.ndarray:
+    @property
+    def n_theta(self) -> int:
+        """Size of the state's theta slot: the unmatched estimate sigma_um (n - 1, at least 1)."""
+        return max(1, self.design.n - 1)
+
+    def pack(self, law: str = "piecewise") -> np.ndarray:
+        """The shared packed layout of :mod:`l1hsv.l1.layout` (law "piecewise"): the design's
+        A_m, b, D(s), k, k_g, omega_0 and T_s, then b_perp and the gain K."""
+        if law != "piecewise":
+            raise DesignError("law", f"a PiecewiseConstantLaw packs as 'piecewise', got {law!r}")
         d = self.design
-        a_d, b_d, c_d = d.D.state_space()
-        head = np.array([d.n, a_d.shape[0], d.k, d.k_g, self.omega0], dtype=float)
-        return np.concatenate(
-            [head, d.Am.ravel(), d.b, self.Bbar.ravel(), self.gain.ravel(), a_d.ravel(), b_d, c_d]
-        )
+        p = d.pack("l1")
+        p[L.LAW] = L.LAW_PIECEWISE
+        p[L.NTH] = self.n_theta
+        p[L.TS] = self.Ts
+        bperp = self.Bbar[:, 1:] if d.n > 1 else np.zeros((1, 0))
+        return np.concatenate([p, bperp.ravel(), self.gain.ravel()])
 
     def state_size(self) -> int:
-        return 2 * self.design.n + self.design.D.order
+        return L.state_size(self.design.n, self.design.D.order, self.n_theta)
 
     def initial_state(self, x0=None) -> np.ndarray:
+        """[x_hat = x0, sigma_um = 0, sigma_m = 0, omega_0, x_D = 0]."""
         n = self.design.n
         x0 = np.zeros(n) if x0 is None else np.asarray(x0, dtype=float).ravel()
-        return np.concatenate([x0, np.zeros(n), np.zeros(self.design.D.order)])
+        return np.concatenate([x0, np.zeros(self.n_theta), [0.0, self.omega0],
+                               np.zeros(self.design.D.order)])
+
+    def split_state(self, x_pc: np.ndarray) -> dict[str, np.ndarray]:
+        """Name the parts of a state (or of a time series of states, last axis): x_hat,
+        sigma_hat (matched), sigma_um_hat (unmatched, n - 1 entries), omega_hat (omega_0),
+        x_filter."""
+        n = self.design.n
+        i_th, i_si, i_om, i_d = L.state_offsets(n, self.n_theta)
+        x_pc = np.asarray(x_pc)
+        return {"x_hat": x_pc[..., :i_th], "sigma_um_hat": x_pc[..., i_th:i_th + n - 1],
+                "sigma_hat": x_pc[..., i_si], "omega_hat": x_pc[..., i_om],
+                "x_filter": x_pc[..., i_d:]}
 
 
 @njit
 def pc_control(x_pc, p):
     """u = -k C_D x_D."""
-    n = int(p[0])
-    nd = int(p[1])
-    off_c = _HEADER + n * n + n + 2 * n * n + nd * nd + nd
-    chi = 0.0
-    for i in range(nd):
-        chi += p[off_c + i] * x_pc[2 * n + i]
-    return -p[2] * chi
+    n, nd, nth = l1_sizes(p)
+    return l1_control_at(x_pc, 0, p, n, nd, nth)
 
 
 @njit
 def pc_deriv_into(x_pc, x, r, p, out):
-    """Derivative of [x_hat, sigma_hat (held: zero derivative), x_D]; returns u."""
-    n = int(p[0])
-    nd = int(p[1])
-    oa = _HEADER
-    ob = oa + n * n
-    obb = ob + n
-    oad = obb + 2 * n * n
-    obd = oad + nd * nd
-    k_g = p[3]
-    w0 = p[4]
-    u = pc_control(x_pc, p)
-    for i in range(n):
-        acc = p[ob + i] * w0 * u
-        for j in range(n):
-            acc += p[oa + i * n + j] * x_pc[j] + p[obb + i * n + j] * x_pc[n + j]
-        out[i] = acc
-        out[n + i] = 0.0
-    rbar = w0 * u + x_pc[n] - k_g * r
-    for i in range(nd):
-        acc = 0.0
-        for j in range(nd):
-            acc += p[oad + i * nd + j] * x_pc[2 * n + j]
-        out[2 * n + i] = acc + p[obd + i] * rbar
-    return u
+    """Derivative of the state between samples (estimates held); returns u."""
+    return l1_deriv_into(x_pc, x, r, p, out)
 
 
 @njit
 def pc_sample(x_pc, x, p):
-    """The sampling update: state in, state out, sigma_hat = K (x_hat - x)."""
-    n = int(p[0])
-    ok = _HEADER + n * n + n + n * n
+    """The sampling update: state in, state out, [sigma_m; sigma_um] = K (x_hat - x)."""
+    n, nd, nth = l1_sizes(p)
     new = x_pc.copy()
-    for i in range(n):
-        acc = 0.0
-        for j in range(n):
-            acc += p[ok + i * n + j] * (x_pc[j] - x[j])
-        new[n + i] = acc
+    law_sample_at(new, 0, p, x, n, nd, nth)
     return new

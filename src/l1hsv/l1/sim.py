@@ -16,6 +16,7 @@ import numpy as np
 from numba.core.registry import CPUDispatcher
 
 from l1hsv._numba import njit
+from l1hsv._rk4 import combine, stage
 from l1hsv.errors import DesignError
 from l1hsv.l1.core import l1_clip, l1_deriv_into
 from l1hsv.l1.design import L1Design
@@ -70,20 +71,20 @@ def _run(rhs, cderiv, cpost, post_arg, xp0, xc0, p, cm, rs, dt, nsteps):
         u = cderiv(xc, cm @ xp, rs[2 * k], p, k1c)
         u_hist[k] = u
         k1p = rhs(t, xp, u)
-        xp2 = xp + 0.5 * dt * k1p
-        xc2 = xc + 0.5 * dt * k1c
+        xp2 = stage(xp, k1p, 0.5 * dt)
+        xc2 = stage(xc, k1c, 0.5 * dt)
         u2 = cderiv(xc2, cm @ xp2, rs[2 * k + 1], p, k2c)
         k2p = rhs(t + 0.5 * dt, xp2, u2)
-        xp3 = xp + 0.5 * dt * k2p
-        xc3 = xc + 0.5 * dt * k2c
+        xp3 = stage(xp, k2p, 0.5 * dt)
+        xc3 = stage(xc, k2c, 0.5 * dt)
         u3 = cderiv(xc3, cm @ xp3, rs[2 * k + 1], p, k3c)
         k3p = rhs(t + 0.5 * dt, xp3, u3)
-        xp4 = xp + dt * k3p
-        xc4 = xc + dt * k3c
+        xp4 = stage(xp, k3p, dt)
+        xc4 = stage(xc, k3c, dt)
         u4 = cderiv(xc4, cm @ xp4, rs[2 * k + 2], p, k4c)
         k4p = rhs(t + dt, xp4, u4)
-        xp = xp + dt / 6.0 * (k1p + 2.0 * k2p + 2.0 * k3p + k4p)
-        xc = xc + dt / 6.0 * (k1c + 2.0 * k2c + 2.0 * k3c + k4c)
+        xp = combine(xp, k1p, k2p, k3p, k4p, dt)
+        xc = combine(xc, k1c, k2c, k3c, k4c, dt)
         clips += cpost(xc, cm @ xp, p, k + 1, post_arg)
         if not (np.all(np.isfinite(xp)) and np.all(np.isfinite(xc))):
             ok = False
@@ -220,10 +221,10 @@ def _run_reference(f, a_m, b, omega, k_g, a_d, b_d, c_d, k, x0, rs, dt, nsteps):
         hist[i] = z[:n]
         k1, u = deriv(t, z, rs[2 * i])
         u_hist[i] = u
-        k2, _ = deriv(t + 0.5 * dt, z + 0.5 * dt * k1, rs[2 * i + 1])
-        k3, _ = deriv(t + 0.5 * dt, z + 0.5 * dt * k2, rs[2 * i + 1])
-        k4, _ = deriv(t + dt, z + dt * k3, rs[2 * i + 2])
-        z = z + dt / 6.0 * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
+        k2, _ = deriv(t + 0.5 * dt, stage(z, k1, 0.5 * dt), rs[2 * i + 1])
+        k3, _ = deriv(t + 0.5 * dt, stage(z, k2, 0.5 * dt), rs[2 * i + 1])
+        k4, _ = deriv(t + dt, stage(z, k3, dt), rs[2 * i + 2])
+        z = combine(z, k1, k2, k3, k4, dt)
     hist[nsteps] = z[:n]
     u_hist[nsteps] = -k * (c_d @ z[n:])
     return hist, u_hist

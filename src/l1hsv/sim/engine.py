@@ -350,7 +350,7 @@ def _integrate(z, dt, n_steps, log_every, D, env, TL, Z, AUX, work, aux, M, ws, 
         if bad >= 0:
             out[0], out[1], out[2] = STATUS_NONFINITE, step, bad
             break
-        clips += ctrl.cascade_post_step(z, C, ccode, nx)
+        clips += ctrl.cascade_post_step(z, C, ccode, nx, step, dt, ws[4 + n_modes:6 + n_modes])
         outside = _outside(z, env, n_modes)
         if step % log_every == 0 or outside >= 0:
             closed_loop_deriv(t1, z, D, zt, aux, M, ws, code, False, True)

@@ -246,6 +246,12 @@ def simulate(vehicle: Vehicle | None = None, autopilot: AutopilotConfig | str | 
     vehicle = _vehicle_in(vehicle, atmosphere, scenario)
     t_final = float(scenario.t_final_s if t_final is None else t_final)
     _check_step(dt, t_final)
+    if autopilot.law == "piecewise":
+        ratio = autopilot.sample_time_s / dt
+        if round(ratio) < 1 or abs(ratio - round(ratio)) > 1e-9 * ratio:
+            raise ParameterError("dt", f"the piecewise law samples every "
+                                       f"{autopilot.sample_time_s:g} s: dt = {dt:g} s must "
+                                       f"divide it")
     if not (isinstance(log_dt, (int, float)) and math.isfinite(log_dt) and log_dt >= dt):
         raise ParameterError("log_dt", f"must be >= dt = {dt!r} s, got {log_dt!r}")
     if scenario.outer not in ("gamma", "altitude"):
@@ -387,7 +393,7 @@ def _dataset(vehicle, pk: Packed, t, Z, AUX):
     data["speed_of_sound"] = ("time", a, {"units": "m/s", "long_name": "speed of sound"})
     data["gravity"] = ("time", g, {"units": "m/s^2", "long_name": "gravity"})
     for loop, parts in pk.cascade.split(Z[:, pk.nx:]).items():
-        for key in ("theta_hat", "sigma_hat", "omega_hat"):
+        for key in (k for k in parts if k not in ("x_hat", "x_filter")):
             arr = np.asarray(parts[key])
             cols = [arr] if arr.ndim == 1 else [arr[:, i] for i in range(arr.shape[1])]
             for i, col in enumerate(cols):
