@@ -10,6 +10,7 @@ from __future__ import annotations
 import numpy as np
 
 from l1hsv._numba import njit
+from l1hsv._rk4 import combine, stage
 from l1hsv.errors import ParameterError
 from l1hsv.vehicle import kernel
 
@@ -24,22 +25,14 @@ def _rk4(x0, u, P, atm, dt, n_steps, every):
     k2 = np.empty(nx)
     k3 = np.empty(nx)
     k4 = np.empty(nx)
-    xt = np.empty(nx)
     out[0] = x
     r = 1
     for step in range(1, n_steps + 1):
         kernel.vehicle_rhs(x, u, P, atm, k1)
-        for i in range(nx):
-            xt[i] = x[i] + 0.5 * dt * k1[i]
-        kernel.vehicle_rhs(xt, u, P, atm, k2)
-        for i in range(nx):
-            xt[i] = x[i] + 0.5 * dt * k2[i]
-        kernel.vehicle_rhs(xt, u, P, atm, k3)
-        for i in range(nx):
-            xt[i] = x[i] + dt * k3[i]
-        kernel.vehicle_rhs(xt, u, P, atm, k4)
-        for i in range(nx):
-            x[i] += dt / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
+        kernel.vehicle_rhs(stage(x, k1, 0.5 * dt), u, P, atm, k2)
+        kernel.vehicle_rhs(stage(x, k2, 0.5 * dt), u, P, atm, k3)
+        kernel.vehicle_rhs(stage(x, k3, dt), u, P, atm, k4)
+        x = combine(x, k1, k2, k3, k4, dt)
         if step % every == 0:
             out[r] = x
             r += 1
