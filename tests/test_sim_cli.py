@@ -14,7 +14,7 @@ EXAMPLES = Path(__file__).resolve().parents[1] / "examples" / "scenarios"
 
 def test_simulate_json(tmp_path, capsys):
     assert main(["simulate", "speed-step", "--t-final", "120", "--out", str(tmp_path),
-                 "--json"]) == 0
+                 "--csv", "--json"]) == 0
     d = json.loads(capsys.readouterr().out)
     for key in ("name", "status", "settling_time_s", "overshoot_pct", "figure_files",
                 "wall_time_s", "real_time_factor"):

@@ -38,14 +38,15 @@ class ReportEntry:
     metrics: dict | None = None
 
 
-def save_dataset(ds: xr.Dataset, out_dir, stem: str) -> tuple[Path, Path]:
-    """Write ``<stem>.nc`` (netCDF4, every variable and attribute) and ``<stem>.csv`` (the
-    variables along ``time`` only, one column each named ``<name>_<unit>``, e.g. ``gamma_rad``,
-    ``V_m_s``, ``M_a_N_m``; first column ``time_s``). Returns both paths."""
+def save_dataset(ds: xr.Dataset, out_dir, stem: str, csv: bool = True) -> tuple[Path, ...]:
+    """Write ``<stem>.nc`` (netCDF4, every variable and attribute) and, with ``csv``,
+    ``<stem>.csv`` (the variables along ``time`` only, one column each named ``<name>_<unit>``,
+    e.g. ``gamma_rad``, ``V_m_s``, ``M_a_N_m``; first column ``time_s``). Returns the paths."""
     out_dir = Path(out_dir)
     nc = write_netcdf(ds, out_dir / f"{stem}.nc")
-    csv = write_csv(ds, out_dir / f"{stem}.csv")
-    return nc, csv
+    if not csv:
+        return (nc,)
+    return nc, write_csv(ds, out_dir / f"{stem}.csv")
 
 
 def _fmt(value) -> str:

@@ -23,6 +23,9 @@ def _common_options(p):
     _common.add_modes(p)
     _common.add_atmosphere(p)
     p.add_argument("--no-figures", action="store_true", help="skip the figures")
+    p.add_argument("--csv", action="store_true",
+                   help="also write the time series as CSV (formatting 640,000 numbers costs "
+                        "about 0.2 s a run; the netCDF file holds everything)")
     _common.add_json(p)
 
 
@@ -54,7 +57,7 @@ def _run_one(scenario, args, autopilot, out_dir: Path):
     result = simulate(vehicle, autopilot, scenario, dt=dt, t_final=args.t_final)
     wall = time.perf_counter() - t0
     ds = result.dataset
-    data_files = save_dataset(ds, out_dir, scenario.name)
+    data_files = save_dataset(ds, out_dir, scenario.name, csv=args.csv)
     figure_files = []
     if not args.no_figures:
         from l1hsv.plots import figure_data, render  # matplotlib only inside render
