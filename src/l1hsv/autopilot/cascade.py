@@ -36,13 +36,7 @@ import numpy as np
 from l1hsv._numba import njit
 from l1hsv.errors import ParameterError
 from l1hsv.l1 import layout as L
-from l1hsv.l1.core import (
-    l1_deriv_applied_at,
-    l1_filter_hold_at,
-    law_control_at,
-    law_post_step_at,
-    law_rate_at,
-)
+from l1hsv.l1.core import l1_filter_hold_at, law_control_at, law_deriv_at, law_post_step_at
 
 #: The loops, in the order of their states and packed designs.
 LOOPS = ("pitch", "gamma", "velocity", "altitude")
@@ -150,21 +144,22 @@ def _clamp(v, lo, hi):
 
 
 @njit(inline="always")
-def _limited_loop(z, o, p, sz, xm, r, nominal, s, lo, hi, dz):
+def _limited_loop(z, o, p, sz, xm, r, nominal, s, lo, hi, dz, monitor):
     """One loop (sizes ``sz``): its law's signal u, the physical command ``nominal + s u``
     clipped to [lo, hi], and the loop's derivative driven by the signal the plant really gets
     (the clipped one), with the filter held while it would push further into the limit
-    (anti-windup). Returns (command, u, the signal applied)."""
+    (anti-windup). Returns (command, u, the square of the adaptive laws' rate with
+    ``monitor``, else 0)."""
     n, nd, nth = sz
     u = law_control_at(z, o, p, xm, r, n, nd, nth)
     raw = nominal + s * u
     cmd = _clamp(raw, lo, hi)
     ua = u if cmd == raw else (cmd - nominal) / s
-    l1_deriv_applied_at(z, o, xm, r, p, dz, ua, n, nd, nth)
+    rate2 = law_deriv_at(z, o, xm, r, p, dz, ua, n, nd, nth, monitor)
     if cmd != raw:
         l1_filter_hold_at(dz, o, p, (1.0 if raw > cmd else -1.0) * (1.0 if s > 0 else -1.0),
                           n, nd, nth)
-    return cmd, u, ua
+    return cmd, u, rate2
 
 
 @njit(inline="always")
@@ -173,24 +168,22 @@ def cascade_deriv(t, z, C, rc, dz, aux, ub, xm, code, o0, monitor):
     plant input ``ub = [T, M_a]``, the controller's derivative ``dz[o0:]`` and ``aux``
     (:data:`AUX_NAMES`); ``rc = [gamma_c, V_c, h_c]`` are the commands, ``xm`` a work vector of
     2 entries. With ``monitor`` it also logs the fastest adaptive-law rate
-    (:func:`~l1hsv.l1.core.law_rate_at`, over the loops) in ``aux[AUX_RATE]``; else that
+    (:func:`~l1hsv.l1.core.law_deriv_at`, over the loops) in ``aux[AUX_RATE]``; else that
     entry is left as it was."""
     end, (op, og, ov, oa), sp, sg, sv, sa = layout(code, o0)
     ap = _block(C, C_AP)
     pp, pg, pv, pa = _block(C, C_PP), _block(C, C_PG), _block(C, C_PV), _block(C, C_PA)
     h, Vt, gam, th, q, de, dde = z[0], z[1], z[2], z[3], z[4], z[5], z[6]
     g_c, v_c, h_c = rc[0], rc[1], rc[2]
-    rate = 0.0
+    rate2 = 0.0
 
     # altitude loop -> gamma command
     g0, gmax = ap[A_G0], ap[A_GMAX]
     xm[0] = ap[A_SXH] * (h - ap[A_H0])
     if ap[A_OUTER_ALT] != 0.0:
-        gam_cmd, u_a, ua = _limited_loop(z, oa, pa, sa, xm, ap[A_SXH] * (h_c - ap[A_H0]),
-                                         g0 + ap[A_KH] * xm[0], ap[A_SH], g0 - gmax, g0 + gmax,
-                                         dz)
-        if monitor:
-            rate = max(rate, law_rate_at(z, oa, xm, pa, ua, sa[0], sa[1], sa[2]))
+        gam_cmd, u_a, rate2 = _limited_loop(z, oa, pa, sa, xm, ap[A_SXH] * (h_c - ap[A_H0]),
+                                            g0 + ap[A_KH] * xm[0], ap[A_SH], g0 - gmax,
+                                            g0 + gmax, dz, monitor)
     else:
         u_a = 0.0
         for i in range(oa, end):
@@ -200,27 +193,25 @@ def cascade_deriv(t, z, C, rc, dz, aux, ub, xm, code, o0, monitor):
     # flight-path loop -> pitch command
     th0, thmax = ap[A_TH0], ap[A_THMAX]
     xm[0] = ap[A_SXG] * (gam - g0)
-    th_cmd, u_g, ua = _limited_loop(z, og, pg, sg, xm, ap[A_SXG] * (gam_cmd - g0),
+    th_cmd, u_g, r2 = _limited_loop(z, og, pg, sg, xm, ap[A_SXG] * (gam_cmd - g0),
                                     th0 + ap[A_KG] * xm[0], ap[A_SG], th0 - thmax, th0 + thmax,
-                                    dz)
-    if monitor:
-        rate = max(rate, law_rate_at(z, og, xm, pg, ua, sg[0], sg[1], sg[2]))
+                                    dz, monitor)
+    rate2 = max(rate2, r2)
 
     # speed loop -> thrust
     xm[0] = ap[A_SXV] * (Vt - ap[A_V0])
-    T, u_v, ua = _limited_loop(z, ov, pv, sv, xm, ap[A_SXV] * (v_c - ap[A_V0]),
-                               ap[A_T0] + ap[A_KV] * xm[0], ap[A_SV], ap[A_TMIN], ap[A_TMAX], dz)
-    if monitor:
-        rate = max(rate, law_rate_at(z, ov, xm, pv, ua, sv[0], sv[1], sv[2]))
+    T, u_v, r2 = _limited_loop(z, ov, pv, sv, xm, ap[A_SXV] * (v_c - ap[A_V0]),
+                               ap[A_T0] + ap[A_KV] * xm[0], ap[A_SV], ap[A_TMIN], ap[A_TMAX], dz,
+                               monitor)
+    rate2 = max(rate2, r2)
 
     # pitch loop -> elevator command
     xm[0] = th - th0
     xm[1] = q
-    de_cmd, u_p, ua = _limited_loop(z, op, pp, sp, xm, th_cmd - th0,
+    de_cmd, u_p, r2 = _limited_loop(z, op, pp, sp, xm, th_cmd - th0,
                                     ap[A_DE0] + ap[A_KP_TH] * xm[0] + ap[A_KP_Q] * xm[1],
-                                    ap[A_SP], -ap[A_DEMAX], ap[A_DEMAX], dz)
-    if monitor:
-        rate = max(rate, law_rate_at(z, op, xm, pp, ua, sp[0], sp[1], sp[2]))
+                                    ap[A_SP], -ap[A_DEMAX], ap[A_DEMAX], dz, monitor)
+    rate2 = max(rate2, r2)
 
     # servo -> actuator moment
     w_s = ap[A_WS]
@@ -240,7 +231,7 @@ def cascade_deriv(t, z, C, rc, dz, aux, ub, xm, code, o0, monitor):
     aux[9] = u_v
     aux[10] = u_p
     if monitor:
-        aux[AUX_RATE] = rate
+        aux[AUX_RATE] = np.sqrt(rate2)
 
 
 @njit(inline="always")

@@ -76,6 +76,12 @@ def run() -> None:  # pragma: no cover - exercised by the CLI tests in subproces
     generation-0 threshold of 700 the collector walked them 70 ms of a 1.35 s ``simulate`` and
     0.4 s of a 4.5 s ``reproduce``; peak memory is unchanged (364 MB in ``reproduce``)."""
     gc.set_threshold(50_000, 20, 100)
+    # one BLAS thread: the process's linear algebra is small (the mode shapes' Gauss-Legendre
+    # nodes, 4 x 4 Lyapunov equations, a 30 x 30 eigenproblem), where a pool of threads costs
+    # more than it gives: numpy's leggauss(256) took 0.04-0.14 s with two threads, 0.01 s with
+    # one (measured). Set before numpy is imported; a value the user set wins.
+    for var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+        os.environ.setdefault(var, "1")
     code = main()
     try:
         if sys.stdout is not None:

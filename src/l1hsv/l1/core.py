@@ -22,7 +22,8 @@ The same kernels run the two comparison laws of :data:`l1hsv.l1.layout.LAWS` (``
 "mrac" (C(s) = 1, the control cancels the whole estimate) and "fixed" (adaptation off). Every
 law shares one small interface: :func:`law_control_at` (control output),
 :func:`l1_deriv_applied_at` (derivative), :func:`l1_filter_hold_at` (anti-windup),
-:func:`l1_clip_at` (after a step) and :func:`law_rate_at` (the rate a step must resolve).
+:func:`law_post_step_at` (after a step: clip, or sample) and :func:`law_deriv_at` (the
+derivative, with the rate a step must resolve).
 """
 
 from __future__ import annotations
@@ -110,11 +111,38 @@ def l1_deriv_applied_at(z, o, x, r, p, dz, u, n, nd, nth):
     actuator limit clipped it: then the predictor keeps describing the real plant input),
     and the sizes (:func:`l1_sizes`) given. The "fixed" law holds the estimates; "mrac" holds
     the (unused) filter states at zero. Returns ``u``."""
+    law_deriv_at(z, o, x, r, p, dz, u, n, nd, nth, False)
+    return u
+
+
+@njit(inline="always")
+def _layer_rate2(theta, y, centre, half_width, eps, gain):
+    """The square of |d theta'/d theta| for ``theta' = gain Proj(theta, y)`` where the
+    projection acts (the boundary layer, pushed outward), else 0; the rate is
+    gain |y| 2 (1 + eps) |d| / (eps w^2)."""
+    d = theta - centre
+    w2 = half_width * half_width
+    if d * y <= 0.0 or (eps + 1.0) * d * d <= w2:
+        return 0.0
+    g = gain * y * 2.0 * (eps + 1.0) * d / (eps * w2)
+    return g * g
+
+
+@njit(inline="always")
+def law_deriv_at(z, o, x, r, p, dz, u, n, nd, nth, monitor):
+    """The derivative of :func:`l1_deriv_applied_at`; with ``monitor`` it also returns the
+    square of the fastest rate [1/s] the adaptive laws add to the closed loop at this state
+    (else 0): the larger of the prediction-error/estimate oscillation,
+    (Gamma_theta ||x||^2 + Gamma_sigma + Gamma_omega u^2) b^T P b, and the projection's
+    boundary layer where an estimate is pushed against its bound (:func:`_layer_rate2`). A
+    fixed-step integrator needs ``rate * dt`` inside its stability region; 0 for the "fixed"
+    and "piecewise" laws (no continuous adaptation)."""
     oa, ob, opb, oad, obd, _ = L.param_offsets(n, nd)
     i_th, i_si, i_om, i_d = L.state_offsets(n, nth)
     k_g = p[L.KG]
     eps = p[L.EPS]
     law = p[L.LAW]
+    rate2 = 0.0
 
     # x_tilde^T P b
     e = 0.0
@@ -130,16 +158,29 @@ def l1_deriv_applied_at(z, o, x, r, p, dz, u, n, nd, nth):
         if law == L.LAW_PIECEWISE:
             thr = 0.0
     else:
+        lo = p[L.OM_LO]
+        hi = p[L.OM_HI]
         if p[L.REG] == 0.0:
             dz[o + i_th] = p[L.G_TH] * proj_scalar(z[o + i_th], -e * reg, 0.0, p[L.TH_MAX], eps)
         else:
             proj_ball_at(z, o + i_th, nth, -e, x, p[L.TH_MAX], eps, p[L.G_TH], dz, o + i_th)
         # sigma and omega laws (9)
         dz[o + i_si] = p[L.G_SI] * proj_scalar(sigma, -e, 0.0, p[L.SI_B], eps)
-        lo = p[L.OM_LO]
-        hi = p[L.OM_HI]
         dz[o + i_om] = p[L.G_OM] * proj_scalar(omega, -e * u, 0.5 * (lo + hi), 0.5 * (hi - lo),
                                                eps)
+        if monitor:
+            x2 = reg * reg
+            if p[L.REG] != 0.0:
+                x2 = 0.0
+                for i in range(n):
+                    x2 += x[i] * x[i]
+            rate2 = abs(p[L.BPB]) * (p[L.G_TH] * x2 + p[L.G_SI] + p[L.G_OM] * u * u)
+            rate2 = max(rate2, _layer_rate2(sigma, -e, 0.0, p[L.SI_B], eps, p[L.G_SI]))
+            rate2 = max(rate2, _layer_rate2(omega, -e * u, 0.5 * (lo + hi), 0.5 * (hi - lo),
+                                            eps, p[L.G_OM]))
+            if p[L.REG] == 0.0:
+                rate2 = max(rate2, _layer_rate2(z[o + i_th], -e * reg, 0.0, p[L.TH_MAX], eps,
+                                                p[L.G_TH]))
     eta = omega * u + thr + sigma
     # predictor (8)
     for i in range(n):
@@ -163,57 +204,7 @@ def l1_deriv_applied_at(z, o, x, r, p, dz, u, n, nd, nth):
             for j in range(nd):
                 acc += p[oad + i * nd + j] * z[o + i_d + j]
             dz[o + i_d + i] = acc + p[obd + i] * rbar
-    return u
-
-
-@njit(inline="always")
-def _layer_rate(theta, y, centre, half_width, eps, gain):
-    """|d theta'/d theta| of ``theta' = gain Proj(theta, y)`` where the projection acts (the
-    boundary layer, pushed outward), else 0: gain |y| 2 (1 + eps) |d| / (eps w^2)."""
-    d = theta - centre
-    w2 = half_width * half_width
-    if d * y <= 0.0 or (eps + 1.0) * d * d <= w2:
-        return 0.0
-    return gain * abs(y) * 2.0 * (eps + 1.0) * abs(d) / (eps * w2)
-
-
-@njit(inline="always")
-def law_rate_at(z, o, x, p, u, n, nd, nth):
-    """The fastest rate [1/s] the adaptive laws add to the closed loop at this state: the
-    larger of the prediction-error/estimate oscillation, sqrt((Gamma_theta ||x||^2 +
-    Gamma_sigma + Gamma_omega u^2) b^T P b), and the projection's boundary layer where an
-    estimate is pushed against its bound (:func:`_layer_rate`). A fixed-step integrator needs
-    ``rate * dt`` inside its stability region; 0 for the "fixed" and "piecewise" laws (no
-    continuous adaptation)."""
-    if p[L.LAW] == L.LAW_FIXED or p[L.LAW] == L.LAW_PIECEWISE:
-        return 0.0
-    _, ob, opb, _, _, _ = L.param_offsets(n, nd)
-    i_th, i_si, i_om, _ = L.state_offsets(n, nth)
-    e = 0.0
-    bpb = 0.0
-    x2 = 0.0
-    for i in range(n):
-        e += (z[o + i] - x[i]) * p[opb + i]
-        bpb += p[ob + i] * p[opb + i]
-        x2 += x[i] * x[i]
-    reg, _ = _regressor(z, o, x, p, n, nth)
-    if p[L.REG] != 0.0:
-        reg = np.sqrt(x2)
-    osc = np.sqrt(abs(bpb) * (p[L.G_TH] * reg * reg + p[L.G_SI] + p[L.G_OM] * u * u))
-    eps = p[L.EPS]
-    lo, hi = p[L.OM_LO], p[L.OM_HI]
-    rate = osc
-    r = _layer_rate(z[o + i_si], -e, 0.0, p[L.SI_B], eps, p[L.G_SI])
-    if r > rate:
-        rate = r
-    r = _layer_rate(z[o + i_om], -e * u, 0.5 * (lo + hi), 0.5 * (hi - lo), eps, p[L.G_OM])
-    if r > rate:
-        rate = r
-    if p[L.REG] == 0.0:
-        r = _layer_rate(z[o + i_th], -e * reg, 0.0, p[L.TH_MAX], eps, p[L.G_TH])
-        if r > rate:
-            rate = r
-    return rate
+    return rate2
 
 
 @njit(inline="always")

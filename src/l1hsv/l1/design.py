@@ -287,6 +287,7 @@ class L1Design:
         head[L.OM_LO], head[L.OM_HI] = self.omega_bounds
         head[L.EPS] = self.projection_eps
         head[L.LAW] = L.LAWS[law]
+        head[L.BPB] = float(self.b @ self.P @ self.b)
         return np.concatenate(
             [head, self.Am.ravel(), self.b, self.P @ self.b, a_d.ravel(), b_d, c_d]
         )

@@ -25,7 +25,7 @@ the last stage of the step that ends at a jump would read the later value and ma
 run first order.
 
 **Step check.** At the first stage of every step the controller reports the fastest rate its
-adaptive laws add (:func:`l1hsv.l1.core.law_rate_at`: the prediction-error/estimate
+adaptive laws add (:func:`l1hsv.l1.core.law_deriv_at`: the prediction-error/estimate
 oscillation and the projection's boundary layer at a bound). The first step at which
 ``rate * dt`` exceeds :data:`STIFF_LIMIT` and the largest value reached are returned: the run
 is marked, not stopped (:mod:`l1hsv.sim.simulate` turns it into the run's status).
