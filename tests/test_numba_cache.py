@@ -108,3 +108,28 @@ def test_hot_kernels_run_without_reference_counting():
     assert allocates_with_runtime(3) == 1.0
     with pytest.raises(numba.core.errors.TypingError):   # no runtime: no array creation
         allocates(3)
+
+
+def _trim_cli(cache: Path) -> subprocess.CompletedProcess:
+    env = {**os.environ, "L1HSV_CACHE_DIR": str(cache)}
+    env.pop("NUMBA_DISABLE_JIT", None)
+    return subprocess.run([sys.executable, "-m", "l1hsv.cli", "trim", "--json"], env=env,
+                          capture_output=True, text=True, timeout=600)
+
+
+def test_a_corrupt_cache_heals_itself_with_one_warning(tmp_path):
+    cache = tmp_path / "cache"
+    first = _trim_cli(cache)
+    assert first.returncode == 0, first.stderr
+    entries = sorted(cache.rglob("*.nb[ic]"))
+    assert entries
+    for i, f in enumerate(entries):       # garbage, empty and truncated files
+        f.write_bytes(b"" if i % 3 == 0 else b"\x00garbage\xff" * (i % 3))
+    second = _trim_cli(cache)
+    assert second.returncode == 0, second.stderr
+    assert second.stdout == first.stdout                     # the same numbers
+    warnings = [ln for ln in second.stderr.splitlines() if ln.strip()]
+    assert len(warnings) == 1 and "could not be read" in warnings[0], second.stderr
+    assert "Traceback" not in second.stderr
+    third = _trim_cli(cache)                                 # healed: silent
+    assert third.returncode == 0 and not third.stderr.strip(), third.stderr

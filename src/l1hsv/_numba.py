@@ -130,7 +130,63 @@ def _install_locator() -> bool:
         return False
     if not any(c.__name__ == "SourceKeyedLocator" for c in classes):
         classes.insert(0, SourceKeyedLocator)
+    _heal_on_load(caching)
     return True
+
+
+#: Whether a cache entry that could not be read has been reported in this process (once).
+_WARNED = []
+
+
+def _heal_on_load(caching) -> None:
+    """A cache entry of ours that cannot be read (garbage, an empty or truncated file: numba
+    raises ``UnpicklingError``, ``EOFError``, ...) is a cache miss: it is reported once on
+    stderr, its files removed, and the function compiled again (and saved anew). Numba writes
+    each file to a unique temporary name and renames it, so processes compiling at once never
+    leave a half-written one; this covers what was damaged by other means."""
+    cache_cls = getattr(caching, "Cache", None)
+    original = getattr(cache_cls, "load_overload", None)
+    if original is None or getattr(original, "_l1hsv_heals", False):  # pragma: no cover
+        return
+
+    def load_overload(self, sig, target_context):
+        try:
+            return original(self, sig, target_context)
+        except Exception as exc:
+            locator = getattr(getattr(self, "_impl", None), "locator", None)
+            if type(locator).__name__ != "SourceKeyedLocator":
+                raise
+            cache_file = getattr(self, "_cache_file", None)
+            index = getattr(cache_file, "_index_path", None)
+            removed = _remove_entry(index)
+            if not _WARNED:
+                _WARNED.append(True)
+                import sys
+
+                sys.stderr.write(f"l1hsv: warning: the compiled-code cache entry {index} could "
+                                 f"not be read ({type(exc).__name__}); "
+                                 f"{'removed, ' if removed else ''}compiling again\n")
+            return None
+
+    load_overload._l1hsv_heals = True
+    cache_cls.load_overload = load_overload
+
+
+def _remove_entry(index_path) -> bool:
+    """Remove a function's cache index and its data files (``<stem>.*.nbi`` / ``.nbc``)."""
+    if not index_path:
+        return False
+    index = Path(index_path)
+    stem = index.name[: -len(".nbi")] if index.name.endswith(".nbi") else index.stem
+    removed = False
+    for f in index.parent.glob(f"{stem}*"):
+        if f.suffix in (".nbi", ".nbc"):
+            try:
+                f.unlink()
+                removed = True
+            except OSError:
+                pass
+    return removed
 
 
 #: How many source keys' caches to keep (older ones, from earlier versions, are removed).
