@@ -29,11 +29,14 @@ log, ``t_eval`` for solve_ivp, ``T`` for ``input_output_response``). The referen
 (round-off accumulating in h over ~500,000 steps) is estimated as its difference from the engine
 at dt = 2 ms / 32 and printed.
 
-**Matched accuracy.** solve_ivp RK45 at the loosest rtol of the grid whose altitude error is at
-most the engine's at its default dt (also the cost interpolated on the work-precision curve at
-exactly that error); nlsys at the same rtol (it wraps solve_ivp: the same error). The headline
-ratio is wall time per simulated second over the same interval, adaptive solver / engine at
-2 ms (wall time of the integration calls only: no setup, the engine's logging included).
+**Matched accuracy.** The headline is the cost of solve_ivp RK45 at exactly the engine's
+altitude error at its default dt: interpolated (log-log) on RK45's work-precision curve between
+the loosest rtol of the grid whose error is at most the engine's and the next looser one; the
+run at that grid rtol itself (somewhat more accurate than the engine) is printed beside it.
+nlsys the same way (it wraps solve_ivp: at one rtol, the same error). The ratio is wall time per
+simulated second over the same interval, adaptive solver / engine at 2 ms (the integration calls
+only: no setup; the engine's logging included); the runs behind the headline are timed again,
+interleaved, and the best of all timings kept (the machine is shared).
 
 Beside it, labelled, the ratio with the model as **plain Python** (the same sources with
 ``NUMBA_DISABLE_JIT=1``, in a subprocess) over a short window, t = 48..54 s, from the engine's
@@ -41,11 +44,13 @@ state at 48 s (the old script's headline; slow, so short), against the engine ov
 window.
 
 Also: the engine's cost per RK4 step over the whole 400 s manoeuvre (1 and 5 modes, dt = 2 and
-1 ms, best of 3, the runner call only) and the real-time factor; a work-precision diagram (error
-against wall time per simulated second, log-log) saved as ``closed_loop_work_precision.png``
-beside this file (``--out``) with the printed table as ``.txt`` beside it; the targets with the
-measured values. Options: ``--json`` (one JSON object on stdout), ``--quick`` (a short smoke
-run), ``--compile`` (first-compile cost with a fresh cache, in a subprocess: slow).
+1 ms, best of 6 timings, 3 of them interleaved, the runner call only; a run that diverges is
+timed over the tens of seconds before its step check flags it) and the real-time factor; a
+work-precision diagram (error against wall time per simulated second, log-log) saved as
+``closed_loop_work_precision.png`` beside this file (``--out``), with the printed table as
+``.txt`` beside it; the targets with the measured values. Options: ``--json`` (one JSON object
+on stdout), ``--quick`` (a short smoke run), ``--compile`` (first-compile cost with a fresh
+cache, in a subprocess: slow).
 
     python benchmarks/closed_loop.py [--quick] [--json] [--out PATH] [--compile]
 """
@@ -54,6 +59,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import functools
 import json
 import math
 import os
@@ -95,10 +101,12 @@ TARGETS = {  # name: (description, bound, kind)
 
 QUICK = {"window": (48.0, 52.0), "plain_window": (49.5, 50.5), "engine_dts": (4e-3, 2e-3, 1e-3),
          "rk45_rtols": (1e-5, 1e-6, 1e-7, 1e-8), "dop853_rtols": (), "lsoda_rtols": (),
-         "nlsys_rtols": (), "step_t_final": 20.0, "modes": (1,), "repeat": 1}
+         "nlsys_rtols": (), "step_t_final": 20.0, "modes": (1,), "repeat": 1,
+         "retime_rounds": 0}
 FULL = {"window": WINDOW_S, "plain_window": PLAIN_WINDOW_S, "engine_dts": ENGINE_DTS,
         "rk45_rtols": RK45_RTOLS, "dop853_rtols": DOP853_RTOLS, "lsoda_rtols": LSODA_RTOLS,
-        "nlsys_rtols": NLSYS_RTOLS, "step_t_final": STEP_T_FINAL, "modes": (1, 5), "repeat": 3}
+        "nlsys_rtols": NLSYS_RTOLS, "step_t_final": STEP_T_FINAL, "modes": (1, 5), "repeat": 3,
+        "retime_rounds": 3}
 
 
 def _log(*args):
@@ -364,13 +372,15 @@ def _with_errors(row: dict, Yref) -> dict:
 def match(rows: list[dict], target: float) -> dict:
     """The loosest-rtol row whose altitude error is <= ``target`` (``rows``: one method, any
     order), and the cost interpolated (log-log) at exactly ``target`` between it and the next
-    looser row. When no row reaches the target, the most accurate row with ``reached`` False
-    (its cost is then a lower bound of the matched cost); ``matched`` is None without rows."""
+    looser row (``looser``). When no row reaches the target, the most accurate row with
+    ``reached`` False (its cost is then a lower bound of the matched cost); ``matched`` is None
+    without rows."""
     rows = sorted((r for r in rows if r["success"] and math.isfinite(r["err_h_m"])),
                   key=lambda r: -r["rtol"])
     for i, r in enumerate(rows):
         if r["err_h_m"] <= target:
             interp = r["wall_per_sim_s"]
+            looser = rows[i - 1] if i > 0 else None
             if i > 0:
                 p = rows[i - 1]
                 x0, x1 = math.log(p["err_h_m"]), math.log(r["err_h_m"])
@@ -378,23 +388,31 @@ def match(rows: list[dict], target: float) -> dict:
                 if x0 != x1:
                     f = (math.log(target) - x0) / (x1 - x0)
                     interp = math.exp(y0 + f * (y1 - y0))
-            return {"matched": r, "reached": True, "interpolated_wall_per_sim_s": interp}
+            return {"matched": r, "reached": True, "looser": looser,
+                    "interpolated_wall_per_sim_s": interp}
     if not rows:
-        return {"matched": None, "reached": False, "interpolated_wall_per_sim_s": math.nan}
+        return {"matched": None, "reached": False, "looser": None,
+                "interpolated_wall_per_sim_s": math.nan}
     best = min(rows, key=lambda r: r["err_h_m"])
-    return {"matched": best, "reached": False,
+    return {"matched": best, "reached": False, "looser": None,
             "interpolated_wall_per_sim_s": best["wall_per_sim_s"]}
 
 
 # ---- engine cost per step over the whole manoeuvre ---------------------------------------------
+@functools.cache
+def _packed_builtin(n_modes: int, scenario: str):
+    from l1hsv.scenarios import BUILTIN
+
+    return pack_scenario(n_modes, BUILTIN[scenario])
+
+
 def engine_step_cost(n_modes: int, dt: float, t_final: float = STEP_T_FINAL, repeat: int = 3,
                      scenario: str = SCENARIO) -> dict:
     """The engine over [0, t_final] of ``scenario`` (logging every 0.02 s, as ``simulate``):
     wall time of the runner call, best of ``repeat``, per RK4 step."""
-    from l1hsv.scenarios import BUILTIN
     from l1hsv.sim import engine as E
 
-    pk = pack_scenario(n_modes, BUILTIN[scenario])
+    pk = _packed_builtin(n_modes, scenario)
     run = E.runner(pk.code)
     n = round(t_final / dt)
     every = max(1, round(SAMPLE_DT / dt))
@@ -407,21 +425,25 @@ def engine_step_cost(n_modes: int, dt: float, t_final: float = STEP_T_FINAL, rep
     ok = out[4] == E.STATUS_OK
     return {"n_modes": n_modes, "dt_s": dt, "steps": n, "t_final_s": t_final, "wall_s": best,
             "us_per_step": best / n * 1e6, "real_time_factor": t_final / best,
-            "success": bool(ok), "t_fail_s": None if ok else out[5] * dt}
+            "success": bool(ok), "t_fail_s": None if ok else out[5] * dt,
+            "t_stiff_s": None if out[8] < 0 else out[8] * dt}
 
 
 def engine_step_cost_completed(n_modes: int, dt: float, t_final: float = STEP_T_FINAL,
                                repeat: int = 3) -> dict:
     """:func:`engine_step_cost` over [0, t_final], or, when that run diverges, over the whole
-    tens of seconds before the divergence (a cost per step of steps actually taken)."""
+    tens of seconds before its step check first flags it (the cost of steps actually taken, on
+    the part of the trajectory that is still sound)."""
     r = engine_step_cost(n_modes, dt, t_final, repeat)
     if r["success"]:
         return r
     t_fail = r["t_fail_s"]
-    t_ok = max(10.0, 10.0 * math.floor((t_fail - 5.0) / 10.0))
+    t_bad = t_fail if r["t_stiff_s"] is None else min(t_fail, r["t_stiff_s"])
+    t_ok = max(10.0, 10.0 * math.floor(t_bad / 10.0))
     _log(f"  the run diverges at t = {t_fail:.4g} s: timed over t = 0..{t_ok:g} s instead")
     r = engine_step_cost(n_modes, dt, t_ok, repeat)
     r["diverges_at_s"] = t_fail
+    r["flagged_at_s"] = t_bad
     return r
 
 
@@ -477,7 +499,8 @@ E.runner(pk.code)(pk.z0, 2e-3, 10, 1, pk.data, pk.env)
 t3 = time.perf_counter()
 E.closed_loop_rhs(pk.data, pk.code)(0.0, pk.z0)
 t4 = time.perf_counter()
-print(t1 - t, t2 - t1, t3 - t2, t4 - t3)
+from l1hsv._numba import SOURCE_KEY
+print(t1 - t, t2 - t1, t3 - t2, t4 - t3, SOURCE_KEY)
 """
 
 
@@ -493,7 +516,10 @@ def compile_cost() -> dict:
             out = subprocess.run([sys.executable, "-c", _COMPILE], env=env, capture_output=True,
                                  text=True, check=True, cwd=root).stdout.split()
             res[label] = dict(zip(("import_s", "pack_s", "engine_first_call_s",
-                                   "rhs_first_call_s"), map(float, out), strict=True))
+                                   "rhs_first_call_s"), map(float, out[:4]), strict=True))
+            res[label]["source_key"] = out[4]
+    # an edit of the compiled sources between the two processes makes the second one compile too
+    res["same_sources"] = res["cold"]["source_key"] == res["warm"]["source_key"]
     return res
 
 
@@ -503,7 +529,15 @@ _STYLE = {"engine": ("C3", "o", "-"), "solve_ivp RK45": ("C0", "s", "-"),
           "nlsys RK45": ("C1", "D", "-")}
 
 
-def plot_work_precision(rows: list[dict], engine_err: float, floor: float, path, title: str):
+def _decade(rtol) -> bool:
+    return rtol is not None and abs(math.log10(rtol) - round(math.log10(rtol))) < 1e-6
+
+
+def plot_work_precision(rows: list[dict], engine_err: float, floor: float, path, title: str,
+                        headline=()):
+    """Error against cost, log-log: one line per method (rows of :func:`run`), the matched
+    grid settings ringed, the ``headline`` points ((error, cost, method) interpolated at the
+    engine's error) starred, the engine's error at 2 ms and the reference's floor marked."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -520,20 +554,40 @@ def plot_work_precision(rows: list[dict], engine_err: float, floor: float, path,
         color, marker, ls = _STYLE.get(method, ("k", "x", "-"))
         label = method if method == "engine" else f"{method} (compiled rhs)"
         ax.plot([r["err_h_m"] for r in pts], [r["wall_per_sim_s"] for r in pts], ls=ls,
-                marker=marker, color=color, label=label)
-        if method in ("engine", "solve_ivp RK45"):
-            for r in pts:
-                text = r["setting"].replace("dt ", "").replace("rtol ", "")
-                ax.annotate(text, (r["err_h_m"], r["wall_per_sim_s"]), fontsize=7,
-                            textcoords="offset points", xytext=(4, 4 if method == "engine"
-                                                                  else -10), color=color)
+                marker=marker, color=color, label=label, ms=5)
+        for r in pts:
+            if str(r.get("note", "")).startswith("matched"):
+                ax.plot(r["err_h_m"], r["wall_per_sim_s"], "o", ms=11, mfc="none", mec="k",
+                        mew=0.9)
+            if method == "engine":
+                text = r["setting"].replace("dt ", "")
+            elif method in ("solve_ivp RK45", "nlsys RK45") and _decade(r.get("rtol")):
+                text = f"{r['rtol']:.0e}".replace("e-0", "e-")
+            else:
+                continue
+            ax.annotate(text, (r["err_h_m"], r["wall_per_sim_s"]), fontsize=7, color=color,
+                        textcoords="offset points",
+                        xytext=(4, 4) if method != "solve_ivp RK45" else (2, -11))
+    ax.plot([], [], "o", ms=11, mfc="none", mec="k", mew=0.9,
+            label="loosest grid rtol at the engine's accuracy")
+    for x, y, method in headline:
+        if math.isfinite(x) and math.isfinite(y):
+            ax.plot(x, y, "*", ms=12, color=_STYLE.get(method, ("k",))[0], mec="k", mew=0.6)
+    if headline:
+        ax.plot([], [], "*", ms=12, color="w", mec="k", mew=0.6,
+                label="interpolated at the engine's error (headline)")
+    ax.autoscale_view()
+    x0, x1 = ax.get_xlim()
+    y0, y1 = ax.get_ylim()
     ax.axvline(engine_err, color="0.4", ls="--", lw=0.8)
-    ax.text(engine_err, ax.get_ylim()[1], " engine error at 2 ms", fontsize=7, va="top",
-            color="0.3")
-    if math.isfinite(floor) and floor > 0:
-        ax.axvspan(ax.get_xlim()[0], floor, color="0.85", zorder=0)
-        ax.text(floor, ax.get_ylim()[0], "reference floor ", fontsize=7, ha="right",
-                va="bottom", color="0.4")
+    ax.text(engine_err, y1, " engine's error at 2 ms", fontsize=7, va="top", color="0.3")
+    if math.isfinite(floor) and 0 < floor:
+        x0 = min(x0, floor / 3)
+        ax.axvspan(x0, floor, color="0.88", zorder=0)
+        ax.text(floor, y0, "reference\nfloor ", fontsize=7, ha="right", va="bottom",
+                color="0.35")
+    ax.set_xlim(x0, x1)
+    ax.set_ylim(y0, y1)
     ax.set_xlabel("max |h - h_ref| over the interval [m]")
     ax.set_ylabel("wall time per simulated second [s]")
     ax.set_title(title, fontsize=9)
@@ -575,20 +629,33 @@ def run(cfg: dict, out_path, do_compile: bool = False) -> tuple[dict, list[str]]
     import control
     import scipy
 
+    from l1hsv._numba import SOURCE_KEY
+    from l1hsv.sim.simulate import DEFAULT_DT as SIM_DT
+
+    if SIM_DT != DEFAULT_DT:
+        _log(f"note: l1hsv's default step is now {SIM_DT} s; this script measures {DEFAULT_DT} s")
     rep = cfg["repeat"]
     t0, t1 = cfg["window"]
     L = []
     L.append(f"l1hsv closed-loop benchmark ({SCENARIO}, paper-l1 autopilot), this machine: "
              f"python {platform.python_version()}, numpy {np.__version__}, scipy "
-             f"{scipy.__version__}, control {control.__version__}, {os.cpu_count()} cores")
+             f"{scipy.__version__}, control {control.__version__}, {os.cpu_count()} cores; "
+             f"compiled-source key {SOURCE_KEY}, {_git_describe()}")
 
     # the engine's cost per step over the whole manoeuvre
     steps = {}
-    for m in cfg["modes"]:
+    for modes in cfg["modes"]:
         for dt in (DEFAULT_DT, DEFAULT_DT / 2):
-            _log(f"engine cost per step: {m} mode(s), dt {dt * 1e3:g} ms "
+            _log(f"engine cost per step: {modes} mode(s), dt {dt * 1e3:g} ms "
                  "(the first call of a structure compiles it: ~1-2 min once, then cached)")
-            steps[(m, dt)] = engine_step_cost_completed(m, dt, cfg["step_t_final"], rep)
+            steps[(modes, dt)] = engine_step_cost_completed(modes, dt, cfg["step_t_final"], rep)
+    for k in range(cfg["retime_rounds"]):      # again, interleaved (a shared machine)
+        _log(f"engine cost per step again, interleaved, round {k + 1} of {cfg['retime_rounds']}")
+        for (modes, dt), s in steps.items():
+            again = engine_step_cost(modes, dt, s["t_final_s"], repeat=1)
+            if again["wall_s"] < s["wall_s"]:
+                s.update({key: again[key] for key in ("wall_s", "us_per_step",
+                                                      "real_time_factor")})
 
     # the window
     _log(f"setup: engine from t = 0 to {t0:g} s at dt {DEFAULT_DT / REF_DIVISOR * 1e3:g} ms")
@@ -623,21 +690,41 @@ def run(cfg: dict, out_path, do_compile: bool = False) -> tuple[dict, list[str]]
     ivp["note"] = "matched" if m["reached"] else "most accurate (engine's error not reached)"
     rtol_m = ivp["rtol"]
     nl_rows = []
-    for rtol in sorted({*cfg["nlsys_rtols"], rtol_m}, reverse=True):
+    bracket = {rtol_m} | ({m["looser"]["rtol"]} if m["looser"] is not None else set())
+    for rtol in sorted({*cfg["nlsys_rtols"], *bracket}, reverse=True):
         _log(f"nlsys RK45 rtol {rtol:.3g}")
         r = _with_errors(nlsys_window(case, rtol, "RK45", rhs, repeat=max(1, rep - 1)), ref)
         nl_rows.append(r)
     rows.extend(nl_rows)
     nl = next(r for r in nl_rows if r["rtol"] == rtol_m)
-    nl["note"] = "matched (same rtol)"
+    nl["note"] = "matched (same rtol)" if m["reached"] else "the same rtol"
+    _log("solve_ivp RK45 ending the first segment exactly at the step")
+    exact = _with_errors(solve_ivp_window(case, rtol_m, "RK45", rhs, repeat=rep,
+                                          exact_end=True), ref)
+    # the headline's runs again, interleaved (a shared machine: the best of all the timings)
+    head = [eng, ivp, nl, exact]
+    if m["looser"] is not None:
+        head += [m["looser"], next(r for r in nl_rows if r["rtol"] == m["looser"]["rtol"])]
+    for k in range(cfg["retime_rounds"]):
+        _log(f"the headline's runs again, interleaved, round {k + 1} of {cfg['retime_rounds']}")
+        for r in head:
+            if r["method"] == "engine":
+                again = engine_window(case, r["dt_s"], repeat=3)
+            elif r["method"] == "nlsys RK45":
+                again = nlsys_window(case, r["rtol"], "RK45", rhs)
+            else:
+                again = solve_ivp_window(case, r["rtol"], "RK45", rhs, exact_end=r is exact)
+            if again["wall_s"] < r["wall_s"]:
+                r["wall_s"], r["wall_per_sim_s"] = again["wall_s"], again["wall_per_sim_s"]
+    base = eng["wall_per_sim_s"]
+    m = match(rk45, target)
+    mn = match(nl_rows, target)
     others = {}
     for method in ("DOP853", "LSODA"):
         mm = match([r for r in rows if r["method"] == f"solve_ivp {method}"], target)
         if mm["matched"] is not None and mm["reached"]:
             mm["matched"]["note"] = "matched"
             others[method] = mm["matched"]
-    _log("solve_ivp RK45 ending the first segment exactly at the step")
-    exact = _with_errors(solve_ivp_window(case, rtol_m, "RK45", rhs, exact_end=True), ref)
 
     # plain Python, short window, against the engine and the compiled rhs on the same window
     p0, p1 = cfg["plain_window"]
@@ -647,22 +734,23 @@ def run(cfg: dict, out_path, do_compile: bool = False) -> tuple[dict, list[str]]
     peng = _with_errors(engine_window(pcase, DEFAULT_DT, repeat=max(rep, 5)), pref)
     pivp_c = _with_errors(solve_ivp_window(pcase, rtol_m, "RK45", repeat=rep), pref)
     pnl_c = _with_errors(nlsys_window(pcase, rtol_m, "RK45", repeat=rep), pref)
-    pure = plain_python(pcase, rtol_m, repeat=1 if cfg is QUICK else 2)
+    pure = plain_python(pcase, rtol_m, repeat=rep)
     pivp = _with_errors(pure["solve_ivp"], pref)
     pnl = _with_errors(pure["nlsys"], pref)
 
     compile_res = compile_cost() if do_compile else None
 
     # ---- report
-    base = eng["wall_per_sim_s"]
     e1 = steps[(1, DEFAULT_DT)]
     L.append("")
-    L.append("Engine cost per RK4 step, whole manoeuvre (t = 0..{:g} s, runner call only, best "
-             "of {}):".format(cfg["step_t_final"], rep))
+    L.append("Engine cost per RK4 step, whole manoeuvre (t = 0..{:g} s, logging every 0.02 s, "
+             "runner call only, best of {}):".format(cfg["step_t_final"],
+                                                    rep + cfg["retime_rounds"]))
     for (mo, dt), s in steps.items():
         note = ("" if "diverges_at_s" not in s else
-                f"; the {SCENARIO} run with {mo} modes diverges at t = {s['diverges_at_s']:.4g} s, "
-                f"so timed over t = 0..{s['t_final_s']:g} s")
+                f"; with {mo} modes this run diverges at t = {s['diverges_at_s']:.4g} s, "
+                f"flagged by the step check from {s['flagged_at_s']:.4g} s: timed over "
+                f"t = 0..{s['t_final_s']:g} s")
         L.append(f"  {mo} mode{'s' if mo > 1 else ' '}  dt {dt * 1e3:g} ms: "
                  f"{s['us_per_step']:6.3f} us per step, {s['real_time_factor']:7.0f}x real time "
                  f"({s['wall_s'] * 1e3:.1f} ms for {s['t_final_s']:g} s{note})")
@@ -693,28 +781,38 @@ def run(cfg: dict, out_path, do_compile: bool = False) -> tuple[dict, list[str]]
              f"{rtol_m:.3g}): max|dh| {exact['err_h_m']:.2e} m instead of {ivp['err_h_m']:.2e} m, "
              f"{exact['wall_per_sim_s'] * 1e3:.3f} ms per simulated s instead of "
              f"{ivp['wall_per_sim_s'] * 1e3:.3f} (its last stages read the post-step command).")
-    ratio_ivp = ivp["wall_per_sim_s"] / base
-    ratio_ivp_i = m["interpolated_wall_per_sim_s"] / base
-    ratio_nl = nl["wall_per_sim_s"] / base
+    ratio_ivp_grid = ivp["wall_per_sim_s"] / base
+    ratio_ivp = m["interpolated_wall_per_sim_s"] / base
+    ratio_nl_grid = nl["wall_per_sim_s"] / base
+    ratio_nl = mn["interpolated_wall_per_sim_s"] / base
     ratio_pivp = pivp["wall_per_sim_s"] / peng["wall_per_sim_s"]
     ratio_pnl = pnl["wall_per_sim_s"] / peng["wall_per_sim_s"]
+    lo = m["looser"]
+    how = (f"interpolated log-log on the work-precision curve between rtol {lo['rtol']:.3g} "
+           f"(max|dh| {lo['err_h_m']:.2e} m) and {rtol_m:.3g} ({ivp['err_h_m']:.2e} m)"
+           if lo is not None else f"rtol {rtol_m:.3g}, the loosest of the grid"
+           if m["reached"] else f"rtol {rtol_m:.3g}, the most accurate of the grid")
     L.append("")
-    L.append(f"HEADLINE: same compiled right-hand side, matched accuracy (max|dh| <= the "
-             f"engine's {target:.2e} m at dt = 2 ms), wall time per simulated second over "
+    L.append(f"HEADLINE: same compiled right-hand side, matched accuracy (max|dh| = the engine's "
+             f"{target:.2e} m at dt = 2 ms), wall time per simulated second over "
              f"t = {t0:g}..{t1:g} s:")
     if not m["reached"]:
         L.append("  (no rtol of the grid reaches the engine's error: the most accurate one is "
                  "used, so the ratios below are lower bounds)")
-    L.append(f"  engine RK4 dt 2 ms                     {base * 1e3:8.3f} ms/s")
-    L.append(f"  solve_ivp RK45 rtol {rtol_m:.3g} (atol {ivp['atol']:.3g})  "
-             f"{ivp['wall_per_sim_s'] * 1e3:8.3f} ms/s  -> {ratio_ivp:5.1f}x  (error "
-             f"{ivp['err_h_m']:.2e} m; interpolated at exactly {target:.2e} m: {ratio_ivp_i:.1f}x)")
-    L.append(f"  nlsys RK45 rtol {rtol_m:.3g}                  {nl['wall_per_sim_s'] * 1e3:8.3f} "
-             f"ms/s  -> {ratio_nl:5.1f}x  (error {nl['err_h_m']:.2e} m)")
+    L.append(f"  engine RK4 dt 2 ms               {base * 1e3:8.3f} ms/s")
+    L.append(f"  solve_ivp RK45, matched          {m['interpolated_wall_per_sim_s'] * 1e3:8.3f} "
+             f"ms/s  -> {ratio_ivp:5.1f}x")
+    L.append(f"  nlsys RK45, matched              {mn['interpolated_wall_per_sim_s'] * 1e3:8.3f} "
+             f"ms/s  -> {ratio_nl:5.1f}x")
+    L.append(f"  matched = {how}; atol = 1e-3 rtol.")
+    if lo is not None:
+        L.append(f"  The run at rtol {rtol_m:.3g} itself (the loosest of the grid with max|dh| <= "
+                 f"the engine's; {ivp['err_h_m'] / target:.2g}x its error): solve_ivp "
+                 f"{ratio_ivp_grid:.1f}x, nlsys {ratio_nl_grid:.1f}x.")
     for method, r in others.items():
-        L.append(f"  (solve_ivp {method} at matched accuracy, rtol {r['rtol']:.3g}: "
-                 f"{r['wall_per_sim_s'] / base:.1f}x)")
-    L.append(f"  gamma errors at these settings: engine {eng['err_gamma_rad']:.2e}, solve_ivp "
+        L.append(f"  solve_ivp {method}, loosest grid rtol at matched accuracy ({r['rtol']:.3g}): "
+                 f"{r['wall_per_sim_s'] / base:.1f}x.")
+    L.append(f"  gamma errors at rtol {rtol_m:.3g}: engine {eng['err_gamma_rad']:.2e}, solve_ivp "
              f"{ivp['err_gamma_rad']:.2e}, nlsys {nl['err_gamma_rad']:.2e} rad")
     L.append("")
     L.append(f"SIDE FIGURE (not the headline): the model as PLAIN PYTHON (NUMBA_DISABLE_JIT=1), "
@@ -738,12 +836,15 @@ def run(cfg: dict, out_path, do_compile: bool = False) -> tuple[dict, list[str]]
             "us_per_step_5modes_dt_1ms": steps[(5, DEFAULT_DT / 2)]["us_per_step"],
             "real_time_factor_5modes": steps[(5, DEFAULT_DT)]["real_time_factor"]})
     figures["engine_step_cost"] = list(steps.values())
+    figures["source_key"] = SOURCE_KEY
+    figures["git"] = _git_describe()
     figures.update({
         "window_s": [t0, t1], "plain_python_window_s": [p0, p1],
         "engine_wall_per_sim_s": base,
         "ratio_solve_ivp_matched": ratio_ivp,
-        "ratio_solve_ivp_matched_interpolated": ratio_ivp_i,
         "ratio_nlsys_matched": ratio_nl,
+        "ratio_solve_ivp_matched_grid_rtol": ratio_ivp_grid,
+        "ratio_nlsys_matched_grid_rtol": ratio_nl_grid,
         "ratio_solve_ivp_plain_python": ratio_pivp,
         "ratio_nlsys_plain_python": ratio_pnl,
         "ratio_solve_ivp_compiled_plain_window": pivp_c["wall_per_sim_s"] / peng["wall_per_sim_s"],
@@ -778,11 +879,17 @@ def run(cfg: dict, out_path, do_compile: bool = False) -> tuple[dict, list[str]]
                  f"{c['pack_s']:.1f} s, engine first call {c['engine_first_call_s']:.1f} s, "
                  f"closed_loop_rhs first call {c['rhs_first_call_s']:.2f} s; imports "
                  f"{c['import_s']:.2f} s. Warm cache: {w['pack_s']:.2f} s, "
-                 f"{w['engine_first_call_s']:.2f} s, {w['rhs_first_call_s']:.2f} s.")
+                 f"{w['engine_first_call_s']:.2f} s, {w['rhs_first_call_s']:.2f} s."
+                 + ("" if compile_res["same_sources"] else " (The sources changed between the "
+                    "two processes: the warm figures include a compile.)"))
         figures["compile"] = compile_res
     title = (f"{SCENARIO}, t = {t0:g}..{t1:g} s, 1 mode: work-precision (same compiled rhs; "
              f"reference engine at {DEFAULT_DT / REF_DIVISOR * 1e3:g} ms)")
-    fig = plot_work_precision(rows, target, floor[0], out_path, title)
+    fig = plot_work_precision(rows, target, floor[0], out_path, title,
+                              headline=[(target, m["interpolated_wall_per_sim_s"],
+                                         "solve_ivp RK45"),
+                                        (target, mn["interpolated_wall_per_sim_s"],
+                                         "nlsys RK45")] if m["reached"] else [])
     txt = Path(fig).with_suffix(".txt")
     txt.write_text("\n".join(L) + "\n")
     L.append("")
@@ -790,6 +897,19 @@ def run(cfg: dict, out_path, do_compile: bool = False) -> tuple[dict, list[str]]
     figures["figure"] = str(fig)
     figures["table"] = str(txt)
     return figures, L
+
+
+def _git_describe() -> str:
+    """The commit and whether the work tree differs from it (for the record of a run)."""
+    root = Path(__file__).resolve().parents[1]
+    try:
+        head = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=root, text=True,
+                              capture_output=True, check=True).stdout.strip()
+        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"],
+                               cwd=root, text=True, capture_output=True, check=True).stdout
+    except (OSError, subprocess.CalledProcessError):
+        return "git: unknown"
+    return f"git {head}{' + uncommitted changes' if dirty.strip() else ''}"
 
 
 def _jsonable(x):
