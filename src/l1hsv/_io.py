@@ -18,17 +18,20 @@ def atomic_write(path: str | Path, write: Callable[[str], object]) -> Path:
     """Call ``write(tmp_path)`` on a temporary file beside ``path``, then rename it to ``path``
     (with the usual permissions, 0666 less the umask). On any error the temporary file is
     removed and ``path`` is left as it was."""
+    from l1hsv._signals import held
+
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=path.suffix)
-    os.close(fd)
-    try:
-        write(tmp)
-        os.chmod(tmp, 0o666 & ~_umask())
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+    with held():    # an interrupt waits for the file (or its removal): never a half or a temp
+        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=path.suffix)
+        os.close(fd)
+        try:
+            write(tmp)
+            os.chmod(tmp, 0o666 & ~_umask())
+            os.replace(tmp, path)
+        except BaseException:
+            Path(tmp).unlink(missing_ok=True)
+            raise
     return path
 
 
@@ -68,3 +71,168 @@ def write_csv(ds, path: str | Path) -> Path:
     # numpy's writer: about ten times faster than pandas' formatter
     return atomic_write(path, lambda p: np.savetxt(p, table, fmt="%.10g", delimiter=",",
                                                    header=header, comments=""))
+
+
+#: The file in an output folder that names every file of the run that wrote it.
+MANIFEST = "manifest.json"
+
+
+class RunFolder:
+    """An output folder that is always consistent: a run's files are written to a staging
+    folder beside them (unique per process) and moved into place together at :meth:`commit`,
+    which writes :data:`MANIFEST` last (each file's size and SHA-256, the command, the time);
+    files of an earlier run that this run does not rewrite, listed in the old manifest, are
+    removed. Nothing is created before the first file; a run that fails or is interrupted
+    leaves the folder as it was (and no folder at all if it did not exist)."""
+
+    def __init__(self, path, command: str):
+        self.path = Path(path)
+        self.command = command
+        self._stage: Path | None = None
+        self._created: list[Path] = []
+
+    @property
+    def stage(self) -> Path:
+        """The staging folder (created on first use)."""
+        return self.open()
+
+    def open(self) -> Path:
+        """Create the staging folder (and the output folder) if not yet there; returns it."""
+        if self._stage is None:
+            missing = []
+            p = self.path
+            while not p.exists():
+                missing.append(p)
+                p = p.parent
+            from l1hsv._signals import on_abort
+
+            self.path.mkdir(parents=True, exist_ok=True)
+            self._created = missing
+            self._stage = Path(tempfile.mkdtemp(prefix=".l1hsv-run-", dir=self.path))
+            on_abort(self.abandon)
+        return self._stage
+
+    def final(self, staged: Path) -> Path:
+        """Where a staged file will be once committed."""
+        return self.path / Path(staged).name
+
+    def commit(self) -> list[Path]:
+        """Move the staged files into place, remove the earlier run's other files, write the
+        manifest; returns the final paths."""
+        import hashlib
+        import json
+        import time
+
+        from l1hsv import __version__
+        from l1hsv._signals import held
+
+        with held():
+            staged = sorted(p for p in self.stage.iterdir() if p.is_file())
+            files = {}
+            for p in staged:
+                files[p.name] = {"bytes": p.stat().st_size,
+                                 "sha256": hashlib.sha256(p.read_bytes()).hexdigest()}
+            old = self._previous()
+            for p in staged:
+                os.replace(p, self.path / p.name)
+            for name in old - set(files):
+                (self.path / name).unlink(missing_ok=True)
+            manifest = {"command": self.command, "l1hsv_version": __version__,
+                        "written": time.strftime("%Y-%m-%dT%H:%M:%S%z"), "files": files}
+            text = json.dumps(manifest, indent=1)
+            atomic_write(self.path / MANIFEST, lambda t: Path(t).write_text(text))
+            self._remove_stage()
+        return [self.path / name for name in files]
+
+    def _previous(self) -> set[str]:
+        import json
+
+        try:
+            data = json.loads((self.path / MANIFEST).read_text())
+            names = data.get("files", {})
+            return {n for n in names if isinstance(n, str) and "/" not in n and n != MANIFEST}
+        except (OSError, ValueError, AttributeError):
+            return set()
+
+    def _remove_stage(self):
+        import shutil
+
+        from l1hsv._signals import forget
+
+        if self._stage is not None:
+            shutil.rmtree(self._stage, ignore_errors=True)
+            self._stage = None
+        forget(self.abandon)
+
+    def abandon(self):
+        """Remove the staging folder (and the output folders this run created, if empty)."""
+        self._remove_stage()
+        for p in self._created:
+            try:
+                p.rmdir()
+            except OSError:
+                break
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, exc_type, exc, tb):
+        if exc_type is not None:
+            from l1hsv._signals import held
+
+            with held():
+                self.abandon()
+        return False
+
+
+#: The largest input file (TOML, CSV) read [bytes]: far above any scenario, design or parameter
+#: file (the shipped ones are below 20 kB) and far below what a mistaken path could name.
+MAX_INPUT_BYTES = 16 * 1024 * 1024
+
+
+def read_text_file(path, what: str, field: str = "path", error=None) -> str:
+    """The text of the user's file ``path`` (UTF-8), or a one-line typed error (``error``,
+    default :class:`~l1hsv.errors.ParameterError`, with ``field``) that says what is wrong:
+    missing, a directory, not a regular file, too large, not text (NUL bytes, not UTF-8)."""
+    from l1hsv.errors import ParameterError
+
+    error = error or ParameterError
+    p = Path(path)
+    name = f"{what} {str(path)!r}"
+    try:
+        if p.is_dir():
+            raise error(field, f"{name} is a folder, not a file")
+        size = p.stat().st_size
+    except FileNotFoundError:
+        raise error(field, f"no {what} at {str(path)!r}") from None
+    except OSError as exc:
+        raise error(field, f"cannot read {name}: {exc.strerror}") from None
+    if not p.is_file():
+        raise error(field, f"{name} is not a regular file")
+    if size > MAX_INPUT_BYTES:
+        raise error(field, f"{name} has {size} bytes; an input file may have at most "
+                           f"{MAX_INPUT_BYTES}")
+    try:
+        data = p.read_bytes()
+    except OSError as exc:
+        raise error(field, f"cannot read {name}: {exc.strerror}") from None
+    if b"\x00" in data:
+        raise error(field, f"{name} is not a text file (it holds NUL bytes)")
+    try:
+        return data.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise error(field, f"{name} is not UTF-8 text (byte {exc.start})") from None
+
+
+def read_toml_file(path, what: str, field: str = "path", error=None) -> dict:
+    """A user's TOML file (:func:`read_text_file`), parsed; invalid TOML is a typed error."""
+    import tomllib
+
+    from l1hsv.errors import ParameterError
+
+    error = error or ParameterError
+    text = read_text_file(path, what, field, error)
+    try:
+        return tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise error(field, f"{what} {str(path)!r} is not valid TOML: {exc}") from None

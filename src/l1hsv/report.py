@@ -134,18 +134,24 @@ def _links(entry: ReportEntry, out_dir: Path) -> list[str]:
 
 
 def write_report(entries: Iterable[ReportEntry], out_dir, *,
-                 title: str = "l1hsv: the paper's Section V manoeuvres") -> Path:
+                 title: str = "l1hsv: the paper's Section V manoeuvres", links_to=None) -> Path:
     """Write ``out_dir/report.md``: per entry its status, metrics beside the paper's response
     time, wall time and real-time factor (from ``ds.attrs["wall_time_s"]``), links to figures and
-    data. Returns the path."""
+    data (relative to ``links_to``, default ``out_dir``: where the report will be read), and
+    which runs it covers. Returns the path."""
     out_dir = Path(out_dir)
+    link_dir = Path(links_to) if links_to is not None else out_dir
+    entries = list(entries)
     lines = [f"# {title}", "",
              "The paper (Section V) gives one \"response time\" per manoeuvre without defining "
              "it; it is shown beside our 5 % settling time to the command (band: 5 % of the "
              "command step around the final command); the settling time to the response's own "
              "final value (the mean of the last 5 % of the run) is listed too. Definitions: "
              "`docs/scenarios.md`. Angles in deg, forces in kN in these tables.", ""]
+    lines += [f"This report covers the runs of {', '.join(e.scenario.name for e in entries)} "
+              "written with it; `manifest.json` beside it names every file of the run with its "
+              "size and SHA-256.", ""]
     for entry in entries:
-        lines += _section(entry, out_dir)
+        lines += _section(entry, link_dir)
     text = "\n".join(lines)
     return atomic_write(out_dir / "report.md", lambda p: Path(p).write_text(text))

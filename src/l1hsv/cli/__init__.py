@@ -56,12 +56,18 @@ def main(argv: list[str] | None = None) -> int:
     except L1HSVError as exc:
         sys.stderr.write(f"l1hsv {args.command}: error: {exc}\n")
         return 2
-    except KeyboardInterrupt:
-        sys.stderr.write("l1hsv: interrupted\n")
-        return 130
     except BrokenPipeError:  # output piped into e.g. `head`: not an error of ours
         sys.stderr.close()
         return 0
+    except BaseException as exc:     # an interrupt, possibly wrapped (see l1hsv._signals)
+        from l1hsv._signals import interrupted_by
+
+        intr = interrupted_by(exc)
+        if intr is None:
+            raise
+        name = {2: "SIGINT", 15: "SIGTERM"}.get(getattr(intr, "signum", 2), "a signal")
+        sys.stderr.write(f"l1hsv: interrupted ({name}); no partial file was left\n")
+        return getattr(intr, "exit_code", 130)
 
 
 def run() -> None:  # pragma: no cover - exercised by the CLI tests in subprocesses
@@ -76,6 +82,9 @@ def run() -> None:  # pragma: no cover - exercised by the CLI tests in subproces
     generation-0 threshold of 700 the collector walked them 70 ms of a 1.35 s ``simulate`` and
     0.4 s of a 4.5 s ``reproduce``; peak memory is unchanged (364 MB in ``reproduce``)."""
     gc.set_threshold(50_000, 20, 100)
+    from l1hsv._signals import install
+
+    install()
     # one BLAS thread: the process's linear algebra is small (the mode shapes' Gauss-Legendre
     # nodes, 4 x 4 Lyapunov equations, a 30 x 30 eigenproblem), where a pool of threads costs
     # more than it gives: numpy's leggauss(256) took 0.04-0.14 s with two threads, 0.01 s with

@@ -9,9 +9,12 @@ from __future__ import annotations
 
 import json
 import math
+import sys
 import time
 from pathlib import Path
 
+from l1hsv._io import RunFolder
+from l1hsv._signals import held
 from l1hsv.cli import _common
 
 
@@ -44,9 +47,9 @@ def add_parser(sub):
     p.set_defaults(run=run_reproduce)
 
 
-def _run_one(scenario, args, autopilot, out_dir: Path):
-    """Simulate ``scenario``, write its data files and figures; returns (result, metrics,
-    data files, figure files, JSON row)."""
+def _run_one(scenario, args, autopilot, folder):
+    """Simulate ``scenario``, write its data files and figures into the run folder's staging
+    area; returns (result, metrics, data files, figure files, JSON row), the paths final."""
     from l1hsv.metrics import scenario_metrics
     from l1hsv.report import save_dataset
     from l1hsv.sim.simulate import DEFAULT_DT, simulate
@@ -54,15 +57,18 @@ def _run_one(scenario, args, autopilot, out_dir: Path):
     dt = DEFAULT_DT if args.dt is None else args.dt
     vehicle = _common.vehicle(args, scenario.start.altitude_m)
     t0 = time.perf_counter()
-    result = simulate(vehicle, autopilot, scenario, dt=dt, t_final=args.t_final)
+    with held():    # compiled code (loaded, compiled, run) is never interrupted midway
+        result = simulate(vehicle, autopilot, scenario, dt=dt, t_final=args.t_final)
     wall = time.perf_counter() - t0
     ds = result.dataset
-    data_files = save_dataset(ds, out_dir, scenario.name, csv=args.csv)
+    data_files = save_dataset(ds, folder.stage, scenario.name, csv=args.csv)
     figure_files = []
     if not args.no_figures:
         from l1hsv.plots import figure_data, render  # matplotlib only inside render
 
-        figure_files = render(figure_data(ds, scenario), out_dir, stem=scenario.name)
+        figure_files = render(figure_data(ds, scenario), folder.stage, stem=scenario.name)
+    data_files = [folder.final(f) for f in data_files]
+    figure_files = [folder.final(f) for f in figure_files]
     metrics = scenario_metrics(ds, scenario) if _has_event(scenario, ds) else {}
     row = {
         "name": scenario.name, "status": str(result.status),
@@ -116,14 +122,13 @@ def _setup(args):
     if not 1 <= args.modes <= 8:
         raise ParameterError("--modes", f"must be 1..8, got {args.modes}")
     autopilot = load_autopilot(args.autopilot)
+    folder = RunFolder(out_dir, " ".join(["l1hsv", *sys.argv[1:]]))
     try:
-        out_dir.mkdir(parents=True, exist_ok=True)
-        probe = out_dir / ".l1hsv-write-test"
-        probe.write_text("")
-        probe.unlink()
+        folder.open()     # the staging folder, now that every input is valid
     except OSError as exc:
+        folder.abandon()
         raise ParameterError("--out", f"cannot write to {str(out_dir)!r}: {exc.strerror}") from exc
-    return autopilot, out_dir
+    return autopilot, folder
 
 
 def _print_row(row):
@@ -150,8 +155,10 @@ def run_simulate(args) -> int:
     from l1hsv.scenarios import load_scenario
 
     scenario = load_scenario(args.scenario)
-    autopilot, out_dir = _setup(args)
-    result, _, data_files, figure_files, row = _run_one(scenario, args, autopilot, out_dir)
+    autopilot, folder = _setup(args)
+    with folder:
+        result, _, data_files, figure_files, row = _run_one(scenario, args, autopilot, folder)
+        folder.commit()
     if args.json:
         print(json.dumps(row))
     else:
@@ -165,18 +172,20 @@ def run_reproduce(args) -> int:
     from l1hsv.report import ReportEntry, write_report
     from l1hsv.scenarios import BUILTIN
 
-    autopilot, out_dir = _setup(args)
+    autopilot, folder = _setup(args)
     rows, entries = [], []
-    for name in ("gamma-step", "speed-step", "altitude-step"):
-        scenario = BUILTIN[name]
-        result, metrics, data_files, figure_files, row = _run_one(scenario, args, autopilot,
-                                                                  out_dir)
-        rows.append(row)
-        entries.append(ReportEntry(scenario, result.dataset, figures=figure_files,
-                                   data_files=data_files, metrics=metrics))
-        if not args.json:
-            _print_row(row)
-    report = write_report(entries, out_dir)
+    with folder:
+        for name in ("gamma-step", "speed-step", "altitude-step"):
+            scenario = BUILTIN[name]
+            result, metrics, data_files, figure_files, row = _run_one(scenario, args,
+                                                                      autopilot, folder)
+            rows.append(row)
+            entries.append(ReportEntry(scenario, result.dataset, figures=figure_files,
+                                       data_files=data_files, metrics=metrics))
+            if not args.json:
+                _print_row(row)
+        report = folder.final(write_report(entries, folder.stage, links_to=folder.path))
+        folder.commit()
     if args.json:
         print(json.dumps({"scenarios": rows, "report": str(report)}))
     else:

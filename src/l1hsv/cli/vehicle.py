@@ -62,7 +62,10 @@ def trim_from_args(args):
         ft = PAPER_ALTITUDE_FT if args.altitude_ft is None else args.altitude_ft
         h, kw = ft * FT, {"altitude_ft": ft}
     vehicle = _common.vehicle(args, h if math.isfinite(h) else None)
-    return trim(vehicle, speed_m_s=speed, gamma_rad=math.radians(args.gamma_deg), **kw)
+    from l1hsv._signals import held
+
+    with held():    # compiled code is never interrupted midway
+        return trim(vehicle, speed_m_s=speed, gamma_rad=math.radians(args.gamma_deg), **kw)
 
 
 def _fmt(v):

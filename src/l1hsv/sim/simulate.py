@@ -19,6 +19,7 @@ from typing import Any
 
 import numpy as np
 
+from l1hsv._signals import held
 from l1hsv.autopilot.cascade import AUX_UNITS, pack_cascade
 from l1hsv.autopilot.config import AutopilotConfig, load_autopilot
 from l1hsv.autopilot.synthesis import AutopilotGains, synthesize
@@ -275,10 +276,13 @@ def simulate(vehicle: Vehicle | None = None, autopilot: AutopilotConfig | str | 
     fastest = _start_check(pk, dt)
     n_steps = round(t_final / dt)
     log_every = max(1, round(log_dt / dt))
+    run = E.runner(pk.code)
+    if not run.signatures:      # compile (or load) outside the held section: interruptible
+        run(pk.z0, float(dt), 1, 1, pk.data, pk.env)
     t0 = time.perf_counter()
-    (TL, Z, AUX, n_logged, status, fail_step, fail_index, clips, stiff_step,
-     max_rate_dt) = E.runner(pk.code)(pk.z0, float(dt), int(n_steps), int(log_every), pk.data,
-                                      pk.env)
+    with held():                # an interrupt waits for the compiled loop to return
+        (TL, Z, AUX, n_logged, status, fail_step, fail_index, clips, stiff_step,
+         max_rate_dt) = run(pk.z0, float(dt), int(n_steps), int(log_every), pk.data, pk.env)
     wall = time.perf_counter() - t0
     ds = _dataset(vehicle, pk, TL[:n_logged], Z[:n_logged], AUX[:n_logged])
     res = SimResult(ds, Status.OK, f"completed {n_steps * dt:g} s", gains, wall_time_s=wall,

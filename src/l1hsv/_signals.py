@@ -1,0 +1,103 @@
+"""Interrupts (SIGINT, SIGTERM) that stop a run cleanly at any moment.
+
+The command line installs :func:`install`: a signal then raises :class:`Interrupted` (a
+``KeyboardInterrupt``) in the main thread, except while compiled code is loaded, compiled or
+run, or a file is written (:func:`held`): there it is recorded and raised when the section
+ends; a second signal while one waits (Ctrl-C twice during a long first compile) undoes what
+the run started (:func:`on_abort`) and exits at once. Raising inside those
+sections is what broke runs before (measured on ``l1hsv reproduce``: a ``SystemError`` from
+numba's dispatcher returning with the exception set, segfaults inside the compiled simulator,
+a netCDF write that never returned, temporary files left behind). Without :func:`install`
+(the Python API) :func:`held` does nothing and Ctrl-C behaves as Python's default.
+"""
+
+from __future__ import annotations
+
+import signal
+from contextlib import contextmanager
+
+
+class Interrupted(KeyboardInterrupt):
+    """The process received ``signum`` (SIGINT or SIGTERM)."""
+
+    def __init__(self, signum: int):
+        self.signum = int(signum)
+        super().__init__(f"interrupted by signal {self.signum}")
+
+    @property
+    def exit_code(self) -> int:
+        """The shell's convention: 128 + the signal number (130 for SIGINT, 143 for SIGTERM)."""
+        return 128 + self.signum
+
+
+_state = {"installed": False, "held": 0, "pending": None}
+#: What to undo before an immediate exit (a second signal while one waits): callables.
+_cleanups: list = []
+
+
+def _handler(signum, frame):
+    if _state["held"]:
+        if _state["pending"] is None:
+            _state["pending"] = signum
+            return
+        # a second signal while the first waits (e.g. Ctrl-C twice during a long compile):
+        # undo what this run started and leave at once
+        import os
+        import sys
+
+        for fn in list(_cleanups):
+            try:
+                fn()
+            except Exception:
+                pass
+        try:
+            sys.stderr.write("l1hsv: interrupted twice; stopped at once, no partial file "
+                             "left\n")
+            sys.stderr.flush()
+        except (OSError, ValueError):
+            pass
+        os._exit(128 + signum)
+    raise Interrupted(signum)
+
+
+def on_abort(fn) -> None:
+    """Register ``fn`` to run before an immediate exit (see :func:`forget`)."""
+    _cleanups.append(fn)
+
+
+def forget(fn) -> None:
+    """Unregister a function of :func:`on_abort`."""
+    if fn in _cleanups:
+        _cleanups.remove(fn)
+
+
+def install() -> None:
+    """Handle SIGINT and SIGTERM as :class:`Interrupted` (main thread only)."""
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, _handler)
+    _state["installed"] = True
+
+
+@contextmanager
+def held():
+    """Hold the signals for the duration (nestable); one that arrived is raised at the end."""
+    _state["held"] += 1
+    try:
+        yield
+    finally:
+        _state["held"] -= 1
+        if not _state["held"] and _state["pending"] is not None:
+            signum, _state["pending"] = _state["pending"], None
+            raise Interrupted(signum)
+
+
+def interrupted_by(exc: BaseException) -> Interrupted | KeyboardInterrupt | None:
+    """The interrupt behind ``exc`` (itself, or its cause or context: numba's dispatcher wraps a
+    signal raised while it converts a result in a ``SystemError``), else None."""
+    seen = 0
+    while exc is not None and seen < 8:
+        if isinstance(exc, KeyboardInterrupt):
+            return exc
+        exc = exc.__cause__ or exc.__context__
+        seen += 1
+    return None

@@ -1,0 +1,105 @@
+"""Every failure handled: interrupts at any moment, consistent output folders (docs/cli.md)."""
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from l1hsv.cli import main
+
+
+def _leftovers(folder: Path) -> list[str]:
+    """Temporary files or staging folders anywhere under ``folder``."""
+    if not folder.exists():
+        return []
+    return [str(p) for p in folder.rglob("*")
+            if p.name.startswith((".l1hsv-run-", ".")) and p.name != "manifest.json"]
+
+
+@pytest.mark.parametrize("sig,code", [(signal.SIGINT, 130), (signal.SIGTERM, 143)])
+def test_an_interrupt_at_any_moment_exits_cleanly(tmp_path, sig, code):
+    """A short version of the interrupt loop: ``reproduce`` signalled at times spread over its
+    run (measured before the fix, 51 SIGINTs: 9 SystemError tracebacks, 2 segfaults, 2 hangs;
+    SIGTERM left temporary files 3 times in 4)."""
+    exits = []
+    for i, delay in enumerate((0.2, 0.6, 1.0, 1.4, 1.8, 2.2, 2.6, 3.0)):
+        out = tmp_path / f"run{i}"
+        p = subprocess.Popen([sys.executable, "-m", "l1hsv.cli", "reproduce", "--t-final", "100",
+                              "--out", str(out)], stdout=subprocess.DEVNULL,
+                             stderr=subprocess.PIPE, text=True)
+        time.sleep(delay)
+        p.send_signal(sig)
+        try:
+            _, err = p.communicate(timeout=120)
+        except subprocess.TimeoutExpired:       # a hang is a failure, not a stuck test
+            p.kill()
+            pytest.fail(f"no exit within 120 s of the signal at {delay} s")
+        exits.append(p.returncode)
+        assert p.returncode in (code, 0), (delay, p.returncode, err)
+        assert "Traceback" not in err and "SystemError" not in err, err
+        if p.returncode == code:
+            lines = [ln for ln in err.splitlines() if ln.strip()]
+            assert len(lines) == 1 and "interrupted" in lines[0], err
+            # interrupted: the folder holds nothing of this run, not even an empty folder
+            assert not out.exists() or not any(out.iterdir()), sorted(out.iterdir())
+        assert _leftovers(out) == [], _leftovers(out)
+    assert exits.count(code) >= 4, exits        # most signals arrived while it ran
+
+
+def test_a_run_writes_a_manifest_and_removes_the_files_of_the_run_before(tmp_path, capsys):
+    out = tmp_path / "out"
+    assert main(["simulate", "speed-step", "--t-final", "60", "--dt", "0.004", "--csv",
+                 "--out", str(out), "--json"]) == 0
+    m1 = json.loads((out / "manifest.json").read_text())
+    assert sorted(m1["files"]) == ["speed-step.csv", "speed-step.nc", "speed-step.pdf",
+                                   "speed-step.png"]
+    for name, entry in m1["files"].items():
+        assert (out / name).stat().st_size == entry["bytes"]
+    (out / "mine.txt").write_text("not ours")             # a file of the user's: kept
+    assert main(["simulate", "gamma-step", "--t-final", "60", "--dt", "0.004", "--no-figures",
+                 "--out", str(out), "--json"]) == 0
+    m2 = json.loads((out / "manifest.json").read_text())
+    assert sorted(m2["files"]) == ["gamma-step.nc"]
+    assert sorted(p.name for p in out.iterdir()) == ["gamma-step.nc", "manifest.json",
+                                                     "mine.txt"]
+    assert "l1hsv simulate" in m2["command"] or m2["command"].startswith("l1hsv")
+
+
+def test_a_rejected_run_leaves_the_folder_as_it_was(tmp_path, capsys):
+    out = tmp_path / "new" / "out"
+    # valid options, refused by the step check once the closed loop is built
+    assert main(["simulate", "gamma-step", "--dt", "0.02", "--out", str(out)]) == 2
+    assert not (tmp_path / "new").exists()
+    assert "dt" in capsys.readouterr().err
+    assert main(["simulate", "speed-step", "--t-final", "20", "--dt", "0.004", "--no-figures",
+                 "--out", str(out)]) == 0
+    before = {p.name: p.stat().st_mtime_ns for p in out.iterdir()}
+    assert main(["simulate", "gamma-step", "--dt", "0.02", "--out", str(out)]) == 2
+    assert {p.name: p.stat().st_mtime_ns for p in out.iterdir()} == before
+
+
+def test_an_empty_out_is_rejected(tmp_path, capsys, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    assert main(["simulate", "speed-step", "--out", ""]) == 2
+    assert "--out" in capsys.readouterr().err
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_two_runs_into_one_folder_at_once_both_succeed(tmp_path):
+    out = tmp_path / "shared"
+    env = {**os.environ}
+    procs = [subprocess.Popen([sys.executable, "-m", "l1hsv.cli", "simulate", name,
+                               "--t-final", "30", "--dt", "0.004", "--no-figures", "--out",
+                               str(out)], env=env, stdout=subprocess.DEVNULL,
+                              stderr=subprocess.PIPE, text=True)
+             for name in ("speed-step", "gamma-step")]
+    for p in procs:
+        _, err = p.communicate(timeout=300)
+        assert p.returncode == 0, err
+    assert _leftovers(out) == []
+    assert json.loads((out / "manifest.json").read_text())["files"]
