@@ -161,13 +161,16 @@ def load_autopilot(path: str | Path | None = None) -> AutopilotConfig:
         base = None
         source = fname
     else:
+        from l1hsv._io import read_toml_file
+
+        if not isinstance(path, str | Path):
+            raise ParameterError("autopilot", f"must be a shipped name {sorted(SHIPPED)}, a "
+                                              f"path or an AutopilotConfig, got {path!r}")
         path = Path(path)
-        try:
-            data = tomllib.loads(path.read_text())
-        except FileNotFoundError as exc:
-            raise ParameterError("path", f"no autopilot file at {str(path)!r}") from exc
-        except tomllib.TOMLDecodeError as exc:
-            raise ParameterError("path", f"{str(path)!r} is not valid TOML: {exc}") from exc
+        if not path.exists() and "/" not in str(path) and not str(path).endswith(".toml"):
+            raise ParameterError("autopilot", f"{str(path)!r} is neither a shipped autopilot "
+                                              f"{sorted(SHIPPED)} nor a file")
+        data = read_toml_file(path, "autopilot file", "autopilot")
         base = path.parent
         source = str(path)
     for section in data:

@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import tomllib
 from importlib import resources
-from pathlib import Path
 
 from l1hsv.errors import DesignError
 from l1hsv.l1.design import L1Design
@@ -28,10 +27,9 @@ def _read(path) -> dict:
         if path is None:
             text = resources.files("l1hsv.autopilot").joinpath("data/paper_l1.toml").read_bytes()
             return tomllib.loads(text.decode())
-        with Path(path).open("rb") as fh:
-            return tomllib.load(fh)
-    except FileNotFoundError as exc:
-        raise DesignError("path", f"L1 design file not found: {path}") from exc
+        from l1hsv._io import read_toml_file
+
+        return read_toml_file(path, "L1 design file", "path", DesignError)
     except tomllib.TOMLDecodeError as exc:
         raise DesignError("path", f"{path}: not valid TOML ({exc})") from exc
 

@@ -3,10 +3,10 @@
 
 from __future__ import annotations
 
-import tomllib
 from collections.abc import Mapping
 from pathlib import Path
 
+from l1hsv._io import read_toml_file
 from l1hsv.errors import ParameterError
 from l1hsv.scenarios.scenario import BUILTIN, Scenario, Start
 from l1hsv.scenarios.signals import (
@@ -145,13 +145,12 @@ def load_scenario(path_or_name) -> Scenario:
         return path_or_name
     if isinstance(path_or_name, str) and path_or_name in BUILTIN:
         return BUILTIN[path_or_name]
+    if not isinstance(path_or_name, str | Path):
+        raise ParameterError("scenario", f"must be a name, a path or a Scenario, got "
+                                         f"{path_or_name!r}")
     path = Path(path_or_name)
-    if not path.is_file():
-        raise ParameterError("scenario", f"{path_or_name!r} is neither a built-in scenario "
+    if not path.exists():
+        raise ParameterError("scenario", f"{str(path_or_name)!r} is neither a built-in scenario "
                                          f"{sorted(BUILTIN)} nor a file")
-    try:
-        with path.open("rb") as fh:
-            data = tomllib.load(fh)
-    except tomllib.TOMLDecodeError as exc:
-        raise ParameterError("scenario", f"{path}: not valid TOML ({exc})") from exc
+    data = read_toml_file(path, "scenario file", "scenario")
     return scenario_from_dict(data, base_dir=path.parent)

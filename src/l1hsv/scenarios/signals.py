@@ -199,12 +199,15 @@ class Series:
         (``gamma_deg``, ``gamma_rad``, ``speed_m_s``, ``speed_ft_s``, ``altitude_ft``,
         ``altitude_m``); values are converted to SI."""
         _check_channel(channel, "channel")
+        from l1hsv._io import read_text_file
+
         path = Path(path)
+        text = read_text_file(path, "CSV series")
         try:
-            with path.open(newline="") as fh:
-                rows = [r for r in csv.reader(fh) if r and not r[0].lstrip().startswith("#")]
-        except OSError as exc:
-            raise ParameterError("path", f"cannot read CSV series {path}: {exc}") from exc
+            rows = [r for r in csv.reader(text.splitlines())
+                    if r and not r[0].lstrip().startswith("#")]
+        except csv.Error as exc:
+            raise ParameterError("path", f"{path}: not a CSV table ({exc})") from None
         if not rows:
             raise ParameterError("path", f"{path}: empty CSV")
         header = [h.strip() for h in rows[0]]

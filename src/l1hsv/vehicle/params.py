@@ -174,15 +174,10 @@ def parameter_units() -> dict[str, str]:
 
 def load_params(path: str | Path) -> VehicleParams:
     """Load a parameter set from a TOML file of ``[name] value=, unit=, provenance=`` tables."""
+    from l1hsv._io import read_toml_file
+
     path = Path(path)
-    try:
-        with path.open("rb") as fh:
-            data = tomllib.load(fh)
-    except FileNotFoundError as exc:
-        raise ParameterError("path", f"no parameter file at {str(path)!r}") from exc
-    except tomllib.TOMLDecodeError as exc:
-        raise ParameterError("path", f"{str(path)!r} is not valid TOML: {exc}") from exc
-    return params_from_mapping(data, source=str(path))
+    return params_from_mapping(read_toml_file(path, "parameter file"), source=str(path))
 
 
 def params_from_mapping(data: dict, source: str = "<mapping>") -> VehicleParams:
