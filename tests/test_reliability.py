@@ -103,3 +103,35 @@ def test_two_runs_into_one_folder_at_once_both_succeed(tmp_path):
         assert p.returncode == 0, err
     assert _leftovers(out) == []
     assert json.loads((out / "manifest.json").read_text())["files"]
+
+
+def _cli_line(*args, timeout=120):
+    r = subprocess.run([sys.executable, "-m", "l1hsv.cli", *args], capture_output=True,
+                       text=True, timeout=timeout)
+    lines = [ln for ln in r.stderr.splitlines() if ln.strip()]
+    return r.returncode, lines
+
+
+@pytest.mark.parametrize("args,needle", [
+    (["--dt", "1e-9", "--t-final", "1"], "max_steps"),      # ran for more than 5 minutes
+    (["--t-final", "1e7"], "max_steps"),                   # ended in a MemoryError traceback
+])
+def test_a_run_too_costly_is_refused_up_front_with_the_figures(tmp_path, args, needle):
+    t0 = time.perf_counter()
+    code, lines = _cli_line("simulate", "gamma-step", "--no-figures", "--out",
+                            str(tmp_path / "o"), *args)
+    assert code == 2 and len(lines) == 1 and needle in lines[0], lines
+    assert "steps" in lines[0] and time.perf_counter() - t0 < 60
+    assert not (tmp_path / "o").exists()
+
+
+def test_a_step_the_adaptive_laws_outrun_is_one_error_with_the_way_out(tmp_path):
+    """--dt 0.008 is inside the accepted range; the run used to diverge at 58.6 s with no word
+    on why. Now the step check marks it (from 50.75 s) before it diverges (54.16 s), and the
+    command ends with one line that names the step, exit 2."""
+    code, lines = _cli_line("simulate", "gamma-step", "--no-figures", "--dt", "0.008",
+                            "--out", str(tmp_path / "o"))
+    errors = [ln for ln in lines if "error" in ln]
+    assert code == 2 and len(errors) == 1, lines
+    assert "--dt" in errors[0] and "too long" in errors[0] and "--dt 0.004" in errors[0]
+    assert (tmp_path / "o" / "gamma-step.nc").exists()       # what happened is kept

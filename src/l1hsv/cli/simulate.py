@@ -26,6 +26,8 @@ def _common_options(p):
     _common.add_modes(p)
     _common.add_atmosphere(p)
     p.add_argument("--no-figures", action="store_true", help="skip the figures")
+    p.add_argument("--max-steps", type=int, default=None, metavar="N",
+                   help="refuse a run of more steps than this (default 1e8, about a minute)")
     p.add_argument("--csv", action="store_true",
                    help="also write the time series as CSV (formatting 640,000 numbers costs "
                         "about 0.2 s a run; the netCDF file holds everything)")
@@ -57,8 +59,9 @@ def _run_one(scenario, args, autopilot, folder):
     dt = DEFAULT_DT if args.dt is None else args.dt
     vehicle = _common.vehicle(args, scenario.start.altitude_m)
     t0 = time.perf_counter()
+    limit = {} if args.max_steps is None else {"max_steps": args.max_steps}
     with held():    # compiled code (loaded, compiled, run) is never interrupted midway
-        result = simulate(vehicle, autopilot, scenario, dt=dt, t_final=args.t_final)
+        result = simulate(vehicle, autopilot, scenario, dt=dt, t_final=args.t_final, **limit)
     wall = time.perf_counter() - t0
     ds = result.dataset
     data_files = save_dataset(ds, folder.stage, scenario.name, csv=args.csv)
@@ -74,7 +77,8 @@ def _run_one(scenario, args, autopilot, folder):
         "name": scenario.name, "status": str(result.status),
         "cause": None if result.cause is None else str(result.cause),
         "t_fail_s": result.t_fail_s, "failed_state": result.failed_state,
-        "t_stiff_s": result.t_stiff_s, "message": result.message,
+        "t_stiff_s": result.t_stiff_s, "safe_dt_s": result.safe_dt_s,
+        "message": result.message,
         "autopilot": autopilot.controller, "atmosphere": vehicle.atmosphere.name,
         # settling to the command: None when the response does not reach it (then the time it
         # takes to settle to its own final value is settling_time_own_final_s)
@@ -151,6 +155,21 @@ def _fmt(v):
     return "n/a" if v is None else f"{v:.3g}"
 
 
+def _step_too_long(rows, dt) -> None:
+    """A run that diverged after the step check marked it died of its step: say so as the one
+    error of the command (its files are written: they show what happened)."""
+    from l1hsv.errors import ParameterError
+
+    for row in rows:
+        if (row["status"] == "diverged" and row["t_stiff_s"] is not None
+                and row["t_stiff_s"] <= row["t_fail_s"]):
+            raise ParameterError("--dt", f"{dt:g} s is too long for this closed loop: from "
+                                         f"t = {row['t_stiff_s']:.4g} s its adaptive laws "
+                                         f"outran the step, and {row['name']} diverged at "
+                                         f"t = {row['t_fail_s']:.4g} s; run again with a "
+                                         f"shorter step (e.g. --dt {dt / 2:g})")
+
+
 def run_simulate(args) -> int:
     from l1hsv.scenarios import load_scenario
 
@@ -165,6 +184,7 @@ def run_simulate(args) -> int:
         _print_row(row)
         for f in [*figure_files, *data_files]:
             print(f"  wrote {f}")
+    _step_too_long([row], row["dt_s"])
     return 0 if result.ok else 1
 
 
@@ -190,4 +210,5 @@ def run_reproduce(args) -> int:
         print(json.dumps({"scenarios": rows, "report": str(report)}))
     else:
         print(f"report: {report}")
+    _step_too_long(rows, rows[0]["dt_s"])
     return 0 if all(r["status"] != "diverged" for r in rows) else 1

@@ -36,6 +36,16 @@ DEFAULT_DT = 2e-3
 RK4_STABILITY_MARGIN = E.STIFF_LIMIT
 #: Default logging interval [s] (decimated logging; 20 samples per period of a 2.5 Hz mode).
 DEFAULT_LOG_DT = 0.02
+#: Largest number of steps a run may take unless told otherwise (``max_steps``): chosen, about
+#: a minute of the compiled loop at 0.7 us per step, so that a mistyped step or run length is
+#: refused at once instead of running for hours.
+MAX_STEPS = 100_000_000
+#: Largest memory the logged time series may take [bytes] (``max_log_bytes``): chosen, 2 GiB,
+#: a tenth of this machine's memory.
+MAX_LOG_BYTES = 2 * 1024**3
+#: The compiled loop's cost per RK4 step used for the estimates in messages [s] (measured:
+#: 0.67 us with 1 mode, 1.25 us with 5).
+STEP_COST_S = 0.7e-6
 
 #: Envelope outside which a run is declared diverged (SI, rad).
 ENVELOPE = {"V_min": 500.0, "V_max": 6000.0, "h_min": H_MIN_M, "h_max": H_MAX_M,
@@ -86,6 +96,7 @@ class SimResult:
     last_state: dict[str, float] | None = None
     t_stiff_s: float | None = None
     max_rate_dt: float = 0.0
+    safe_dt_s: float | None = None
     wall_time_s: float = 0.0
 
     @property
@@ -185,6 +196,23 @@ def _check_step(dt, t_final):
         raise ParameterError("t_final", f"must be finite and >= dt, got {t_final!r}")
 
 
+def _check_cost(t_final, dt, log_dt, width, max_steps, max_log_bytes) -> None:
+    """Refuse a run whose steps or log exceed the limits, with the figures and the way out."""
+    n_steps = t_final / dt
+    if n_steps > max_steps:
+        raise ParameterError(
+            "t_final", f"{t_final:g} s at dt = {dt:g} s is {n_steps:.3g} steps (about "
+                       f"{n_steps * STEP_COST_S:.3g} s of compiled loop), more than max_steps "
+                       f"= {max_steps:.3g}; shorten the run, lengthen the step, or raise "
+                       f"max_steps (CLI: --max-steps)")
+    log_bytes = 8.0 * width * (t_final / max(log_dt, dt) + 2)
+    if log_bytes > max_log_bytes:
+        raise ParameterError(
+            "t_final", f"the log of {t_final:g} s every {log_dt:g} s would take "
+                       f"{log_bytes / 1024**3:.3g} GiB, more than max_log_bytes = "
+                       f"{max_log_bytes / 1024**3:.3g} GiB; shorten the run or log less often")
+
+
 def closed_loop_jacobian(pk: Packed, t: float = 0.0, z=None) -> np.ndarray:
     """d(dz/dt)/dz of the whole closed loop (plant, servo, loops, adaptive laws) at ``z``
     (default: the start), by central differences."""
@@ -226,7 +254,8 @@ def _vehicle_in(vehicle: Vehicle, atmosphere, scenario) -> Vehicle:
 def simulate(vehicle: Vehicle | None = None, autopilot: AutopilotConfig | str | None = None,
              scenario=None, dt: float = DEFAULT_DT, t_final: float | None = None,
              log_dt: float = DEFAULT_LOG_DT, initial_offset: dict[str, float] | None = None,
-             atmosphere: Atmosphere | str | None = None) -> SimResult:
+             atmosphere: Atmosphere | str | None = None, max_steps: int = MAX_STEPS,
+             max_log_bytes: int = MAX_LOG_BYTES) -> SimResult:
     """Simulate ``scenario`` with the closed loop of ``vehicle`` and ``autopilot``.
 
     ``autopilot`` is an :class:`~l1hsv.autopilot.config.AutopilotConfig`, a shipped name
@@ -237,7 +266,9 @@ def simulate(vehicle: Vehicle | None = None, autopilot: AutopilotConfig | str | 
     "frozen" (held at the scenario's start altitude) or an
     :class:`~l1hsv.vehicle.atmosphere.Atmosphere`; default: the vehicle's own.
     ``initial_offset`` adds deviations (SI, rad) to named plant states of the trim state at
-    t = 0, e.g. ``{"theta": 0.01}``: a disturbance the loops must reject.
+    t = 0, e.g. ``{"theta": 0.01}``: a disturbance the loops must reject. A run of more than
+    ``max_steps`` steps or whose log would take more than ``max_log_bytes`` is refused up front
+    (:data:`MAX_STEPS`, :data:`MAX_LOG_BYTES`).
     """
     if scenario is None:
         raise ParameterError("scenario", "a scenario is required (e.g. 'gamma-step')")
@@ -257,6 +288,7 @@ def simulate(vehicle: Vehicle | None = None, autopilot: AutopilotConfig | str | 
         raise ParameterError("log_dt", f"must be >= dt = {dt!r} s, got {log_dt!r}")
     if scenario.outer not in ("gamma", "altitude"):
         raise ParameterError("outer", f"must be 'gamma' or 'altitude', got {scenario.outer!r}")
+    _check_cost(t_final, dt, log_dt, vehicle.n_states + 60, max_steps, max_log_bytes)
     s = scenario.start
     op = trim(vehicle, speed_m_s=s.speed_m_s, altitude_m=s.altitude_m, gamma_rad=s.gamma_rad)
     lin = linearize(op)
@@ -299,13 +331,17 @@ def simulate(vehicle: Vehicle | None = None, autopilot: AutopilotConfig | str | 
                                   strict=True))
         kind = "non-finite" if res.cause is Cause.NON_FINITE else "outside the envelope"
         res.message = f"diverged at t = {res.t_fail_s:.4g} s: {res.failed_state} {kind}"
-    if res.t_stiff_s is not None:
-        if res.status is Status.OK:
-            res.status = Status.STIFF
+    if res.t_stiff_s is not None and res.status is Status.DIVERGED:
+        # the largest rate met includes the blow-up itself: it says nothing of a safe step
+        res.message += (f"; from t = {res.t_stiff_s:.4g} s the adaptive laws reached a rate "
+                        f"the step cannot resolve (rate x dt > {E.STIFF_LIMIT:g}): run again "
+                        f"with a shorter step")
+    elif res.t_stiff_s is not None:
+        res.status = Status.STIFF
+        res.safe_dt_s = float(f"{dt * E.STIFF_LIMIT / max(max_rate_dt, 1e-300):.3g}")
         res.message += (f"; from t = {res.t_stiff_s:.4g} s the adaptive laws reached a rate "
                         f"the step cannot resolve (rate x dt up to {max_rate_dt:.3g} > "
-                        f"{E.STIFF_LIMIT:g}): run again with dt <= "
-                        f"{dt * E.STIFF_LIMIT / max(max_rate_dt, 1e-300):.3g} s")
+                        f"{E.STIFF_LIMIT:g}): run again with dt <= {res.safe_dt_s:g} s")
     flex = [m for m in lin.modes() if m.dominant_state.startswith("xi")]
     ds.attrs.update({
         "flex_frequency_hz": float(flex[0].frequency_hz) if flex else float("nan"),
@@ -315,6 +351,7 @@ def simulate(vehicle: Vehicle | None = None, autopilot: AutopilotConfig | str | 
         "failed_state": res.failed_state or "",
         "t_stiff_s": float("nan") if res.t_stiff_s is None else res.t_stiff_s,
         "max_rate_dt": float(max_rate_dt), "fastest_rate_at_start_rad_s": fastest,
+        "safe_dt_s": float("nan") if res.safe_dt_s is None else res.safe_dt_s,
         "dt_s": float(dt), "t_final_s": n_steps * dt, "log_dt_s": float(log_dt),
         "t_simulated_s": float(fail_step * dt), "n_modes": vehicle.n_modes,
         "projection_clips": int(clips), "outer": scenario.outer,
