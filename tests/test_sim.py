@@ -129,14 +129,16 @@ def test_elevator_works_against_the_flexible_mode(runs, name):
 
 
 def test_step_halving():
+    # measured, with RK4 fourth order through the command step: settling times at 2 ms and
+    # 1 ms agree to 8e-14 relative, final states to 4e-14 (round-off); 1e-11 allowed
     sc = BUILTIN["speed-step"]
     a = simulate(scenario=sc, dt=2e-3)
     b = simulate(scenario=sc, dt=1e-3)
     ma, mb = scenario_metrics(a.dataset, sc), scenario_metrics(b.dataset, sc)
-    assert ma["settling_time_s"] == pytest.approx(mb["settling_time_s"], rel=0.01)
+    assert ma["settling_time_s"] == pytest.approx(mb["settling_time_s"], rel=1e-11)
     fa = np.array([float(a.dataset[v][-1]) for v in ("h", "V", "theta", "delta_e", "xi1")])
     fb = np.array([float(b.dataset[v][-1]) for v in ("h", "V", "theta", "delta_e", "xi1")])
-    np.testing.assert_allclose(fa, fb, rtol=1e-3)
+    np.testing.assert_allclose(fa, fb, rtol=1e-11)
 
 
 def test_divergence_is_reported_with_time_and_state():
@@ -153,6 +155,21 @@ def test_divergence_is_reported_with_time_and_state():
     assert set(r.last_state) >= {"h", "V", "theta"}
     assert float(r.dataset.time[-1]) == pytest.approx(r.t_fail_s, abs=0.021)
     assert np.all(np.isfinite(r.dataset.theta.values))     # what was logged is kept
+
+
+def test_leaving_the_envelope_stops_the_run_there():
+    """The non-adaptive baseline with a servo far slower than the short period: theta runs
+    away smoothly and the run stops when it leaves the envelope (|theta| > 1.2 rad), before
+    anything is non-finite (measured: at 8.754 s, theta -1.209 rad, q -8.95 rad/s)."""
+    from l1hsv.autopilot.config import load_autopilot
+
+    ap = load_autopilot("baseline").replace(servo_omega_rad_s=0.5)
+    r = simulate(autopilot=ap, scenario=BUILTIN["gamma-step"], t_final=60.0)
+    assert r.status is Status.DIVERGED and r.cause is Cause.LEFT_ENVELOPE
+    assert r.failed_state == "theta" and abs(r.last_state["theta"]) > 1.2
+    assert r.t_fail_s == pytest.approx(8.754, abs=0.05)
+    assert float(r.dataset.time[-1]) == pytest.approx(r.t_fail_s)   # the failing step logged
+    assert np.all(np.isfinite(r.dataset.to_array().values))
 
 
 @pytest.mark.parametrize("kw,field", [({"dt": 0.0}, "dt"), ({"dt": 0.5}, "dt"),
