@@ -22,6 +22,7 @@ COMMANDS = {
     "linearize": "l1hsv.cli.vehicle",
     "calibrate": "l1hsv.cli.vehicle",
     "design-check": "l1hsv.cli.design_check",
+    "analyze": "l1hsv.cli.analyze",
     "simulate": "l1hsv.cli.simulate",
     "reproduce": "l1hsv.cli.simulate",
 }

@@ -43,12 +43,13 @@ def add_parser(sub):
     p.set_defaults(run=run_calibrate)
 
 
-def trim_from_args(args):
-    """The trim point the point options name, in the chosen atmosphere."""
+def point_from_args(args):
+    """(speed [m/s], altitude [m], gamma [rad]) the point options name, checked in the units
+    the user typed."""
     from l1hsv.errors import ParameterError
     from l1hsv.units import FT
+    from l1hsv.vehicle.atmosphere import check_altitude
     from l1hsv.vehicle.reference import PAPER_ALTITUDE_FT, PAPER_SPEED_M_S
-    from l1hsv.vehicle.trim import trim
 
     speed = PAPER_SPEED_M_S if args.speed is None else args.speed
     if not math.isfinite(speed) or speed <= 0:
@@ -57,11 +58,30 @@ def trim_from_args(args):
         raise ParameterError("--gamma-deg", f"must be finite and within +-30 deg, got "
                                             f"{args.gamma_deg:g}")
     if args.altitude_m is not None:
-        h, kw = args.altitude_m, {"altitude_m": args.altitude_m}
+        h = check_altitude(args.altitude_m, "--altitude-m")
     else:
         ft = PAPER_ALTITUDE_FT if args.altitude_ft is None else args.altitude_ft
-        h, kw = ft * FT, {"altitude_ft": ft}
-    vehicle = _common.vehicle(args, h if math.isfinite(h) else None)
+        if not math.isfinite(ft):
+            raise ParameterError("--altitude-ft", f"must be finite, got {ft!r}")
+        try:
+            h = check_altitude(ft * FT, "--altitude-ft")
+        except ParameterError as exc:
+            raise ParameterError("--altitude-ft", f"{ft:g} ft is outside the atmosphere table "
+                                 f"({exc.message.split('(')[-1].rstrip(')')})") from None
+    return speed, h, math.radians(args.gamma_deg)
+
+
+def trim_from_args(args):
+    """The trim point the point options name, in the chosen atmosphere."""
+    from l1hsv.vehicle.reference import PAPER_ALTITUDE_FT
+    from l1hsv.vehicle.trim import trim
+
+    speed, h, _ = point_from_args(args)
+    if args.altitude_m is not None:
+        kw = {"altitude_m": args.altitude_m}
+    else:
+        kw = {"altitude_ft": PAPER_ALTITUDE_FT if args.altitude_ft is None else args.altitude_ft}
+    vehicle = _common.vehicle(args, h)
     from l1hsv._signals import held
 
     with held():    # compiled code is never interrupted midway

@@ -1,0 +1,50 @@
+"""``l1hsv analyze``: the closed loop linearised at trim, its poles with frequency, damping, the
+dominant state and its loop, the unstable ones first (docs/autopilot.md)."""
+
+from __future__ import annotations
+
+import json
+import math
+
+from l1hsv.cli import _common
+from l1hsv.cli.vehicle import add_point_options
+
+
+def add_parser(sub):
+    p = sub.add_parser("analyze", help="the closed loop linearised at trim: poles, damping, "
+                                       "dominant states, unstable ones first")
+    add_point_options(p)
+    _common.add_autopilot(p)
+    p.add_argument("--outer", choices=("altitude", "gamma"), default="altitude",
+                   help="altitude (default: all four loops closed) or gamma (the flight-path "
+                        "loop takes the command)")
+    p.set_defaults(run=run)
+
+
+def run(args) -> int:
+    from l1hsv._signals import held
+    from l1hsv.autopilot.config import load_autopilot
+    from l1hsv.cli.vehicle import point_from_args
+    from l1hsv.sim.analysis import analyze
+
+    speed, h, gamma = point_from_args(args)
+    autopilot = load_autopilot(args.autopilot)
+    with held():    # compiled code is never interrupted midway
+        a = analyze(_common.vehicle(args), autopilot, speed_m_s=speed, altitude_m=h,
+                    gamma_rad=gamma, outer=args.outer,
+                    atmosphere=None if args.atmosphere == "us76" else args.atmosphere)
+    if args.json:
+        print(json.dumps(a.to_dict()))
+        return 0
+    print(f"Closed loop of {a.controller} at V = {speed:g} m/s, h = {h:.1f} m, gamma = "
+          f"{math.degrees(gamma):g} deg, {a.n_modes} mode(s), {a.atmosphere}, outer loop "
+          f"{a.outer}: {len(a.states)} states, {len(a.unstable)} unstable pole(s)")
+    print(f"{'eigenvalue':>28s} {'f [Hz]':>9s} {'damping':>9s}  dominant state (loop)")
+    for p in a.poles:
+        e = p.eigenvalue
+        zeta = "n/a" if math.isnan(p.damping) else f"{p.damping:.4g}"
+        print(f"{e.real:13.5g} {e.imag:+13.5g}j {p.frequency_hz:9.4g} {zeta:>9s}  "
+              f"{p.dominant_state} ({p.loop})")
+    for w in a.warnings:
+        print(f"warning: {w}")
+    return 0
