@@ -221,6 +221,18 @@ def setup(n_modes: int = 1, t_start: float = WINDOW_S[0], t_end: float = WINDOW_
 
 
 # ---- the methods -------------------------------------------------------------------------------
+def _timed_runs(run, pk, dt, n, every, repeat):
+    """The best wall time of ``repeat`` calls of the compiled runner (loaded before timing) and
+    the last call's output."""
+    run(pk.z0, dt, 2, 1, pk.data, pk.env)               # compiled / loaded before timing
+    best = math.inf
+    for _ in range(max(1, repeat)):
+        t0 = time.perf_counter()
+        out = run(pk.z0, dt, n, every, pk.data, pk.env)
+        best = min(best, time.perf_counter() - t0)
+    return best, out
+
+
 def engine_window(case: Case, dt: float, repeat: int = 3) -> dict:
     """The engine over the case's interval at step ``dt`` (logged on the common grid); wall time
     of the runner call, best of ``repeat``."""
@@ -232,12 +244,7 @@ def engine_window(case: Case, dt: float, repeat: int = 3) -> dict:
         raise ValueError(f"dt = {dt} must divide the sample step and the interval")
     run = E.runner(case.pk.code)
     pk = case.pk
-    run(pk.z0, dt, 2, 1, pk.data, pk.env)               # compiled / loaded before timing
-    best = math.inf
-    for _ in range(max(1, repeat)):
-        t0 = time.perf_counter()
-        out = run(pk.z0, dt, n, every, pk.data, pk.env)
-        best = min(best, time.perf_counter() - t0)
+    best, out = _timed_runs(run, pk, dt, n, every, repeat)
     ok = out[4] == E.STATUS_OK
     return {"method": "engine", "setting": f"dt {dt * 1e3:g} ms", "dt_s": dt, "steps": n,
             "wall_s": best, "wall_per_sim_s": best / case.duration, "success": bool(ok),
@@ -416,12 +423,7 @@ def engine_step_cost(n_modes: int, dt: float, t_final: float = STEP_T_FINAL, rep
     run = E.runner(pk.code)
     n = round(t_final / dt)
     every = max(1, round(SAMPLE_DT / dt))
-    run(pk.z0, dt, 2, 1, pk.data, pk.env)
-    best = math.inf
-    for _ in range(max(1, repeat)):
-        t0 = time.perf_counter()
-        out = run(pk.z0, dt, n, every, pk.data, pk.env)
-        best = min(best, time.perf_counter() - t0)
+    best, out = _timed_runs(run, pk, dt, n, every, repeat)
     ok = out[4] == E.STATUS_OK
     return {"n_modes": n_modes, "dt_s": dt, "steps": n, "t_final_s": t_final, "wall_s": best,
             "us_per_step": best / n * 1e6, "real_time_factor": t_final / best,
