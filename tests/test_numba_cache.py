@@ -133,3 +133,19 @@ def test_a_corrupt_cache_heals_itself_with_one_warning(tmp_path):
     assert "Traceback" not in second.stderr
     third = _trim_cli(cache)                                 # healed: silent
     assert third.returncode == 0 and not third.stderr.strip(), third.stderr
+
+
+def test_two_processes_compiling_into_one_empty_cache_do_not_corrupt_it(tmp_path):
+    cache = tmp_path / "cache"
+    env = {**os.environ, "L1HSV_CACHE_DIR": str(cache)}
+    env.pop("NUMBA_DISABLE_JIT", None)
+    procs = [subprocess.Popen([sys.executable, "-m", "l1hsv.cli", "trim", "--json"], env=env,
+                              stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+             for _ in range(2)]
+    outs = [p.communicate(timeout=600) for p in procs]
+    assert [p.returncode for p in procs] == [0, 0], [o[1] for o in outs]
+    assert outs[0][0] == outs[1][0]
+    after = _trim_cli(cache)                     # the cache both wrote reads back cleanly
+    assert after.returncode == 0 and not after.stderr.strip(), after.stderr
+    assert after.stdout == outs[0][0]
+    assert not list(cache.rglob("*.tmp.*"))      # no temporary left behind
