@@ -24,8 +24,12 @@ CONTROLLER_LAWS = {"l1": "l1", "mrac": "mrac", "baseline": "fixed", "l1-piecewis
 #: The piecewise-constant law's sampling period in the shipped "paper-l1-piecewise" [s]:
 #: chosen: the default integration step (every step samples).
 PIECEWISE_TS_S = 2e-3
-#: The shipped autopilots by name: (file in the package, law).
+#: The shipped autopilots by name: (file in the package, law). ``paper-printed`` is the paper's
+#: designs as printed (``paper-l1`` is its older name); ``paper-corrected`` the smallest set of
+#: changes that makes the three manoeuvres work (docs/autopilot.md).
 SHIPPED = {"paper-l1": ("paper_autopilot.toml", "l1"),
+           "paper-printed": ("paper_autopilot.toml", "l1"),
+           "paper-corrected": ("paper_corrected.toml", "l1"),
            "mrac": ("paper_autopilot.toml", "mrac"),
            "baseline": ("paper_autopilot.toml", "baseline"),
            "paper-l1-piecewise": ("paper_autopilot.toml", "l1-piecewise")}
@@ -207,6 +211,9 @@ def load_autopilot(path: str | Path | None = None) -> AutopilotConfig:
     design_file = values[("designs", "file")]
     if base is None and design_file == "paper_l1.toml":
         designs = load_l1_designs(None)
+    elif base is None:          # a shipped autopilot: its design file ships beside it
+        designs = load_l1_designs(Path(str(resources.files("l1hsv.autopilot").joinpath(
+            f"data/{design_file}"))))
     else:
         dpath = Path(design_file)
         if not dpath.is_absolute() and base is not None:

@@ -25,8 +25,8 @@ def add_json(p) -> None:
 
 def add_autopilot(p) -> None:
     p.add_argument("--autopilot", default="paper-l1", metavar="NAME|TOML",
-                   help="paper-l1 (default), mrac, baseline, paper-l1-piecewise, or an "
-                        "autopilot TOML file")
+                   help="paper-l1 (default; also paper-printed), paper-corrected, mrac, "
+                        "baseline, paper-l1-piecewise, or an autopilot TOML file")
 
 
 def check_dt(dt) -> float | None:
