@@ -40,7 +40,7 @@ def test_each_manoeuvre_reaches_its_command_and_stays(runs, name):
 @pytest.mark.parametrize("name", list(CASES))
 def test_settling_at_dt_and_dt_over_2_agree_within_1_percent(runs, name):
     a, b = (scenario_metrics(runs[(name, dt)].dataset, BUILTIN[name]) for dt in (2e-3, 1e-3))
-    # measured: within 1.5e-5 relative (the flight-path step), 1e-13 (the other two)
+    # measured: 1.6e-7 relative (the flight-path step), 1e-13 and 2e-12 (the other two)
     assert a["settling_time_to_command_s"] == pytest.approx(b["settling_time_to_command_s"],
                                                             rel=1e-3)
 
