@@ -65,3 +65,17 @@ def test_three_modes_still_need_structural_filters():
     """Not fixed yet: the printed pitch loop destabilises the third bending mode (35.6 Hz)."""
     a = analyze(Vehicle.paper(3), "paper-corrected")
     assert [p.dominant_state for p in a.unstable] == ["xi3_dot"]
+
+
+def test_the_l1_promise_is_measured_beside_each_response(runs):
+    """reference_error_pct: the largest deviation of the response from its loop's L1 reference
+    system (A_m, C(s), k_g: the ideal closed loop) answering the same command, in % of the step.
+    Measured: speed 0.0034 % (the speed loop keeps the promise), flight path 7.2 %, altitude
+    16.4 % (the inner loops' lag that the outer designs do not model)."""
+    want = {"gamma-step": (5.0, 9.0), "speed-step": (0.0, 0.01), "altitude-step": (14.0, 19.0)}
+    for name, (lo, hi) in want.items():
+        ds = runs[(name, 2e-3)].dataset
+        m = scenario_metrics(ds, BUILTIN[name])
+        assert lo <= m["reference_error_pct"] <= hi, (name, m["reference_error_pct"])
+        y = {"gamma-step": "gamma", "speed-step": "V", "altitude-step": "h"}[name]
+        assert ds[f"{y}_reference"].attrs["units"] == ds[y].attrs["units"]

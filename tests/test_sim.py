@@ -169,7 +169,8 @@ def test_leaving_the_envelope_stops_the_run_there():
     assert r.failed_state == "theta" and abs(r.last_state["theta"]) > 1.2
     assert r.t_fail_s == pytest.approx(8.754, abs=0.05)
     assert float(r.dataset.time[-1]) == pytest.approx(r.t_fail_s)   # the failing step logged
-    assert np.all(np.isfinite(r.dataset.to_array().values))
+    # every logged state finite (the reference response is NaN at that off-grid last sample)
+    assert np.all(np.isfinite(r.dataset.drop_vars("gamma_reference").to_array().values))
 
 
 @pytest.mark.parametrize("kw,field", [({"dt": 0.0}, "dt"), ({"dt": 0.5}, "dt"),

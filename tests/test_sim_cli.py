@@ -40,36 +40,50 @@ def _figures(d):
     return [Path(f).name for f in d["figure_files"]]
 
 
-def test_reproduce_draws_each_scenario_before_the_next_runs(tmp_path, capsys):
-    assert main(["reproduce", "--t-final", "60", "--dt", "0.004", "--out", str(tmp_path)]) == 0
-    t = {p.name: p.stat().st_mtime_ns for p in tmp_path.iterdir()}
-    assert t["gamma-step.pdf"] <= t["speed-step.nc"] and t["speed-step.pdf"] <= t[
-        "altitude-step.nc"]
-
-
-def test_reproduce_links_each_scenarios_figures(tmp_path, capsys):
+def test_reproduce_links_each_runs_figures_and_draws_each_before_the_next_runs(tmp_path,
+                                                                              capsys):
     assert main(["reproduce", "--t-final", "60", "--dt", "0.004", "--out", str(tmp_path),
                  "--json"]) == 0
     d = json.loads(capsys.readouterr().out)
     report = Path(d["report"]).read_text()
     for s in d["scenarios"]:
-        assert _figures(s) == [f"{s['name']}.png", f"{s['name']}.pdf"]
+        assert _figures(s) == [f"{s['stem']}.png", f"{s['stem']}.pdf"]
         assert all(Path(f).stat().st_size > 1000 for f in s["figure_files"])
-        assert f"{s['name']}.png" in report
+        assert f"{s['stem']}.png" in report
+    t = {p.name: p.stat().st_mtime_ns for p in tmp_path.iterdir()}
+    rows = d["scenarios"]
+    for a, b in zip(rows, rows[1:], strict=False):
+        assert t[f"{a['stem']}.pdf"] <= t[f"{b['stem']}.nc"]
 
 
 def test_reproduce_json(tmp_path, capsys):
     assert main(["reproduce", "--t-final", "100", "--no-figures", "--out", str(tmp_path),
                  "--json"]) == 0
     d = json.loads(capsys.readouterr().out)
-    names = [s["name"] for s in d["scenarios"]]
-    assert names == ["gamma-step", "speed-step", "altitude-step"]
+    runs = [(s["autopilot"], s["name"], s["atmosphere"]) for s in d["scenarios"]]
+    # both autopilots side by side, the corrected one first, its flight-path step frozen
+    assert runs == [("paper-corrected", "gamma-step", "frozen"),
+                    ("paper-corrected", "speed-step", "us76"),
+                    ("paper-corrected", "altitude-step", "us76"),
+                    ("paper-printed", "gamma-step", "us76"),
+                    ("paper-printed", "speed-step", "us76"),
+                    ("paper-printed", "altitude-step", "us76")]
     for s in d["scenarios"]:
         for key in ("status", "settling_time_s", "overshoot_pct", "figure_files", "wall_time_s",
-                    "real_time_factor"):
+                    "real_time_factor", "law"):
             assert key in s
     report = Path(d["report"]).read_text()
     assert "170" in report and "200" in report
+    assert "paper-corrected: gamma-step (frozen atmosphere)" in report
+
+
+def test_reproduce_one_autopilot(tmp_path, capsys):
+    assert main(["reproduce", "--autopilot", "mrac", "--t-final", "20", "--no-figures",
+                 "--out", str(tmp_path), "--json"]) in (0, 1)
+    d = json.loads(capsys.readouterr().out)
+    assert [s["autopilot"] for s in d["scenarios"]] == ["mrac"] * 3
+    assert [s["stem"] for s in d["scenarios"]] == [
+        "mrac-gamma-step", "mrac-speed-step", "mrac-altitude-step"]
 
 
 def _run(*args):

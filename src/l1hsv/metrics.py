@@ -143,6 +143,12 @@ def step_metrics(ds: xr.Dataset, channel: str, t_step_s: float, *, band: float =
         out["reason"] = f"the {r_name} command does not change after t = {t_step} s"
         return out
     out["steady_state_error_pct"] = 100.0 * (r_f - y_f) / step
+    if f"{y_name}_reference" in ds:     # the L1 promise: how far from the ideal closed loop
+        ref = _var(ds, f"{y_name}_reference")
+        ok = np.isfinite(ref)
+        if np.any(ok):
+            out["reference_error_pct"] = float(100.0 * np.max(np.abs(y[ok] - ref[ok]))
+                                               / abs(step))
 
     ta, ya = t[after], y[after]
     out.update(_shape(ta, ya, y0, y_f, step, band, scale, y_name, u))

@@ -36,6 +36,7 @@ class ReportEntry:
     figures: Sequence[Path] = ()
     data_files: Sequence[Path] = ()
     metrics: dict | None = None
+    title: str | None = None
 
 
 def save_dataset(ds: xr.Dataset, out_dir, stem: str, csv: bool = True) -> tuple[Path, ...]:
@@ -79,7 +80,7 @@ def _section(entry: ReportEntry, out_dir: Path) -> list[str]:
     s, ds = entry.scenario, entry.dataset
     m = entry.metrics if entry.metrics is not None else scenario_metrics(ds, s)
     paper = _paper_time(s)
-    lines = [f"## {s.name}", ""]
+    lines = [f"## {entry.title or s.name}", ""]
     if s.description:
         lines += [s.description, ""]
     status = f"- status: **{ds.attrs.get('status', 'ok')}** {ds.attrs.get('message', '')}"
@@ -148,9 +149,9 @@ def write_report(entries: Iterable[ReportEntry], out_dir, *,
              "command step around the final command); the settling time to the response's own "
              "final value (the mean of the last 5 % of the run) is listed too. Definitions: "
              "`docs/scenarios.md`. Angles in deg, forces in kN in these tables.", ""]
-    lines += [f"This report covers the runs of {', '.join(e.scenario.name for e in entries)} "
-              "written with it; `manifest.json` beside it names every file of the run with its "
-              "size and SHA-256.", ""]
+    covered = "; ".join(e.title or e.scenario.name for e in entries)
+    lines += [f"This report covers the runs written with it: {covered}. `manifest.json` "
+              "beside it names every file of the run with its size and SHA-256.", ""]
     for entry in entries:
         lines += _section(entry, link_dir)
     text = "\n".join(lines)

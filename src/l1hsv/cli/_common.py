@@ -13,20 +13,20 @@ def add_modes(p) -> None:
                    help="number of cantilever modes (default 1, the paper's)")
 
 
-def add_atmosphere(p) -> None:
-    p.add_argument("--atmosphere", choices=ATMOSPHERE_CHOICES, default="us76",
-                   help="us76 (default) or frozen: density, speed of sound and gravity held at "
-                        "their values at the trim point")
+def add_atmosphere(p, default="us76", extra="") -> None:
+    p.add_argument("--atmosphere", choices=ATMOSPHERE_CHOICES, default=default,
+                   help="us76 or frozen: density, speed of sound and gravity held at their "
+                        f"values at the trim point (default: {default or 'see below'}){extra}")
 
 
 def add_json(p) -> None:
     p.add_argument("--json", action="store_true", help="print one JSON object")
 
 
-def add_autopilot(p) -> None:
-    p.add_argument("--autopilot", default="paper-l1", metavar="NAME|TOML",
-                   help="paper-l1 (default; also paper-printed), paper-corrected, mrac, "
-                        "baseline, paper-l1-piecewise, or an autopilot TOML file")
+def add_autopilot(p, default="paper-l1", extra="") -> None:
+    p.add_argument("--autopilot", default=default, metavar="NAME|TOML",
+                   help="paper-l1 (also paper-printed), paper-corrected, mrac, baseline, "
+                        f"paper-l1-piecewise, or an autopilot TOML file{extra}")
 
 
 def check_dt(dt) -> float | None:
@@ -38,12 +38,13 @@ def check_dt(dt) -> float | None:
     return dt
 
 
-def vehicle(args, altitude_m: float | None = None):
-    """The paper's vehicle with ``--modes`` modes in ``--atmosphere`` (frozen at
-    ``altitude_m``)."""
+def vehicle(args, altitude_m: float | None = None, atmosphere: str | None = None):
+    """The paper's vehicle with ``--modes`` modes in ``atmosphere`` (default ``--atmosphere``;
+    frozen at ``altitude_m``)."""
     from l1hsv.vehicle.model import Vehicle
 
     v = Vehicle.paper(args.modes)
-    if getattr(args, "atmosphere", "us76") == "frozen" and altitude_m is not None:
+    atmosphere = atmosphere or getattr(args, "atmosphere", None) or "us76"
+    if atmosphere == "frozen" and altitude_m is not None:
         v = v.with_atmosphere("frozen", altitude_m)
     return v

@@ -18,13 +18,20 @@ from l1hsv._signals import held
 from l1hsv.cli import _common
 
 
-def _common_options(p):
+def _common_options(p, reproduce=False):
     p.add_argument("--dt", type=float, default=None, metavar="S",
                    help="integration step [s] (default 0.002)")
     p.add_argument("--out", default="out", metavar="DIR", help="output folder (default ./out)")
-    _common.add_autopilot(p)
-    _common.add_modes(p)
-    _common.add_atmosphere(p)
+    if reproduce:
+        _common.add_autopilot(p, None, "; default: paper-corrected and paper-printed, side by "
+                                       "side")
+        _common.add_modes(p)
+        _common.add_atmosphere(p, None, "; default: frozen for paper-corrected's flight-path "
+                                        "step, as the paper's Fig. 2 requires, us76 otherwise")
+    else:
+        _common.add_autopilot(p)
+        _common.add_modes(p)
+        _common.add_atmosphere(p)
     p.add_argument("--no-figures", action="store_true", help="skip the figures")
     p.add_argument("--max-steps", type=int, default=None, metavar="N",
                    help="refuse a run of more steps than this (default 1e8, about a minute)")
@@ -45,41 +52,55 @@ def add_parser(sub):
     p = sub.add_parser("reproduce", help="the paper's three manoeuvres, figures and report.md")
     p.add_argument("--t-final", type=float, default=None, metavar="S",
                    help="run length [s] of each manoeuvre (default 400)")
-    _common_options(p)
+    _common_options(p, reproduce=True)
     p.set_defaults(run=run_reproduce)
 
 
-def _run_one(scenario, args, autopilot, folder):
-    """Simulate ``scenario``, write its data files and figures into the run folder's staging
-    area; returns (result, metrics, data files, figure files, JSON row), the paths final."""
+def _run_one(scenario, args, autopilot, folder, stem=None, atmosphere=None, label=None):
+    """Simulate ``scenario``, write its data files and figures (``<stem>.*``, default the
+    scenario's name) into the run folder's staging area; returns (result, metrics, data files,
+    figure files, JSON row), the paths final."""
     from l1hsv.metrics import scenario_metrics
     from l1hsv.report import save_dataset
     from l1hsv.sim.simulate import DEFAULT_DT, simulate
 
     dt = DEFAULT_DT if args.dt is None else args.dt
-    vehicle = _common.vehicle(args, scenario.start.altitude_m)
+    stem = stem or scenario.name
+    vehicle = _common.vehicle(args, scenario.start.altitude_m, atmosphere)
     t0 = time.perf_counter()
     limit = {} if args.max_steps is None else {"max_steps": args.max_steps}
     with held():    # compiled code (loaded, compiled, run) is never interrupted midway
         result = simulate(vehicle, autopilot, scenario, dt=dt, t_final=args.t_final, **limit)
     wall = time.perf_counter() - t0
     ds = result.dataset
-    data_files = save_dataset(ds, folder.stage, scenario.name, csv=args.csv)
+    data_files = save_dataset(ds, folder.stage, stem, csv=args.csv)
     figure_files = []
     if not args.no_figures:
         from l1hsv.plots import figure_data, render  # matplotlib only inside render
 
-        figure_files = render(figure_data(ds, scenario), folder.stage, stem=scenario.name)
+        figure_files = render(figure_data(ds, scenario), folder.stage, stem=stem)
     data_files = [folder.final(f) for f in data_files]
     figure_files = [folder.final(f) for f in figure_files]
     metrics = scenario_metrics(ds, scenario) if _has_event(scenario, ds) else {}
+    # a run that diverged after the step check marked it: is it the step? The same run at
+    # dt / 2 up to a little past the failure answers it (it costs a run only when one failed)
+    halved = None
+    if (result.t_fail_s is not None and result.t_stiff_s is not None
+            and result.t_stiff_s <= result.t_fail_s):
+        with held():
+            again = simulate(vehicle, autopilot, scenario, dt=dt / 2,
+                             t_final=min(scenario.t_final_s if args.t_final is None
+                                         else args.t_final, 1.2 * result.t_fail_s + 10.0),
+                             **limit)
+        halved = again.t_fail_s is None or again.t_fail_s > 1.1 * result.t_fail_s
     row = {
-        "name": scenario.name, "status": str(result.status),
+        "name": scenario.name, "stem": stem, "status": str(result.status),
         "cause": None if result.cause is None else str(result.cause),
         "t_fail_s": result.t_fail_s, "failed_state": result.failed_state,
         "t_stiff_s": result.t_stiff_s, "safe_dt_s": result.safe_dt_s,
         "message": result.message,
-        "autopilot": autopilot.controller, "atmosphere": vehicle.atmosphere.name,
+        "autopilot": label or args.autopilot, "law": autopilot.controller,
+        "atmosphere": vehicle.atmosphere.name,
         # settling to the command: None when the response does not reach it (then the time it
         # takes to settle to its own final value is settling_time_own_final_s)
         "settling_time_s": _num(metrics.get("settling_time_to_command_s")),
@@ -94,6 +115,7 @@ def _run_one(scenario, args, autopilot, folder):
         "wall_time_s": wall, "engine_time_s": result.wall_time_s,
         "real_time_factor": float(ds.attrs["t_simulated_s"]) / wall if wall > 0 else None,
         "dt_s": dt, "projection_clips": int(ds.attrs["projection_clips"]),
+        "survives_at_half_dt": halved,
     }
     return result, metrics, data_files, figure_files, row
 
@@ -125,7 +147,7 @@ def _setup(args):
         raise ParameterError("--out", f"{str(out_dir)!r} exists and is not a folder")
     if not 1 <= args.modes <= 8:
         raise ParameterError("--modes", f"must be 1..8, got {args.modes}")
-    autopilot = load_autopilot(args.autopilot)
+    autopilot = load_autopilot(args.autopilot) if args.autopilot is not None else None
     folder = RunFolder(out_dir, " ".join(["l1hsv", *sys.argv[1:]]))
     try:
         folder.open()     # the staging folder, now that every input is valid
@@ -156,13 +178,13 @@ def _fmt(v):
 
 
 def _step_too_long(rows, dt) -> None:
-    """A run that diverged after the step check marked it died of its step: say so as the one
-    error of the command (its files are written: they show what happened)."""
+    """A run that diverged after the step check marked it, and that does not diverge at half the
+    step, died of its step: say so as the one error of the command (its files are written: they
+    show what happened). One that diverges at dt / 2 too is the loop's own (exit 1)."""
     from l1hsv.errors import ParameterError
 
     for row in rows:
-        if (row["status"] == "diverged" and row["t_stiff_s"] is not None
-                and row["t_stiff_s"] <= row["t_fail_s"]):
+        if row["status"] == "diverged" and row.get("survives_at_half_dt"):
             raise ParameterError("--dt", f"{dt:g} s is too long for this closed loop: from "
                                          f"t = {row['t_stiff_s']:.4g} s its adaptive laws "
                                          f"outran the step, and {row['name']} diverged at "
@@ -189,21 +211,34 @@ def run_simulate(args) -> int:
 
 
 def run_reproduce(args) -> int:
+    from l1hsv.autopilot.config import load_autopilot
     from l1hsv.report import ReportEntry, write_report
     from l1hsv.scenarios import BUILTIN
 
-    autopilot, folder = _setup(args)
+    chosen, folder = _setup(args)
+    if chosen is None:          # both, side by side, the corrected one first
+        plan = [("paper-corrected", load_autopilot("paper-corrected")),
+                ("paper-printed", load_autopilot("paper-printed"))]
+    else:
+        plan = [(Path(args.autopilot).stem if args.autopilot not in
+                 ("paper-l1", "paper-printed") else "paper-printed", chosen)]
     rows, entries = [], []
     with folder:
-        for name in ("gamma-step", "speed-step", "altitude-step"):
-            scenario = BUILTIN[name]
-            result, metrics, data_files, figure_files, row = _run_one(scenario, args,
-                                                                      autopilot, folder)
-            rows.append(row)
-            entries.append(ReportEntry(scenario, result.dataset, figures=figure_files,
-                                       data_files=data_files, metrics=metrics))
-            if not args.json:
-                _print_row(row)
+        for label, autopilot in plan:
+            for name in ("gamma-step", "speed-step", "altitude-step"):
+                scenario = BUILTIN[name]
+                atm = args.atmosphere or ("frozen" if label == "paper-corrected"
+                                          and name == "gamma-step" else "us76")
+                stem = f"{label}-{name}" + ("-frozen" if atm == "frozen" else "")
+                result, metrics, data_files, figure_files, row = _run_one(
+                    scenario, args, autopilot, folder, stem=stem, atmosphere=atm, label=label)
+                rows.append(row)
+                entries.append(ReportEntry(scenario, result.dataset, figures=figure_files,
+                                           data_files=data_files, metrics=metrics,
+                                           title=f"{label}: {name} ({atm} atmosphere)"))
+                if not args.json:
+                    print(f"{label:16s}", end=" ")
+                    _print_row(row)
         report = folder.final(write_report(entries, folder.stage, links_to=folder.path))
         folder.commit()
     if args.json:

@@ -485,3 +485,48 @@ def design_check(design: L1Design, L2: float | None = None, r_max: float | None 
         bounds=bounds,
         warnings=warnings,
     )
+
+
+@njit
+def _lti_zoh_run(ad, bd, c, d, u):
+    """y[k] of x[k+1] = ad x[k] + bd u[k], y = c x + d u, from x = 0 (one input, one output)."""
+    n = ad.shape[0]
+    x = np.zeros(n)
+    xn = np.zeros(n)
+    y = np.empty(u.size)
+    for k in range(u.size):
+        acc = d * u[k]
+        for i in range(n):
+            acc += c[i] * x[i]
+        y[k] = acc
+        for i in range(n):
+            s = bd[i] * u[k]
+            for j in range(n):
+                s += ad[i, j] * x[j]
+            xn[i] = s
+        for i in range(n):
+            x[i] = xn[i]
+    return y
+
+
+def reference_response(design: L1Design, r: np.ndarray, dt: float,
+                       omega: float = 1.0) -> np.ndarray:
+    """The design's L1 reference system answering the reference ``r`` (samples every ``dt``,
+    from rest): the ideal closed loop x(s) = H(s) C(s) k_g r(s) (the uncertainty cancelled, the
+    promise of the L1 architecture), its output c^T x at the samples; the reference held over
+    each sample interval (zero-order hold, exact for the discretised system)."""
+    r = np.ascontiguousarray(r, dtype=float)
+    if r.ndim != 1 or not np.all(np.isfinite(r)):
+        raise DesignError("r", "must be a finite 1-D array of samples")
+    if not (math.isfinite(dt) and dt > 0):
+        raise DesignError("dt", f"must be a positive sample interval, got {dt!r}")
+    a, b, c, d = design.HCkg_ss(omega)
+    n = a.shape[0]
+    m = np.zeros((n + 1, n + 1))
+    m[:n, :n] = a
+    m[:n, n] = b[:, 0]
+    e = scipy.linalg.expm(m * dt)
+    cy = design.c @ c                   # the regulated output y = c^T x of the n states
+    dy = float(design.c @ d[:, 0])
+    return _lti_zoh_run(np.ascontiguousarray(e[:n, :n]), np.ascontiguousarray(e[:n, n]),
+                        np.ascontiguousarray(cy, dtype=float), dy, r)

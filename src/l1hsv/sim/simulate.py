@@ -342,6 +342,7 @@ def simulate(vehicle: Vehicle | None = None, autopilot: AutopilotConfig | str | 
         res.message += (f"; from t = {res.t_stiff_s:.4g} s the adaptive laws reached a rate "
                         f"the step cannot resolve (rate x dt up to {max_rate_dt:.3g} > "
                         f"{E.STIFF_LIMIT:g}): run again with dt <= {res.safe_dt_s:g} s")
+    _add_reference(ds, autopilot, gains, op, scenario, n_logged, status, log_every * dt)
     flex = [m for m in lin.modes() if m.dominant_state.startswith("xi")]
     ds.attrs.update({
         "flex_frequency_hz": float(flex[0].frequency_hz) if flex else float("nan"),
@@ -358,6 +359,33 @@ def simulate(vehicle: Vehicle | None = None, autopilot: AutopilotConfig | str | 
         "atmosphere": vehicle.atmosphere.to_attr(), "controller": autopilot.controller,
         "wall_time_s": wall, **_provenance_attrs(vehicle, autopilot, scenario, offsets)})
     return res
+
+
+#: primary channel -> (loop, response, command, index of the response in the plant state)
+_REFERENCE = {"gamma": ("gamma", "gamma", "gamma_cmd", 2),
+              "speed": ("velocity", "V", "V_cmd", 1),
+              "altitude": ("altitude", "h", "h_cmd", 0)}
+
+
+def _add_reference(ds, autopilot, gains, op, scenario, n_logged, status, log_dt) -> None:
+    """Log ``<response>_reference``: the primary loop's L1 reference system (its design's
+    A_m, C(s) and k_g: the ideal closed loop) answering the same command, beside the response
+    (:func:`l1hsv.l1.analysis.reference_response`). Over the regularly logged samples (a
+    diverged run's last, off-grid sample gets NaN)."""
+    from l1hsv.l1.analysis import reference_response
+
+    loop, y, cmd, i = _REFERENCE[scenario.primary]
+    s_x = gains.loops[loop].state_unit
+    y0 = float(op.x[i])
+    r = ds[cmd].values
+    n = r.size if status == E.STATUS_OK else max(r.size - 1, 0)
+    ref = np.full(r.size, np.nan)
+    if n:
+        ref[:n] = y0 + reference_response(autopilot.designs[loop], s_x * (r[:n] - y0),
+                                          log_dt) / s_x
+    ds[f"{y}_reference"] = ("time", ref, {
+        "units": ds[y].attrs["units"],
+        "long_name": f"{_LONG.get(y, y)}, the {loop} loop's L1 reference system"})
 
 
 def _provenance_attrs(vehicle, autopilot, scenario, offsets) -> dict[str, str]:
