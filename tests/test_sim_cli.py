@@ -3,6 +3,7 @@
 import json
 import subprocess
 import sys
+from itertools import pairwise
 from pathlib import Path
 
 import pytest
@@ -52,7 +53,7 @@ def test_reproduce_links_each_runs_figures_and_draws_each_before_the_next_runs(t
         assert f"{s['stem']}.png" in report
     t = {p.name: p.stat().st_mtime_ns for p in tmp_path.iterdir()}
     rows = d["scenarios"]
-    for a, b in zip(rows, rows[1:], strict=False):
+    for a, b in pairwise(rows):
         assert t[f"{a['stem']}.pdf"] <= t[f"{b['stem']}.nc"]
 
 
