@@ -134,6 +134,7 @@ def figure_data(ds: xr.Dataset, scenario: Scenario,
     if zoom is None:
         zoom = zoom_window(ds, t_step)
     names = {n for panel in PANELS for n in panel[:2] if n is not None}
+    names |= {f"{panel[0]}_reference" for panel in PANELS}    # the L1 reference, where logged
     return FigureData(
         time_s=t, series={n: np.asarray(ds[n].values, float) for n in sorted(names) if n in ds},
         scenario=scenario.name, title=scenario.description or scenario.name,
@@ -188,6 +189,10 @@ def draw(data: FigureData) -> Figure:
                     transform=ax.transAxes)
         if cmd is not None and cmd in series:
             ax.plot(*envelope(t, series[cmd] * scale), "--", lw=1.0, color="C3")
+        if f"{name}_reference" in series:
+            ref = series[f"{name}_reference"]
+            ok = np.isfinite(ref)
+            ax.plot(*envelope(t[ok], ref[ok] * scale), ":", lw=1.2, color="k")
         ax.set_ylabel(label)
         ax.grid(True, alpha=0.3)
         ax.ticklabel_format(axis="y", useOffset=False)
@@ -231,7 +236,8 @@ def draw(data: FigureData) -> Figure:
     ax.grid(True, alpha=0.3)
     axes[9].axis("off")
     axes[9].text(0.0, 0.9, f"scenario: {data.scenario}\nstatus: {data.status}\n"
-                 f"{data.message}\nsolid: response, dashed: command",
+                 f"{data.message}\nsolid: response, dashed: command, dotted: the "
+                 "loop's L1 reference system",
                  va="top", transform=axes[9].transAxes, fontsize=9)
     fig.suptitle(data.title)
     return fig
