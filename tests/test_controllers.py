@@ -53,8 +53,8 @@ def _loop_signals(ds, ap, loop):
 
 @pytest.mark.parametrize("loop", ["pitch", "gamma", "velocity"])
 def test_mrac_control_cancels_the_whole_estimate_at_every_sample(runs, loop):
-    """u = (k_g r - theta_hat ||x||_inf - sigma_hat) / omega_hat: C(s) = 1 (measured agreement
-    at the 10-digit level; 1e-9 relative of the largest |u| allowed)."""
+    """u = (k_g r - theta_hat ||x||_inf - sigma_hat) / omega_hat: C(s) = 1, at every logged
+    sample."""
     ds = runs[("mrac", "gamma-step")].dataset      # up to its divergence at 2.57 s
     ap = load_autopilot("mrac")
     x, r = _loop_signals(ds, ap, loop)
@@ -62,7 +62,8 @@ def test_mrac_control_cancels_the_whole_estimate_at_every_sample(runs, loop):
     want = (d.k_g * r - ds[f"{loop}_theta_hat"].values * np.max(np.abs(x), axis=1)
             - ds[f"{loop}_sigma_hat"].values) / ds[f"{loop}_omega_hat"].values
     got = ds[f"u_{loop}"].values
-    np.testing.assert_allclose(got, want, rtol=0, atol=1e-9 * np.abs(got).max())
+    # measured: identical (the same operations in the same order); 1e-13 of the largest allowed
+    np.testing.assert_allclose(got, want, rtol=0, atol=1e-13 * np.abs(got).max())
     assert np.abs(ds[f"{loop}_sigma_hat"].values).max() > 0     # and it did adapt
 
 

@@ -59,7 +59,8 @@ def test_kernel_equals_sympy_derivation(n):
         expected = np.concatenate([[V * np.sin(gam), Vdot, gdot, x[kernel.Q], qdd[2],
                                     x[kernel.DDE], qdd[3]], dxi, qdd[4:]])
         scale = np.maximum(np.abs(expected), 1e-6)
-        np.testing.assert_allclose(dx, expected, rtol=1e-9, atol=1e-9 * scale.max())
+        # measured: agreement to about 1e-14 relative (round-off of two evaluation orders)
+        np.testing.assert_allclose(dx, expected, rtol=1e-12, atol=1e-12 * scale.max())
 
 
 #: Entries of the paper's H(x) (eq. (2) with the appendix's a1..a7, b1..b5) that differ from the
