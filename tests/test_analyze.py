@@ -54,3 +54,57 @@ def test_analyze_json(capsys):
     assert {"re", "im", "frequency_hz", "damping", "dominant_state", "loop"} == set(
         d["eigenvalues"][0])
     assert any("unstable" in w for w in d["warnings"])
+
+
+def test_margins_of_a_textbook_loop():
+    """L(s) = 1/(s (s + 1)): gain crossover 0.786 rad/s, phase margin 51.83 deg, no phase
+    crossover (infinite gain margin), delay margin 1.151 s."""
+    import numpy as np
+
+    from l1hsv.sim.analysis import _margins
+
+    # the closed loop the analysis sees, T = -L/(1 + L) = -1/(s^2 + s + 1)
+    A = np.array([[0.0, 1.0], [-1.0, -1.0]])
+    B = np.array([[0.0], [1.0]])
+    C = np.array([[-1.0, 0.0]])
+    m = _margins("textbook", A, B, C, 0.0)
+    assert m.crossover_rad_s == pytest.approx(0.7862, rel=1e-3)
+    assert m.phase_margin_deg == pytest.approx(51.83, abs=0.05)
+    assert m.gain_margin_db == float("inf")
+    assert m.delay_margin_s == pytest.approx(1.151, rel=1e-3)
+
+
+def test_loop_margins_agree_with_python_control():
+    """The paper's loops: the direct frequency-response margins equal python-control's
+    stability_margins of the same loop transfer (measured: to 4 digits in every loop; pitch
+    3.56 dB and 16.7 deg at 58.5 rad/s; the speed loop 0.36 deg at 3.16 rad/s, the
+    prediction-error/sigma oscillation of its adaptive law)."""
+    import control
+    import numpy as np
+
+    from l1hsv.autopilot.synthesis import synthesize
+    from l1hsv.scenarios import BUILTIN
+    from l1hsv.sim.analysis import loop_margins
+    from l1hsv.sim.simulate import pack
+    from l1hsv.vehicle.linearize import linearize
+    from l1hsv.vehicle.trim import trim
+
+    sc = BUILTIN["altitude-step"]
+    v, ap = Vehicle.paper(), load_autopilot()
+    op = trim(v, speed_m_s=sc.start.speed_m_s, altitude_m=sc.start.altitude_m)
+    pk = pack(v, ap, synthesize(ap, op, linearize(op)), op, sc)
+    systems = {}
+    ours = loop_margins(pk, ["pitch", "gamma", "velocity", "altitude"], systems=systems)
+    for loop, (A, B, C, D) in systems.items():
+        L = -control.feedback(control.ss(A, B, C, D), 1)
+        gm, pm, _, _, wcp, _ = control.stability_margins(L)
+        assert ours[loop].phase_margin_deg == pytest.approx(pm, rel=1e-3), loop
+        assert ours[loop].crossover_rad_s == pytest.approx(wcp, rel=1e-3), loop
+        assert ours[loop].gain_margin_db == pytest.approx(20 * np.log10(gm), abs=0.01), loop
+    a = analyze()
+    assert set(a.loops) == {"pitch", "gamma", "velocity", "altitude"}
+    p = a.loops["pitch"]
+    assert p.gain_margin_db == pytest.approx(3.56, abs=0.05)
+    assert p.phase_margin_deg == pytest.approx(16.7, abs=0.2)
+    assert p.crossover_rad_s == pytest.approx(58.5, rel=0.01)
+    assert a.loops["velocity"].crossover_rad_s == pytest.approx(3.16, rel=0.01)

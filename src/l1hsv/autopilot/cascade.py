@@ -45,8 +45,11 @@ LOOPS = ("pitch", "gamma", "velocity", "altitude")
 (A_H0, A_V0, A_G0, A_TH0, A_DE0, A_T0, A_MA0,
  A_KP_TH, A_KP_Q, A_SP, A_KG, A_SG, A_KV, A_SV, A_KH, A_SH,
  A_WS, A_ZS, A_JS, A_DEMAX, A_TMIN, A_TMAX, A_THMAX, A_GMAX, A_OUTER_ALT,
- A_SXG, A_SXV, A_SXH) = range(28)
-N_AP = 28
+ A_SXG, A_SXV, A_SXH, A_W_ALT, A_W_GAM, A_W_VEL, A_W_PIT) = range(32)
+N_AP = 32
+#: The loops' break points (``l1hsv analyze``: loop-at-a-time margins): a value added to each
+#: loop's physical command after its limit, zero in every run; loop -> index in ``ap``.
+BREAKS = {"altitude": A_W_ALT, "gamma": A_W_GAM, "velocity": A_W_VEL, "pitch": A_W_PIT}
 
 #: Signals logged beside the state, with their units.
 AUX_NAMES = ("gamma_cmd", "theta_cmd", "delta_e_cmd", "V_cmd", "h_cmd", "T", "M_a",
@@ -184,6 +187,7 @@ def cascade_deriv(t, z, C, rc, dz, aux, ub, xm, code, o0, monitor):
         gam_cmd, u_a, rate2 = _limited_loop(z, oa, pa, sa, xm, ap[A_SXH] * (h_c - ap[A_H0]),
                                             g0 + ap[A_KH] * xm[0], ap[A_SH], g0 - gmax,
                                             g0 + gmax, dz, monitor)
+        gam_cmd += ap[A_W_ALT]
     else:
         u_a = 0.0
         for i in range(oa, end):
@@ -196,6 +200,7 @@ def cascade_deriv(t, z, C, rc, dz, aux, ub, xm, code, o0, monitor):
     th_cmd, u_g, r2 = _limited_loop(z, og, pg, sg, xm, ap[A_SXG] * (gam_cmd - g0),
                                     th0 + ap[A_KG] * xm[0], ap[A_SG], th0 - thmax, th0 + thmax,
                                     dz, monitor)
+    th_cmd += ap[A_W_GAM]
     rate2 = max(rate2, r2)
 
     # speed loop -> thrust
@@ -203,6 +208,7 @@ def cascade_deriv(t, z, C, rc, dz, aux, ub, xm, code, o0, monitor):
     T, u_v, r2 = _limited_loop(z, ov, pv, sv, xm, ap[A_SXV] * (v_c - ap[A_V0]),
                                ap[A_T0] + ap[A_KV] * xm[0], ap[A_SV], ap[A_TMIN], ap[A_TMAX], dz,
                                monitor)
+    T += ap[A_W_VEL]
     rate2 = max(rate2, r2)
 
     # pitch loop -> elevator command
@@ -211,6 +217,7 @@ def cascade_deriv(t, z, C, rc, dz, aux, ub, xm, code, o0, monitor):
     de_cmd, u_p, r2 = _limited_loop(z, op, pp, sp, xm, th_cmd - th0,
                                     ap[A_DE0] + ap[A_KP_TH] * xm[0] + ap[A_KP_Q] * xm[1],
                                     ap[A_SP], -ap[A_DEMAX], ap[A_DEMAX], dz, monitor)
+    de_cmd += ap[A_W_PIT]
     rate2 = max(rate2, r2)
 
     # servo -> actuator moment

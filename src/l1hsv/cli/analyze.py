@@ -45,6 +45,12 @@ def run(args) -> int:
         zeta = "n/a" if math.isnan(p.damping) else f"{p.damping:.4g}"
         print(f"{e.real:13.5g} {e.imag:+13.5g}j {p.frequency_hz:9.4g} {zeta:>9s}  "
               f"{p.dominant_state} ({p.loop})")
+    print("\nLoop at a time (broken at its command, the others closed)")
+    print(f"{'loop':9s} {'GM [dB]':>9s} {'PM [deg]':>9s} {'delay margin [s]':>17s} "
+          f"{'crossover [rad/s]':>18s}")
+    for name, m in a.loops.items():
+        print(f"{name:9s} {m.gain_margin_db:9.4g} {m.phase_margin_deg:9.4g} "
+              f"{m.delay_margin_s:17.4g} {m.crossover_rad_s:18.4g}")
     for w in a.warnings:
         print(f"warning: {w}")
     return 0

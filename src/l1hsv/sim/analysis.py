@@ -65,6 +65,7 @@ class ClosedLoopAnalysis:
     n_modes: int
     atmosphere: str
     warnings: tuple[str, ...] = field(default=())
+    loops: dict = field(default_factory=dict)
 
     @property
     def unstable(self) -> tuple[Pole, ...]:
@@ -80,7 +81,8 @@ class ClosedLoopAnalysis:
         return {"eigenvalues": [p.to_dict() for p in self.poles],
                 "unstable": [p.to_dict() for p in self.unstable],
                 "outer": self.outer, "controller": self.controller, "n_modes": self.n_modes,
-                "atmosphere": self.atmosphere, "warnings": list(self.warnings)}
+                "atmosphere": self.atmosphere, "warnings": list(self.warnings),
+                "loops": {k: v.to_dict() for k, v in self.loops.items()}}
 
 
 def _state_names(vehicle: Vehicle, casc) -> list[str]:
@@ -150,5 +152,134 @@ def analyze(vehicle: Vehicle | None = None, autopilot: AutopilotConfig | str | N
     warnings = [f"unstable: {p.eigenvalue.real:+.4g} {p.eigenvalue.imag:+.4g}j "
                 f"({p.frequency_hz:.4g} Hz), dominated by {p.dominant_state} ({p.loop} loop)"
                 for p in poles if p.eigenvalue.real > UNSTABLE_ABOVE]
+    order = ["pitch", "gamma", "velocity"] + (["altitude"] if outer == "altitude" else [])
+    margins = loop_margins(pk, order)
+    inner = {"gamma": "pitch", "altitude": "gamma"}      # the loop each outer loop commands
+    for loop, below in inner.items():
+        if loop in margins and below in margins:
+            wo, wi = margins[loop].crossover_rad_s, margins[below].crossover_rad_s
+            if math.isfinite(wo) and math.isfinite(wi) and wo > 0 and wi > 0 and wi < 3 * wo:
+                warnings.append(f"the {loop} loop crosses over at {wo:.3g} rad/s, within a "
+                                f"factor 3 of the {below} loop inside it ({wi:.3g} rad/s): the "
+                                f"time-scale separation of the cascade is thin")
     return ClosedLoopAnalysis(tuple(poles), tuple(names), outer, autopilot.controller,
-                              vehicle.n_modes, vehicle.atmosphere.to_attr(), tuple(warnings))
+                              vehicle.n_modes, vehicle.atmosphere.to_attr(), tuple(warnings),
+                              margins)
+
+
+#: loop -> index of its physical command in the logged signals (AUX_NAMES)
+_LOOP_COMMAND = {"altitude": 0, "gamma": 1, "pitch": 2, "velocity": 5}
+
+
+@dataclass(frozen=True)
+class LoopMargins:
+    """One loop broken at its input (its physical command), the others closed."""
+
+    loop: str
+    gain_margin_db: float
+    phase_margin_deg: float
+    delay_margin_s: float
+    crossover_rad_s: float
+
+    def to_dict(self) -> dict[str, Any]:
+        def num(v):
+            return None if not math.isfinite(v) else float(v)
+
+        return {"gain_margin_db": num(self.gain_margin_db),
+                "phase_margin_deg": num(self.phase_margin_deg),
+                "delay_margin_s": num(self.delay_margin_s),
+                "crossover_rad_s": num(self.crossover_rad_s)}
+
+
+def loop_margins(pk, loops, z=None, systems=None) -> dict[str, LoopMargins]:
+    """Loop-at-a-time margins: for each loop, a signal w added to its physical command (the
+    break points :data:`l1hsv.autopilot.cascade.BREAKS`) and the command the loop computes, y,
+    give the closed-loop transfer T = y/w; with the loop cut, its loop transfer is
+    L = -T/(1 + T) (negative-feedback convention), and python-control's stability margins
+    of L are the loop's gain and phase margins, its crossover, and the delay margin
+    phase margin / crossover. States that the linearisation leaves constant (a zero row of A
+    and B: the estimates with no signal at trim) are left out. ``systems``, a dict, receives
+    each loop's (A, B, C, D) of T."""
+    from l1hsv.autopilot.cascade import BREAKS, C_AP
+    from l1hsv.sim import engine as E
+
+    n_modes = pk.code & 15
+    deriv = E._bound_deriv(pk.code)
+    z0 = pk.z0 if z is None else np.asarray(z, dtype=float)
+    n = z0.size
+    ws = np.empty(E.scratch_size(n_modes))
+    M = np.empty((4 + n_modes, 4 + n_modes))
+    aux = np.zeros(E.N_AUX)
+
+    def evaluate(D, z):
+        dz = np.empty(n)
+        deriv(0.0, z, D, dz, aux, M, ws)
+        return dz, aux.copy()
+
+    c0 = int(pk.data[E.D_C])
+    ap0 = c0 + int(pk.data[c0 + C_AP])
+    out = {}
+    systems = {} if systems is None else systems
+    for loop in loops:
+        k = _LOOP_COMMAND[loop]
+        idx = ap0 + BREAKS[loop]
+        A = np.empty((n, n))
+        C = np.empty((1, n))
+        for j in range(n):
+            h = 1e-7 * max(1.0, abs(z0[j]))
+            zp, zm = z0.copy(), z0.copy()
+            zp[j] += h
+            zm[j] -= h
+            fp, ap_ = evaluate(pk.data, zp)
+            fm, am_ = evaluate(pk.data, zm)
+            A[:, j] = (fp - fm) / (2 * h)
+            C[0, j] = (ap_[k] - am_[k]) / (2 * h)
+        hw = 1e-7 * max(1.0, abs(float(evaluate(pk.data, z0)[1][k])))
+        Dp, Dm = pk.data.copy(), pk.data.copy()
+        Dp[idx] += hw
+        Dm[idx] -= hw
+        fp, ap_ = evaluate(Dp, z0)
+        fm, am_ = evaluate(Dm, z0)
+        B = ((fp - fm) / (2 * hw))[:, None]
+        Dd = np.array([[(ap_[k] - am_[k]) / (2 * hw) - 1.0]])   # y = command - w
+        keep = [i for i in range(n) if np.any(A[i] != 0.0) or B[i, 0] != 0.0]
+        systems[loop] = (A[np.ix_(keep, keep)], B[keep], C[:, keep], float(Dd[0, 0]))
+        out[loop] = _margins(loop, *systems[loop])
+    return out
+
+
+#: Frequency grid of the margins [rad/s]: from far below the slowest loop to above the servo.
+_W = np.logspace(-4, 3.5, 6000)
+
+
+def _margins(loop, A, B, C, D) -> LoopMargins:
+    """Margins of L = -T/(1 + T), T(jw) = C (jw I - A)^-1 B + D evaluated directly on a dense
+    frequency grid (linear solves, no polynomials: a 30-state loop is too ill-conditioned for
+    a transfer function), crossings located by interpolation; the smallest margins over all
+    crossings."""
+    n = A.shape[0]
+    eye = np.eye(n)
+    T = np.array([complex((C @ np.linalg.solve(1j * w * eye - A, B))[0, 0]) + D for w in _W])
+    L = -T / (1.0 + T)
+    mag = np.abs(L)
+    ph = np.unwrap(np.angle(L))
+    pm, wc = math.inf, math.nan
+    for i in np.flatnonzero(np.diff(np.sign(np.log(mag))) != 0):
+        f = math.log(mag[i]) / (math.log(mag[i]) - math.log(mag[i + 1]))
+        w = _W[i] * (_W[i + 1] / _W[i]) ** f
+        p = ph[i] + f * (ph[i + 1] - ph[i])
+        margin = (math.degrees(p) + 360.0) % 360.0 - 180.0     # 180 deg + phase, in (-180, 180]
+        if abs(margin) < abs(pm):
+            pm, wc = margin, w
+    gm = math.inf
+    rel = (ph + math.pi) / (2 * math.pi)            # phase crossings of -180 deg (mod 360)
+    for i in np.flatnonzero(np.floor(rel[:-1]) != np.floor(rel[1:])):
+        f = (math.ceil(rel[i]) - rel[i]) / (rel[i + 1] - rel[i]) if rel[i + 1] > rel[i] else \
+            (rel[i] - math.floor(rel[i])) / (rel[i] - rel[i + 1])
+        m = mag[i] * (mag[i + 1] / mag[i]) ** f
+        g = -20.0 * math.log10(m)
+        if abs(g) < abs(gm):
+            gm = g
+    dm = math.radians(pm) / wc if math.isfinite(pm) and pm > 0 and wc > 0 else \
+        (0.0 if math.isfinite(pm) else math.inf)
+    return LoopMargins(loop, gm, pm, dm, wc)
