@@ -85,7 +85,7 @@ def test_loop_margins_agree_with_python_control():
     from l1hsv.autopilot.synthesis import synthesize
     from l1hsv.scenarios import BUILTIN
     from l1hsv.sim.analysis import loop_margins
-    from l1hsv.sim.simulate import pack
+    from l1hsv.sim.simulate import closed_loop_jacobian, pack
     from l1hsv.vehicle.linearize import linearize
     from l1hsv.vehicle.trim import trim
 
@@ -94,7 +94,8 @@ def test_loop_margins_agree_with_python_control():
     op = trim(v, speed_m_s=sc.start.speed_m_s, altitude_m=sc.start.altitude_m)
     pk = pack(v, ap, synthesize(ap, op, linearize(op)), op, sc)
     systems = {}
-    ours = loop_margins(pk, ["pitch", "gamma", "velocity", "altitude"], systems=systems)
+    ours = loop_margins(pk, ["pitch", "gamma", "velocity", "altitude"],
+                        *closed_loop_jacobian(pk, with_aux=True), systems=systems)
     for loop, (A, B, C, D) in systems.items():
         L = -control.feedback(control.ss(A, B, C, D), 1)
         gm, pm, _, _, wcp, _ = control.stability_margins(L)

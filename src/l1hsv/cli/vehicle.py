@@ -73,19 +73,12 @@ def point_from_args(args):
 
 def trim_from_args(args):
     """The trim point the point options name, in the chosen atmosphere."""
-    from l1hsv.vehicle.reference import PAPER_ALTITUDE_FT
+    from l1hsv._signals import held
     from l1hsv.vehicle.trim import trim
 
-    speed, h, _ = point_from_args(args)
-    if args.altitude_m is not None:
-        kw = {"altitude_m": args.altitude_m}
-    else:
-        kw = {"altitude_ft": PAPER_ALTITUDE_FT if args.altitude_ft is None else args.altitude_ft}
-    vehicle = _common.vehicle(args, h)
-    from l1hsv._signals import held
-
+    speed, h, gamma = point_from_args(args)     # h in m, converted as trim would
     with held():    # compiled code is never interrupted midway
-        return trim(vehicle, speed_m_s=speed, gamma_rad=math.radians(args.gamma_deg), **kw)
+        return trim(_common.vehicle(args, h), speed_m_s=speed, altitude_m=h, gamma_rad=gamma)
 
 
 def _fmt(v):

@@ -71,12 +71,6 @@ class ClosedLoopAnalysis:
     def unstable(self) -> tuple[Pole, ...]:
         return tuple(p for p in self.poles if p.eigenvalue.real > UNSTABLE_ABOVE)
 
-    @property
-    def least_damped(self) -> Pole:
-        """The pole with the least damping ratio (poles at the origin left out)."""
-        return min((p for p in self.poles if not math.isnan(p.damping)),
-                   key=lambda p: p.damping)
-
     def to_dict(self) -> dict[str, Any]:
         return {"eigenvalues": [p.to_dict() for p in self.poles],
                 "unstable": [p.to_dict() for p in self.unstable],
@@ -123,13 +117,15 @@ def analyze(vehicle: Vehicle | None = None, autopilot: AutopilotConfig | str | N
     speed = PAPER_SPEED_M_S if speed_m_s is None else float(speed_m_s)
     h = PAPER_ALTITUDE_FT * FT if altitude_m is None else float(altitude_m)
     if atmosphere is not None:
-        vehicle = vehicle.with_atmosphere(atmosphere, h if atmosphere == "frozen" else None)
+        vehicle = vehicle.with_atmosphere(atmosphere, h)
     op = trim(vehicle, speed_m_s=speed, altitude_m=h, gamma_rad=gamma_rad)
     gains = synthesize(autopilot, op, linearize(op))
     sc = Scenario("analysis", Start(speed, h, gamma_rad), {}, outer=outer,
                   primary="altitude" if outer == "altitude" else "gamma", t_final_s=1.0)
     pk = pack(vehicle, autopilot, gains, op, sc)
-    J = closed_loop_jacobian(pk)
+    J, J_aux = closed_loop_jacobian(pk, with_aux=True)
+    order = ["pitch", "gamma", "velocity"] + (["altitude"] if outer == "altitude" else [])
+    margins = loop_margins(pk, order, J, J_aux)
     names = _state_names(vehicle, pk.cascade)
     if outer == "gamma":          # the altitude loop's states are frozen: not part of the loop
         keep = [i for i, n in enumerate(names) if not n.startswith("altitude.")]
@@ -152,8 +148,6 @@ def analyze(vehicle: Vehicle | None = None, autopilot: AutopilotConfig | str | N
     warnings = [f"unstable: {p.eigenvalue.real:+.4g} {p.eigenvalue.imag:+.4g}j "
                 f"({p.frequency_hz:.4g} Hz), dominated by {p.dominant_state} ({p.loop} loop)"
                 for p in poles if p.eigenvalue.real > UNSTABLE_ABOVE]
-    order = ["pitch", "gamma", "velocity"] + (["altitude"] if outer == "altitude" else [])
-    margins = loop_margins(pk, order)
     inner = {"gamma": "pitch", "altitude": "gamma"}      # the loop each outer loop commands
     for loop, below in inner.items():
         if loop in margins and below in margins:
@@ -191,59 +185,40 @@ class LoopMargins:
                 "crossover_rad_s": num(self.crossover_rad_s)}
 
 
-def loop_margins(pk, loops, z=None, systems=None) -> dict[str, LoopMargins]:
+def loop_margins(pk, loops, A, A_aux, systems=None) -> dict[str, LoopMargins]:
     """Loop-at-a-time margins: for each loop, a signal w added to its physical command (the
     break points :data:`l1hsv.autopilot.cascade.BREAKS`) and the command the loop computes, y,
     give the closed-loop transfer T = y/w; with the loop cut, its loop transfer is
-    L = -T/(1 + T) (negative-feedback convention), and python-control's stability margins
-    of L are the loop's gain and phase margins, its crossover, and the delay margin
-    phase margin / crossover. States that the linearisation leaves constant (a zero row of A
-    and B: the estimates with no signal at trim) are left out. ``systems``, a dict, receives
-    each loop's (A, B, C, D) of T."""
+    L = -T/(1 + T) (negative-feedback convention), whose gain and phase margins, crossover and
+    delay margin (phase margin / crossover) are the loop's. ``A`` and ``A_aux`` are the closed
+    loop's linearisation and its logged signals' (:func:`~l1hsv.sim.simulate.
+    closed_loop_jacobian` with ``with_aux``); only the break signal's column is computed here.
+    States that the linearisation leaves constant (a zero row of A and B: the estimates with
+    no signal at trim) are left out. ``systems``, a dict, receives each loop's (A, B, C, D)
+    of T."""
     from l1hsv.autopilot.cascade import BREAKS, C_AP
     from l1hsv.sim import engine as E
 
-    n_modes = pk.code & 15
-    deriv = E._bound_deriv(pk.code)
-    z0 = pk.z0 if z is None else np.asarray(z, dtype=float)
-    n = z0.size
-    ws = np.empty(E.scratch_size(n_modes))
-    M = np.empty((4 + n_modes, 4 + n_modes))
-    aux = np.zeros(E.N_AUX)
-
-    def evaluate(D, z):
-        dz = np.empty(n)
-        deriv(0.0, z, D, dz, aux, M, ws)
-        return dz, aux.copy()
-
+    n = pk.z0.size
     c0 = int(pk.data[E.D_C])
     ap0 = c0 + int(pk.data[c0 + C_AP])
     out = {}
     systems = {} if systems is None else systems
     for loop in loops:
         k = _LOOP_COMMAND[loop]
-        idx = ap0 + BREAKS[loop]
-        A = np.empty((n, n))
-        C = np.empty((1, n))
-        for j in range(n):
-            h = 1e-7 * max(1.0, abs(z0[j]))
-            zp, zm = z0.copy(), z0.copy()
-            zp[j] += h
-            zm[j] -= h
-            fp, ap_ = evaluate(pk.data, zp)
-            fm, am_ = evaluate(pk.data, zm)
-            A[:, j] = (fp - fm) / (2 * h)
-            C[0, j] = (ap_[k] - am_[k]) / (2 * h)
-        hw = 1e-7 * max(1.0, abs(float(evaluate(pk.data, z0)[1][k])))
-        Dp, Dm = pk.data.copy(), pk.data.copy()
-        Dp[idx] += hw
-        Dm[idx] -= hw
-        fp, ap_ = evaluate(Dp, z0)
-        fm, am_ = evaluate(Dm, z0)
-        B = ((fp - fm) / (2 * hw))[:, None]
-        Dd = np.array([[(ap_[k] - am_[k]) / (2 * hw) - 1.0]])   # y = command - w
+        aux = np.zeros(E.N_AUX)
+        E.closed_loop_rhs(pk.data, pk.code, aux)(0.0, pk.z0)
+        hw = 1e-7 * max(1.0, abs(float(aux[k])))      # relative to the command's size
+        columns = []
+        for sign in (1.0, -1.0):
+            D = pk.data.copy()
+            D[ap0 + BREAKS[loop]] += sign * hw
+            dz = E.closed_loop_rhs(D, pk.code, aux)(0.0, pk.z0)
+            columns.append((dz, aux[k]))
+        B = ((columns[0][0] - columns[1][0]) / (2 * hw))[:, None]
+        d = (columns[0][1] - columns[1][1]) / (2 * hw) - 1.0    # y = command - w
         keep = [i for i in range(n) if np.any(A[i] != 0.0) or B[i, 0] != 0.0]
-        systems[loop] = (A[np.ix_(keep, keep)], B[keep], C[:, keep], float(Dd[0, 0]))
+        systems[loop] = (A[np.ix_(keep, keep)], B[keep], A_aux[k:k + 1, keep], float(d))
         out[loop] = _margins(loop, *systems[loop])
     return out
 

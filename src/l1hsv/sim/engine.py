@@ -137,9 +137,8 @@ def interp_command(t, ct, cv, lo, hi, left):
             else:
                 b = m
     else:
-        if t <= ct[lo]:
-            if t < ct[lo] or lo + 1 >= hi or ct[lo + 1] > t:
-                return cv[lo]
+        if t < ct[lo]:
+            return cv[lo]
         if t >= ct[hi - 1]:
             return cv[hi - 1]
         a, b = lo, hi - 1            # invariant: ct[a] <= t < ct[b]
@@ -190,15 +189,16 @@ def _bound_deriv(code: int):
     return deriv
 
 
-def closed_loop_rhs(D, code):
+def closed_loop_rhs(D, code, aux=None):
     """``f(t, z) -> dz/dt``: the compiled derivative as a Python function (for adaptive
     solvers such as ``scipy.integrate.solve_ivp``; ``D`` and ``code`` as for
-    :func:`run_closed_loop`, checked by :func:`check_structure`; commands from the right)."""
+    :func:`run_closed_loop`, checked by :func:`check_structure`; commands from the right).
+    Each call also writes the logged signals (:data:`AUX_NAMES`) into ``aux`` if given."""
     n_modes, _, nz, _ = _layout(code)
     check_structure(D, code, nz)
     ws = np.empty(scratch_size(n_modes))
     M = np.empty((4 + n_modes, 4 + n_modes))
-    aux = np.zeros(N_AUX)
+    aux = np.zeros(N_AUX) if aux is None else aux
     deriv = _bound_deriv(code)
 
     def f(t, z):

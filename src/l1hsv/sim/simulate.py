@@ -213,20 +213,26 @@ def _check_cost(t_final, dt, log_dt, width, max_steps, max_log_bytes) -> None:
                        f"{max_log_bytes / 1024**3:.3g} GiB; shorten the run or log less often")
 
 
-def closed_loop_jacobian(pk: Packed, t: float = 0.0, z=None) -> np.ndarray:
+def closed_loop_jacobian(pk: Packed, t: float = 0.0, z=None, with_aux: bool = False):
     """d(dz/dt)/dz of the whole closed loop (plant, servo, loops, adaptive laws) at ``z``
-    (default: the start), by central differences."""
-    f = E.closed_loop_rhs(pk.data, pk.code)
+    (default: the start), by central differences; with ``with_aux`` also d(aux)/dz, the
+    logged signals' (:data:`l1hsv.sim.engine.AUX_NAMES`), from the same evaluations."""
+    aux = np.zeros(E.N_AUX)
+    f = E.closed_loop_rhs(pk.data, pk.code, aux)
     z = pk.z0 if z is None else np.asarray(z, dtype=float)
     n = z.size
     J = np.empty((n, n))
+    Ja = np.empty((E.N_AUX, n))
     for j in range(n):
         h = 1e-7 * max(1.0, abs(z[j]))
         zp, zm = z.copy(), z.copy()
         zp[j] += h
         zm[j] -= h
-        J[:, j] = (f(t, zp) - f(t, zm)) / (2 * h)
-    return J
+        fp = f(t, zp)
+        ap = aux.copy()
+        J[:, j] = (fp - f(t, zm)) / (2 * h)
+        Ja[:, j] = (ap - aux) / (2 * h)
+    return (J, Ja) if with_aux else J
 
 
 def _start_check(pk: Packed, dt: float) -> float:
@@ -242,13 +248,10 @@ def _start_check(pk: Packed, dt: float) -> float:
 
 
 def _vehicle_in(vehicle: Vehicle, atmosphere, scenario) -> Vehicle:
+    """The vehicle in ``atmosphere`` (a name is frozen at the scenario's start), or as it is."""
     if atmosphere is None:
         return vehicle
-    if isinstance(atmosphere, Atmosphere):
-        return vehicle.with_atmosphere(atmosphere)
-    if atmosphere == "frozen":
-        return vehicle.with_atmosphere("frozen", scenario.start.altitude_m)
-    return vehicle.with_atmosphere(atmosphere)
+    return vehicle.with_atmosphere(atmosphere, scenario.start.altitude_m)
 
 
 def simulate(vehicle: Vehicle | None = None, autopilot: AutopilotConfig | str | None = None,
