@@ -50,6 +50,29 @@ def _with(**changes):
      "dispersions.EI.low"),
     (_with(dispersions__EI={"distribution": "normal", "sigma": 0.1, "truncate": [1.1, 1.3]}),
      "dispersions.EI.truncate"),
+    (_with(dispersions__n_modes={"distribution": "normal", "sigma": 1.0}),
+     "dispersions.n_modes.distribution"),
+    (_with(dispersions__n_modes={"distribution": "choice", "values": [1, 16]}),
+     "dispersions.n_modes.values"),
+    (_with(dispersions__n_modes={"distribution": "choice", "values": [1, 2],
+                                 "weights": [1.0]}), "dispersions.n_modes.weights"),
+    (_with(dispersions__delay_elevator_s={"distribution": "uniform", "low": 1e-4,
+                                          "high": 0.01}), "dispersions.delay_elevator_s.low"),
+    (_with(dispersions__delay_thrust_s={"distribution": "fixed", "value": 1e-3}),
+     "dispersions.delay_thrust_s.value"),
+    (_with(dispersions__noise_q_rad_s={"distribution": "normal", "sigma": 1e-4}),
+     "dispersions.noise_q_rad_s.mean"),
+    (_with(dispersions__noise_q_rad_s={"distribution": "uniform", "low": -1e-4, "high": 1e-4}),
+     "dispersions.noise_q_rad_s.low"),
+    (_with(dispersions__EI={"distribution": "normal", "sigma": 0.1, "mean": 1.1}),
+     "dispersions.EI.mean"),
+    (BASE | {"delay_margin": {"scenario": "speed-step", "gammas": [1e3]}},
+     "delay_margin.controllers"),
+    (BASE | {"delay_margin": {"controllers": ["mrac"], "scenario": "speed-step",
+                              "gammas": [-1.0]}}, "delay_margin.gammas"),
+    (BASE | {"delay_margin": {"controllers": ["mrac"], "scenario": "speed-step",
+                              "gammas": [1e3], "dt_s": 1e-3, "max_delay_s": 1e-4}},
+     "delay_margin.max_delay_s"),
 ])
 def test_a_bad_campaign_is_refused_with_the_key_named(data, field):
     with pytest.raises(ParameterError) as exc:
@@ -227,6 +250,49 @@ def test_a_density_scale_disperses_the_air_the_vehicle_flies_in(tmp_path):
         else:             # 10-20 %, the loops holding the standard atmosphere's trim: the
             # speed loop's adaptation outruns 2 ms (diverged there; flown again at 1, 0.5 ms)
             assert (df["status"] != "ok").all() and (df["dt_used_s"] < 2e-3).all(), df
+
+
+def test_delays_noise_and_modes_are_drawn_as_values(tmp_path):
+    """The quantities whose nominal is zero are values (columns value_<q>); the flown vehicle
+    takes the drawn number of modes, the design keeps campaign.modes; each draw's noise has its
+    own seed; the draws of the other quantities do not move when these are added. (The
+    baseline: its pitch loop's delay margin, 17.6 ms, is far beyond the drawn 4-8 ms.)"""
+    extra = {"delay_elevator_s": {"distribution": "uniform", "low": 0.004, "high": 0.008},
+             "noise_q_rad_s": {"distribution": "fixed", "value": 1e-4},
+             "n_modes": {"distribution": "choice", "values": [1, 2]}}
+    d = {"campaign": BASE["campaign"] | {"controllers": ["baseline"], "runs": 4,
+                                          "t_final_s": 60.0},
+         "dispersions": BASE["dispersions"] | extra}
+    c = campaign_from_dict(d)
+    plain = campaign_from_dict(BASE | {"campaign": d["campaign"]})
+    for i in range(4):
+        got = c.draw(i)
+        assert {k: got[k] for k in plain.draw(i)} == plain.draw(i)
+        assert 0.004 <= got["delay_elevator_s"] <= 0.008 and got["n_modes"] in (1.0, 2.0)
+    assert len({c.noise_seed(i) for i in range(4)}) == 4
+    df = run_campaign(c, tmp_path / "o", workers=1).read()
+    assert (df["status"] == "ok").all(), df["message"].tolist()
+    for q in extra:
+        assert f"value_{q}" in df and f"factor_{q}" not in df
+    assert set(df["value_n_modes"]) == {1.0, 2.0}       # seed 11: both counts drawn
+    assert df["delta_e_cmd_hf_rms_rad"].notna().all()
+    # the same draw flown alone with simulate(): the row is that run
+    from l1hsv.scenarios import BUILTIN
+    from l1hsv.sim.simulate import simulate
+    from l1hsv.vehicle.model import Vehicle
+    from l1hsv.vehicle.params import paper_params
+
+    r0 = df.iloc[0]
+    got = c.draw(0)
+    p = paper_params(int(got["n_modes"]))
+    ap = __import__("l1hsv.autopilot.config", fromlist=["x"]).load_autopilot("baseline")
+    r = simulate(Vehicle(p.replace(EI=p.EI * got["EI"])),
+                 ap.replace(servo_omega_rad_s=ap.servo_omega_rad_s * got["servo_omega_rad_s"]),
+                 BUILTIN["speed-step"], t_final=60.0, design_vehicle=Vehicle.paper(1),
+                 input_delay_s={"elevator": got["delay_elevator_s"]},
+                 sensor_noise={"q": 1e-4}, noise_seed=c.noise_seed(0))
+    assert r.dataset.attrs["n_modes"] == int(got["n_modes"])
+    assert r0["trajectory"][-1] == pytest.approx(float(r.dataset["V"].values[-1]), abs=1e-9)
 
 
 def test_each_scenario_may_fly_in_its_own_atmosphere(tmp_path):

@@ -316,3 +316,54 @@ def campaign_bands(df, dt_s: float, path) -> Path:
     fig.tight_layout()
     path.parent.mkdir(parents=True, exist_ok=True)
     return _savefig_atomic(fig, path)
+
+
+def delay_margin_plot(dm, path, hf_cutoff_hz: float) -> Path:
+    """The delay-margin study (a ``[delay_margin]`` table's rows): the time-delay margin found
+    by simulation against the adaptation gain per controller (a controller without adaptation:
+    a horizontal line; the bracket as an error bar; the L1 reference system's analytic margin
+    of the pitch loop dashed), and the elevator command's high-frequency RMS without delay;
+    written atomically to ``path``."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    path = Path(path)
+    fig = Figure(figsize=(10.0, 3.8))
+    FigureCanvasAgg(fig)
+    ax_m, ax_h = fig.subplots(1, 2)
+    g_all = dm["gamma"].dropna()
+    span = (float(g_all.min()), float(g_all.max())) if len(g_all) else (1.0, 10.0)
+    for k, (c, sub) in enumerate(dm.groupby("controller", sort=True)):
+        color = f"C{k}"
+        sub = sub.sort_values("gamma")
+        m_ms = 1e3 * sub["margin_s"].to_numpy()
+        hi = 1e3 * sub["bracket_hi_s"].to_numpy()
+        if sub["gamma"].isna().all():        # no adaptation: one margin
+            ax_m.hlines(m_ms[0], *span, colors=color, label=f"{c} (no adaptation)")
+            ax_h.hlines(sub["delta_e_cmd_hf_rms_rad"].iloc[0] / DEG, *span, colors=color,
+                        label=c)
+            continue
+        g = sub["gamma"].to_numpy()
+        err = np.where(np.isfinite(hi), hi - m_ms, 0.0)
+        ax_m.errorbar(g, m_ms, yerr=[np.zeros_like(err), err], marker="o", color=color,
+                      capsize=3, label=c)
+        ax_h.plot(g, sub["delta_e_cmd_hf_rms_rad"].to_numpy() / DEG, marker="o", color=color,
+                  label=c)
+        a = sub["analytic_pitch_margin_s"].dropna()
+        if len(a):
+            ax_m.hlines(1e3 * float(a.iloc[0]), *span, colors=color, linestyles="--",
+                        label=f"{c}: reference system, pitch (analytic)")
+    for ax in (ax_m, ax_h):
+        ax.set_xscale("log")
+        ax.set_xlabel("adaptation gain of the pitch loop, Gamma")
+        ax.grid(True, which="both", alpha=0.3)
+    ax_m.set_ylabel("time-delay margin [ms]")
+    ax_m.set_title("largest input delay that stays bounded and tracks")
+    ax_h.set_yscale("log")
+    ax_h.set_ylabel(f"elevator command above {hf_cutoff_hz:g} Hz, RMS [deg]")
+    ax_h.set_title("high-frequency control, no delay")
+    ax_m.legend(fontsize=7)
+    ax_h.legend(fontsize=7)
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    return _savefig_atomic(fig, path)

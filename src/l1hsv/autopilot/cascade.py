@@ -58,6 +58,8 @@ AUX_NAMES = ("gamma_cmd", "theta_cmd", "delta_e_cmd", "V_cmd", "h_cmd", "T", "M_
 AUX_UNITS = ("rad", "rad", "rad", "m/s", "m", "N", "N m", "1", "1", "1", "1", "1/s")
 N_AUX = len(AUX_NAMES)
 AUX_RATE = N_AUX - 1
+#: The controller's outputs among them (what an input delay holds back).
+AUX_DE_CMD, AUX_T = AUX_NAMES.index("delta_e_cmd"), AUX_NAMES.index("T")
 
 # ---- packed data: C[i] is the offset of block i (ap, the four designs, the sensor filter),
 # C[6] the end
@@ -179,17 +181,22 @@ def _limited_loop(z, o, p, sz, xm, r, nominal, s, lo, hi, dz, monitor):
 
 
 @njit(inline="always")
-def cascade_deriv(t, z, C, rc, dz, aux, ub, xm, code, o0, monitor):
-    """The autopilot at plant state ``z[:o0]`` and controller states ``z[o0:]``: writes the
+def cascade_deriv(t, z, y, C, rc, dz, aux, ub, xm, ud, delayed, code, o0, monitor):
+    """The autopilot at plant state ``z[:o0]`` and controller states ``z[o0:]``, measuring
+    ``y = [h, V, gamma, theta, q]`` (the plant's states as its sensors give them): writes the
     plant input ``ub = [T, M_a]``, the controller's derivative ``dz[o0:]`` and ``aux``
-    (:data:`AUX_NAMES`); ``rc = [gamma_c, V_c, h_c]`` are the commands, ``xm`` a work vector of
-    2 entries. With ``monitor`` it also logs the fastest adaptive-law rate
+    (:data:`AUX_NAMES`; ``T`` and ``delta_e_cmd`` are the controller's outputs);
+    ``rc = [gamma_c, V_c, h_c]`` are the commands, ``xm`` a work vector of 2 entries. The
+    channels flagged in ``delayed`` (bit 0: thrust, bit 1: elevator command) take the
+    delayed outputs ``ud = [T, delta_e_cmd]`` instead of this instant's (an input time delay,
+    :mod:`l1hsv.sim.engine`). With ``monitor`` it also logs the fastest adaptive-law rate
     (:func:`~l1hsv.l1.core.law_deriv_at`, over the loops) in ``aux[AUX_RATE]``; else that
     entry is left as it was."""
     end, (op, og, ov, oa, of), sp, sg, sv, sa = layout(code, o0)
     ap = _block(C, C_AP)
     pp, pg, pv, pa = _block(C, C_PP), _block(C, C_PG), _block(C, C_PV), _block(C, C_PA)
-    h, Vt, gam, th, q, de, dde = z[0], z[1], z[2], z[3], z[4], z[5], z[6]
+    h, Vt, gam, th, q = y[0], y[1], y[2], y[3], y[4]
+    de, dde = z[5], z[6]
     g_c, v_c, h_c = rc[0], rc[1], rc[2]
     rate2 = 0.0
 
@@ -232,11 +239,12 @@ def cascade_deriv(t, z, C, rc, dz, aux, ub, xm, code, o0, monitor):
     de_cmd += ap[A_W_PIT]
     rate2 = max(rate2, r2)
 
-    # servo -> actuator moment
+    # servo -> actuator moment; the plant input channels, delayed or not
+    de_in = ud[1] if delayed & 2 else de_cmd
     w_s = ap[A_WS]
-    Ma = ap[A_MA0] + ap[A_JS] * (w_s * w_s * (de_cmd - de) - 2.0 * ap[A_ZS] * w_s * dde)
+    Ma = ap[A_MA0] + ap[A_JS] * (w_s * w_s * (de_in - de) - 2.0 * ap[A_ZS] * w_s * dde)
 
-    ub[0] = T
+    ub[0] = ud[0] if delayed & 1 else T
     ub[1] = Ma
     aux[0] = gam_cmd
     aux[1] = th_cmd
@@ -254,20 +262,23 @@ def cascade_deriv(t, z, C, rc, dz, aux, ub, xm, code, o0, monitor):
 
 
 @njit(inline="always")
-def cascade_post_step(z, C, code, o0, step, dt, xm):
-    """After step number ``step`` (length ``dt``): each loop's law acts on its state (the
-    projection laws put their estimates back into their sets, the piecewise-constant law
-    samples); returns the number of estimates clipped. ``xm``: a work vector of 2."""
+def cascade_post_step(z, y, C, code, o0, step, dt, xm):
+    """After step number ``step`` (length ``dt``), measuring ``y`` (as for
+    :func:`cascade_deriv`): each loop's law acts on its state (the projection laws put their
+    estimates back into their sets, the piecewise-constant law samples the measured state);
+    returns the number of estimates clipped. ``xm``: a work vector of 2."""
     _, (op, og, ov, oa, of), sp, sg, sv, sa = layout(code, o0)
     ap = _block(C, C_AP)
-    sensor_filter_at(z, of, _block(C, C_PF), z[3] - ap[A_TH0], z[4], z, xm, False)
-    clips = law_post_step_at(z, op, _block(C, C_PP), xm, step, dt, sp[0], sp[1], sp[2])
-    xm[0] = ap[A_SXG] * (z[2] - ap[A_G0])
+    pp = _block(C, C_PP)
+    if pp[L.LAW] == L.LAW_PIECEWISE:        # only sampling reads the (filtered) measurement
+        sensor_filter_at(z, of, _block(C, C_PF), y[3] - ap[A_TH0], y[4], z, xm, False)
+    clips = law_post_step_at(z, op, pp, xm, step, dt, sp[0], sp[1], sp[2])
+    xm[0] = ap[A_SXG] * (y[2] - ap[A_G0])
     clips += law_post_step_at(z, og, _block(C, C_PG), xm, step, dt, sg[0], sg[1], sg[2])
-    xm[0] = ap[A_SXV] * (z[1] - ap[A_V0])
+    xm[0] = ap[A_SXV] * (y[1] - ap[A_V0])
     clips += law_post_step_at(z, ov, _block(C, C_PV), xm, step, dt, sv[0], sv[1], sv[2])
     if ap[A_OUTER_ALT] != 0.0:
-        xm[0] = ap[A_SXH] * (z[0] - ap[A_H0])
+        xm[0] = ap[A_SXH] * (y[0] - ap[A_H0])
         clips += law_post_step_at(z, oa, _block(C, C_PA), xm, step, dt, sa[0], sa[1], sa[2])
     else:
         clips += law_post_step_at(z, oa, _block(C, C_PA), xm, -1, dt, sa[0], sa[1], sa[2])

@@ -20,7 +20,9 @@ Realisation (compiled, in the controller's state): a second-order section
 (b0 s^2 + b1 s + b2) / (s^2 + a1 s + a2) has the states s1 (the input low-passed: s1 = u at
 rest) and s2, with s1' = w s2, s2' = w (u - s1) - a1 s2 and y = (b2/a2 - b0) s1 +
 (b1 - b0 a1)/w s2 + b0 u, w = sqrt(a2); a first-order section (b0 s + b1) / (s + a1) has
-s' = a1 (u - s), y = (b1/a1 - b0) s + b0 u. Every state is of the size of the signal.
+s' = a1 (u - s), y = (b1/a1 - b0) s + b0 u. Every state is of the size of the signal. The
+packed form holds w and the output's coefficients, worked out once (:meth:`StructuralFilter.pack`),
+so that the compiled loop multiplies and adds only.
 """
 
 from __future__ import annotations
@@ -41,7 +43,8 @@ SECTION_TYPES = {"notch": ("frequency_rad_s", "zeta_zero", "zeta_pole"),
                  "lowpass": ("frequency_rad_s",),
                  "lowpass2": ("frequency_rad_s", "zeta"),
                  "lead_lag": ("zero_rad_s", "pole_rad_s")}
-#: Packed section: channel, order, b0, b1, b2, a1, a2.
+#: Packed section: channel, order, then w, c1, c2, b0, a1 of the realisation above (order 2:
+#: w = sqrt(a2), c1 = b2/a2 - b0, c2 = (b1 - b0 a1)/w; order 1: w = a1, c1 = b1/a1 - b0, c2 = 0).
 SECTION_WIDTH = 7
 #: The compiled controller takes at most this many filter states (4 bits of its structure code).
 MAX_STATES = 15
@@ -158,15 +161,18 @@ class StructuralFilter:
         """[number of sections, then per section :data:`SECTION_WIDTH` values]."""
         out = [float(len(self.sections))]
         for s in self.sections:
-            num, den = s.coefficients()
+            num, den = (np.asarray(a, dtype=float) for a in s.coefficients())
             if s.order == 2:
                 b0, b1, b2 = num
                 a1, a2 = den[1], den[2]
+                w = float(np.sqrt(a2))
+                c1, c2 = b2 / a2 - b0, (b1 - b0 * a1) / w
             else:
-                b0, b1, b2 = num[0], num[1], 0.0
-                a1, a2 = den[1], 0.0
-            out += [float(CHANNELS.index(s.channel)), float(s.order), b0, b1, b2, a1, a2]
-        return np.array(out)
+                b0, b1 = num
+                a1 = den[1]
+                w, c1, c2 = a1, b1 / a1 - b0, 0.0
+            out += [float(CHANNELS.index(s.channel)), float(s.order), w, c1, c2, b0, a1]
+        return np.array(out, dtype=float)
 
     def initial_state(self, measured) -> np.ndarray:
         """At rest with the channels at ``measured`` ([theta, q] deviations): every section's
@@ -218,21 +224,20 @@ def sensor_filter_at(z, o, F, u0, u1, dz, xm, deriv):
     for i in range(int(F[0])):
         b = 1 + SECTION_WIDTH * i
         ch = F[b]
-        b0, b1, b2, a1, a2 = F[b + 2], F[b + 3], F[b + 4], F[b + 5], F[b + 6]
+        w, c1, c2, b0, a1 = F[b + 2], F[b + 3], F[b + 4], F[b + 5], F[b + 6]
         u = y0 if ch == 0.0 else y1
         if F[b + 1] == 2.0:
-            w = np.sqrt(a2)
             s1, s2 = z[k], z[k + 1]
-            y = (b2 / a2 - b0) * s1 + (b1 - b0 * a1) / w * s2 + b0 * u
+            y = c1 * s1 + c2 * s2 + b0 * u
             if deriv:
                 dz[k] = w * s2
                 dz[k + 1] = w * (u - s1) - a1 * s2
             k += 2
         else:
             s1 = z[k]
-            y = (b1 / a1 - b0) * s1 + b0 * u
+            y = c1 * s1 + b0 * u
             if deriv:
-                dz[k] = a1 * (u - s1)
+                dz[k] = w * (u - s1)
             k += 1
         if ch == 0.0:
             y0 = y

@@ -46,7 +46,7 @@ def run(args) -> int:
     from pathlib import Path
 
     from l1hsv.errors import ParameterError
-    from l1hsv.studies import load_campaign, run_campaign, write_report
+    from l1hsv.studies import delay_margin_table, load_campaign, run_campaign, write_report
 
     camp = load_campaign(args.file)
     if args.runs is not None:
@@ -77,13 +77,25 @@ def run(args) -> int:
         if bar is not None:
             bar.close()
     df = table.read()
-    report = write_report(camp, df, out, figures=not args.no_figures)
+    dm = delay_margin_table(out) if camp.delay_margin is not None else None
+    report = write_report(camp, df, out, figures=not args.no_figures, dm=dm)
     ok = int(df["status"].isin(["ok", "stiff"]).sum())
     result = {"runs": len(df), "ok": ok, "failed": int(len(df) - ok),
               "table": str(table.folder), "report": str(report)}
+    if dm is not None:
+        result["delay_margin"] = {"table": str(out / "delay_margin"), "points": len(dm),
+                                  "margins_s": [
+                                      {"controller": r["controller"],
+                                       "gamma": None if r["gamma"] != r["gamma"]
+                                       else float(r["gamma"]),
+                                       "margin_s": float(r["margin_s"])}
+                                      for _, r in dm.sort_values(["controller", "gamma"])
+                                      .iterrows()]}
     if args.json:
         print(json.dumps(result))
     else:
         print(f"{result['runs']} runs, {ok} ok, {result['failed']} failed; table "
               f"{result['table']}, report {result['report']}")
+        if dm is not None:
+            print(f"delay margin: {len(dm)} points, table {out / 'delay_margin'}")
     return 0

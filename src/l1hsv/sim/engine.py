@@ -57,16 +57,36 @@ STATUS_OK, STATUS_NONFINITE, STATUS_ENVELOPE = 0, 1, 2
 STIFF_LIMIT = 2.5
 
 # ---- data vector layout: D[i] is the offset of block i, D[N_BLOCKS] the end ------------------
-(D_P, D_ATM, D_C, D_CT, D_CV, D_CO, D_TB) = range(7)
-N_BLOCKS = 7
+(D_P, D_ATM, D_C, D_CT, D_CV, D_CO, D_TB, D_SN) = range(8)
+N_BLOCKS = 8
+
+# ---- sensors and input delays (block D_SN) -----------------------------------------------------
+#: The measured plant states, in the order of the noise samples (SI, rad).
+MEASURED = ("h", "V", "gamma", "theta", "q")
+N_MEASURED = len(MEASURED)
+#: The control channels an input delay acts on, in the order of ``ud`` (bit k of the flags).
+DELAY_CHANNELS = ("thrust", "elevator")
+#: Block layout: the delays [s] of :data:`DELAY_CHANNELS`, the noise's sample period [s], the
+#: number of noise samples, then the samples (N_MEASURED per sample time, SI).
+SN_TAU, SN_PERIOD, SN_N = 0, 2, 3
+SN_HEADER = 4
 
 
-def pack_data(P, atm, C, ct, cv, co, tb) -> np.ndarray:
+def pack_sensors(delays_s=(0.0, 0.0), noise_period_s: float = 0.0, noise=None) -> np.ndarray:
+    """The block :data:`D_SN`: input delays per channel, and the noise added to each measured
+    state (``noise``: one row of :data:`N_MEASURED` values per sample time, held for
+    ``noise_period_s`` from sample k at k * period; none: exact sensors)."""
+    noise = np.zeros((0, N_MEASURED)) if noise is None else np.asarray(noise, dtype=float)
+    head = [float(delays_s[0]), float(delays_s[1]), float(noise_period_s), float(len(noise))]
+    return np.concatenate([head, noise.ravel()])
+
+
+def pack_data(P, atm, C, ct, cv, co, tb, sn=None) -> np.ndarray:
     """One float vector holding every block the compiled loop reads (header: offsets). ``ct``,
     ``cv``: the channels' breakpoint times and values, one after the other; ``co``: the
     channels' start offsets and the end; ``tb``: the sorted breakpoint times where a step is
-    split."""
-    blocks = [P, atm, C, ct, cv, co, tb]
+    split; ``sn``: delays and sensor noise (:func:`pack_sensors`; default none)."""
+    blocks = [P, atm, C, ct, cv, co, tb, pack_sensors() if sn is None else sn]
     sizes = [np.asarray(b).size for b in blocks]
     offs = np.cumsum([N_BLOCKS + 1, *sizes])
     D = np.concatenate([offs.astype(float), *(np.asarray(b, dtype=float).ravel()
@@ -83,8 +103,82 @@ def _block(D, i):
 @njit(inline="always")
 def scratch_size(n_modes):
     """Length of the derivative's work vector: the mass matrix's right-hand side, the
-    controller's measurement (2), the plant input (2), the commands (3)."""
-    return 4 + n_modes + 2 + 2 + 3
+    controller's work vector (2), the plant input (2), the commands (3), the measured states
+    (:data:`N_MEASURED`) and the delayed controller outputs (2)."""
+    return 4 + n_modes + 2 + 2 + 3 + N_MEASURED + 2
+
+
+def delays_of(D) -> tuple[float, float]:
+    """The input delays [s] a data vector holds, per :data:`DELAY_CHANNELS`."""
+    sn = _block(D, D_SN)
+    return float(sn[SN_TAU]), float(sn[SN_TAU + 1])
+
+
+def history_for(D, dt) -> np.ndarray:
+    """The delay line's buffer for steps of ``dt``: ``[dt, L, then L samples of the two
+    controller outputs]``, long enough for the longest delay (``[0, 0]``: no delay, the
+    outputs reach the plant at once). Delays must be 0 or at least ``dt`` (the delayed
+    signal then comes from completed steps only; :func:`l1hsv.sim.simulate.simulate` checks)."""
+    tau = max(delays_of(D))
+    if tau <= 0.0:
+        return np.zeros(2)
+    n = int(tau / dt) + 4
+    hist = np.zeros(2 + 2 * n)
+    hist[0], hist[1] = dt, n
+    return hist
+
+
+@njit(inline="always")
+def _measure(t, z, sn, y, left):
+    """The measured states ``y`` (:data:`MEASURED`) at ``t``: the plant's, plus the sensor
+    noise sample held at ``t`` (with ``left`` the one held just before ``t``)."""
+    for k in range(N_MEASURED):
+        y[k] = z[k]
+    n = int(sn[SN_N])
+    if n > 0:
+        x = t / sn[SN_PERIOD]
+        j = int(np.ceil(x - 1e-9)) - 1 if left else int(np.floor(x + 1e-9))
+        j = min(max(j, 0), n - 1)
+        b = SN_HEADER + N_MEASURED * j
+        for k in range(N_MEASURED):
+            y[k] += sn[b + k]
+
+
+@njit(inline="always")
+def _delay_flags(sn, hist):
+    """Bit k set: channel k of :data:`DELAY_CHANNELS` is delayed (only with a delay line)."""
+    if hist[0] <= 0.0:
+        return 0
+    return (1 if sn[SN_TAU] > 0.0 else 0) | (2 if sn[SN_TAU + 1] > 0.0 else 0)
+
+
+@njit(inline="always")
+def _delayed(t, sn, hist, ud):
+    """The controller's outputs at ``t - tau`` of each channel, linear between the samples the
+    delay line holds (one per step; before t = 0: the value at 0)."""
+    dt = hist[0]
+    n = int(hist[1])
+    for ch in range(2):
+        tq = t - sn[SN_TAU + ch]
+        if tq <= 0.0:
+            ud[ch] = hist[2 + ch]
+            continue
+        x = tq / dt
+        j = int(np.floor(x))
+        f = x - j
+        v = hist[2 + 2 * (j % n) + ch]
+        if f > 0.0:
+            v += f * (hist[2 + 2 * ((j + 1) % n) + ch] - v)
+        ud[ch] = v
+
+
+@njit(inline="always")
+def _record(hist, step, aux):
+    """Put the controller's outputs at the start of step ``step`` (time ``(step - 1) dt``)
+    into the delay line."""
+    i = 2 + 2 * ((step - 1) % int(hist[1]))
+    hist[i] = aux[ctrl.AUX_T]
+    hist[i + 1] = aux[ctrl.AUX_DE_CMD]
 
 
 # ---- structure code ----------------------------------------------------------------------------
@@ -155,26 +249,37 @@ def interp_command(t, ct, cv, lo, hi, left):
     return (1.0 - f) * cv[a] + f * cv[a + 1]
 
 
+@njit(inline="always")
+def _measured_slot(ws, n_modes):
+    return ws[n_modes + 11:n_modes + 11 + N_MEASURED]
+
+
 # ---- the closed loop -----------------------------------------------------------------------------
 @kernel
-def closed_loop_deriv(t, z, D, dz, aux, M, ws, code, left, monitor):
-    """dz/dt of the whole closed loop at time ``t`` (commands from the right, or from the left
-    with ``left``); fills ``aux`` (:data:`AUX_NAMES`; the adaptation rate only with
-    ``monitor``). ``D`` from :func:`pack_data`, ``code`` from :func:`structure_code` (compiled
-    once per value); work arrays ``M`` (N x N, N = 4 + n_modes) and ``ws``
-    (:func:`scratch_size` entries)."""
+def closed_loop_deriv(t, z, D, dz, aux, M, ws, hist, code, left, monitor):
+    """dz/dt of the whole closed loop at time ``t`` (commands and sensor noise from the right,
+    or from the left with ``left``); fills ``aux`` (:data:`AUX_NAMES`; the adaptation rate only
+    with ``monitor``). ``D`` from :func:`pack_data`, ``code`` from :func:`structure_code`
+    (compiled once per value); work arrays ``M`` (N x N, N = 4 + n_modes) and ``ws``
+    (:func:`scratch_size` entries); ``hist`` the delay line (:func:`history_for`)."""
     numba.literally(code)
     n_modes, nx, _, ccode = _layout(code)
     P, atm, C = _block(D, D_P), _block(D, D_ATM), _block(D, D_C)
-    ct, cv, co = _block(D, D_CT), _block(D, D_CV), _block(D, D_CO)
+    ct, cv, co, sn = _block(D, D_CT), _block(D, D_CV), _block(D, D_CO), _block(D, D_SN)
     N = 4 + n_modes
     zb = ws[:N]
     xm = ws[N:N + 2]
     ub = ws[N + 2:N + 4]
     rc = ws[N + 4:N + 7]
+    y = ws[N + 7:N + 7 + N_MEASURED]
+    ud = ws[N + 7 + N_MEASURED:N + 9 + N_MEASURED]
     for k in range(3):
         rc[k] = interp_command(t, ct, cv, int(co[k]), int(co[k + 1]), left)
-    ctrl.cascade_deriv(t, z, C, rc, dz, aux, ub, xm, ccode, nx, monitor)
+    _measure(t, z, sn, y, left)
+    delayed = _delay_flags(sn, hist)
+    if delayed:
+        _delayed(t, sn, hist, ud)
+    ctrl.cascade_deriv(t, z, y, C, rc, dz, aux, ub, xm, ud, delayed, ccode, nx, monitor)
     vehicle_rhs_sized(z, ub, P, atm, dz, M, zb, n_modes)   # the first nx entries only
 
 
@@ -183,19 +288,26 @@ def _bound_deriv(code: int):
     """A compiled wrapper of :func:`closed_loop_deriv` with ``code`` a constant (one per code,
     cached on disk like :func:`runner`)."""
     @njit
-    def deriv(t, z, D, dz, aux, M, ws):
-        closed_loop_deriv(t, z, D, dz, aux, M, ws, code, False, False)
+    def deriv(t, z, D, dz, aux, M, ws, hist):
+        closed_loop_deriv(t, z, D, dz, aux, M, ws, hist, code, False, False)
 
     return deriv
 
 
-def closed_loop_rhs(D, code, aux=None):
+def closed_loop_rhs(D, code, aux=None, ignore_delays: bool = False):
     """``f(t, z) -> dz/dt``: the compiled derivative as a Python function (for adaptive
     solvers such as ``scipy.integrate.solve_ivp``; ``D`` and ``code`` as for
     :func:`run_closed_loop`, checked by :func:`check_structure`; commands from the right).
-    Each call also writes the logged signals (:data:`AUX_NAMES`) into ``aux`` if given."""
+    Each call also writes the logged signals (:data:`AUX_NAMES`) into ``aux`` if given. An
+    input delay makes the loop a delay equation, which an ODE solver cannot take: refused,
+    unless ``ignore_delays`` (the controller's outputs then reach the plant at once: the
+    undelayed loop, e.g. for its Jacobian)."""
     n_modes, _, nz, _ = _layout(code)
     check_structure(D, code, nz)
+    if max(delays_of(D)) > 0.0 and not ignore_delays:
+        raise ParameterError("D", f"holds input delays {delays_of(D)} s: a delay equation, "
+                                  f"not an ODE; simulate it with the fixed-step loop")
+    hist = np.zeros(2)
     ws = np.empty(scratch_size(n_modes))
     M = np.empty((4 + n_modes, 4 + n_modes))
     aux = np.zeros(N_AUX) if aux is None else aux
@@ -206,7 +318,7 @@ def closed_loop_rhs(D, code, aux=None):
         if z.shape != (nz,):
             raise ParameterError("z", f"must have shape ({nz},), got {z.shape}")
         dz = np.empty(nz)
-        deriv(t, z, D, dz, aux, M, ws)
+        deriv(t, z, D, dz, aux, M, ws, hist)
         return dz
 
     return f
@@ -265,30 +377,41 @@ def run_closed_loop(z0, dt, n_steps, log_every, D, env, code):
     z = z0.copy()
     work = np.empty((5, nz))
     out = np.zeros(6)
+    sn = _block(D, D_SN)
+    tau = max(sn[SN_TAU], sn[SN_TAU + 1])
+    hist = np.zeros(2)
+    if tau > 0.0:                       # as history_for
+        n_hist = int(tau / dt) + 4
+        hist = np.zeros(2 + 2 * n_hist)
+        hist[0] = dt
+        hist[1] = n_hist
     n_logged = _integrate(z, dt, n_steps, log_every, D, env, TL, Z, AUX, work, np.zeros(N_AUX),
                           np.empty((4 + n_modes, 4 + n_modes)), np.empty(scratch_size(n_modes)),
-                          out, code)
+                          hist, out, code)
     return (TL, Z, AUX, n_logged, int(out[0]), int(out[1]), int(out[2]), int(out[3]),
             int(out[4]), out[5])
 
 
 @njit(inline="always")
-def _rk4(z, a, b, h, D, k1, k2, k3, k4, zt, aux, M, ws, code, nz):
+def _rk4(z, a, b, h, D, k1, k2, k3, k4, zt, aux, M, ws, hist, record, code, nz):
     """One RK4 step of length ``h`` from time ``a`` to ``b`` (commands from inside the step:
-    the last stage reads them at ``b`` from the left); returns the index of the first
+    the last stage reads them at ``b`` from the left); with ``record`` > 0 (a step number) the
+    controller's outputs at its start go into the delay line. Returns the index of the first
     non-finite state or -1, and the adaptation rate at its start."""
     h2 = 0.5 * h
-    closed_loop_deriv(a, z, D, k1, aux, M, ws, code, False, True)
+    closed_loop_deriv(a, z, D, k1, aux, M, ws, hist, code, False, True)
     rate = aux[N_AUX - 1]
+    if record > 0:
+        _record(hist, record, aux)
     for i in range(nz):
         zt[i] = z[i] + h2 * k1[i]
-    closed_loop_deriv(a + h2, zt, D, k2, aux, M, ws, code, False, False)
+    closed_loop_deriv(a + h2, zt, D, k2, aux, M, ws, hist, code, False, False)
     for i in range(nz):
         zt[i] = z[i] + h2 * k2[i]
-    closed_loop_deriv(a + h2, zt, D, k3, aux, M, ws, code, False, False)
+    closed_loop_deriv(a + h2, zt, D, k3, aux, M, ws, hist, code, False, False)
     for i in range(nz):
         zt[i] = z[i] + h * k3[i]
-    closed_loop_deriv(b, zt, D, k4, aux, M, ws, code, True, False)
+    closed_loop_deriv(b, zt, D, k4, aux, M, ws, hist, code, True, False)
     h6 = h / 6.0
     bad = -1
     for i in range(nz):
@@ -299,16 +422,23 @@ def _rk4(z, a, b, h, D, k1, k2, k3, k4, zt, aux, M, ws, code, nz):
 
 
 @kernel
-def _integrate(z, dt, n_steps, log_every, D, env, TL, Z, AUX, work, aux, M, ws, out, code):
+def _integrate(z, dt, n_steps, log_every, D, env, TL, Z, AUX, work, aux, M, ws, hist, out,
+               code):
     """The stepping of :func:`run_closed_loop` on preallocated arrays (a kernel: no reference
     counting in the loop). Advances ``z`` in place, fills the logs; returns n_logged and writes
     ``out = [status, fail_step, fail_index, clip_count, stiff_step, max_rate_dt]``."""
     numba.literally(code)
     n_modes, nx, nz, ccode = _layout(code)
-    C, tb = _block(D, D_C), _block(D, D_TB)
+    C, tb, sn = _block(D, D_C), _block(D, D_TB), _block(D, D_SN)
+    y = _measured_slot(ws, n_modes)
     n_log_rows = TL.size
     k1, k2, k3, k4, zt = work[0], work[1], work[2], work[3], work[4]
-    closed_loop_deriv(0.0, z, D, k1, aux, M, ws, code, False, True)
+    if hist[0] > 0.0:                    # the delay line holds the outputs at 0 before 0
+        closed_loop_deriv(0.0, z, D, k1, aux, M, ws, hist, code, False, True)
+        for i in range(int(hist[1])):
+            hist[2 + 2 * i] = aux[ctrl.AUX_T]
+            hist[3 + 2 * i] = aux[ctrl.AUX_DE_CMD]
+    closed_loop_deriv(0.0, z, D, k1, aux, M, ws, hist, code, False, True)
     TL[0] = 0.0
     for i in range(nz):
         Z[0, i] = z[i]
@@ -338,7 +468,8 @@ def _integrate(z, dt, n_steps, log_every, D, env, TL, Z, AUX, work, aux, M, ws, 
                 ib += 1
             if a != t0 or b != t1:
                 h = b - a
-            bad, rate = _rk4(z, a, b, h, D, k1, k2, k3, k4, zt, aux, M, ws, code, nz)
+            bad, rate = _rk4(z, a, b, h, D, k1, k2, k3, k4, zt, aux, M, ws, hist,
+                             step if a == t0 and hist[0] > 0.0 else 0, code, nz)
             rdt = rate * h
             if rdt > max_rate_dt:
                 max_rate_dt = rdt
@@ -350,10 +481,12 @@ def _integrate(z, dt, n_steps, log_every, D, env, TL, Z, AUX, work, aux, M, ws, 
         if bad >= 0:
             out[0], out[1], out[2] = STATUS_NONFINITE, step, bad
             break
-        clips += ctrl.cascade_post_step(z, C, ccode, nx, step, dt, ws[4 + n_modes:6 + n_modes])
+        _measure(t1, z, sn, y, False)
+        clips += ctrl.cascade_post_step(z, y, C, ccode, nx, step, dt,
+                                        ws[4 + n_modes:6 + n_modes])
         outside = _outside(z, env, n_modes)
         if step % log_every == 0 or outside >= 0:
-            closed_loop_deriv(t1, z, D, zt, aux, M, ws, code, False, True)
+            closed_loop_deriv(t1, z, D, zt, aux, M, ws, hist, code, False, True)
             if n_logged < n_log_rows:
                 TL[n_logged] = t1
                 for i in range(nz):

@@ -170,11 +170,73 @@ def _command_tables(scenario):
     return ct, np.concatenate(vs), np.array(co, dtype=float), tb
 
 
+#: Sensor noise's default sample period [s] (chosen: a 100 Hz sensor, slower than the loop's
+#: step so that the noise does not depend on dt).
+NOISE_PERIOD_S = 0.01
+#: Longest input delay a run takes [s] (chosen: far beyond any loop's delay margin).
+MAX_DELAY_S = 1.0
+
+
+def check_delays(input_delay_s, dt) -> tuple[float, float]:
+    """The input delays per :data:`l1hsv.sim.engine.DELAY_CHANNELS` from ``{"thrust": s,
+    "elevator": s}`` (missing: 0); each 0 or in [dt, :data:`MAX_DELAY_S`]."""
+    d = dict(input_delay_s or {})
+    out = []
+    for key in d:
+        if key not in E.DELAY_CHANNELS:
+            raise ParameterError("input_delay_s", f"unknown channel {key!r}; channels: "
+                                 + ", ".join(E.DELAY_CHANNELS))
+    for ch in E.DELAY_CHANNELS:
+        v = d.get(ch, 0.0)
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or \
+                not (v == 0 or dt * (1 - 1e-12) <= v <= MAX_DELAY_S):
+            raise ParameterError(f"input_delay_s.{ch}", f"must be 0 or in [dt = {dt:g}, "
+                                 f"{MAX_DELAY_S:g}] s (a delay shorter than the step is not "
+                                 f"resolved), got {v!r}")
+        out.append(max(float(v), dt) if v else 0.0)
+    return out[0], out[1]
+
+
+def check_noise(sensor_noise, noise_seed, noise_period_s) -> dict[str, float]:
+    """The sensor noise's standard deviations per measured state (SI, rad), checked."""
+    d = dict(sensor_noise or {})
+    for key, v in d.items():
+        if key not in E.MEASURED:
+            raise ParameterError("sensor_noise", f"unknown measured state {key!r}; measured: "
+                                 + ", ".join(E.MEASURED))
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) \
+                or v < 0:
+            raise ParameterError(f"sensor_noise.{key}", f"must be a standard deviation >= 0 "
+                                 f"(SI units of the state), got {v!r}")
+    if isinstance(noise_seed, bool) or not isinstance(noise_seed, int) or noise_seed < 0:
+        raise ParameterError("noise_seed", f"must be a whole number >= 0, got {noise_seed!r}")
+    if isinstance(noise_period_s, bool) or not isinstance(noise_period_s, (int, float)) or \
+            not (math.isfinite(noise_period_s) and noise_period_s > 0):
+        raise ParameterError("noise_period_s", f"must be a positive period in s, got "
+                             f"{noise_period_s!r}")
+    return {k: float(v) for k, v in d.items()}
+
+
+def sensors_block(delays, noise: dict[str, float], noise_seed: int, noise_period_s: float,
+                  t_final: float) -> np.ndarray:
+    """The compiled loop's delays-and-sensors block: Gaussian white noise of the given standard
+    deviations, one sample every ``noise_period_s`` held in between, from
+    ``numpy.random.default_rng(noise_seed)`` (the same seed gives the same noise, whichever
+    states it is added to)."""
+    if not any(noise.values()):
+        return E.pack_sensors(delays)
+    n = math.ceil(t_final / noise_period_s) + 2
+    sigma = np.array([noise.get(k, 0.0) for k in E.MEASURED])
+    samples = np.random.default_rng(noise_seed).standard_normal((n, E.N_MEASURED)) * sigma
+    return E.pack_sensors(delays, noise_period_s, samples)
+
+
 def pack(vehicle: Vehicle, config: AutopilotConfig, gains: AutopilotGains, op: OperatingPoint,
-         scenario, x_start=None) -> Packed:
+         scenario, x_start=None, sensors=None) -> Packed:
     """Pack plant, controller and commands into the compiled loop's arrays (the one boundary);
     the plant starts at ``x_start`` (default: the trim state) and the predictors at the
-    measured loop states there."""
+    measured loop states there; ``sensors``: the block of input delays and sensor noise
+    (:func:`sensors_block`; default: none)."""
     P, atm = vehicle.packed
     x0 = op.x.copy() if x_start is None else np.asarray(x_start, dtype=float)
     casc = pack_cascade(config, gains, op, scenario.outer == "altitude", x0)
@@ -184,7 +246,7 @@ def pack(vehicle: Vehicle, config: AutopilotConfig, gains: AutopilotGains, op: O
                     ENVELOPE["xi_max"]])
     z0 = np.concatenate([x0, casc.x0])
     code = E.structure_code(vehicle.n_modes, casc.code)
-    D = E.pack_data(P, atm, casc.C, ct, cv, co, tb)
+    D = E.pack_data(P, atm, casc.C, ct, cv, co, tb, sensors)
     E.check_structure(D, code, z0.size)
     return Packed(z0, D, env, code, vehicle.n_states, casc)
 
@@ -216,9 +278,10 @@ def _check_cost(t_final, dt, log_dt, width, max_steps, max_log_bytes) -> None:
 def closed_loop_jacobian(pk: Packed, t: float = 0.0, z=None, with_aux: bool = False):
     """d(dz/dt)/dz of the whole closed loop (plant, servo, loops, adaptive laws) at ``z``
     (default: the start), by central differences; with ``with_aux`` also d(aux)/dz, the
-    logged signals' (:data:`l1hsv.sim.engine.AUX_NAMES`), from the same evaluations."""
+    logged signals' (:data:`l1hsv.sim.engine.AUX_NAMES`), from the same evaluations. Input
+    delays are left out (the loop without them)."""
     aux = np.zeros(E.N_AUX)
-    f = E.closed_loop_rhs(pk.data, pk.code, aux)
+    f = E.closed_loop_rhs(pk.data, pk.code, aux, ignore_delays=True)
     z = pk.z0 if z is None else np.asarray(z, dtype=float)
     n = z.size
     J = np.empty((n, n))
@@ -259,7 +322,10 @@ def simulate(vehicle: Vehicle | None = None, autopilot: AutopilotConfig | str | 
              log_dt: float = DEFAULT_LOG_DT, initial_offset: dict[str, float] | None = None,
              atmosphere: Atmosphere | str | None = None, max_steps: int = MAX_STEPS,
              max_log_bytes: int = MAX_LOG_BYTES,
-             design_vehicle: Vehicle | None = None) -> SimResult:
+             design_vehicle: Vehicle | None = None,
+             input_delay_s: dict[str, float] | None = None,
+             sensor_noise: dict[str, float] | None = None, noise_seed: int = 0,
+             noise_period_s: float = NOISE_PERIOD_S) -> SimResult:
     """Simulate ``scenario`` with the closed loop of ``vehicle`` and ``autopilot``.
 
     ``autopilot`` is an :class:`~l1hsv.autopilot.config.AutopilotConfig`, a shipped name
@@ -275,7 +341,16 @@ def simulate(vehicle: Vehicle | None = None, autopilot: AutopilotConfig | str | 
     (:data:`MAX_STEPS`, :data:`MAX_LOG_BYTES`). ``design_vehicle``: the vehicle the autopilot
     is designed on (its trim, linearisation and gains), when it is not the one flown (default:
     the flown vehicle): a robustness run, the flown vehicle starting at its own trim and the
-    loops holding the design's trim point.
+    loops holding the design's trim point; it may have another number of modes (a design
+    model that knows fewer or more of them than the flown vehicle has).
+
+    Imperfections of the loop: ``input_delay_s`` holds the controller's outputs back on its
+    channels (``{"thrust": s, "elevator": s}``: the thrust, and the elevator command before the
+    servo; each 0 or at least ``dt``; the delayed signal is linear between the steps' samples,
+    so a delayed run is second order in dt); ``sensor_noise`` adds Gaussian noise of the given
+    standard deviations (SI, rad) to the measured states ``h``, ``V``, ``gamma``, ``theta``,
+    ``q`` (one sample every ``noise_period_s``, held in between, from ``noise_seed``). The
+    logged ``T`` and ``delta_e_cmd`` are the controller's outputs before the delay.
     """
     if scenario is None:
         raise ParameterError("scenario", "a scenario is required (e.g. 'gamma-step')")
@@ -295,14 +370,13 @@ def simulate(vehicle: Vehicle | None = None, autopilot: AutopilotConfig | str | 
         raise ParameterError("log_dt", f"must be >= dt = {dt!r} s, got {log_dt!r}")
     if scenario.outer not in ("gamma", "altitude"):
         raise ParameterError("outer", f"must be 'gamma' or 'altitude', got {scenario.outer!r}")
+    delays = check_delays(input_delay_s, dt)
+    noise = check_noise(sensor_noise, noise_seed, noise_period_s)
     _check_cost(t_final, dt, log_dt, vehicle.n_states + 60, max_steps, max_log_bytes)
     s = scenario.start
     op = trim(vehicle, speed_m_s=s.speed_m_s, altitude_m=s.altitude_m, gamma_rad=s.gamma_rad)
     x_start = op.x.copy()
     if design_vehicle is not None:
-        if design_vehicle.n_modes != vehicle.n_modes:
-            raise ParameterError("design_vehicle", f"has {design_vehicle.n_modes} modes; the "
-                                 f"flown vehicle {vehicle.n_modes}")
         design_vehicle = _vehicle_in(design_vehicle, atmosphere, scenario)
         op = trim(design_vehicle, speed_m_s=s.speed_m_s, altitude_m=s.altitude_m,
                   gamma_rad=s.gamma_rad)
@@ -318,7 +392,8 @@ def simulate(vehicle: Vehicle | None = None, autopilot: AutopilotConfig | str | 
             raise ParameterError(f"initial_offset.{key}", f"must be finite, got {value!r}")
         x_start[names.index(key)] += float(value)
         offsets[key] = float(value)
-    pk = pack(vehicle, autopilot, gains, op, scenario, x_start)
+    pk = pack(vehicle, autopilot, gains, op, scenario, x_start,
+              sensors_block(delays, noise, noise_seed, noise_period_s, t_final))
     fastest = _start_check(pk, dt)
     n_steps = round(t_final / dt)
     log_every = max(1, round(log_dt / dt))
@@ -371,7 +446,10 @@ def simulate(vehicle: Vehicle | None = None, autopilot: AutopilotConfig | str | 
         "t_simulated_s": float(fail_step * dt), "n_modes": vehicle.n_modes,
         "projection_clips": int(clips), "outer": scenario.outer,
         "atmosphere": vehicle.atmosphere.to_attr(), "controller": autopilot.controller,
-        "wall_time_s": wall, **_provenance_attrs(vehicle, autopilot, scenario, offsets)})
+        "wall_time_s": wall, **_provenance_attrs(vehicle, autopilot, scenario, offsets),
+        "input_delay_json": json.dumps(dict(zip(E.DELAY_CHANNELS, delays, strict=True))),
+        "sensor_noise_json": json.dumps({"sigma": noise, "seed": noise_seed,
+                                         "period_s": float(noise_period_s)})})
     if design_vehicle is not None:
         ds.attrs["design_vehicle_params_json"] = _params_json(design_vehicle)
     return res
@@ -446,6 +524,8 @@ def rerun(attrs: dict) -> SimResult:
         offsets = json.loads(attrs["initial_offset_json"])
         design = attrs.get("design_vehicle_params_json")
         design = None if design is None else Vehicle(VehicleParams(**json.loads(design)), atm)
+        delays = json.loads(attrs.get("input_delay_json", "{}"))
+        noise = json.loads(attrs.get("sensor_noise_json", "{}"))
     except (KeyError, TypeError, ValueError) as exc:
         raise ParameterError("netcdf", f"the file does not record a run of this version "
                                        f"({exc})") from exc
@@ -456,7 +536,10 @@ def rerun(attrs: dict) -> SimResult:
                   primary=spec["primary"], t_final_s=spec["t_final_s"])
     return simulate(Vehicle(params, atm), ap, sc, dt=float(attrs["dt_s"]),
                     t_final=float(attrs["t_final_s"]), log_dt=float(attrs["log_dt_s"]),
-                    initial_offset=offsets or None, design_vehicle=design)
+                    initial_offset=offsets or None, design_vehicle=design,
+                    input_delay_s=delays or None, sensor_noise=noise.get("sigma") or None,
+                    noise_seed=int(noise.get("seed", 0)),
+                    noise_period_s=float(noise.get("period_s", NOISE_PERIOD_S)))
 
 
 def _l1_state_name(pk: Packed, i: int) -> str:

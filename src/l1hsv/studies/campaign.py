@@ -20,10 +20,16 @@ A campaign file (TOML)::
     sigma = 0.1
     truncate = [0.7, 1.3]      # optional; normal factors are always truncated to > 0
 
-Every dispersion is a positive factor on the quantity's nominal value: a vehicle parameter
+A dispersion is a positive factor on the quantity's nominal value: a vehicle parameter
 (:func:`l1hsv.vehicle.params.parameter_names`: the aerodynamic and mass properties, ``EI``,
 ``damping``, ...), the servo's ``servo_omega_rad_s`` and ``servo_zeta``, or the atmosphere's
-``density_scale`` (the density at every altitude). Draw ``i`` comes from
+``density_scale`` (the density at every altitude). The quantities whose nominal value is zero
+are drawn as values (SI, >= 0; :data:`VALUE_QUANTITIES`): the input delays
+``delay_thrust_s`` and ``delay_elevator_s`` (0 or at least ``dt_s``), the sensor noise's
+standard deviations ``noise_h_m``, ``noise_V_m_s``, ``noise_gamma_rad``,
+``noise_theta_rad``, ``noise_q_rad_s`` (the noise itself from the draw's own seed,
+:meth:`Campaign.noise_seed`), and the flown vehicle's number of modes ``n_modes``
+(``fixed`` or ``choice``; the design keeps ``campaign.modes``). Draw ``i`` comes from
 ``numpy.random.SeedSequence(seed, spawn_key=(i,))`` (the i-th child of
 ``SeedSequence(seed).spawn``): it depends on ``i`` alone, whatever the number of workers and the
 order the runs finish in, and every controller flies every scenario with the same draw (paired
@@ -44,17 +50,41 @@ from pathlib import Path
 import numpy as np
 
 from l1hsv.errors import L1HSVError, ParameterError
+from l1hsv.studies.delay_margin import (
+    DelayMarginSpec,
+    control_hf_rms,
+    delay_margin_from_dict,
+    search_point,
+)
 
 #: Quantities of the autopilot a campaign may disperse, and of the atmosphere (the density at
-#: every altitude, nominal 1); everything else: vehicle parameters.
+#: every altitude, nominal 1); everything else: vehicle parameters. These are factors on their
+#: nominal values.
 AUTOPILOT_QUANTITIES = ("servo_omega_rad_s", "servo_zeta")
 ENVIRONMENT_QUANTITIES = ("density_scale",)
-DISTRIBUTIONS = {"normal": ("sigma",), "uniform": ("low", "high")}
+#: Quantities whose nominal value is zero, drawn as values (SI, with the unit in the name): the
+#: input time delays on the control channels, the sensor noise's standard deviation on each
+#: measured state (quantity -> the simulator's name of the channel or state).
+DELAY_QUANTITIES = {"delay_thrust_s": "thrust", "delay_elevator_s": "elevator"}
+NOISE_QUANTITIES = {"noise_h_m": "h", "noise_V_m_s": "V", "noise_gamma_rad": "gamma",
+                    "noise_theta_rad": "theta", "noise_q_rad_s": "q"}
+#: The flown vehicle's number of modes (the design keeps ``campaign.modes``): a value.
+MODES_QUANTITY = "n_modes"
+VALUE_QUANTITIES = (*DELAY_QUANTITIES, *NOISE_QUANTITIES, MODES_QUANTITY)
+#: Distributions and their parameters. A factor's normal has mean 1; a value's normal takes
+#: its mean. "fixed" gives every run the same number, "choice" one of ``values`` (with
+#: optional ``weights``).
+DISTRIBUTIONS = {"normal": ("sigma",), "uniform": ("low", "high"), "fixed": ("value",),
+                 "choice": ("values",)}
+_OPTIONAL_PARAMS = {"normal": ("mean",), "choice": ("weights",)}
 #: The metrics each row carries (from :func:`l1hsv.metrics.scenario_metrics`), then wall time.
 METRICS = ("settling_time_to_command_s", "settling_time_s", "overshoot_pct",
            "steady_state_error_pct", "reference_error_pct", "rise_time_s",
            "delta_e_rms_dev_rad", "delta_e_peak_dev_rad", "T_rms_dev_N", "M_a_rms_dev_N_m",
            "xi1_peak_to_peak_m")
+#: The control signal's high-frequency part: RMS of the elevator command above
+#: :data:`l1hsv.studies.delay_margin.HF_CUTOFF_HZ` (from the 0.02 s log: up to 25 Hz).
+HF_METRIC = "delta_e_cmd_hf_rms_rad"
 #: Each row also carries its primary response and command sampled every TRAJECTORY_DT_S
 #: (columns ``trajectory`` and ``command``, lists; NaN after a divergence), for the report's
 #: percentile bands.
@@ -67,14 +97,28 @@ STIFF_RETRIES = 2
 STATUSES = ("ok", "stiff", "diverged", "error")
 
 
+def _number(v) -> bool:
+    return not isinstance(v, bool) and isinstance(v, (int, float)) and math.isfinite(v)
+
+
 @dataclass(frozen=True)
 class Dispersion:
-    """A positive factor on a quantity's nominal value."""
+    """A quantity's distribution: a positive factor on its nominal value, or for the
+    :data:`VALUE_QUANTITIES` the value itself (>= 0; whole numbers 1..15 for ``n_modes``)."""
 
     quantity: str
     distribution: str
-    params: tuple[tuple[str, float], ...]
+    params: tuple[tuple[str, object], ...]
     truncate: tuple[float, float] | None = None
+
+    @property
+    def is_factor(self) -> bool:
+        return self.quantity not in VALUE_QUANTITIES
+
+    @property
+    def column(self) -> str:
+        """The table's column of the drawn number: ``factor_<q>`` or ``value_<q>``."""
+        return f"{'factor' if self.is_factor else 'value'}_{self.quantity}"
 
     def __post_init__(self):
         where = f"dispersions.{self.quantity}"
@@ -82,36 +126,83 @@ class Dispersion:
             raise ParameterError(f"{where}.distribution", f"must be one of "
                                  f"{sorted(DISTRIBUTIONS)}, got {self.distribution!r}")
         p = dict(self.params)
+        allowed = DISTRIBUTIONS[self.distribution] + _OPTIONAL_PARAMS.get(self.distribution, ())
         for key in p:
-            if key not in DISTRIBUTIONS[self.distribution]:
+            if key not in allowed:
                 raise ParameterError(f"{where}.{key}", f"unknown for a {self.distribution} "
-                                     f"dispersion; known: "
-                                     f"{', '.join(DISTRIBUTIONS[self.distribution])}")
+                                     f"dispersion; known: {', '.join(allowed)}")
         for key in DISTRIBUTIONS[self.distribution]:
-            v = p.get(key)
-            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) \
-                    or v <= 0:
-                raise ParameterError(f"{where}.{key}", f"must be a positive number (a factor "
-                                     f"on the nominal value), got {v!r}")
+            if key not in p:
+                raise ParameterError(f"{where}.{key}", f"a {self.distribution} dispersion "
+                                                       f"needs it")
+        what = ("a positive number (a factor on the nominal value)" if self.is_factor else
+                "a number >= 0 (the value, SI)")
+        modes = self.quantity == MODES_QUANTITY
+        if modes and self.distribution not in ("fixed", "choice"):
+            raise ParameterError(f"{where}.distribution", f"the number of modes is whole: "
+                                 f"fixed or choice, got {self.distribution!r}")
+
+        def check(key, v):
+            ok = _number(v) and (v > 0 if self.is_factor or key == "sigma" else v >= 0)
+            if modes:
+                ok = isinstance(v, int) and not isinstance(v, bool) and 1 <= v <= 15
+            if not ok:
+                raise ParameterError(f"{where}.{key}", f"must be "
+                                     f"{'a whole number 1..15' if modes else what}, got {v!r}")
+
+        if self.distribution == "choice":
+            vals = p["values"]
+            if not isinstance(vals, list) or not vals:
+                raise ParameterError(f"{where}.values", f"must be a non-empty list, got "
+                                                        f"{vals!r}")
+            for v in vals:
+                check("values", v)
+            w = p.get("weights")
+            if w is not None and not (isinstance(w, list) and len(w) == len(vals) and
+                                      all(_number(x) and x >= 0 for x in w) and sum(w) > 0):
+                raise ParameterError(f"{where}.weights", f"must be {len(vals)} numbers >= 0, "
+                                     f"not all 0, got {w!r}")
+        else:
+            for key in p:
+                check(key, p[key])
         if self.distribution == "uniform" and not p["low"] < p["high"]:
             raise ParameterError(f"{where}.low", f"must be below high ({p['high']!r}), got "
                                  f"{p['low']!r}")
         if self.truncate is not None:
             lo, hi = self.truncate
-            if not (math.isfinite(lo) and math.isfinite(hi) and 0 < lo < 1 < hi):
-                raise ParameterError(f"{where}.truncate", f"must be [low, high] with "
-                                     f"0 < low < 1 < high, got {list(self.truncate)}")
-        object.__setattr__(self, "params", tuple((k, float(p[k]))
-                                                 for k in DISTRIBUTIONS[self.distribution]))
+            centre = p.get("mean", 1.0 if self.is_factor else 0.0)
+            ok = (math.isfinite(lo) and math.isfinite(hi) and lo < centre < hi and
+                  (lo > 0 if self.is_factor else lo >= 0)) and self.distribution == "normal"
+            if not ok:
+                raise ParameterError(f"{where}.truncate", f"must be [low, high] around the "
+                                     f"normal's mean ({centre:g}) with low "
+                                     f"{'> 0' if self.is_factor else '>= 0'}, got "
+                                     f"{list(self.truncate)}")
+        if self.distribution == "normal" and not self.is_factor and "mean" not in p:
+            raise ParameterError(f"{where}.mean", "a value's normal needs its mean")
+        if self.distribution == "normal" and self.is_factor and "mean" in p:
+            raise ParameterError(f"{where}.mean", "a factor's normal has mean 1")
+        keys = DISTRIBUTIONS[self.distribution] + tuple(
+            k for k in _OPTIONAL_PARAMS.get(self.distribution, ()) if k in p)
+        object.__setattr__(self, "params", tuple(
+            (k, tuple(p[k]) if isinstance(p[k], list) else float(p[k])) for k in keys))
 
     def sample(self, rng: np.random.Generator) -> float:
-        """One factor (rejection sampling inside the truncation, and above 0)."""
+        """One number (rejection sampling inside the truncation; a factor above 0, a value at
+        or above 0)."""
         p = dict(self.params)
+        if self.distribution == "fixed":
+            return p["value"]
+        if self.distribution == "choice":
+            w = p.get("weights")
+            k = rng.choice(len(p["values"]), p=None if w is None else np.array(w) / sum(w))
+            return float(p["values"][int(k)])
         lo, hi = self.truncate or (0.0, math.inf)
         for _ in range(10_000):
-            v = (rng.normal(1.0, p["sigma"]) if self.distribution == "normal"
+            v = (rng.normal(p.get("mean", 1.0), p["sigma"]) if self.distribution == "normal"
                  else rng.uniform(p["low"], p["high"]))
-            if max(lo, 0.0) < v < hi:
+            if (lo < v if self.is_factor else lo <= v) and v < hi and v >= 0 and \
+                    (v > 0 or not self.is_factor):
                 return float(v)
         raise ParameterError(f"dispersions.{self.quantity}",
                              "the truncation leaves almost no probability")
@@ -133,6 +224,7 @@ class Campaign:
     atmosphere: str = "us76"
     atmospheres: Mapping[str, str] = field(default_factory=dict)   # scenario -> atmosphere
     base_dir: str = "."
+    delay_margin: DelayMarginSpec | None = None
 
     def keys(self, only: Iterable[int] | None = None) -> list[tuple[int, str, str]]:
         """Every (run, controller, scenario) of the campaign, run-major."""
@@ -140,11 +232,18 @@ class Campaign:
         return [(i, c, s) for i in runs for c in self.controllers for s in self.scenarios]
 
     def draw(self, i: int) -> dict[str, float]:
-        """The factors of draw ``i``, in the order of :attr:`dispersions`."""
+        """The numbers of draw ``i`` (factors and values), in the order of
+        :attr:`dispersions`."""
         if not 0 <= i < self.runs:
             raise ParameterError("only", f"run {i} is not in 0..{self.runs - 1}")
         rng = np.random.default_rng(np.random.SeedSequence(self.seed, spawn_key=(i,)))
         return {d.quantity: d.sample(rng) for d in self.dispersions}
+
+    def noise_seed(self, i: int) -> int:
+        """The seed of draw ``i``'s sensor noise: from ``SeedSequence(seed, spawn_key=(i,
+        0))``, the first child of the draw's own sequence (independent of the numbers)."""
+        ss = np.random.SeedSequence(self.seed, spawn_key=(i, 0))
+        return int(ss.generate_state(1, np.uint64)[0] >> np.uint64(1))
 
     def atmosphere_of(self, scenario: str) -> str:
         """The atmosphere ``scenario`` is flown in (us76 or frozen)."""
@@ -153,6 +252,9 @@ class Campaign:
     def with_runs(self, runs: int) -> Campaign:
         import dataclasses
 
+        if not self.runs:
+            raise ParameterError("--runs", f"campaign {self.name!r} has no Monte Carlo part "
+                                           f"(only [delay_margin])")
         _check_runs(runs, "--runs")
         return dataclasses.replace(self, runs=int(runs))
 
@@ -167,11 +269,21 @@ def campaign_from_dict(data: Mapping, base_dir=".", source: str = "<mapping>") -
     from l1hsv.vehicle.params import parameter_names
 
     for key in data:
-        if key not in ("campaign", "dispersions"):
-            raise ParameterError(key, f"unknown table in {source}; known: campaign, dispersions")
+        if key not in ("campaign", "dispersions", "delay_margin"):
+            raise ParameterError(key, f"unknown table in {source}; known: campaign, "
+                                      f"dispersions, delay_margin")
     c = data.get("campaign")
     if not isinstance(c, dict):
         raise ParameterError("campaign", f"missing table in {source}")
+    dm = None
+    if "delay_margin" in data:
+        dm = delay_margin_from_dict(data["delay_margin"], base_dir)
+    mc_keys = ("controllers", "scenarios", "runs", "seed")
+    if dm is not None and not any(k in c for k in mc_keys):    # a delay-margin study only
+        if data.get("dispersions"):
+            raise ParameterError("dispersions", f"need the Monte Carlo keys "
+                                 f"{', '.join(mc_keys)} in [campaign]")
+        c = {**c, "controllers": [], "scenarios": [], "runs": 0, "seed": 0}
     known = {"name", "controllers", "scenarios", "runs", "seed", "modes", "dt_s", "t_final_s",
              "atmosphere"}
     for key in c:
@@ -186,13 +298,15 @@ def campaign_from_dict(data: Mapping, base_dir=".", source: str = "<mapping>") -
     lists = {}
     for key in ("controllers", "scenarios"):
         v = c[key]
-        if not isinstance(v, list) or not v or not all(isinstance(x, str) and x for x in v):
+        if not isinstance(v, list) or not (v or dm) or not all(isinstance(x, str) and x
+                                                                for x in v):
             raise ParameterError(f"campaign.{key}", f"must be a non-empty list of names, got "
                                                     f"{v!r}")
         if len(set(v)) != len(v):
             raise ParameterError(f"campaign.{key}", f"names one twice: {v!r}")
         lists[key] = tuple(v)
-    _check_runs(c["runs"], "campaign.runs")
+    if c["runs"] != 0 or lists["controllers"]:
+        _check_runs(c["runs"], "campaign.runs")
     seed = c["seed"]
     if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
         raise ParameterError("campaign.seed", f"must be a whole number >= 0, got {seed!r}")
@@ -220,15 +334,16 @@ def campaign_from_dict(data: Mapping, base_dir=".", source: str = "<mapping>") -
         if v not in ("us76", "frozen"):
             raise ParameterError(where, f"must be us76 or frozen, got {v!r}")
     disp = []
-    vehicle_names = set(parameter_names()) - {"n_modes"}      # modes: campaign.modes
+    vehicle_names = set(parameter_names()) - {"n_modes"}      # modes: a value, below
     table = data.get("dispersions", {})
     if not isinstance(table, dict):
         raise ParameterError("dispersions", "must be a table of quantities")
+    others = AUTOPILOT_QUANTITIES + ENVIRONMENT_QUANTITIES + VALUE_QUANTITIES
     for q, d in table.items():
-        if q not in vehicle_names and q not in AUTOPILOT_QUANTITIES + ENVIRONMENT_QUANTITIES:
+        if q not in vehicle_names and q not in others:
             raise ParameterError(f"dispersions.{q}", "unknown quantity; known: the vehicle "
                                  "parameters (" + ", ".join(sorted(vehicle_names)) + ") and "
-                                 + ", ".join(AUTOPILOT_QUANTITIES + ENVIRONMENT_QUANTITIES))
+                                 + ", ".join(others))
         if not isinstance(d, dict) or "distribution" not in d:
             raise ParameterError(f"dispersions.{q}", "must be a table with a distribution")
         tr = d.get("truncate")
@@ -240,9 +355,33 @@ def campaign_from_dict(data: Mapping, base_dir=".", source: str = "<mapping>") -
             tr = (float(tr[0]), float(tr[1]))
         params = tuple((k, v) for k, v in d.items() if k not in ("distribution", "truncate"))
         disp.append(Dispersion(q, d["distribution"], params, tr))
+        _check_delay_support(disp[-1], float(dt))
     return Campaign(c["name"], lists["controllers"], lists["scenarios"], int(c["runs"]),
                     int(seed), tuple(disp), int(modes), float(dt),
-                    None if tf is None else float(tf), atm, per, str(base_dir))
+                    None if tf is None else float(tf), atm, per, str(base_dir), dm)
+
+
+def _check_delay_support(d: Dispersion, dt: float) -> None:
+    """An input delay is 0 or at least the step (the loop does not resolve a shorter one):
+    refuse a distribution that can draw one in between, naming its key."""
+    if d.quantity not in DELAY_QUANTITIES:
+        return
+    p = dict(d.params)
+    where = f"dispersions.{d.quantity}"
+    if d.distribution in ("fixed", "choice"):
+        vals = p["values"] if d.distribution == "choice" else (p["value"],)
+        key = "values" if d.distribution == "choice" else "value"
+        bad = [v for v in vals if 0 < v < dt]
+    elif d.distribution == "uniform":
+        key, bad = "low", [p["low"]] if p["low"] < dt else []
+    else:
+        key = "truncate"
+        bad = [] if d.truncate is not None and d.truncate[0] >= dt else [p["mean"]]
+    if bad:
+        raise ParameterError(f"{where}.{key}", f"a delay is 0 or at least dt_s = {dt:g} s (a "
+                             f"shorter one is not resolved); this distribution can draw "
+                             f"{bad[0]:g} s" + (" (truncate it at >= dt_s)"
+                                                 if key == "truncate" else ""))
 
 
 def load_campaign(path) -> Campaign:
@@ -273,17 +412,19 @@ def run_one(campaign: Campaign, i: int, controller: str, scenario: str) -> dict:
     from l1hsv.vehicle.model import Vehicle
     from l1hsv.vehicle.params import paper_params
 
-    factors = campaign.draw(i)
+    drawn = campaign.draw(i)
     row = {"run": i, "controller": controller, "scenario": scenario, "status": "error",
-           "message": "", **{f"factor_{q}": v for q, v in factors.items()},
-           **dict.fromkeys(METRICS, math.nan), "t_fail_s": math.nan, "wall_s": math.nan,
-           "loop_s": math.nan, "dt_used_s": campaign.dt_s,
+           "message": "", **{d.column: drawn[d.quantity] for d in campaign.dispersions},
+           **dict.fromkeys(METRICS, math.nan), HF_METRIC: math.nan, "t_fail_s": math.nan,
+           "wall_s": math.nan, "loop_s": math.nan, "dt_used_s": campaign.dt_s,
            "trajectory": [], "command": []}
     t0 = time.perf_counter()
     try:
         sc = load_scenario(_resolve(scenario, campaign.base_dir))
         ap = load_autopilot(_resolve(controller, campaign.base_dir))
-        params = paper_params(campaign.modes)
+        factors = {q: v for q, v in drawn.items() if q not in VALUE_QUANTITIES}
+        n_modes = int(drawn.get(MODES_QUANTITY, campaign.modes))
+        params = paper_params(n_modes)
         vp = {q: getattr(params, q) * f for q, f in factors.items()
               if q not in AUTOPILOT_QUANTITIES + ENVIRONMENT_QUANTITIES}
         air = Atmosphere("us76", density_scale=factors.get("density_scale", 1.0))
@@ -293,15 +434,19 @@ def run_one(campaign: Campaign, i: int, controller: str, scenario: str) -> dict:
                       if q in AUTOPILOT_QUANTITIES}
         if ap_changes:
             ap = ap.replace(**ap_changes)
-        # designed on the nominal vehicle, flown on the dispersed one from its own trim
-        nominal = vp or air.density_scale != 1.0
+        delays = {ch: drawn[q] for q, ch in DELAY_QUANTITIES.items() if q in drawn}
+        noise = {st: drawn[q] for q, st in NOISE_QUANTITIES.items() if q in drawn}
+        # designed on the nominal vehicle (campaign.modes), flown on the dispersed one from its
+        # own trim
+        nominal = vp or air.density_scale != 1.0 or n_modes != campaign.modes
         dt = campaign.dt_s
         for _ in range(1 + STIFF_RETRIES):
             r = simulate(Vehicle(params, air), ap, sc, dt=dt, t_final=campaign.t_final_s,
                          atmosphere=None if campaign.atmosphere_of(scenario) == "us76"
                          else campaign.atmosphere_of(scenario),
                          design_vehicle=Vehicle(paper_params(campaign.modes), US76()) if nominal
-                         else None)
+                         else None, input_delay_s=delays or None,
+                         sensor_noise=noise or None, noise_seed=campaign.noise_seed(i))
             # diverged after the step check marked it: the step, not (yet) the loop
             if r.status.value != "diverged" or r.t_stiff_s is None:
                 break
@@ -324,6 +469,7 @@ def run_one(campaign: Campaign, i: int, controller: str, scenario: str) -> dict:
             row[k] = float(v) if isinstance(v, (int, float)) and v is not None else math.nan
         if r.dataset is not None:
             row["trajectory"], row["command"] = _sampled(r.dataset, sc, r.t_fail_s)
+            row[HF_METRIC] = control_hf_rms(r.dataset) if r.ok else math.nan
     row["wall_s"] = time.perf_counter() - t0
     return row
 
@@ -399,16 +545,29 @@ class RunTable:
 POOLS = ("processes", "threads")
 
 
+def _task(campaign: Campaign, kind: str, key: tuple) -> dict:
+    """One unit of work: a Monte Carlo run ("mc", (run, controller, scenario)) or a
+    delay-margin point ("dm", (point, controller, scenario)): its row."""
+    if kind == "mc":
+        return run_one(campaign, *key)
+    spec = campaign.delay_margin
+    controller, gamma = spec.points()[key[0]]
+    return {"run": key[0], "scenario": spec.scenario, **search_point(spec, controller, gamma)}
+
+
 def run_campaign(campaign: Campaign, out_dir, *, workers: int | None = None,
                  resume: bool = False, only: Iterable[int] | None = None,
                  progress: Callable[[int, int, int], None] | None = None,
                  flush_every_s: float = 2.0, scheduler: str | None = None,
                  pool: str = "processes") -> RunTable:
     """Run every (draw, controller, scenario) not yet in ``out_dir``'s table (all of them
-    unless ``resume``), on ``workers`` local processes (default: the machine's cores; 1 runs in
-    this process), or on a Dask cluster: ``scheduler`` "local" (a ``distributed.LocalCluster``
-    of ``workers`` processes) or a scheduler's address ("tcp://host:port"; its workers need
-    l1hsv installed). ``progress(done, total, failed)`` is called as rows arrive."""
+    unless ``resume``), and every point of the ``[delay_margin]`` study not yet in its table
+    (``out_dir/delay_margin``), on ``workers`` local processes (default: the machine's cores;
+    1 runs in this process), or on a Dask cluster: ``scheduler`` "local" (a
+    ``distributed.LocalCluster`` of ``workers`` processes) or a scheduler's address
+    ("tcp://host:port"; its workers need l1hsv installed). ``progress(done, total, failed)``
+    is called as rows arrive. Returns the Monte Carlo table (:func:`delay_margin_table` the
+    other)."""
     import os
 
     if pool not in POOLS:
@@ -416,44 +575,66 @@ def run_campaign(campaign: Campaign, out_dir, *, workers: int | None = None,
 
     out = Path(out_dir)
     table = RunTable(out / "runs")
-    if table.parts() and not resume and only is None:
+    dm_table = RunTable(out / "delay_margin") if campaign.delay_margin is not None else None
+    if (table.parts() or (dm_table and dm_table.parts())) and not resume and only is None:
         raise ParameterError("--out", f"{out} already holds a campaign table; use --resume to "
                                       f"complete it or another folder")
     done = table.done() if resume or only is not None else set()
-    todo = [k for k in campaign.keys(only) if k not in done]
+    todo = [("mc", k) for k in campaign.keys(only) if k not in done]
+    if dm_table is not None and only is None:
+        dm_done = dm_table.done() if resume else set()
+        spec = campaign.delay_margin
+        # the slow searches first, so that the pool's last task is a short one
+        todo = [("dm", (i, c, spec.scenario)) for i, (c, _) in enumerate(spec.points())
+                if (i, c, spec.scenario) not in dm_done] + todo
     total = len(todo)
     workers = workers or os.cpu_count() or 1
     n_done = n_failed = 0
     last = time.monotonic()
 
-    def take(row):
+    def take(kind, row):
         nonlocal n_done, n_failed, last
-        table.add(row)
+        (table if kind == "mc" else dm_table).add(row)
         n_done += 1
-        n_failed += row["status"] not in ("ok", "stiff")
+        n_failed += kind == "mc" and row["status"] not in ("ok", "stiff")
         if progress:
             progress(n_done, total, n_failed)
         if time.monotonic() - last > flush_every_s:
             table.flush()
+            if dm_table is not None:
+                dm_table.flush()
             last = time.monotonic()
 
     try:
         if scheduler is not None:
             _on_dask(campaign, todo, scheduler, workers, take)
         elif workers == 1 or total <= 1:
-            for k in todo:
-                take(run_one(campaign, *k))
+            for kind, k in todo:
+                take(kind, _task(campaign, kind, k))
         else:
             from concurrent.futures import ProcessPoolExecutor, ThreadPoolExecutor, as_completed
 
             ex = ProcessPoolExecutor if pool == "processes" else ThreadPoolExecutor
             with ex(max_workers=workers) as px:
-                futures = [px.submit(run_one, campaign, *k) for k in todo]
+                futures = {px.submit(_task, campaign, kind, k): kind for kind, k in todo}
                 for f in as_completed(futures):
-                    take(f.result())
+                    take(futures[f], f.result())
     finally:
         table.flush()
+        if dm_table is not None:
+            dm_table.flush()
     return table
+
+
+def delay_margin_table(out_dir):
+    """The ``[delay_margin]`` study's rows in ``out_dir`` (a pandas DataFrame; empty if
+    none)."""
+    folder = Path(out_dir) / "delay_margin"
+    if not folder.is_dir():
+        import pandas as pd
+
+        return pd.DataFrame(columns=["run", "controller", "scenario"])
+    return RunTable(folder).read()
 
 
 def _on_dask(campaign, todo, scheduler: str, workers: int, take) -> None:
@@ -477,9 +658,10 @@ def _on_dask(campaign, todo, scheduler: str, workers: int, take) -> None:
             except OSError as exc:
                 raise ParameterError("--scheduler", f"cannot reach {scheduler} ({exc})") from None
         with client:
-            futures = [client.submit(run_one, campaign, *k, pure=False) for k in todo]
+            futures = [client.submit(_task, campaign, kind, k, pure=False) for kind, k in todo]
+            kinds = {f.key: kind for f, (kind, _) in zip(futures, todo, strict=True)}
             for f in as_completed(futures):
-                take(f.result())
+                take(kinds[f.key], f.result())
     finally:
         if cluster is not None:
             cluster.close()

@@ -49,20 +49,23 @@ def sensitivities(df) -> list[dict]:
     with the settling time of the successful runs, per controller and scenario."""
     from scipy.stats import spearmanr
 
-    factors = [c for c in df.columns if c.startswith("factor_")]
+    factors = [c for c in df.columns if c.startswith(("factor_", "value_"))]
     out = []
     for (c, s), g in df.groupby(["controller", "scenario"], sort=True):
         fail = (~g["status"].isin(SUCCESS)).astype(float).to_numpy()
         ok = g[g["status"].isin(SUCCESS)]
         for f in factors:
             x = g[f].to_numpy()
+            if np.ptp(x) == 0:              # not dispersed here (a fixed value)
+                continue
             r_fail = (float(spearmanr(x, fail).statistic)
                       if len(g) > 2 and 0 < fail.sum() < len(g) else math.nan)
             st = ok["settling_time_to_command_s"].to_numpy()
             m = np.isfinite(st)
             r_set = (float(spearmanr(ok[f].to_numpy()[m], st[m]).statistic)
                      if m.sum() > 2 and np.ptp(st[m]) > 0 else math.nan)
-            out.append({"controller": c, "scenario": s, "factor": f.removeprefix("factor_"),
+            out.append({"controller": c, "scenario": s,
+                        "factor": f.removeprefix("factor_").removeprefix("value_"),
                         "rho_failure": r_fail, "rho_settling": r_set})
     return out
 
@@ -71,20 +74,65 @@ def _f(v, fmt="{:.3g}"):
     return "-" if v is None or (isinstance(v, float) and math.isnan(v)) else fmt.format(v)
 
 
-def write_report(campaign, df, out_dir, figures: bool = True) -> Path:
+def _delay_margin_lines(campaign, dm, out: Path, figures: bool) -> list[str]:
+    from l1hsv.studies.delay_margin import HF_CUTOFF_HZ
+
+    spec = campaign.delay_margin
+    lines = ["", "## Time-delay margin by simulation", "",
+             f"Scenario {spec.scenario}, delays on {', '.join(spec.channels)}, dt = "
+             f"{spec.dt_s:g} s, {spec.modes} mode(s), atmosphere {spec.atmosphere}: the largest "
+             f"delay at which a run stays bounded and stays within {spec.track_tol_pct:g} % of "
+             f"the command step over its last {100 * spec.final_fraction:g} %, by bisection to "
+             f"{1e3 * spec.resolution_s:g} ms (bracket: [passes, fails]). Gamma is the pitch "
+             f"loop's adaptation gain, the other loops scaled alike. *Analytic*: the time-delay "
+             f"margin of the pitch loop's L1 reference system (`l1hsv design-check`). *HF*: "
+             f"RMS of the elevator command above {HF_CUTOFF_HZ:g} Hz without delay.", "",
+             "| controller | Gamma | margin [ms] | bracket [ms] | analytic, pitch [ms] | "
+             "HF [deg] | runs |", "| --- | --- | --- | --- | --- | --- | --- |"]
+    from l1hsv.units import DEG
+
+    for _, r in dm.sort_values(["controller", "gamma"]).iterrows():
+        g = "-" if math.isnan(r["gamma"]) else f"{r['gamma']:.3g}"
+        hi = "inf" if math.isinf(r["bracket_hi_s"]) else f"{1e3 * r['bracket_hi_s']:.3g}"
+        lines.append(f"| {r['controller']} | {g} | {1e3 * r['margin_s']:.3g} | "
+                     f"[{1e3 * r['bracket_lo_s']:.3g}, {hi}] | "
+                     f"{_f(1e3 * r['analytic_pitch_margin_s'])} | "
+                     f"{_f(r['delta_e_cmd_hf_rms_rad'] / DEG)} | {len(r['eval_delays_s'])} |")
+    if figures and len(dm):
+        from l1hsv.plots import delay_margin_plot
+
+        delay_margin_plot(dm, out / "delay_margin.png", HF_CUTOFF_HZ)
+        lines += ["", "![delay margin against the adaptation gain](delay_margin.png)"]
+    return lines
+
+
+def write_report(campaign, df, out_dir, figures: bool = True, dm=None) -> Path:
     """``report.md`` (and ``settling.png`` with ``figures``) in ``out_dir``; returns the
     report's path."""
     from l1hsv._io import atomic_write
 
     out = Path(out_dir)
-    lines = [f"# Campaign {campaign.name}", "",
+    lines = [f"# Campaign {campaign.name}"]
+    if campaign.runs:
+        lines += _monte_carlo_lines(campaign, df, out, figures)
+    if dm is not None and campaign.delay_margin is not None:
+        lines += _delay_margin_lines(campaign, dm, out, figures)
+    text = "\n".join(lines) + "\n"
+    return atomic_write(out / "report.md", lambda tmp: Path(tmp).write_text(text))
+
+
+def _monte_carlo_lines(campaign, df, out: Path, figures: bool) -> list[str]:
+    lines = ["",
              f"{campaign.runs} parameter draws (seed {campaign.seed}), {len(df)} runs in the "
              f"table; {campaign.modes} mode(s), dt = {campaign.dt_s:g} s, atmosphere "
              f"{campaign.atmosphere}"
              + "".join(f", {k} in {v}" for k, v in campaign.atmospheres.items()) + ".", "",
-             "Dispersions (factors on the nominal value):", ""]
+             "Dispersions (factors on the nominal value; delays, noise and modes: values):",
+             ""]
     for d in campaign.dispersions:
-        p = ", ".join(f"{k} = {v:g}" for k, v in d.params)
+        p = ", ".join(f"{k} = " + (f"{v:g}" if isinstance(v, float) else
+                                    "[" + ", ".join(f"{x:g}" for x in v) + "]")
+                      for k, v in d.params)
         tr = "" if d.truncate is None else f", truncated to [{d.truncate[0]:g}, {d.truncate[1]:g}]"
         lines.append(f"- `{d.quantity}`: {d.distribution} ({p}{tr})")
     if not campaign.dispersions:
@@ -137,5 +185,4 @@ def write_report(campaign, df, out_dir, figures: bool = True) -> Path:
         for _, r in failed.head(20).iterrows():
             lines.append(f"| {r['run']} | {r['controller']} | {r['scenario']} | {r['status']} | "
                          f"{str(r['message'])[:160]} |")
-    text = "\n".join(lines) + "\n"
-    return atomic_write(out / "report.md", lambda tmp: Path(tmp).write_text(text))
+    return lines
