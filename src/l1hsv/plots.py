@@ -333,6 +333,8 @@ def delay_margin_plot(dm, path, hf_cutoff_hz: float) -> Path:
     ax_m, ax_h = fig.subplots(1, 2)
     g_all = dm["gamma"].dropna()
     span = (float(g_all.min()), float(g_all.max())) if len(g_all) else (1.0, 10.0)
+    top = 1.25e3 * max(float(dm["margin_s"].max()), 1e-6)
+    marked = False
     for k, (c, sub) in enumerate(dm.groupby("controller", sort=True)):
         color = f"C{k}"
         sub = sub.sort_values("gamma")
@@ -347,12 +349,23 @@ def delay_margin_plot(dm, path, hf_cutoff_hz: float) -> Path:
         err = np.where(np.isfinite(hi), hi - m_ms, 0.0)
         ax_m.errorbar(g, m_ms, yerr=[np.zeros_like(err), err], marker="o", color=color,
                       capsize=3, label=c)
+        bad = sub["fails_undelayed"].to_numpy(dtype=bool)
+        if bad.any():
+            ax_m.plot(g[bad], m_ms[bad], "x", color="k", ms=9,
+                      label=None if marked else "fails without delay")
+            marked = True
         ax_h.plot(g, sub["delta_e_cmd_hf_rms_rad"].to_numpy() / DEG, marker="o", color=color,
                   label=c)
         a = sub["analytic_pitch_margin_s"].dropna()
         if len(a):
-            ax_m.hlines(1e3 * float(a.iloc[0]), *span, colors=color, linestyles="--",
-                        label=f"{c}: reference system, pitch (analytic)")
+            a_ms = 1e3 * float(a.iloc[0])
+            if a_ms <= top:
+                ax_m.hlines(a_ms, *span, colors=color, linestyles="--",
+                            label=f"{c}: reference system, pitch (analytic)")
+            else:
+                ax_m.plot([], [], ls="--", color=color,
+                          label=f"{c}: reference system, pitch: {a_ms:.3g} ms (off scale)")
+    ax_m.set_ylim(0.0, top)
     for ax in (ax_m, ax_h):
         ax.set_xscale("log")
         ax.set_xlabel("adaptation gain of the pitch loop, Gamma")

@@ -405,7 +405,9 @@ def simulate(vehicle: Vehicle | None = None, autopilot: AutopilotConfig | str | 
         (TL, Z, AUX, n_logged, status, fail_step, fail_index, clips, stiff_step,
          max_rate_dt) = run(pk.z0, float(dt), int(n_steps), int(log_every), pk.data, pk.env)
     wall = time.perf_counter() - t0
-    ds = _dataset(vehicle, pk, TL[:n_logged], Z[:n_logged], AUX[:n_logged])
+    ds = _dataset(vehicle, pk, TL[:n_logged], Z[:n_logged], AUX[:n_logged],
+                  _reference(autopilot, gains, op, scenario, AUX[:n_logged], status,
+                             log_every * dt))
     res = SimResult(ds, Status.OK, f"completed {n_steps * dt:g} s", gains, wall_time_s=wall,
                     max_rate_dt=float(max_rate_dt))
     if stiff_step >= 0:
@@ -431,7 +433,6 @@ def simulate(vehicle: Vehicle | None = None, autopilot: AutopilotConfig | str | 
         res.message += (f"; from t = {res.t_stiff_s:.4g} s the adaptive laws reached a rate "
                         f"the step cannot resolve (rate x dt up to {max_rate_dt:.3g} > "
                         f"{E.STIFF_LIMIT:g}): run again with dt <= {res.safe_dt_s:g} s")
-    _add_reference(ds, autopilot, gains, op, scenario, n_logged, status, log_every * dt)
     flex = [m for m in lin.modes() if m.dominant_state.startswith("xi")]
     ds.attrs.update({
         "flex_frequency_hz": float(flex[0].frequency_hz) if flex else float("nan"),
@@ -461,9 +462,9 @@ _REFERENCE = {"gamma": ("gamma", "gamma", "gamma_cmd", 2),
               "altitude": ("altitude", "h", "h_cmd", 0)}
 
 
-def _add_reference(ds, autopilot, gains, op, scenario, n_logged, status, log_dt) -> None:
-    """Log ``<response>_reference``: the primary loop's L1 reference system (its design's
-    A_m, C(s) and k_g: the ideal closed loop) answering the same command, beside the response
+def _reference(autopilot, gains, op, scenario, AUX, status, log_dt) -> dict:
+    """``<response>_reference``: the primary loop's L1 reference system (its design's A_m,
+    C(s) and k_g: the ideal closed loop) answering the same command, beside the response
     (:func:`l1hsv.l1.analysis.reference_response`). Over the regularly logged samples (a
     diverged run's last, off-grid sample gets NaN)."""
     from l1hsv.l1.analysis import reference_response
@@ -471,15 +472,15 @@ def _add_reference(ds, autopilot, gains, op, scenario, n_logged, status, log_dt)
     loop, y, cmd, i = _REFERENCE[scenario.primary]
     s_x = gains.loops[loop].state_unit
     y0 = float(op.x[i])
-    r = ds[cmd].values
+    r = AUX[:, E.AUX_NAMES.index(cmd)]
     n = r.size if status == E.STATUS_OK else max(r.size - 1, 0)
     ref = np.full(r.size, np.nan)
     if n:
         ref[:n] = y0 + reference_response(autopilot.designs[loop], s_x * (r[:n] - y0),
                                           log_dt) / s_x
-    ds[f"{y}_reference"] = ("time", ref, {
-        "units": ds[y].attrs["units"],
-        "long_name": f"{_LONG.get(y, y)}, the {loop} loop's L1 reference system"})
+    return {f"{y}_reference": ("time", ref, {
+        "units": _UNITS_AUX[cmd],
+        "long_name": f"{_LONG.get(y, y)}, the {loop} loop's L1 reference system"})}
 
 
 def _provenance_attrs(vehicle, autopilot, scenario, offsets) -> dict[str, str]:
@@ -552,7 +553,7 @@ def _l1_state_name(pk: Packed, i: int) -> str:
     return f"state {i}"
 
 
-def _dataset(vehicle, pk: Packed, t, Z, AUX):
+def _dataset(vehicle, pk: Packed, t, Z, AUX, extra=None):
     import xarray as xr
 
     data = {}
@@ -581,4 +582,5 @@ def _dataset(vehicle, pk: Packed, t, Z, AUX):
     for i, (name, unit) in enumerate(zip(sf.state_names(), sf.state_units(), strict=True)):
         data[f"filter_{name}"] = ("time", Z[:, a0 + i], {
             "units": unit, "long_name": f"structural filter state {name}"})
+    data.update(extra or {})
     return xr.Dataset(data, coords={"time": ("time", t, {"units": "s", "long_name": "time"})})

@@ -394,23 +394,15 @@ def load_campaign(path) -> Campaign:
 
 
 # ---- one run -----------------------------------------------------------------------------------
-def _resolve(name: str, base_dir: str) -> str | Path:
-    p = Path(name)
-    if not p.is_absolute() and (Path(base_dir) / p).exists():
-        return Path(base_dir) / p
-    return name
-
 
 def run_one(campaign: Campaign, i: int, controller: str, scenario: str) -> dict:
     """Fly draw ``i`` with ``controller`` on ``scenario``: the row of the table (never raises
     for a failing run: status "error" with the message)."""
-    from l1hsv.autopilot.config import load_autopilot
     from l1hsv.metrics import scenario_metrics
-    from l1hsv.scenarios import load_scenario
     from l1hsv.sim.simulate import simulate
+    from l1hsv.studies import _inputs
     from l1hsv.vehicle.atmosphere import US76, Atmosphere
     from l1hsv.vehicle.model import Vehicle
-    from l1hsv.vehicle.params import paper_params
 
     drawn = campaign.draw(i)
     row = {"run": i, "controller": controller, "scenario": scenario, "status": "error",
@@ -420,11 +412,11 @@ def run_one(campaign: Campaign, i: int, controller: str, scenario: str) -> dict:
            "trajectory": [], "command": []}
     t0 = time.perf_counter()
     try:
-        sc = load_scenario(_resolve(scenario, campaign.base_dir))
-        ap = load_autopilot(_resolve(controller, campaign.base_dir))
+        sc = _inputs.scenario(scenario, campaign.base_dir)
+        ap = _inputs.autopilot(controller, campaign.base_dir)
         factors = {q: v for q, v in drawn.items() if q not in VALUE_QUANTITIES}
         n_modes = int(drawn.get(MODES_QUANTITY, campaign.modes))
-        params = paper_params(n_modes)
+        params = _inputs.nominal_params(n_modes)
         vp = {q: getattr(params, q) * f for q, f in factors.items()
               if q not in AUTOPILOT_QUANTITIES + ENVIRONMENT_QUANTITIES}
         air = Atmosphere("us76", density_scale=factors.get("density_scale", 1.0))
@@ -444,7 +436,8 @@ def run_one(campaign: Campaign, i: int, controller: str, scenario: str) -> dict:
             r = simulate(Vehicle(params, air), ap, sc, dt=dt, t_final=campaign.t_final_s,
                          atmosphere=None if campaign.atmosphere_of(scenario) == "us76"
                          else campaign.atmosphere_of(scenario),
-                         design_vehicle=Vehicle(paper_params(campaign.modes), US76()) if nominal
+                         design_vehicle=Vehicle(_inputs.nominal_params(campaign.modes), US76())
+                         if nominal
                          else None, input_delay_s=delays or None,
                          sensor_noise=noise or None, noise_seed=campaign.noise_seed(i))
             # diverged after the step check marked it: the step, not (yet) the loop

@@ -45,6 +45,7 @@ margin below ``dt_s`` is reported as the bracket [0, dt_s].
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
@@ -131,11 +132,18 @@ def with_adaptation_gain(config, gamma: float):
     return config.replace(designs=designs)
 
 
+@functools.lru_cache(maxsize=16)
+def _highpass(wn: float):
+    from scipy.signal import butter
+
+    return butter(4, wn, btype="highpass", output="sos")
+
+
 def control_hf_rms(ds, name: str = "delta_e_cmd", cutoff_hz: float = HF_CUTOFF_HZ) -> float:
     """RMS of the part of the logged signal ``name`` above ``cutoff_hz`` (4th-order
     Butterworth high-pass, forward and backward: no phase), in the signal's unit; NaN if the
     log is too short or too coarse (Nyquist at or below the cut-off)."""
-    from scipy.signal import butter, sosfiltfilt
+    from scipy.signal import sosfiltfilt
 
     t = ds["time"].values
     v = ds[name].values
@@ -145,7 +153,7 @@ def control_hf_rms(ds, name: str = "delta_e_cmd", cutoff_hz: float = HF_CUTOFF_H
     nyq = 0.5 / dt
     if cutoff_hz >= 0.9 * nyq:
         return math.nan
-    sos = butter(4, cutoff_hz / nyq, btype="highpass", output="sos")
+    sos = _highpass(round(cutoff_hz / nyq, 12))
     return float(np.sqrt(np.mean(sosfiltfilt(sos, v) ** 2)))
 
 
@@ -240,11 +248,11 @@ class DelayMarginSpec:
     def points(self) -> list[tuple[str, float | None]]:
         """Every (controller, Gamma) to search; a controller without adaptation once
         (Gamma None)."""
-        from l1hsv.autopilot.config import load_autopilot
+        from l1hsv.studies import _inputs
 
         out = []
         for c in self.controllers:
-            ap = load_autopilot(_resolve(c, self.base_dir))
+            ap = _inputs.autopilot(c, self.base_dir)
             out += [(c, None)] if ap.law == "fixed" else [(c, g) for g in self.gammas]
         return out
 
@@ -312,36 +320,31 @@ def delay_margin_from_dict(t: Mapping, base_dir=".") -> DelayMarginSpec:
                            atm, str(base_dir))
 
 
-def _resolve(name, base_dir):
-    from l1hsv.studies.campaign import _resolve as resolve
-
-    return resolve(name, base_dir)
-
-
 def search_point(spec: DelayMarginSpec, controller: str, gamma: float | None) -> dict:
     """One point of the study: the delay margin of ``controller`` at adaptation gain ``gamma``
-    (None: as designed), the control signal's high-frequency RMS without delay, and the
-    analytic margin of the pitch loop's design (the reference system's loop,
-    :func:`l1hsv.l1.analysis.time_delay_margin`; NaN where the law has no such loop)."""
+    (None: as designed), the control signal's high-frequency RMS without delay, the analytic
+    margin of the pitch loop's design (the reference system's loop,
+    :func:`l1hsv.l1.analysis.time_delay_margin`; NaN where the law has no such loop), and how
+    many of the passing runs the step check marked stiff (``stiff_runs``: their adaptive laws
+    outran the step, and the margin there is the integrator's as much as the loop's)."""
     import time
 
-    from l1hsv.autopilot.config import load_autopilot
     from l1hsv.errors import L1HSVError
     from l1hsv.l1.analysis import time_delay_margin
-    from l1hsv.scenarios import load_scenario
     from l1hsv.sim.simulate import simulate
+    from l1hsv.studies import _inputs
     from l1hsv.vehicle.model import Vehicle
-    from l1hsv.vehicle.params import paper_params
 
     t0 = time.perf_counter()
-    sc = load_scenario(_resolve(spec.scenario, spec.base_dir))
-    ap = load_autopilot(_resolve(controller, spec.base_dir))
+    sc = _inputs.scenario(spec.scenario, spec.base_dir)
+    ap = _inputs.autopilot(controller, spec.base_dir)
     if gamma is not None:
         ap = with_adaptation_gain(ap, gamma)
-    vehicle = Vehicle(paper_params(spec.modes))
+    vehicle = Vehicle(_inputs.nominal_params(spec.modes))
     atmosphere = None if spec.atmosphere == "us76" else spec.atmosphere
     hf = [math.nan]
     undelayed = [0.0]
+    stiff = [0]
 
     def passes(tau):
         delays = dict.fromkeys(spec.channels, tau) if tau > 0 else None
@@ -352,6 +355,7 @@ def search_point(spec: DelayMarginSpec, controller: str, gamma: float | None) ->
             return False
         if not r.ok:
             return False
+        stiff[0] += r.status.value == "stiff"
         if tau == 0:
             hf[0] = control_hf_rms(r.dataset)
             undelayed[0] = settled_error(r.dataset, sc, spec.final_fraction)[1]
@@ -368,4 +372,5 @@ def search_point(spec: DelayMarginSpec, controller: str, gamma: float | None) ->
             "eval_delays_s": [e[0] for e in b.evaluations],
             "eval_passed": [e[1] for e in b.evaluations],
             "delta_e_cmd_hf_rms_rad": hf[0], "analytic_pitch_margin_s": analytic,
+            "stiff_runs": stiff[0],
             "wall_s": time.perf_counter() - t0}

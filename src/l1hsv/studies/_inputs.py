@@ -1,0 +1,60 @@
+"""The inputs a study's runs share (autopilots, scenarios, the nominal vehicle's parameters),
+loaded once per process: a campaign's worker flies thousands of runs with the same few files,
+and parsing them again for every run was most of a run's cost beyond the compiled loop. A file
+is read again when it changes (the key holds its modification time and size)."""
+
+from __future__ import annotations
+
+import functools
+from pathlib import Path
+
+
+def resolve(name: str, base_dir: str) -> str | Path:
+    """A name as given (a shipped autopilot or built-in scenario), or a file relative to the
+    study's file."""
+    p = Path(name)
+    if not p.is_absolute() and (Path(base_dir) / p).exists():
+        return Path(base_dir) / p
+    return name
+
+
+def _key(name: str, base_dir: str) -> tuple:
+    where = resolve(name, base_dir)
+    p = Path(where)
+    if p.is_file():
+        st = p.stat()
+        return str(p.resolve()), st.st_mtime_ns, st.st_size
+    return str(where), None, None
+
+
+@functools.lru_cache(maxsize=64)
+def _autopilot(path: str, mtime, size):
+    from l1hsv.autopilot.config import load_autopilot
+
+    return load_autopilot(Path(path) if mtime is not None else path)
+
+
+@functools.lru_cache(maxsize=64)
+def _scenario(path: str, mtime, size):
+    from l1hsv.scenarios import load_scenario
+
+    return load_scenario(Path(path) if mtime is not None else path)
+
+
+def autopilot(name: str, base_dir: str = "."):
+    """:func:`l1hsv.autopilot.config.load_autopilot` of ``name``, once per process and file
+    version (an immutable configuration)."""
+    return _autopilot(*_key(name, base_dir))
+
+
+def scenario(name: str, base_dir: str = "."):
+    """:func:`l1hsv.scenarios.load_scenario` of ``name``, once per process and file version."""
+    return _scenario(*_key(name, base_dir))
+
+
+@functools.lru_cache(maxsize=16)
+def nominal_params(n_modes: int):
+    """:func:`l1hsv.vehicle.params.paper_params` (immutable), once per process."""
+    from l1hsv.vehicle.params import paper_params
+
+    return paper_params(n_modes)
