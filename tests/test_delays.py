@@ -246,3 +246,39 @@ def test_the_vehicle_s_margin_is_the_linear_loop_s_and_a_hand_bisection_s(tmp_pa
 
         err0 = settled_error(base.dataset, sc)[1]
         assert passes_at(run.dataset, sc, 10.0, 0.1, err0) is want, tau
+
+
+def test_a_delay_margin_campaign_runs_from_its_file(tmp_path, capsys):
+    """[delay_margin] alone: `l1hsv campaign --json` gives the points, the report its table
+    and figure; --resume finds nothing left to do; bad keys are named."""
+    import json
+
+    from l1hsv.cli import main
+    from l1hsv.studies import campaign_from_dict
+
+    (tmp_path / "tiny.toml").write_text(_TINY_STEP)
+    f = tmp_path / "dm.toml"
+    f.write_text('[campaign]\nname = "dm"\n\n[delay_margin]\ncontrollers = ["baseline"]\n'
+                 'scenario = "tiny.toml"\natmosphere = "frozen"\ngammas = [1e3, 1e4]\n'
+                 'channels = ["elevator"]\nresolution_s = 1e-3\ndt_s = 1e-3\n')
+    out = tmp_path / "out"
+    assert main(["campaign", str(f), "--out", str(out), "--workers", "1", "--json"]) == 0
+    res = json.loads(capsys.readouterr().out)
+    assert res["runs"] == 0 and res["delay_margin"]["points"] == 1      # no adaptation: once
+    m = res["delay_margin"]["margins_s"][0]
+    assert m["controller"] == "baseline" and m["gamma"] is None
+    assert 0.0165 < m["margin_s"] < 0.0177                     # 17.62 ms to 1 ms, from below
+    text = (out / "report.md").read_text()
+    assert "Time-delay margin by simulation" in text and (out / "delay_margin.png").exists()
+    assert main(["campaign", str(f), "--out", str(out), "--workers", "1", "--json",
+                 "--resume"]) == 0
+    assert json.loads(capsys.readouterr().out)["delay_margin"]["points"] == 1
+    with pytest.raises(ParameterError) as exc:
+        campaign_from_dict({"campaign": {"name": "x"}, "delay_margin": {
+            "controllers": ["baseline"], "scenario": "gamma-step", "gammas": [1e3],
+            "cadence": 3}})
+    assert exc.value.field == "delay_margin.cadence"
+    with pytest.raises(ParameterError, match="--runs"):
+        campaign_from_dict({"campaign": {"name": "x"}, "delay_margin": {
+            "controllers": ["baseline"], "scenario": "gamma-step",
+            "gammas": [1e3]}}).with_runs(5)

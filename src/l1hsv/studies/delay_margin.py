@@ -325,8 +325,9 @@ def search_point(spec: DelayMarginSpec, controller: str, gamma: float | None) ->
     (None: as designed), the control signal's high-frequency RMS without delay, the analytic
     margin of the pitch loop's design (the reference system's loop,
     :func:`l1hsv.l1.analysis.time_delay_margin`; NaN where the law has no such loop), and how
-    many of the passing runs the step check marked stiff (``stiff_runs``: their adaptive laws
-    outran the step, and the margin there is the integrator's as much as the loop's)."""
+    many of the search's completed runs the step check marked stiff (``stiff_runs``: their
+    adaptive laws outran the step somewhere, so their verdict is the integrator's as much as
+    the loop's)."""
     import time
 
     from l1hsv.errors import L1HSVError

@@ -81,14 +81,20 @@ def _delay_margin_lines(campaign, dm, out: Path, figures: bool) -> list[str]:
     lines = ["", "## Time-delay margin by simulation", "",
              f"Scenario {spec.scenario}, delays on {', '.join(spec.channels)}, dt = "
              f"{spec.dt_s:g} s, {spec.modes} mode(s), atmosphere {spec.atmosphere}: the largest "
-             f"delay at which a run stays bounded and stays within {spec.track_tol_pct:g} % of "
-             f"the command step over its last {100 * spec.final_fraction:g} %, by bisection to "
-             f"{1e3 * spec.resolution_s:g} ms (bracket: [passes, fails]). Gamma is the pitch "
+             f"delay at which a run stays bounded (its pitch-rate oscillation at the end below "
+             f"half of what it was after the step) and tracks (over its last "
+             f"{100 * spec.final_fraction:g} % settled within {spec.track_tol_pct:g} % of the "
+             f"command step, and no further from the command than without delay by more than "
+             f"that), by bisection to {1e3 * spec.resolution_s:g} ms (bracket: [passes, fails]; "
+             f"docs/campaigns.md). Gamma is the pitch "
              f"loop's adaptation gain, the other loops scaled alike. *Analytic*: the time-delay "
              f"margin of the pitch loop's L1 reference system (`l1hsv design-check`). *HF*: "
-             f"RMS of the elevator command above {HF_CUTOFF_HZ:g} Hz without delay.", "",
+             f"RMS of the elevator command above {HF_CUTOFF_HZ:g} Hz without delay. *Marked "
+             f"stiff*: the search's completed runs whose adaptive laws outran the step "
+             f"somewhere (their verdict is the integrator's as much as the loop's).", "",
              "| controller | Gamma | margin [ms] | bracket [ms] | analytic, pitch [ms] | "
-             "HF [deg] | runs |", "| --- | --- | --- | --- | --- | --- | --- |"]
+             "HF [deg] | runs | marked stiff |",
+             "| --- | --- | --- | --- | --- | --- | --- | --- |"]
     from l1hsv.units import DEG
 
     for _, r in dm.sort_values(["controller", "gamma"]).iterrows():
@@ -97,7 +103,8 @@ def _delay_margin_lines(campaign, dm, out: Path, figures: bool) -> list[str]:
         lines.append(f"| {r['controller']} | {g} | {1e3 * r['margin_s']:.3g} | "
                      f"[{1e3 * r['bracket_lo_s']:.3g}, {hi}] | "
                      f"{_f(1e3 * r['analytic_pitch_margin_s'])} | "
-                     f"{_f(r['delta_e_cmd_hf_rms_rad'] / DEG)} | {len(r['eval_delays_s'])} |")
+                     f"{_f(r['delta_e_cmd_hf_rms_rad'] / DEG)} | {len(r['eval_delays_s'])} | "
+                     f"{int(r['stiff_runs'])} |")
     if figures and len(dm):
         from l1hsv.plots import delay_margin_plot
 
