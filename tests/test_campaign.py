@@ -16,6 +16,7 @@ import pytest
 from l1hsv.cli import main
 from l1hsv.errors import ParameterError
 from l1hsv.studies import RunTable, campaign_from_dict, run_campaign, wilson_interval
+from l1hsv.studies.campaign import STIFF_RETRIES
 
 BASE = {"campaign": {"name": "t", "controllers": ["paper-printed", "mrac"],
                      "scenarios": ["speed-step"], "runs": 3, "seed": 11, "t_final_s": 60.0},
@@ -250,6 +251,7 @@ def test_a_density_scale_disperses_the_air_the_vehicle_flies_in(tmp_path):
         else:             # 10-20 %, the loops holding the standard atmosphere's trim: the
             # speed loop's adaptation outruns 2 ms (diverged there; flown again at 1, 0.5 ms)
             assert (df["status"] != "ok").all() and (df["dt_used_s"] < 2e-3).all(), df
+            assert (df["dt_used_s"] >= 2e-3 / 2**STIFF_RETRIES).all()     # the step flown
 
 
 def test_delays_noise_and_modes_are_drawn_as_values(tmp_path):

@@ -56,7 +56,7 @@ EFFORT_VARS = {"delta_e": "rad", "T": "N", "M_a": "N_m"}
 def _time(ds: xr.Dataset) -> np.ndarray:
     if "time" not in ds.coords:
         raise ParameterError("ds.time", "the result has no 'time' coordinate")
-    t = np.asarray(ds["time"].values, dtype=float)
+    t = np.asarray(ds.variables["time"].values, dtype=float)
     if t.ndim != 1 or t.size < 2 or not np.all(np.isfinite(t)) or np.any(np.diff(t) <= 0.0):
         raise ParameterError("ds.time", "must be 1-D, finite, strictly increasing, >= 2 samples")
     return t
@@ -65,7 +65,9 @@ def _time(ds: xr.Dataset) -> np.ndarray:
 def _var(ds: xr.Dataset, name: str) -> np.ndarray:
     if name not in ds:
         raise ParameterError(f"ds.{name}", f"the result has no variable {name!r}")
-    return np.asarray(ds[name].values, dtype=float)
+    # the Variable, not a DataArray built for each look-up: the metrics of a campaign's run
+    # read about a hundred
+    return np.asarray(ds.variables[name].values, dtype=float)
 
 
 def _first_crossing(t: np.ndarray, y: np.ndarray, level: float) -> float:

@@ -432,7 +432,7 @@ def run_one(campaign: Campaign, i: int, controller: str, scenario: str) -> dict:
         # own trim
         nominal = vp or air.density_scale != 1.0 or n_modes != campaign.modes
         dt = campaign.dt_s
-        for _ in range(1 + STIFF_RETRIES):
+        for attempt in range(1 + STIFF_RETRIES):
             r = simulate(Vehicle(params, air), ap, sc, dt=dt, t_final=campaign.t_final_s,
                          atmosphere=None if campaign.atmosphere_of(scenario) == "us76"
                          else campaign.atmosphere_of(scenario),
@@ -441,7 +441,7 @@ def run_one(campaign: Campaign, i: int, controller: str, scenario: str) -> dict:
                          else None, input_delay_s=delays or None,
                          sensor_noise=noise or None, noise_seed=campaign.noise_seed(i))
             # diverged after the step check marked it: the step, not (yet) the loop
-            if r.status.value != "diverged" or r.t_stiff_s is None:
+            if r.status.value != "diverged" or r.t_stiff_s is None or attempt == STIFF_RETRIES:
                 break
             dt /= 2
         row["dt_used_s"] = dt
@@ -473,11 +473,11 @@ def _sampled(ds, sc, t_fail) -> tuple[list, list]:
     from l1hsv.metrics import CHANNEL_VARS
 
     y_name, r_name = CHANNEL_VARS[sc.primary]
-    t = ds["time"].values
+    t = ds.variables["time"].values
     grid = np.arange(0.0, float(ds.attrs["t_final_s"]) + 1e-9, TRAJECTORY_DT_S)
     out = []
     for name in (y_name, r_name):
-        v = np.interp(grid, t, ds[name].values)
+        v = np.interp(grid, t, ds.variables[name].values)
         if t_fail is not None:
             v[grid > t_fail] = math.nan
         out.append(v.tolist())

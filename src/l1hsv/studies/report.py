@@ -11,6 +11,8 @@ import numpy as np
 
 #: A run counts as a success when it completes stable (the step check's "stiff" mark included).
 SUCCESS = ("ok", "stiff")
+#: The report's sensitivity table shows this many quantities per controller and scenario.
+TOP_FACTORS = 5
 
 
 def wilson_interval(k: int, n: int, z: float = 1.959964) -> tuple[float, float]:
@@ -24,17 +26,20 @@ def wilson_interval(k: int, n: int, z: float = 1.959964) -> tuple[float, float]:
     return (max(0.0, c - h), min(1.0, c + h))
 
 
-def summary(df) -> list[dict]:
-    """One entry per (controller, scenario): runs, successes, rate and its 95 % interval, and
-    the 5/50/95 percentiles of settling time and overshoot over the successful runs."""
+def summary(df, dt_s: float | None = None) -> list[dict]:
+    """One entry per (controller, scenario): runs, successes, rate and its 95 % interval, the
+    runs flown at a step below the campaign's ``dt_s`` (default: the table's longest), and the
+    5/50/95 percentiles of settling time and overshoot over the successful runs."""
     out = []
+    if dt_s is None and "dt_used_s" in df and len(df):
+        dt_s = float(df["dt_used_s"].max())
     for (c, s), g in df.groupby(["controller", "scenario"], sort=True):
         ok = g[g["status"].isin(SUCCESS)]
         lo, hi = wilson_interval(len(ok), len(g))
         row = {"controller": c, "scenario": s, "runs": len(g), "success": len(ok),
                "rate": len(ok) / len(g), "rate_lo": lo, "rate_hi": hi,
                "reached": int(ok["settling_time_to_command_s"].notna().sum()),
-               "smaller_step": int((g["dt_used_s"] < g["dt_used_s"].max()).sum())
+               "smaller_step": int((g["dt_used_s"] < dt_s).sum())
                if "dt_used_s" in g else 0}
         for m in ("settling_time_to_command_s", "overshoot_pct", "steady_state_error_pct",
                   "reference_error_pct"):
@@ -156,7 +161,7 @@ def _monte_carlo_lines(campaign, df, out: Path, figures: bool) -> list[str]:
               "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
     keys = ("settling_time_to_command_s", "overshoot_pct", "steady_state_error_pct",
             "reference_error_pct")
-    for r in summary(df):
+    for r in summary(df, campaign.dt_s):
         pct = {m: "-" if r[m] is None else " / ".join(_f(x) for x in r[m]) for m in keys}
         lines.append(f"| {r['controller']} | {r['scenario']} | {r['runs']} | {r['success']} | "
                      f"{r['rate']:.3f} [{r['rate_lo']:.3f}, {r['rate_hi']:.3f}] | "
@@ -165,12 +170,24 @@ def _monte_carlo_lines(campaign, df, out: Path, figures: bool) -> list[str]:
     sens = sensitivities(df)
     if sens:
         lines += ["", "## What explains the failures and the spread", "",
-                  "Spearman rank correlation of each factor with failure and with the settling "
-                  "time (successful runs); `-` where it is undefined (no failure, or no spread).",
-                  "", "| controller | scenario | factor | with failure | with settling |",
+                  f"Spearman rank correlation of each dispersed quantity with failure and with "
+                  f"the settling time (successful runs), the {TOP_FACTORS} largest per "
+                  f"controller and scenario; `-` where it is undefined (no failure, or no "
+                  f"spread), pairs with neither left out.",
+                  "", "| controller | scenario | quantity | with failure | with settling |",
                   "| --- | --- | --- | --- | --- |"]
-        for r in sorted(sens, key=lambda r: (r["controller"], r["scenario"],
-                                             -abs(np.nan_to_num(r["rho_failure"])))):
+
+        def weight(r):
+            return max(abs(np.nan_to_num(r["rho_failure"])),
+                       abs(np.nan_to_num(r["rho_settling"])))
+
+        shown: dict = {}
+        for r in sorted(sens, key=lambda r: (r["controller"], r["scenario"], -weight(r))):
+            key = (r["controller"], r["scenario"])
+            if (math.isnan(r["rho_failure"]) and math.isnan(r["rho_settling"])) or \
+                    shown.get(key, 0) >= TOP_FACTORS:
+                continue
+            shown[key] = shown.get(key, 0) + 1
             rf, rs = _f(r["rho_failure"], "{:+.2f}"), _f(r["rho_settling"], "{:+.2f}")
             lines.append(f"| {r['controller']} | {r['scenario']} | `{r['factor']}` | {rf} | "
                          f"{rs} |")
