@@ -219,8 +219,9 @@ def test_the_vehicle_s_margin_is_the_linear_loop_s_and_a_hand_bisection_s(tmp_pa
     loop to stay at its trim point (0.01 deg), the margin found by simulation is the
     loop-at-a-time delay margin of the linearised closed loop at the elevator command
     (``l1hsv analyze``: phase margin over crossover, exact for a linear loop). Measured:
-    bracket [17.636, 17.649] ms at dt 0.5 ms and 1 ms alike, against 17.624 ms; the tolerance,
-    0.3 %, covers the linearisation's central differences and the search's resolution (0.02 ms).
+    bracket [17.640, 17.652] ms at dt 1 ms ([17.636, 17.649] at 0.5 ms), against 17.624 ms; the
+    tolerance, 0.3 %, covers the linearisation's central differences and the search's
+    resolution (0.02 ms).
     The bracket's ends, flown again by hand, pass and fail."""
     from l1hsv.scenarios import load_scenario
     from l1hsv.sim.analysis import analyze
