@@ -262,15 +262,24 @@ def cascade_deriv(t, z, y, C, rc, dz, aux, ub, xm, ud, delayed, code, o0, monito
 
 
 @njit(inline="always")
+def post_step_samples(C):
+    """Whether :func:`cascade_post_step` reads the measurement: the piecewise-constant law
+    samples it; the projection laws only put their estimates back into their sets (every loop
+    runs the same law)."""
+    return _block(C, C_PP)[L.LAW] == L.LAW_PIECEWISE
+
+
+@njit(inline="always")
 def cascade_post_step(z, y, C, code, o0, step, dt, xm):
     """After step number ``step`` (length ``dt``), measuring ``y`` (as for
-    :func:`cascade_deriv`): each loop's law acts on its state (the projection laws put their
-    estimates back into their sets, the piecewise-constant law samples the measured state);
-    returns the number of estimates clipped. ``xm``: a work vector of 2."""
+    :func:`cascade_deriv`; read only when :func:`post_step_samples`): each loop's law acts on
+    its state (the projection laws put their estimates back into their sets, the
+    piecewise-constant law samples the measured state); returns the number of estimates
+    clipped. ``xm``: a work vector of 2."""
     _, (op, og, ov, oa, of), sp, sg, sv, sa = layout(code, o0)
     ap = _block(C, C_AP)
     pp = _block(C, C_PP)
-    if pp[L.LAW] == L.LAW_PIECEWISE:        # only sampling reads the (filtered) measurement
+    if post_step_samples(C):                # only sampling reads the (filtered) measurement
         sensor_filter_at(z, of, _block(C, C_PF), y[3] - ap[A_TH0], y[4], z, xm, False)
     clips = law_post_step_at(z, op, pp, xm, step, dt, sp[0], sp[1], sp[2])
     xm[0] = ap[A_SXG] * (y[2] - ap[A_G0])

@@ -114,17 +114,20 @@ def delays_of(D) -> tuple[float, float]:
     return float(sn[SN_TAU]), float(sn[SN_TAU + 1])
 
 
-def history_for(D, dt) -> np.ndarray:
-    """The delay line's buffer for steps of ``dt``: ``[dt, L, then L samples of the two
-    controller outputs]``, long enough for the longest delay (``[0, 0]``: no delay, the
-    outputs reach the plant at once). Delays must be 0 or at least ``dt`` (the delayed
-    signal then comes from completed steps only; :func:`l1hsv.sim.simulate.simulate` checks)."""
-    tau = max(delays_of(D))
+@njit
+def new_history(sn, dt):
+    """The delay line's buffer for steps of ``dt`` and the delays of the block ``sn``
+    (:data:`D_SN`): ``[dt, L, then L samples of the two controller outputs]``, long enough for
+    the longest delay (``[0, 0]``: no delay, the outputs reach the plant at once). Delays must
+    be 0 or at least ``dt`` (the delayed signal then comes from completed steps only;
+    :func:`l1hsv.sim.simulate.simulate` checks)."""
+    tau = max(sn[SN_TAU], sn[SN_TAU + 1])
     if tau <= 0.0:
         return np.zeros(2)
     n = int(tau / dt) + 4
     hist = np.zeros(2 + 2 * n)
-    hist[0], hist[1] = dt, n
+    hist[0] = dt
+    hist[1] = n
     return hist
 
 
@@ -261,7 +264,7 @@ def closed_loop_deriv(t, z, D, dz, aux, M, ws, hist, code, left, monitor):
     or from the left with ``left``); fills ``aux`` (:data:`AUX_NAMES`; the adaptation rate only
     with ``monitor``). ``D`` from :func:`pack_data`, ``code`` from :func:`structure_code`
     (compiled once per value); work arrays ``M`` (N x N, N = 4 + n_modes) and ``ws``
-    (:func:`scratch_size` entries); ``hist`` the delay line (:func:`history_for`)."""
+    (:func:`scratch_size` entries); ``hist`` the delay line (:func:`new_history`)."""
     numba.literally(code)
     n_modes, nx, _, ccode = _layout(code)
     P, atm, C = _block(D, D_P), _block(D, D_ATM), _block(D, D_C)
@@ -377,14 +380,7 @@ def run_closed_loop(z0, dt, n_steps, log_every, D, env, code):
     z = z0.copy()
     work = np.empty((5, nz))
     out = np.zeros(6)
-    sn = _block(D, D_SN)
-    tau = max(sn[SN_TAU], sn[SN_TAU + 1])
-    hist = np.zeros(2)
-    if tau > 0.0:                       # as history_for
-        n_hist = int(tau / dt) + 4
-        hist = np.zeros(2 + 2 * n_hist)
-        hist[0] = dt
-        hist[1] = n_hist
+    hist = new_history(_block(D, D_SN), dt)
     n_logged = _integrate(z, dt, n_steps, log_every, D, env, TL, Z, AUX, work, np.zeros(N_AUX),
                           np.empty((4 + n_modes, 4 + n_modes)), np.empty(scratch_size(n_modes)),
                           hist, out, code)
@@ -481,7 +477,8 @@ def _integrate(z, dt, n_steps, log_every, D, env, TL, Z, AUX, work, aux, M, ws, 
         if bad >= 0:
             out[0], out[1], out[2] = STATUS_NONFINITE, step, bad
             break
-        _measure(t1, z, sn, y, False)
+        if ctrl.post_step_samples(C):        # only sampling reads the measurement
+            _measure(t1, z, sn, y, False)
         clips += ctrl.cascade_post_step(z, y, C, ccode, nx, step, dt,
                                         ws[4 + n_modes:6 + n_modes])
         outside = _outside(z, env, n_modes)
