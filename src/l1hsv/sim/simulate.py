@@ -352,6 +352,54 @@ def simulate(vehicle: Vehicle | None = None, autopilot: AutopilotConfig | str | 
     ``q`` (one sample every ``noise_period_s``, held in between, from ``noise_seed``). The
     logged ``T`` and ``delta_e_cmd`` are the controller's outputs before the delay.
     """
+    prep = prepare(vehicle, autopilot, scenario, dt, t_final, log_dt, initial_offset,
+                   atmosphere, max_steps, max_log_bytes, design_vehicle, input_delay_s,
+                   sensor_noise, noise_seed, noise_period_s)
+    run = E.runner(prep.pk.code)
+    pk = prep.pk
+    if not run.signatures:      # compile (or load) outside the held section: interruptible
+        run(pk.z0, prep.dt, 1, 1, pk.data, pk.env)
+    t0 = time.perf_counter()
+    with held():                # an interrupt waits for the compiled loop to return
+        raw = run(pk.z0, prep.dt, prep.n_steps, prep.log_every, pk.data, pk.env)
+    return finish(prep, raw, time.perf_counter() - t0)
+
+
+@dataclass(frozen=True)
+class Prepared:
+    """A run checked, trimmed, designed and packed, ready for the compiled loop
+    (:func:`prepare`); :func:`finish` turns the loop's outputs into its :class:`SimResult`."""
+
+    vehicle: Vehicle
+    autopilot: AutopilotConfig
+    scenario: Any
+    design_vehicle: Vehicle | None
+    op: OperatingPoint
+    lin: Any
+    gains: AutopilotGains
+    pk: Packed
+    fastest: float
+    dt: float
+    log_dt: float
+    n_steps: int
+    log_every: int
+    offsets: dict
+    delays: tuple
+    noise: dict
+    noise_seed: int
+    noise_period_s: float
+
+
+def prepare(vehicle: Vehicle | None = None, autopilot: AutopilotConfig | str | None = None,
+            scenario=None, dt: float = DEFAULT_DT, t_final: float | None = None,
+            log_dt: float = DEFAULT_LOG_DT, initial_offset: dict[str, float] | None = None,
+            atmosphere: Atmosphere | str | None = None, max_steps: int = MAX_STEPS,
+            max_log_bytes: int = MAX_LOG_BYTES, design_vehicle: Vehicle | None = None,
+            input_delay_s: dict[str, float] | None = None,
+            sensor_noise: dict[str, float] | None = None, noise_seed: int = 0,
+            noise_period_s: float = NOISE_PERIOD_S) -> Prepared:
+    """Everything :func:`simulate` does before the compiled loop (same arguments): check,
+    trim, linearise, synthesise, pack, check the step at the start."""
     if scenario is None:
         raise ParameterError("scenario", "a scenario is required (e.g. 'gamma-step')")
     vehicle = vehicle or Vehicle.paper()
@@ -395,16 +443,24 @@ def simulate(vehicle: Vehicle | None = None, autopilot: AutopilotConfig | str | 
     pk = pack(vehicle, autopilot, gains, op, scenario, x_start,
               sensors_block(delays, noise, noise_seed, noise_period_s, t_final))
     fastest = _start_check(pk, dt)
-    n_steps = round(t_final / dt)
-    log_every = max(1, round(log_dt / dt))
-    run = E.runner(pk.code)
-    if not run.signatures:      # compile (or load) outside the held section: interruptible
-        run(pk.z0, float(dt), 1, 1, pk.data, pk.env)
-    t0 = time.perf_counter()
-    with held():                # an interrupt waits for the compiled loop to return
-        (TL, Z, AUX, n_logged, status, fail_step, fail_index, clips, stiff_step,
-         max_rate_dt) = run(pk.z0, float(dt), int(n_steps), int(log_every), pk.data, pk.env)
-    wall = time.perf_counter() - t0
+    return Prepared(vehicle, autopilot, scenario, design_vehicle, op, lin, gains, pk, fastest,
+                    float(dt), float(log_dt), round(t_final / dt),
+                    int(max(1, round(log_dt / dt))), offsets, delays, noise, noise_seed,
+                    noise_period_s)
+
+
+def finish(prep: Prepared, raw, wall: float) -> SimResult:
+    """The :class:`SimResult` of a prepared run from the compiled loop's outputs ``raw``
+    (:func:`l1hsv.sim.engine.run_closed_loop`'s tuple) and its wall time [s]."""
+    (TL, Z, AUX, n_logged, status, fail_step, fail_index, clips, stiff_step,
+     max_rate_dt) = raw
+    vehicle, autopilot, scenario, pk = prep.vehicle, prep.autopilot, prep.scenario, prep.pk
+    gains, op, lin, fastest = prep.gains, prep.op, prep.lin, prep.fastest
+    dt, log_dt, n_steps, log_every = prep.dt, prep.log_dt, prep.n_steps, prep.log_every
+    names = vehicle.state_names
+    offsets, delays, noise = prep.offsets, prep.delays, prep.noise
+    noise_seed, noise_period_s = prep.noise_seed, prep.noise_period_s
+    design_vehicle = prep.design_vehicle
     ds = _dataset(vehicle, pk, TL[:n_logged], Z[:n_logged], AUX[:n_logged],
                   _reference(autopilot, gains, op, scenario, AUX[:n_logged], status,
                              log_every * dt))

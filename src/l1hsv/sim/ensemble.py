@@ -1,0 +1,185 @@
+"""Many runs at once: ``simulate_many(cases, workers=...)``, one :class:`SimResult` per case.
+
+A :class:`Case` is what one call of :func:`~l1hsv.sim.simulate.simulate` takes: a vehicle, a
+controller, a scenario, a step and any other keyword of ``simulate`` (``overrides``). The
+cases are prepared (checked, trimmed, designed, packed) in the calling thread, in order;
+prepared cases that share a structure (modes, controller sizes) and a step grid are grouped
+into batches of lanes, and the batches run on ``workers`` threads (the compiled loop releases
+the GIL) through :func:`run_lanes`, the seam of the ensemble path.
+
+Each result equals the one ``simulate`` gives for the same case, bit for bit: the lanes run the
+same compiled code on the same packed inputs (``tests/test_ensemble.py`` checks every shipped
+controller, 1 and 3 modes, and a batch in which some runs diverge). Today the lanes of a batch
+advance one after the other; an engine that advances them together in vector lanes plugs in
+beneath :func:`run_lanes` without changing this module's interface or results.
+"""
+
+from __future__ import annotations
+
+import inspect
+import math
+import time
+from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+from l1hsv.errors import L1HSVError, ParameterError
+from l1hsv.sim import engine as E
+from l1hsv.sim.simulate import DEFAULT_DT, Prepared, SimResult, finish, prepare, simulate
+
+#: Largest number of lanes in one batch (chosen: the probe of the vector-lane engine found the
+#: batch size hardly mattered from 8 to 64; smaller batches share the work among the threads
+#: more evenly).
+LANES = 8
+
+#: The keywords of :func:`simulate` a case may override (all but the four a case names).
+OVERRIDES = tuple(k for k in inspect.signature(simulate).parameters
+                  if k not in ("vehicle", "autopilot", "scenario", "dt"))
+
+
+@dataclass(frozen=True)
+class Case:
+    """One run: ``vehicle`` (default the paper's), ``autopilot`` (a config, a shipped name or a
+    TOML path; default "paper-l1"), ``scenario`` (a scenario or a name of
+    :func:`~l1hsv.scenarios.load_scenario`), ``dt`` [s] and ``overrides``: any other keyword of
+    :func:`~l1hsv.sim.simulate.simulate` (``t_final``, ``initial_offset``,
+    ``design_vehicle``, ``input_delay_s``, ``sensor_noise``, ``noise_seed``, ...)."""
+
+    scenario: Any
+    vehicle: Any = None
+    autopilot: Any = None
+    dt: float = DEFAULT_DT
+    overrides: Mapping[str, Any] = field(default_factory=dict)
+
+    def __post_init__(self):
+        if not isinstance(self.overrides, Mapping):
+            raise ParameterError("overrides", f"must be a mapping of simulate's keywords, got "
+                                              f"{type(self.overrides).__name__}")
+        for key in self.overrides:
+            if key not in OVERRIDES:
+                raise ParameterError(f"overrides.{key}", "is not a keyword of simulate; "
+                                     "allowed: " + ", ".join(OVERRIDES))
+
+    def prepare(self) -> Prepared:
+        """The case checked, trimmed, designed and packed (:func:`~l1hsv.sim.simulate.prepare`)."""
+        scenario = self.scenario
+        if isinstance(scenario, str):
+            from l1hsv.scenarios import load_scenario
+
+            scenario = load_scenario(scenario)
+        return prepare(self.vehicle, self.autopilot, scenario, self.dt, **self.overrides)
+
+
+def _as_case(c, i: int) -> Case:
+    if isinstance(c, Case):
+        return c
+    if isinstance(c, Mapping):
+        unknown = [k for k in c if k not in ("scenario", "vehicle", "autopilot", "dt",
+                                             *OVERRIDES)]
+        if unknown:
+            raise ParameterError(f"cases[{i}].{unknown[0]}", "is not a keyword of simulate; "
+                                 "allowed: scenario, vehicle, autopilot, dt, "
+                                 + ", ".join(OVERRIDES))
+        if "scenario" not in c:
+            raise ParameterError(f"cases[{i}]", "needs a scenario")
+        named = {k: c[k] for k in ("scenario", "vehicle", "autopilot", "dt") if k in c}
+        return Case(**named, overrides={k: v for k, v in c.items() if k in OVERRIDES})
+    raise ParameterError(f"cases[{i}]", f"must be a Case or a mapping of simulate's keywords, "
+                                        f"got {type(c).__name__}")
+
+
+def run_lanes(code: int, lanes: Sequence[tuple], dt: float, n_steps: int,
+              log_every: int) -> list[tuple]:
+    """Run a batch of lanes sharing the structure ``code`` and the step grid (``dt``,
+    ``n_steps``, ``log_every``); each lane ``(z0, D, env)`` (:func:`l1hsv.sim.engine.pack_data`),
+    each result the tuple of :func:`l1hsv.sim.engine.run_closed_loop`, in order. Lanes are
+    independent: one that diverges stops alone and changes no other. Today the lanes advance
+    one after the other through the single-run loop (:func:`l1hsv.sim.engine.runner`: the same
+    compiled code, so each lane equals its single run bit for bit)."""
+    run = E.runner(code)
+    return [run(z0, float(dt), int(n_steps), int(log_every), D, env) for z0, D, env in lanes]
+
+
+def _run_batch(batch: list[tuple[int, Prepared]]) -> list[tuple[int, SimResult]]:
+    p0 = batch[0][1]
+    t0 = time.perf_counter()
+    raws = run_lanes(p0.pk.code, [(p.pk.z0, p.pk.data, p.pk.env) for _, p in batch], p0.dt,
+                     p0.n_steps, p0.log_every)
+    wall = (time.perf_counter() - t0) / len(batch)     # the batch's loop time, per lane
+    return [(i, finish(p, raw, wall)) for (i, p), raw in zip(batch, raws, strict=True)]
+
+
+def _check_workers(workers) -> int:
+    if workers is None:
+        import os
+
+        return os.cpu_count() or 1
+    if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
+        raise ParameterError("workers", f"must be a whole number >= 1, got {workers!r}")
+    return workers
+
+
+def simulate_iter(cases: Iterable, workers: int | None = 1, *, lanes: int = LANES,
+                  return_exceptions: bool = False) -> Iterator[tuple[int, Any]]:
+    """Run ``cases`` (each a :class:`Case` or a mapping of :func:`simulate`'s keywords) and
+    yield ``(index, result)`` as results arrive (completion order). ``workers``: threads
+    running the compiled loop (default 1; None: the machine's cores); ``lanes``: the largest
+    batch. A case that cannot be run (bad input, no trim: an :class:`~l1hsv.errors.L1HSVError`)
+    raises at once, or with ``return_exceptions`` is yielded as that exception in its result's
+    place. A run that diverges is a result (its :class:`~l1hsv.sim.simulate.Status`, cause
+    and failure time), never an exception."""
+    from concurrent.futures import FIRST_COMPLETED, ThreadPoolExecutor, wait
+
+    workers = _check_workers(workers)
+    if isinstance(lanes, bool) or not isinstance(lanes, int) or lanes < 1:
+        raise ParameterError("lanes", f"must be a whole number >= 1, got {lanes!r}")
+    cases = [_as_case(c, i) for i, c in enumerate(cases)]
+    # batches no larger than a fair share, so that every thread gets work
+    size = max(1, min(lanes, math.ceil(len(cases) / workers)))
+    groups: dict[tuple, list] = {}
+    with ThreadPoolExecutor(max_workers=workers) as pool:
+        running: set = set()
+
+        def drain(block: bool):
+            nonlocal running
+            done, running = wait(running, timeout=None if block else 0,
+                                 return_when=FIRST_COMPLETED)
+            for f in done:
+                yield from f.result()
+
+        for i, case in enumerate(cases):
+            try:
+                p = case.prepare()
+            except L1HSVError as exc:
+                if not return_exceptions:
+                    for f in running:
+                        f.cancel()
+                    raise
+                yield i, exc
+                continue
+            key = (p.pk.code, p.dt, p.n_steps, p.log_every)
+            batch = groups.setdefault(key, [])
+            batch.append((i, p))
+            if len(batch) == size:
+                running.add(pool.submit(_run_batch, groups.pop(key)))
+            if running:
+                yield from drain(block=len(running) > workers)
+        for batch in groups.values():
+            running.add(pool.submit(_run_batch, batch))
+        while running:
+            yield from drain(block=True)
+
+
+def simulate_many(cases: Iterable, workers: int | None = 1, *, lanes: int = LANES,
+                  return_exceptions: bool = False,
+                  progress: Callable[[int, int], None] | None = None) -> list:
+    """One result per case, in the cases' order (see :func:`simulate_iter` for the arguments);
+    ``progress(done, total)`` is called as results arrive."""
+    cases = list(cases)
+    out: list = [None] * len(cases)
+    for n, (i, r) in enumerate(simulate_iter(cases, workers, lanes=lanes,
+                                             return_exceptions=return_exceptions), 1):
+        out[i] = r
+        if progress is not None:
+            progress(n, len(cases))
+    return out

@@ -1,0 +1,101 @@
+"""The ensemble path: ``simulate_many`` gives, for every case, what ``simulate`` gives, bit for
+bit, whatever the batch it shares, the workers and the order; failing runs are results."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import l1hsv
+from l1hsv import Case, ParameterError, Vehicle, simulate, simulate_iter, simulate_many
+
+SC = l1hsv.load_scenario("gamma-step")
+
+
+def _single(c: Case):
+    return simulate(c.vehicle, c.autopilot, c.scenario, c.dt, **c.overrides)
+
+
+def _same(a, b) -> bool:
+    if set(a.dataset.data_vars) != set(b.dataset.data_vars):
+        return False
+    return all(np.array_equal(a.dataset[v].values, b.dataset[v].values, equal_nan=True)
+               for v in b.dataset.data_vars)
+
+
+def test_every_controller_and_mode_count_equals_its_single_run():
+    """Three controllers with 1 mode, the baseline with 2 and paper-l1 with 3, mixed in one
+    call of two batches' lanes on two threads: each result equals its single run in every
+    logged variable (bit for bit), its status and attributes of the run."""
+    cases = [Case(SC, Vehicle.paper(m), ap, overrides={"t_final": 20.0,
+                                                         "initial_offset": {"theta": k * 2e-3}})
+             for k in range(2)
+             for m, ap in ((1, "paper-l1"), (1, "mrac"), (1, "baseline"), (2, "baseline"),
+                           (3, "paper-l1"))]
+    many = simulate_many(cases, workers=2, lanes=2)
+    assert len(many) == len(cases)
+    for c, r in zip(cases, many, strict=True):
+        s = _single(c)
+        assert _same(r, s), (c.autopilot, c.vehicle.n_modes)
+        assert (r.status, r.t_fail_s, r.failed_state) == (s.status, s.t_fail_s, s.failed_state)
+        assert r.dataset.attrs["n_modes"] == c.vehicle.n_modes
+        assert r.dataset.attrs["controller"] == s.dataset.attrs["controller"]
+    # MRAC diverges within the 20 s (the classical comparison), the others do not
+    assert {str(r.status) for r, c in zip(many, cases, strict=True) if c.autopilot == "mrac"} \
+        == {"diverged"}
+    assert all(r.ok for r, c in zip(many, cases, strict=True) if c.autopilot != "mrac")
+
+
+def test_a_batch_with_diverging_lanes_keeps_the_others_unchanged():
+    """Four lanes of one structure in one batch, two of them pushed off (q + 0.5 rad/s at the
+    start): those report their divergence and failure time, the other two equal the runs
+    flown alone, and a batch without the failing lanes gives the same numbers."""
+    offsets = [{"theta": 1e-3}, {"q": 0.5}, {"theta": -1e-3}, {"q": 0.5, "theta": 1e-3}]
+    cases = [Case(SC, overrides={"t_final": 10.0, "initial_offset": o}) for o in offsets]
+    many = simulate_many(cases, workers=1, lanes=4)
+    for i in (1, 3):
+        assert str(many[i].status) == "diverged" and str(many[i].cause) == "non-finite"
+        assert 0.0 < many[i].t_fail_s < 1.0
+        assert many[i].t_fail_s == _single(cases[i]).t_fail_s
+    healthy = simulate_many([cases[0], cases[2]], workers=1, lanes=2)
+    for i, h in zip((0, 2), healthy, strict=True):
+        assert many[i].ok and _same(many[i], _single(cases[i])) and _same(many[i], h)
+
+
+def test_cases_as_mappings_results_in_order_and_errors_in_place():
+    """A case may be a mapping of simulate's keywords; results come back in the cases' order
+    (simulate_iter yields each index once, as runs finish); a case that cannot run raises, or
+    with return_exceptions takes its place as the exception."""
+    cases = [{"scenario": "gamma-step", "t_final": 4.0},
+             {"scenario": SC, "t_final": 4.0, "initial_offset": {"q": 2.0}},   # dt too long
+             {"scenario": "gamma-step", "t_final": 6.0, "dt": 1e-3}]
+    with pytest.raises(ParameterError, match="dt"):
+        simulate_many(cases)
+    out = simulate_many(cases, workers=2, return_exceptions=True)
+    assert isinstance(out[1], ParameterError) and "use dt <=" in str(out[1])
+    assert out[0].dataset.attrs["t_final_s"] == 4.0 and out[2].dataset.attrs["dt_s"] == 1e-3
+    seen = sorted(i for i, _ in simulate_iter(cases, workers=2, return_exceptions=True))
+    assert seen == [0, 1, 2]
+    seen = []
+    simulate_many(cases[:1] + cases[2:], progress=lambda d, n: seen.append((d, n)))
+    assert seen == [(1, 2), (2, 2)]
+
+
+@pytest.mark.parametrize("bad, key", [
+    ({"scenario": "gamma-step", "t_finale": 4.0}, "cases[0].t_finale"),
+    ({"t_final": 4.0}, "cases[0]"),
+    (42, "cases[0]"),
+])
+def test_bad_cases_are_refused_with_the_key(bad, key):
+    with pytest.raises(ParameterError) as e:
+        simulate_many([bad])
+    assert e.value.field == key
+
+
+def test_bad_arguments_are_refused():
+    with pytest.raises(ParameterError, match=r"overrides\.dtt"):
+        Case(SC, overrides={"dtt": 1.0})
+    with pytest.raises(ParameterError, match="workers"):
+        simulate_many([Case(SC)], workers=0)
+    with pytest.raises(ParameterError, match="lanes"):
+        simulate_many([Case(SC)], lanes=0)
