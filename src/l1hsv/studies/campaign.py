@@ -395,76 +395,124 @@ def load_campaign(path) -> Campaign:
 
 # ---- one run -----------------------------------------------------------------------------------
 
-def run_one(campaign: Campaign, i: int, controller: str, scenario: str) -> dict:
-    """Fly draw ``i`` with ``controller`` on ``scenario``: the row of the table (never raises
-    for a failing run: status "error" with the message)."""
-    from l1hsv.metrics import scenario_metrics
-    from l1hsv.sim.simulate import simulate
+def _blank_row(campaign: Campaign, i: int, controller: str, scenario: str) -> dict:
+    drawn = campaign.draw(i)
+    return {"run": i, "controller": controller, "scenario": scenario, "status": "error",
+            "message": "", **{d.column: drawn[d.quantity] for d in campaign.dispersions},
+            **dict.fromkeys(METRICS, math.nan), HF_METRIC: math.nan, "t_fail_s": math.nan,
+            "wall_s": math.nan, "loop_s": math.nan, "dt_used_s": campaign.dt_s,
+            "trajectory": [], "command": []}
+
+
+def _case(campaign: Campaign, i: int, controller: str, scenario: str):
+    """Draw ``i`` flown by ``controller`` on ``scenario``: a :class:`~l1hsv.sim.ensemble.Case`
+    at the campaign's step (raises :class:`~l1hsv.errors.L1HSVError` for a draw that cannot
+    be built)."""
+    from l1hsv.sim.ensemble import Case
     from l1hsv.studies import _inputs
     from l1hsv.vehicle.atmosphere import US76, Atmosphere
     from l1hsv.vehicle.model import Vehicle
 
     drawn = campaign.draw(i)
-    row = {"run": i, "controller": controller, "scenario": scenario, "status": "error",
-           "message": "", **{d.column: drawn[d.quantity] for d in campaign.dispersions},
-           **dict.fromkeys(METRICS, math.nan), HF_METRIC: math.nan, "t_fail_s": math.nan,
-           "wall_s": math.nan, "loop_s": math.nan, "dt_used_s": campaign.dt_s,
-           "trajectory": [], "command": []}
+    sc = _inputs.scenario(scenario, campaign.base_dir)
+    ap = _inputs.autopilot(controller, campaign.base_dir)
+    factors = {q: v for q, v in drawn.items() if q not in VALUE_QUANTITIES}
+    n_modes = int(drawn.get(MODES_QUANTITY, campaign.modes))
+    params = _inputs.nominal_params(n_modes)
+    vp = {q: getattr(params, q) * f for q, f in factors.items()
+          if q not in AUTOPILOT_QUANTITIES + ENVIRONMENT_QUANTITIES}
+    air = Atmosphere("us76", density_scale=factors.get("density_scale", 1.0))
+    if vp:
+        params = params.replace(**vp)
+    ap_changes = {q: getattr(ap, q) * f for q, f in factors.items()
+                  if q in AUTOPILOT_QUANTITIES}
+    if ap_changes:
+        ap = ap.replace(**ap_changes)
+    delays = {ch: drawn[q] for q, ch in DELAY_QUANTITIES.items() if q in drawn}
+    noise = {st: drawn[q] for q, st in NOISE_QUANTITIES.items() if q in drawn}
+    # designed on the nominal vehicle (campaign.modes), flown on the dispersed one from its
+    # own trim
+    nominal = vp or air.density_scale != 1.0 or n_modes != campaign.modes
+    atm = campaign.atmosphere_of(scenario)
+    return Case(sc, Vehicle(params, air), ap, campaign.dt_s, overrides={
+        "t_final": campaign.t_final_s, "atmosphere": None if atm == "us76" else atm,
+        "design_vehicle": Vehicle(_inputs.nominal_params(campaign.modes), US76())
+        if nominal else None,
+        "input_delay_s": delays or None, "sensor_noise": noise or None,
+        "noise_seed": campaign.noise_seed(i)})
+
+
+def _fill(row: dict, r, sc, dt: float) -> None:
+    """The row's status, message, metrics and sampled trajectory from the result ``r``."""
+    from l1hsv.metrics import scenario_metrics
+
+    row["dt_used_s"] = dt
+    row["status"] = r.status.value
+    row["message"] = r.message
+    row["t_fail_s"] = math.nan if r.t_fail_s is None else float(r.t_fail_s)
+    row["loop_s"] = float(r.wall_time_s)
+    try:                           # a run too short for its step has no metrics: NaN
+        m = scenario_metrics(r.dataset, sc)
+    except L1HSVError as exc:
+        m = {}
+        row["message"] += f"; no metrics: {exc}"
+    for k in METRICS:
+        v = m.get(k)
+        row[k] = float(v) if isinstance(v, (int, float)) and v is not None else math.nan
+    row["trajectory"], row["command"] = _sampled(r.dataset, sc, r.t_fail_s)
+    row[HF_METRIC] = control_hf_rms(r.dataset) if r.ok else math.nan
+
+
+def run_many(campaign: Campaign, keys: Iterable[tuple[int, str, str]]) -> list[dict]:
+    """Fly the (draw, controller, scenario) ``keys`` through the ensemble path
+    (:func:`l1hsv.sim.ensemble.simulate_iter`, one worker): their rows, in order (never
+    raises for a failing run: a draw that cannot be built or trimmed is status "error" with
+    the message). A run that diverges after the step check marked it is flown again alone at
+    half the step, up to :data:`STIFF_RETRIES` times. ``wall_s`` is the keys' wall time per
+    run (plus a retried run's own), ``loop_s`` the compiled loop's."""
+    from l1hsv.sim.ensemble import simulate_iter
+    from l1hsv.sim.simulate import simulate
+
+    keys = list(keys)
+    rows = [_blank_row(campaign, *k) for k in keys]
     t0 = time.perf_counter()
-    try:
-        sc = _inputs.scenario(scenario, campaign.base_dir)
-        ap = _inputs.autopilot(controller, campaign.base_dir)
-        factors = {q: v for q, v in drawn.items() if q not in VALUE_QUANTITIES}
-        n_modes = int(drawn.get(MODES_QUANTITY, campaign.modes))
-        params = _inputs.nominal_params(n_modes)
-        vp = {q: getattr(params, q) * f for q, f in factors.items()
-              if q not in AUTOPILOT_QUANTITIES + ENVIRONMENT_QUANTITIES}
-        air = Atmosphere("us76", density_scale=factors.get("density_scale", 1.0))
-        if vp:
-            params = params.replace(**vp)
-        ap_changes = {q: getattr(ap, q) * f for q, f in factors.items()
-                      if q in AUTOPILOT_QUANTITIES}
-        if ap_changes:
-            ap = ap.replace(**ap_changes)
-        delays = {ch: drawn[q] for q, ch in DELAY_QUANTITIES.items() if q in drawn}
-        noise = {st: drawn[q] for q, st in NOISE_QUANTITIES.items() if q in drawn}
-        # designed on the nominal vehicle (campaign.modes), flown on the dispersed one from its
-        # own trim
-        nominal = vp or air.density_scale != 1.0 or n_modes != campaign.modes
-        dt = campaign.dt_s
-        for attempt in range(1 + STIFF_RETRIES):
-            r = simulate(Vehicle(params, air), ap, sc, dt=dt, t_final=campaign.t_final_s,
-                         atmosphere=None if campaign.atmosphere_of(scenario) == "us76"
-                         else campaign.atmosphere_of(scenario),
-                         design_vehicle=Vehicle(_inputs.nominal_params(campaign.modes), US76())
-                         if nominal
-                         else None, input_delay_s=delays or None,
-                         sensor_noise=noise or None, noise_seed=campaign.noise_seed(i))
-            # diverged after the step check marked it: the step, not (yet) the loop
-            if r.status.value != "diverged" or r.t_stiff_s is None or attempt == STIFF_RETRIES:
-                break
-            dt /= 2
-        row["dt_used_s"] = dt
-        row["status"] = r.status.value
-        row["message"] = r.message
-        row["t_fail_s"] = math.nan if r.t_fail_s is None else float(r.t_fail_s)
-        row["loop_s"] = float(r.wall_time_s)
-    except L1HSVError as exc:          # e.g. no trim for these parameters: a result
-        row["status"], row["message"] = "error", str(exc)
-    else:
-        try:                           # a run too short for its step has no metrics: NaN
-            m = scenario_metrics(r.dataset, sc) if r.dataset is not None else {}
+    cases, where = [], []
+    for n, k in enumerate(keys):
+        try:
+            cases.append(_case(campaign, *k))
+            where.append(n)
         except L1HSVError as exc:
-            m = {}
-            row["message"] += f"; no metrics: {exc}"
-        for k in METRICS:
-            v = m.get(k)
-            row[k] = float(v) if isinstance(v, (int, float)) and v is not None else math.nan
-        if r.dataset is not None:
-            row["trajectory"], row["command"] = _sampled(r.dataset, sc, r.t_fail_s)
-            row[HF_METRIC] = control_hf_rms(r.dataset) if r.ok else math.nan
-    row["wall_s"] = time.perf_counter() - t0
-    return row
+            rows[n]["message"] = str(exc)
+    extra = [0.0] * len(keys)
+    for j, r in simulate_iter(cases, workers=1, return_exceptions=True):
+        n, c = where[j], cases[j]
+        t1 = time.perf_counter()
+        dt = c.dt
+        try:
+            for _ in range(STIFF_RETRIES):
+                # diverged after the step check marked it: the step, not (yet) the loop
+                if isinstance(r, L1HSVError) or r.status.value != "diverged" or \
+                        r.t_stiff_s is None:
+                    break
+                dt /= 2
+                r = simulate(c.vehicle, c.autopilot, c.scenario, dt, **c.overrides)
+        except L1HSVError as exc:
+            r = exc
+        if isinstance(r, L1HSVError):
+            rows[n]["status"], rows[n]["message"] = "error", str(r)
+        else:
+            _fill(rows[n], r, c.scenario, dt)
+        extra[n] = time.perf_counter() - t1
+    share = (time.perf_counter() - t0 - sum(extra)) / max(len(keys), 1)
+    for row, e in zip(rows, extra, strict=True):
+        row["wall_s"] = share + e
+    return rows
+
+
+def run_one(campaign: Campaign, i: int, controller: str, scenario: str) -> dict:
+    """Fly draw ``i`` with ``controller`` on ``scenario``: the row of the table
+    (:func:`run_many` of one key)."""
+    return run_many(campaign, [(i, controller, scenario)])[0]
 
 
 def _sampled(ds, sc, t_fail) -> tuple[list, list]:
@@ -538,14 +586,28 @@ class RunTable:
 POOLS = ("processes", "threads")
 
 
-def _task(campaign: Campaign, kind: str, key: tuple) -> dict:
-    """One unit of work: a Monte Carlo run ("mc", (run, controller, scenario)) or a
-    delay-margin point ("dm", (point, controller, scenario)): its row."""
+def _task(campaign: Campaign, kind: str, key) -> list[dict]:
+    """One unit of work: Monte Carlo runs ("mc", a list of (run, controller, scenario): one
+    batch of the ensemble path) or a delay-margin point ("dm", (point, controller,
+    scenario)): its rows."""
     if kind == "mc":
-        return run_one(campaign, *key)
+        return run_many(campaign, key)
     spec = campaign.delay_margin
     controller, gamma = spec.points()[key[0]]
-    return {"run": key[0], "scenario": spec.scenario, **search_point(spec, controller, gamma)}
+    return [{"run": key[0], "scenario": spec.scenario, **search_point(spec, controller, gamma)}]
+
+
+def _chunks(keys: list, workers: int) -> list[list]:
+    """The Monte Carlo keys in batches of one controller and scenario, at most
+    :data:`~l1hsv.sim.ensemble.LANES` and small enough that each worker gets several (the
+    pool's load stays even)."""
+    from l1hsv.sim.ensemble import LANES
+
+    size = max(1, min(LANES, math.ceil(len(keys) / (4 * workers))))
+    by: dict[tuple, list] = {}
+    for k in keys:
+        by.setdefault(k[1:], []).append(k)
+    return [g[j:j + size] for g in by.values() for j in range(0, len(g), size)]
 
 
 def run_campaign(campaign: Campaign, out_dir, *, workers: int | None = None,
@@ -573,23 +635,27 @@ def run_campaign(campaign: Campaign, out_dir, *, workers: int | None = None,
         raise ParameterError("--out", f"{out} already holds a campaign table; use --resume to "
                                       f"complete it or another folder")
     done = table.done() if resume or only is not None else set()
-    todo = [("mc", k) for k in campaign.keys(only) if k not in done]
+    mc_keys = [k for k in campaign.keys(only) if k not in done]
+    workers = workers or os.cpu_count() or 1
     if dm_table is not None and only is None:
         dm_done = dm_table.done() if resume else set()
         spec = campaign.delay_margin
         # the slow searches first, so that the pool's last task is a short one
         todo = [("dm", (i, c, spec.scenario)) for i, (c, _) in enumerate(spec.points())
-                if (i, c, spec.scenario) not in dm_done] + todo
-    total = len(todo)
-    workers = workers or os.cpu_count() or 1
+                if (i, c, spec.scenario) not in dm_done]
+    else:
+        todo = []
+    todo += [("mc", chunk) for chunk in _chunks(mc_keys, workers)]
+    total = len(mc_keys) + sum(kind == "dm" for kind, _ in todo)
     n_done = n_failed = 0
     last = time.monotonic()
 
-    def take(kind, row):
+    def take(kind, rows):
         nonlocal n_done, n_failed, last
-        (table if kind == "mc" else dm_table).add(row)
-        n_done += 1
-        n_failed += kind == "mc" and row["status"] not in ("ok", "stiff")
+        for row in rows:
+            (table if kind == "mc" else dm_table).add(row)
+            n_done += 1
+            n_failed += kind == "mc" and row["status"] not in ("ok", "stiff")
         if progress:
             progress(n_done, total, n_failed)
         if time.monotonic() - last > flush_every_s:
