@@ -4,9 +4,11 @@ run at a time), with the same workers, on the same runs.
 The paper's flight-path manoeuvre (``gamma-step``, 400 s at dt = 2 ms) with the vehicle's
 aerodynamic coefficients, mass, inertia and EI dispersed by a few percent (uniform, +-3 %,
 seeded), the autopilot designed on the nominal vehicle. All ``--runs`` runs go through
-:func:`l1hsv.simulate_many` on ``--workers`` threads; the first ``--sample`` of them also go
-through :func:`l1hsv.simulate`, one call per run on a pool of the same number of threads. The
-two paths' results are compared variable by variable over the whole logged trajectory:
+the ensemble path (:func:`l1hsv.simulate_iter`, which :func:`l1hsv.simulate_many` wraps) on
+``--workers`` threads, keeping the logs of the sample only (a 400 s log takes 6 MB); the
+first ``--sample`` of them also go through :func:`l1hsv.simulate`, one call per run on a pool
+of the same number of threads. The two paths' results are compared variable by variable over
+the whole logged trajectory:
 ``max_rel_diff_vs_single`` is the largest max|a - b| / max|b| over every variable and sampled
 run (0.0: bit for bit). Before timing, one short run of the structure loads (or compiles) the
 compiled loop, so neither path pays for it.
@@ -68,17 +70,22 @@ def _rel_diff(a, b) -> float:
 
 
 def measure(runs: int, workers: int, sample: int, modes: int, controller: str) -> dict:
-    from l1hsv import Case, simulate, simulate_many
+    from l1hsv import Case, simulate, simulate_iter
 
     cs = cases(runs, modes, controller)
     warm = cs[0]
-    simulate_many([Case(warm.scenario, warm.vehicle, controller,
-                        overrides={**warm.overrides, "t_final": 1.0})])   # load the loop
-    t = time.perf_counter()
-    many = simulate_many(cs, workers=workers)
-    wall = time.perf_counter() - t
-
+    list(simulate_iter([Case(warm.scenario, warm.vehicle, controller,
+                        overrides={**warm.overrides, "t_final": 1.0})]))   # load the loop
     k = min(sample, runs)
+    kept, statuses, loop = {}, Counter(), []
+    t = time.perf_counter()
+    for i, r in simulate_iter(cs, workers=workers):     # keep only the sample's logs
+        statuses[str(r.status)] += 1
+        loop.append(r.wall_time_s)
+        if i < k:
+            kept[i] = r
+    wall = time.perf_counter() - t
+    many = [kept[i] for i in range(k)]
 
     def one(c):
         return simulate(c.vehicle, c.autopilot, c.scenario, c.dt, **c.overrides)
@@ -87,7 +94,7 @@ def measure(runs: int, workers: int, sample: int, modes: int, controller: str) -
     with ThreadPoolExecutor(max_workers=workers) as pool:
         single = list(pool.map(one, cs[:k]))
     wall_single = time.perf_counter() - t
-    loop = np.array([r.wall_time_s for r in many])
+    loop = np.array(loop)
     return {"runs": runs, "workers": workers, "modes": modes, "controller": controller,
             "scenario": "gamma-step", "t_final_s": 400.0, "dt_s": 2e-3,
             "wall_s": wall, "runs_per_s": runs / wall,
@@ -96,7 +103,7 @@ def measure(runs: int, workers: int, sample: int, modes: int, controller: str) -
             "ratio_vs_single": (runs / wall) / (k / wall_single),
             "max_rel_diff_vs_single": max(_rel_diff(a, b)
                                           for a, b in zip(many, single, strict=False)),
-            "statuses": dict(Counter(str(r.status) for r in many)),
+            "statuses": dict(statuses),
             "loop_s_per_run_median": float(np.median(loop)),
             "beyond_loop_s_per_run": wall * workers / runs - float(np.mean(loop)),
             "lanes": "advanced one after the other (no vector-lane kernel yet)"}
@@ -121,7 +128,7 @@ def main(argv=None) -> int:
     print(f"ensemble benchmark: {r['runs']} runs of gamma-step (400 s, dt 2 ms, {r['modes']} "
           f"mode(s), {r['controller']}), {r['workers']} worker thread(s); lanes "
           f"{r['lanes']}")
-    print(f"  simulate_many: {r['wall_s']:8.2f} s  {r['runs_per_s']:7.2f} runs/s   statuses "
+    print(f"  ensemble path: {r['wall_s']:8.2f} s  {r['runs_per_s']:7.2f} runs/s   statuses "
           f"{r['statuses']}")
     print(f"  single path:   {r['single_path_wall_s']:8.2f} s  "
           f"{r['single_path_runs_per_s']:7.2f} runs/s   ({r['single_path_runs']} runs)")

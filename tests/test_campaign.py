@@ -310,3 +310,54 @@ def test_each_scenario_may_fly_in_its_own_atmosphere(tmp_path):
     assert g["status"] == "ok"
     # frozen: the climb does not thin the air, the flight path reaches its 3 deg command
     assert abs(g["trajectory"][-1] - g["command"][-1]) < 0.05 * 0.0524
+
+
+def test_a_batch_of_mixed_structures_gives_the_rows_of_single_runs(monkeypatch):
+    """One task's batch (run_many) mixing two controllers and 1 or 2 flown modes gives, key by
+    key, the rows the keys give alone; a draw that cannot be built, and a run whose result
+    cannot be made, are "error" rows with their message, and the other rows do not move."""
+    from l1hsv.errors import DesignError
+    from l1hsv.sim import ensemble
+    from l1hsv.studies import campaign as cm
+
+    d = {"campaign": BASE["campaign"] | {"controllers": ["baseline", "mrac"], "runs": 3,
+                                          "seed": 3, "t_final_s": 8.0},
+         "dispersions": BASE["dispersions"]
+         | {"n_modes": {"distribution": "choice", "values": [1, 2]}}}
+    c = campaign_from_dict(d)
+    keys = c.keys()
+    assert {c.draw(i)["n_modes"] for i in range(3)} == {1.0, 2.0}
+    skip = ("wall_s", "loop_s")
+
+    def plain(v):       # NaN-aware comparison: NaN as None
+        if isinstance(v, list):
+            return [plain(x) for x in v]
+        return None if isinstance(v, float) and np.isnan(v) else v
+
+    def strip(row):
+        return {k: plain(v) for k, v in row.items() if k not in skip}
+
+    alone = [strip(cm.run_one(c, *k)) for k in keys]
+    assert [strip(r) for r in cm.run_many(c, keys)] == alone
+    real_case, real_finish = cm._case, ensemble.finish
+
+    def bad_case(campaign, i, controller, scenario):
+        if (i, controller) == (1, "baseline"):
+            raise ParameterError("EI", "drawn out of range")
+        return real_case(campaign, i, controller, scenario)
+
+    def bad_finish(prep, raw, wall):
+        if prep.autopilot.controller == "mrac" and prep.vehicle.n_modes == 2:
+            raise DesignError("reference", "no reference response")
+        return real_finish(prep, raw, wall)
+
+    monkeypatch.setattr(cm, "_case", bad_case)
+    monkeypatch.setattr(ensemble, "finish", bad_finish)
+    rows = [strip(r) for r in cm.run_many(c, keys)]
+    for k, row, want in zip(keys, rows, alone, strict=True):
+        if k[:2] == (1, "baseline"):
+            assert row["status"] == "error" and "drawn out of range" in row["message"]
+        elif k[1] == "mrac" and c.draw(k[0])["n_modes"] == 2:
+            assert row["status"] == "error" and "no reference response" in row["message"]
+        else:
+            assert row == want

@@ -36,3 +36,4 @@ def test_readme_python_example_runs():
     assert namespace["result"].status == "ok"
     assert namespace["lin"].states[-1] == "xi2_dot"
     assert namespace["sys"].nstates == 11
+    assert [str(r.status) for r in namespace["results"]] == ["stiff", "diverged", "ok"]

@@ -25,7 +25,7 @@ from typing import Any
 
 from l1hsv.errors import L1HSVError, ParameterError
 from l1hsv.sim import engine as E
-from l1hsv.sim.simulate import DEFAULT_DT, Prepared, SimResult, finish, prepare, simulate
+from l1hsv.sim.simulate import DEFAULT_DT, Prepared, finish, prepare, simulate
 
 #: Largest number of lanes in one batch (chosen: the probe of the vector-lane engine found the
 #: batch size hardly mattered from 8 to 64; smaller batches share the work among the threads
@@ -89,24 +89,39 @@ def _as_case(c, i: int) -> Case:
 
 
 def run_lanes(code: int, lanes: Sequence[tuple], dt: float, n_steps: int,
-              log_every: int) -> list[tuple]:
+              log_every: int) -> tuple[list[tuple], list[float]]:
     """Run a batch of lanes sharing the structure ``code`` and the step grid (``dt``,
     ``n_steps``, ``log_every``); each lane ``(z0, D, env)`` (:func:`l1hsv.sim.engine.pack_data`),
-    each result the tuple of :func:`l1hsv.sim.engine.run_closed_loop`, in order. Lanes are
-    independent: one that diverges stops alone and changes no other. Today the lanes advance
-    one after the other through the single-run loop (:func:`l1hsv.sim.engine.runner`: the same
-    compiled code, so each lane equals its single run bit for bit)."""
+    each result the tuple of :func:`l1hsv.sim.engine.run_closed_loop`, in order, and each
+    lane's loop time [s] (compiling or loading the loop excluded). Lanes are independent: one
+    that diverges stops alone and changes no other. Today the lanes advance one after the other
+    through the single-run loop (:func:`l1hsv.sim.engine.runner`: the same compiled code, so
+    each lane equals its single run bit for bit)."""
     run = E.runner(code)
-    return [run(z0, float(dt), int(n_steps), int(log_every), D, env) for z0, D, env in lanes]
+    if not run.signatures and lanes:         # compile or load once, outside the timings
+        z0, D, env = lanes[0]
+        run(z0, float(dt), 1, 1, D, env)
+    raws, walls = [], []
+    for z0, D, env in lanes:
+        t0 = time.perf_counter()
+        raws.append(run(z0, float(dt), int(n_steps), int(log_every), D, env))
+        walls.append(time.perf_counter() - t0)
+    return raws, walls
 
 
-def _run_batch(batch: list[tuple[int, Prepared]]) -> list[tuple[int, SimResult]]:
+def _run_batch(batch: list[tuple[int, Prepared]], return_exceptions: bool) -> list[tuple]:
     p0 = batch[0][1]
-    t0 = time.perf_counter()
-    raws = run_lanes(p0.pk.code, [(p.pk.z0, p.pk.data, p.pk.env) for _, p in batch], p0.dt,
-                     p0.n_steps, p0.log_every)
-    wall = (time.perf_counter() - t0) / len(batch)     # the batch's loop time, per lane
-    return [(i, finish(p, raw, wall)) for (i, p), raw in zip(batch, raws, strict=True)]
+    raws, walls = run_lanes(p0.pk.code, [(p.pk.z0, p.pk.data, p.pk.env) for _, p in batch],
+                            p0.dt, p0.n_steps, p0.log_every)
+    out = []
+    for (i, p), raw, wall in zip(batch, raws, walls, strict=True):
+        try:
+            out.append((i, finish(p, raw, wall)))
+        except L1HSVError as exc:        # e.g. the reference response of a broken design
+            if not return_exceptions:
+                raise
+            out.append((i, exc))
+    return out
 
 
 def _check_workers(workers) -> int:
@@ -124,36 +139,42 @@ def simulate_iter(cases: Iterable, workers: int | None = 1, *, lanes: int = LANE
     """Run ``cases`` (each a :class:`Case` or a mapping of :func:`simulate`'s keywords) and
     yield ``(index, result)`` as results arrive (completion order). ``workers``: threads
     running the compiled loop (default 1; None: the machine's cores); ``lanes``: the largest
-    batch. A case that cannot be run (bad input, no trim: an :class:`~l1hsv.errors.L1HSVError`)
-    raises at once, or with ``return_exceptions`` is yielded as that exception in its result's
+    batch. The arguments and the cases' form are checked at the call. A case that cannot be
+    run (no trim, a step too long at the start: an :class:`~l1hsv.errors.L1HSVError`) raises
+    when reached, or with ``return_exceptions`` is yielded as that exception in its result's
     place. A run that diverges is a result (its :class:`~l1hsv.sim.simulate.Status`, cause
-    and failure time), never an exception."""
-    from concurrent.futures import FIRST_COMPLETED, ThreadPoolExecutor, wait
-
+    and failure time), never an exception. Stopping early (an exception, an interrupt, the
+    caller leaving the loop) cancels the batches not yet started and waits for the running
+    ones."""
     workers = _check_workers(workers)
     if isinstance(lanes, bool) or not isinstance(lanes, int) or lanes < 1:
         raise ParameterError("lanes", f"must be a whole number >= 1, got {lanes!r}")
     cases = [_as_case(c, i) for i, c in enumerate(cases)]
+    return _iterate(cases, workers, lanes, return_exceptions)
+
+
+def _iterate(cases: list[Case], workers: int, lanes: int, return_exceptions: bool):
+    from concurrent.futures import FIRST_COMPLETED, ThreadPoolExecutor, wait
+
     # batches no larger than a fair share, so that every thread gets work
     size = max(1, min(lanes, math.ceil(len(cases) / workers)))
     groups: dict[tuple, list] = {}
-    with ThreadPoolExecutor(max_workers=workers) as pool:
-        running: set = set()
+    running: set = set()
+    pool = ThreadPoolExecutor(max_workers=workers)
 
-        def drain(block: bool):
-            nonlocal running
-            done, running = wait(running, timeout=None if block else 0,
-                                 return_when=FIRST_COMPLETED)
-            for f in done:
-                yield from f.result()
+    def drain(block: bool):
+        nonlocal running
+        done, running = wait(running, timeout=None if block else 0,
+                             return_when=FIRST_COMPLETED)
+        for f in done:
+            yield from f.result()
 
+    try:
         for i, case in enumerate(cases):
             try:
                 p = case.prepare()
             except L1HSVError as exc:
                 if not return_exceptions:
-                    for f in running:
-                        f.cancel()
                     raise
                 yield i, exc
                 continue
@@ -161,13 +182,15 @@ def simulate_iter(cases: Iterable, workers: int | None = 1, *, lanes: int = LANE
             batch = groups.setdefault(key, [])
             batch.append((i, p))
             if len(batch) == size:
-                running.add(pool.submit(_run_batch, groups.pop(key)))
+                running.add(pool.submit(_run_batch, groups.pop(key), return_exceptions))
             if running:
                 yield from drain(block=len(running) > workers)
         for batch in groups.values():
-            running.add(pool.submit(_run_batch, batch))
+            running.add(pool.submit(_run_batch, batch, return_exceptions))
         while running:
             yield from drain(block=True)
+    finally:
+        pool.shutdown(wait=True, cancel_futures=True)
 
 
 def simulate_many(cases: Iterable, workers: int | None = 1, *, lanes: int = LANES,
@@ -177,8 +200,8 @@ def simulate_many(cases: Iterable, workers: int | None = 1, *, lanes: int = LANE
     ``progress(done, total)`` is called as results arrive."""
     cases = list(cases)
     out: list = [None] * len(cases)
-    for n, (i, r) in enumerate(simulate_iter(cases, workers, lanes=lanes,
-                                             return_exceptions=return_exceptions), 1):
+    results = simulate_iter(cases, workers, lanes=lanes, return_exceptions=return_exceptions)
+    for n, (i, r) in enumerate(results, 1):
         out[i] = r
         if progress is not None:
             progress(n, len(cases))

@@ -41,6 +41,7 @@ cannot be trimmed, is a row with its status, never a crash of the campaign.
 
 from __future__ import annotations
 
+import itertools
 import math
 import time
 from collections.abc import Callable, Iterable, Mapping
@@ -469,7 +470,9 @@ def run_many(campaign: Campaign, keys: Iterable[tuple[int, str, str]]) -> list[d
     raises for a failing run: a draw that cannot be built or trimmed is status "error" with
     the message). A run that diverges after the step check marked it is flown again alone at
     half the step, up to :data:`STIFF_RETRIES` times. ``wall_s`` is the keys' wall time per
-    run (plus a retried run's own), ``loop_s`` the compiled loop's."""
+    run: its compiled loop, its metrics and retries, and an equal share of the rest
+    (drawing, preparing, building the results); ``loop_s`` its compiled loop's (the last
+    flight's)."""
     from l1hsv.sim.ensemble import simulate_iter
     from l1hsv.sim.simulate import simulate
 
@@ -484,9 +487,11 @@ def run_many(campaign: Campaign, keys: Iterable[tuple[int, str, str]]) -> list[d
         except L1HSVError as exc:
             rows[n]["message"] = str(exc)
     extra = [0.0] * len(keys)
+    first_loop = [0.0] * len(keys)
     for j, r in simulate_iter(cases, workers=1, return_exceptions=True):
         n, c = where[j], cases[j]
         t1 = time.perf_counter()
+        first_loop[n] = 0.0 if isinstance(r, L1HSVError) else r.wall_time_s
         dt = c.dt
         try:
             for _ in range(STIFF_RETRIES):
@@ -503,9 +508,10 @@ def run_many(campaign: Campaign, keys: Iterable[tuple[int, str, str]]) -> list[d
         else:
             _fill(rows[n], r, c.scenario, dt)
         extra[n] = time.perf_counter() - t1
-    share = (time.perf_counter() - t0 - sum(extra)) / max(len(keys), 1)
-    for row, e in zip(rows, extra, strict=True):
-        row["wall_s"] = share + e
+    # the rest (drawing, preparing, the results' datasets) in equal shares
+    share = (time.perf_counter() - t0 - sum(extra) - sum(first_loop)) / max(len(keys), 1)
+    for row, e, lp in zip(rows, extra, first_loop, strict=True):
+        row["wall_s"] = share + e + lp
     return rows
 
 
@@ -607,7 +613,9 @@ def _chunks(keys: list, workers: int) -> list[list]:
     by: dict[tuple, list] = {}
     for k in keys:
         by.setdefault(k[1:], []).append(k)
-    return [g[j:j + size] for g in by.values() for j in range(0, len(g), size)]
+    per_group = [[g[j:j + size] for j in range(0, len(g), size)] for g in by.values()]
+    # the groups in turn, so that a campaign stopped half-way has all of them half done
+    return [c for rnd in itertools.zip_longest(*per_group) for c in rnd if c is not None]
 
 
 def run_campaign(campaign: Campaign, out_dir, *, workers: int | None = None,
