@@ -389,14 +389,18 @@ def run_closed_loop(z0, dt, n_steps, log_every, D, env, code):
 
 
 @njit(inline="always")
-def _rk4(z, a, b, h, D, k1, k2, k3, k4, zt, aux, M, ws, hist, record, code, nz):
+def _rk4(z, a, b, h, D, k1, k2, k3, k4, zt, aux, M, ws, hist, record, code, nz, AUX, row):
     """One RK4 step of length ``h`` from time ``a`` to ``b`` (commands from inside the step:
     the last stage reads them at ``b`` from the left); with ``record`` > 0 (a step number) the
-    controller's outputs at its start go into the delay line. Returns the index of the first
-    non-finite state or -1, and the adaptation rate at its start."""
+    controller's outputs at its start go into the delay line; with ``row`` >= 0 the logged
+    signals at its start (its first stage's) go into ``AUX[row]``. Returns the index of the
+    first non-finite state or -1, and the adaptation rate at its start."""
     h2 = 0.5 * h
     closed_loop_deriv(a, z, D, k1, aux, M, ws, hist, code, False, True)
     rate = aux[N_AUX - 1]
+    if row >= 0:
+        for i in range(N_AUX):
+            AUX[row, i] = aux[i]
     if record > 0:
         _record(hist, record, aux)
     for i in range(nz):
@@ -449,6 +453,7 @@ def _integrate(z, dt, n_steps, log_every, D, env, TL, Z, AUX, work, aux, M, ws, 
     out[0] = STATUS_OK
     out[1] = n_steps
     out[2] = -1
+    pending = -1       # a logged row whose signals the next step's first stage provides
     for step in range(1, n_steps + 1):
         t0 = (step - 1) * dt
         t1 = step * dt
@@ -465,7 +470,8 @@ def _integrate(z, dt, n_steps, log_every, D, env, TL, Z, AUX, work, aux, M, ws, 
             if a != t0 or b != t1:
                 h = b - a
             bad, rate = _rk4(z, a, b, h, D, k1, k2, k3, k4, zt, aux, M, ws, hist,
-                             step if a == t0 and hist[0] > 0.0 else 0, code, nz)
+                             step if a == t0 and hist[0] > 0.0 else 0, code, nz, AUX,
+                             pending if a == t0 else -1)
             rdt = rate * h
             if rdt > max_rate_dt:
                 max_rate_dt = rdt
@@ -481,16 +487,19 @@ def _integrate(z, dt, n_steps, log_every, D, env, TL, Z, AUX, work, aux, M, ws, 
             _measure(t1, z, sn, y, False)
         clips += ctrl.cascade_post_step(z, y, C, ccode, nx, step, dt,
                                         ws[4 + n_modes:6 + n_modes])
+        pending = -1
         outside = _outside(z, env, n_modes)
-        if step % log_every == 0 or outside >= 0:
-            closed_loop_deriv(t1, z, D, zt, aux, M, ws, hist, code, False, True)
-            if n_logged < n_log_rows:
-                TL[n_logged] = t1
-                for i in range(nz):
-                    Z[n_logged, i] = z[i]
+        if (step % log_every == 0 or outside >= 0) and n_logged < n_log_rows:
+            TL[n_logged] = t1
+            for i in range(nz):
+                Z[n_logged, i] = z[i]
+            if outside >= 0 or step == n_steps:      # no next step: evaluate them here
+                closed_loop_deriv(t1, z, D, zt, aux, M, ws, hist, code, False, True)
                 for i in range(N_AUX):
                     AUX[n_logged, i] = aux[i]
-                n_logged += 1
+            else:          # the signals at (t1, z): the next step's first stage computes them
+                pending = n_logged
+            n_logged += 1
         if outside >= 0:
             out[0], out[1], out[2] = STATUS_ENVELOPE, step, outside
             break
