@@ -110,3 +110,24 @@ def test_a_hold_channel_with_an_early_last_breakpoint_is_caught_at_4_ms():
     if r.status is Status.DIVERGED:
         assert r.t_stiff_s < r.t_fail_s
     assert "run again with dt <=" in r.message
+
+
+def test_a_state_decaying_into_subnormal_numbers_is_set_to_zero():
+    """The baseline's speed-loop filter state decays towards zero in the gamma step; in the
+    subnormal range rounding holds it at a few units of the smallest one (measured before
+    the engine set such states to zero: -6e-323 from t = 89 s to the end, every operation on
+    it about a hundred times slower, the 400 s run twice as long). Now it reaches 0 exactly,
+    and no logged state or signal is subnormal."""
+    from l1hsv.sim import engine as E
+    from l1hsv.sim.simulate import prepare
+
+    p = prepare(None, "baseline", BUILTIN["gamma-step"], t_final=150.0)
+    TL, Z, AUX, n, status = E.runner(p.pk.code)(p.pk.z0, p.dt, p.n_steps, p.log_every,
+                                                p.pk.data, p.pk.env)[:5]
+    assert status == E.STATUS_OK and n == p.n_steps // p.log_every + 1
+    tiny = np.finfo(float).tiny
+    for X in (Z[:n], AUX[:n]):
+        assert not np.any((X != 0) & (np.abs(X) < tiny))
+    a, b = p.pk.cascade.slices["velocity"]
+    xf = Z[:n, p.pk.nx + a:p.pk.nx + b][:, -1]            # the loop's filter state (its last)
+    assert np.max(np.abs(xf)) > 1e-3 * np.max(np.abs(Z[:n, p.pk.nx + a])) and xf[-1] == 0.0

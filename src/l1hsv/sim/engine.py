@@ -52,6 +52,16 @@ E_VMIN, E_VMAX, E_HMIN, E_HMAX, E_ANG, E_Q, E_DE, E_XI = range(8)
 
 STATUS_OK, STATUS_NONFINITE, STATUS_ENVELOPE = 0, 1, 2
 
+#: The smallest normal double: a state smaller in magnitude after a step is set to zero.
+#: Subnormal numbers cost the CPU about a hundred times as much per operation, and a decaying
+#: state can get stuck among them: rounding in that range makes x (1 - c dt) round back to x
+#: (measured: the baseline's speed-loop filter state sat at -6e-323 from t = 89 s of the
+#: gamma step, and its 400 s run took 382 ms against 173 ms for paper-l1). No state of the
+#: model means anything at 1e-308; a run without subnormals is unchanged bit for bit.
+TINY = float(np.finfo(np.float64).tiny)
+#: The largest finite double.
+HUGE = float(np.finfo(np.float64).max)
+
 #: |lambda| dt above which the step check marks a run (explicit RK4 is stable to 2.79 on the
 #: negative real axis and 2.83 on the imaginary axis: a margin of about 10 %).
 STIFF_LIMIT = 2.5
@@ -415,9 +425,15 @@ def _rk4(z, a, b, h, D, k1, k2, k3, k4, zt, aux, M, ws, hist, record, code, nz, 
     h6 = h / 6.0
     bad = -1
     for i in range(nz):
-        z[i] += h6 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
-        if bad < 0 and not np.isfinite(z[i]):
-            bad = i
+        v = z[i] + h6 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
+        if not TINY <= abs(v) <= HUGE:   # the rare cases, one test: 0, subnormal, inf, NaN
+            if v == 0.0:
+                pass
+            elif abs(v) < TINY:          # subnormal: zero (see TINY)
+                v = 0.0
+            elif bad < 0:                # not finite
+                bad = i
+        z[i] = v
     return bad, rate
 
 
