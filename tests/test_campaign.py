@@ -341,10 +341,10 @@ def test_a_batch_of_mixed_structures_gives_the_rows_of_single_runs(monkeypatch):
     assert [strip(r) for r in cm.run_many(c, keys)] == alone
     real_case, real_finish = cm._case, ensemble.finish
 
-    def bad_case(campaign, i, controller, scenario):
+    def bad_case(campaign, drawn, i, controller, scenario):
         if (i, controller) == (1, "baseline"):
             raise ParameterError("EI", "drawn out of range")
-        return real_case(campaign, i, controller, scenario)
+        return real_case(campaign, drawn, i, controller, scenario)
 
     def bad_finish(prep, raw, wall):
         if prep.autopilot.controller == "mrac" and prep.vehicle.n_modes == 2:

@@ -396,8 +396,7 @@ def load_campaign(path) -> Campaign:
 
 # ---- one run -----------------------------------------------------------------------------------
 
-def _blank_row(campaign: Campaign, i: int, controller: str, scenario: str) -> dict:
-    drawn = campaign.draw(i)
+def _blank_row(campaign: Campaign, drawn: dict, i: int, controller: str, scenario: str) -> dict:
     return {"run": i, "controller": controller, "scenario": scenario, "status": "error",
             "message": "", **{d.column: drawn[d.quantity] for d in campaign.dispersions},
             **dict.fromkeys(METRICS, math.nan), HF_METRIC: math.nan, "t_fail_s": math.nan,
@@ -405,16 +404,15 @@ def _blank_row(campaign: Campaign, i: int, controller: str, scenario: str) -> di
             "trajectory": [], "command": []}
 
 
-def _case(campaign: Campaign, i: int, controller: str, scenario: str):
-    """Draw ``i`` flown by ``controller`` on ``scenario``: a :class:`~l1hsv.sim.ensemble.Case`
-    at the campaign's step (raises :class:`~l1hsv.errors.L1HSVError` for a draw that cannot
-    be built)."""
+def _case(campaign: Campaign, drawn: dict, i: int, controller: str, scenario: str):
+    """Draw ``i`` (its numbers ``drawn``, :meth:`Campaign.draw`) flown by ``controller`` on
+    ``scenario``: a :class:`~l1hsv.sim.ensemble.Case` at the campaign's step (raises
+    :class:`~l1hsv.errors.L1HSVError` for a draw that cannot be built)."""
     from l1hsv.sim.ensemble import Case
     from l1hsv.studies import _inputs
     from l1hsv.vehicle.atmosphere import US76, Atmosphere
     from l1hsv.vehicle.model import Vehicle
 
-    drawn = campaign.draw(i)
     sc = _inputs.scenario(scenario, campaign.base_dir)
     ap = _inputs.autopilot(controller, campaign.base_dir)
     factors = {q: v for q, v in drawn.items() if q not in VALUE_QUANTITIES}
@@ -477,12 +475,13 @@ def run_many(campaign: Campaign, keys: Iterable[tuple[int, str, str]]) -> list[d
     from l1hsv.sim.simulate import simulate
 
     keys = list(keys)
-    rows = [_blank_row(campaign, *k) for k in keys]
+    drawn = [campaign.draw(k[0]) for k in keys]
+    rows = [_blank_row(campaign, d, *k) for d, k in zip(drawn, keys, strict=True)]
     t0 = time.perf_counter()
     cases, where = [], []
     for n, k in enumerate(keys):
         try:
-            cases.append(_case(campaign, *k))
+            cases.append(_case(campaign, drawn[n], *k))
             where.append(n)
         except L1HSVError as exc:
             rows[n]["message"] = str(exc)
