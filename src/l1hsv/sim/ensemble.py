@@ -32,9 +32,13 @@ from l1hsv.sim.simulate import DEFAULT_DT, Prepared, finish, prepare, simulate
 #: more evenly).
 LANES = 8
 
-#: The keywords of :func:`simulate` a case may override (all but the four a case names).
-OVERRIDES = tuple(k for k in inspect.signature(simulate).parameters
-                  if k not in ("vehicle", "autopilot", "scenario", "dt"))
+#: The keywords of :func:`simulate` a case names, and those it may override (all the others).
+NAMED = ("scenario", "vehicle", "autopilot", "dt")
+OVERRIDES = tuple(k for k in inspect.signature(simulate).parameters if k not in NAMED)
+
+
+def _not_a_keyword(field: str, allowed) -> ParameterError:
+    return ParameterError(field, "is not a keyword of simulate; allowed: " + ", ".join(allowed))
 
 
 @dataclass(frozen=True)
@@ -57,8 +61,7 @@ class Case:
                                               f"{type(self.overrides).__name__}")
         for key in self.overrides:
             if key not in OVERRIDES:
-                raise ParameterError(f"overrides.{key}", "is not a keyword of simulate; "
-                                     "allowed: " + ", ".join(OVERRIDES))
+                raise _not_a_keyword(f"overrides.{key}", OVERRIDES)
 
     def prepare(self) -> Prepared:
         """The case checked, trimmed, designed and packed (:func:`~l1hsv.sim.simulate.prepare`)."""
@@ -74,15 +77,12 @@ def _as_case(c, i: int) -> Case:
     if isinstance(c, Case):
         return c
     if isinstance(c, Mapping):
-        unknown = [k for k in c if k not in ("scenario", "vehicle", "autopilot", "dt",
-                                             *OVERRIDES)]
+        unknown = [k for k in c if k not in NAMED + OVERRIDES]
         if unknown:
-            raise ParameterError(f"cases[{i}].{unknown[0]}", "is not a keyword of simulate; "
-                                 "allowed: scenario, vehicle, autopilot, dt, "
-                                 + ", ".join(OVERRIDES))
+            raise _not_a_keyword(f"cases[{i}].{unknown[0]}", NAMED + OVERRIDES)
         if "scenario" not in c:
             raise ParameterError(f"cases[{i}]", "needs a scenario")
-        named = {k: c[k] for k in ("scenario", "vehicle", "autopilot", "dt") if k in c}
+        named = {k: c[k] for k in NAMED if k in c}
         return Case(**named, overrides={k: v for k, v in c.items() if k in OVERRIDES})
     raise ParameterError(f"cases[{i}]", f"must be a Case or a mapping of simulate's keywords, "
                                         f"got {type(c).__name__}")
