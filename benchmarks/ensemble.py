@@ -71,6 +71,7 @@ def _rel_diff(a, b) -> float:
 
 def measure(runs: int, workers: int, sample: int, modes: int, controller: str) -> dict:
     from l1hsv import Case, simulate, simulate_iter
+    from l1hsv.sim import lanes as VL
 
     cs = cases(runs, modes, controller)
     warm = cs[0]
@@ -106,7 +107,7 @@ def measure(runs: int, workers: int, sample: int, modes: int, controller: str) -
             "statuses": dict(statuses),
             "loop_s_per_run_median": float(np.median(loop)),
             "beyond_loop_s_per_run": wall * workers / runs - float(np.mean(loop)),
-            "lanes": "advanced one after the other (no vector-lane kernel yet)"}
+            "lanes": f"{VL.B} per batch, advanced together (l1hsv.sim.lanes)"}
 
 
 def main(argv=None) -> int:

@@ -9,9 +9,9 @@ the GIL) through :func:`run_lanes`, the seam of the ensemble path.
 
 Each result equals the one ``simulate`` gives for the same case, bit for bit: the lanes run the
 same compiled code on the same packed inputs (``tests/test_ensemble.py`` checks every shipped
-controller, 1 and 3 modes, and a batch in which some runs diverge). Today the lanes of a batch
-advance one after the other; an engine that advances them together in vector lanes plugs in
-beneath :func:`run_lanes` without changing this module's interface or results.
+controller, 1 and 3 modes, and a batch in which some runs diverge). Runs that can share a batch
+advance together in vector lanes (:mod:`l1hsv.sim.lanes`), the others one after the other
+through the single-run loop.
 """
 
 from __future__ import annotations
@@ -30,7 +30,7 @@ from l1hsv.sim.simulate import DEFAULT_DT, Prepared, finish, prepare, simulate
 #: Largest number of lanes in one batch (chosen: the probe of the vector-lane engine found the
 #: batch size hardly mattered from 8 to 64; smaller batches share the work among the threads
 #: more evenly).
-LANES = 8
+LANES = 8   # = l1hsv.sim.lanes.B
 
 #: The keywords of :func:`simulate` a case names, and those it may override (all the others).
 NAMED = ("scenario", "vehicle", "autopilot", "dt")
@@ -89,23 +89,82 @@ def _as_case(c, i: int) -> Case:
 
 
 def run_lanes(code: int, lanes: Sequence[tuple], dt: float, n_steps: int,
-              log_every: int) -> tuple[list[tuple], list[float]]:
+              log_every: int, vector: bool = True) -> tuple[list[tuple], list[float]]:
     """Run a batch of lanes sharing the structure ``code`` and the step grid (``dt``,
     ``n_steps``, ``log_every``); each lane ``(z0, D, env)`` (:func:`l1hsv.sim.engine.pack_data`),
     each result the tuple of :func:`l1hsv.sim.engine.run_closed_loop`, in order, and each
-    lane's loop time [s] (compiling or loading the loop excluded). Lanes are independent: one
-    that diverges stops alone and changes no other. Today the lanes advance one after the other
-    through the single-run loop (:func:`l1hsv.sim.engine.runner`: the same compiled code, so
-    each lane equals its single run bit for bit)."""
+    lane's loop time [s] (compiling or loading the loop excluded; lanes that advance together
+    share their batch's time equally). Lanes are independent: one that diverges stops alone
+    and changes no other.
+
+    With ``vector`` (the default), lanes of equal :func:`l1hsv.sim.lanes.lane_key` advance
+    together, :data:`l1hsv.sim.lanes.B` at a time, through the vector-lane loop
+    (:mod:`l1hsv.sim.lanes`); a lane alone of its kind, and every lane with ``vector=False``,
+    runs through the single-run loop (:func:`l1hsv.sim.engine.runner`). Either way each lane
+    equals its single run bit for bit."""
+    from l1hsv.sim import lanes as VL
+
+    raws: list = [None] * len(lanes)
+    walls: list = [0.0] * len(lanes)
+    groups: dict = {}
+    for i, (_, D, _) in enumerate(lanes):
+        key = VL.lane_key(code, D) if vector else None
+        groups.setdefault(key if key is not None else ("single", i), []).append(i)
+    for key, idx in groups.items():
+        if key[0] == "single" or len(idx) == 1:
+            r, w = _run_single(code, [lanes[i] for i in idx], float(dt), int(n_steps),
+                               int(log_every))
+        else:
+            r, w = _run_vector(code, [lanes[i] for i in idx], float(dt), int(n_steps),
+                               int(log_every))
+        for i, ri, wi in zip(idx, r, w, strict=True):
+            raws[i], walls[i] = ri, wi
+    return raws, walls
+
+
+def _run_single(code, lanes, dt, n_steps, log_every):
     run = E.runner(code)
     if not run.signatures and lanes:         # compile or load once, outside the timings
         z0, D, env = lanes[0]
-        run(z0, float(dt), 1, 1, D, env)
+        run(z0, dt, 1, 1, D, env)
     raws, walls = [], []
     for z0, D, env in lanes:
         t0 = time.perf_counter()
-        raws.append(run(z0, float(dt), int(n_steps), int(log_every), D, env))
+        raws.append(run(z0, dt, n_steps, log_every, D, env))
         walls.append(time.perf_counter() - t0)
+    return raws, walls
+
+
+def _run_vector(code, lanes, dt, n_steps, log_every):
+    import numpy as np
+
+    from l1hsv.sim import lanes as VL
+
+    run = VL.runner(code)
+    raws, walls = [], []
+    for start in range(0, len(lanes), VL.B):
+        part = list(lanes[start:start + VL.B])
+        k = len(part)
+        if k == 1:                               # a lane left over: alone, the single loop
+            r, w = _run_single(code, part, dt, n_steps, log_every)
+            raws += r
+            walls += w
+            continue
+        part += [part[0]] * (VL.B - k)           # unused lanes: copies of the first, unlogged
+        Z0 = np.array([z0 for z0, _, _ in part], dtype=float)
+        Dl = np.array([D for _, D, _ in part], dtype=float)
+        ENV = np.array([env for _, _, env in part], dtype=float)
+        live = np.array([1] * k + [0] * (VL.B - k), dtype=np.int64)
+        if not run.signatures:               # compile or load once, outside the timings
+            run(Z0, Dl, ENV, live, dt, 1, 1)
+        t0 = time.perf_counter()
+        TL, ZL, AL, NL, OUT = run(Z0, Dl, ENV, live, dt, n_steps, log_every)
+        wall = (time.perf_counter() - t0) / k
+        for j in range(k):
+            o = OUT[j]
+            raws.append((TL[j], ZL[j], AL[j], int(NL[j]), int(o[0]), int(o[1]), int(o[2]),
+                         int(o[3]), int(o[4]), float(o[5])))
+            walls.append(wall)
     return raws, walls
 
 

@@ -60,7 +60,7 @@ def density_and_sound_speed(h: float, table: np.ndarray) -> tuple[float, float]:
     """(rho [kg/m^3], a [m/s]) at geometric altitude ``h`` [m]; clamps outside the table."""
     n = int(table[2])
     s = (h - table[0]) / table[1]
-    if s < 0.0:
+    if not s >= 0.0:        # below the table, or NaN (a diverging run's stage): the bottom row
         s = 0.0
     elif s > n - 1.000001:
         s = n - 1.000001

@@ -1,0 +1,1004 @@
+"""The closed loop in vector lanes: :data:`B` runs of one structure advance together.
+
+The same loop as :mod:`l1hsv.sim.engine` (plant, controller, RK4 with split steps, step check,
+divergence, logging), with each run in a lane: every quantity of a run is one element of a
+row of :data:`B` values, and the arithmetic runs as loops over the lanes that LLVM turns into
+packed vector instructions. Each lane does the same IEEE operations in the same order as the
+single-run kernels (fastmath stays off), so a lane's results equal its single run's bit for
+bit (``tests/test_lanes.py``).
+
+**Layout.** Everything the vector loops touch lives in one flat buffer ``W`` with the lane index
+innermost, ``W[k * B + lane]``, and every offset ``k`` a compile-time constant of the structure
+code (:func:`offsets`): the states, the four RK4 stages, the mass matrices, the signals between
+the controller's loops, then the runs' vehicle parameters ``P`` and controller block ``C``. LLVM
+vectorises such loops only when it can prove that the loads and stores of different lanes do
+not overlap: with one buffer and constant offsets it can; with one array per quantity its
+alias checks give up.
+
+**Scalar parts.** What cannot run in packed form is done lane by lane before each evaluation:
+the commands (table lookups), the sensors' noise, the input delays, the sines and cosines and
+the atmosphere (library calls and table lookups); and after each step the projection's clips,
+the envelope check and the logging.
+
+**Branches.** A test that can differ from run to run is computed on both sides and selected
+per lane (the projection operator, the limits, anti-windup, the law of each loop). Only the
+structural filter's sections (their number, order and channel) must be the same in every lane:
+:func:`lane_key` says which runs can share a batch (the same structure, data layout, step
+breakpoints and filter sections).
+
+**Failed lanes.** A lane that diverges records its status and step and stops being logged; its
+state is set back to its initial one so that it keeps computing finite numbers (its results
+are not used). The batch ends when no lane is running.
+"""
+
+from __future__ import annotations
+
+import functools
+
+import numba
+import numpy as np
+
+from l1hsv._numba import kernel, njit
+from l1hsv.autopilot import cascade as ctrl
+from l1hsv.l1 import layout as L
+from l1hsv.sim import engine as E
+from l1hsv.vehicle import kernel as VK
+from l1hsv.vehicle.atmosphere import density_and_sound_speed, table_gravity
+
+#: Lanes per batch (a compile-time constant: 8 doubles are two AVX2 or one AVX-512 vector;
+#: a smaller batch fills the rest with copies of its first lane, not logged).
+B = 8
+
+_LAW_MRAC, _LAW_FIXED, _LAW_PW = float(L.LAW_MRAC), float(L.LAW_FIXED), float(L.LAW_PIECEWISE)
+
+
+# ---- layout ---------------------------------------------------------------------------------
+@njit(inline="always")
+def design_size(n, nd):
+    """Length of a packed design of the projection laws (:meth:`L1Design.pack`)."""
+    return L.HEADER + n * n + 2 * n + nd * nd + 2 * nd
+
+
+@njit(inline="always")
+def offsets(code):
+    """Row offsets in ``W`` (multiply by :data:`B`): states z, stages k1..k4, stage state zt,
+    initial state z0, mass matrix M (N x N), its right-hand side R, trig (sin/cos of theta,
+    gamma, delta_e), air (rho, g), commands (3), measurement (5), delayed outputs (2), delay
+    flags, plant input (2), aux, filtered pitch measurement (2), the loops' signals, then P and
+    C (offsets of P, of C, of C's autopilot vector and four designs, of its sensor filter)."""
+    n_modes, nx, nz, ccode = E._layout(code)
+    _, lo, sp, sg, sv, sa = ctrl.layout(ccode, nx)
+    N = 4 + n_modes
+    oz = 0
+    ok1 = oz + nz
+    ozt = ok1 + 4 * nz
+    oz0 = ozt + nz
+    om = oz0 + nz
+    orr = om + N * N
+    otr = orr + N
+    oair = otr + 6
+    orc = oair + 2
+    oy = orc + 3
+    oud = oy + 5
+    ofl = oud + 2
+    oub = ofl + 1
+    oaux = oub + 2
+    oxm = oaux + E.N_AUX
+    osig = oxm + 2
+    odz = osig + 16
+    obad = odz + nz
+    ocl = obad + 1             # clips of the step, per lane
+    oout = ocl + 1             # first state outside the envelope (-1: none)
+    obz = oout + 1             # first non-finite state (-1: none)
+    oenv = obz + 1             # the envelope (8)
+    op = oenv + 8
+    oc = op + VK.N_SCALARS + 4 * n_modes + 2 * n_modes * n_modes
+    oap = oc + ctrl.N_CBLOCKS + 1
+    opp = oap + ctrl.N_AP
+    opg = opp + design_size(sp[0], sp[1])
+    opv = opg + design_size(sg[0], sg[1])
+    opa = opv + design_size(sv[0], sv[1])
+    opf = opa + design_size(sa[0], sa[1])
+    return (oz, ok1, ozt, oz0, om, orr, otr, oair, orc, oy, oud, ofl, oub, oaux, oxm, osig,
+            op, oc, oap, (opp, opg, opv, opa), opf, odz, obad, ocl, oout, obz, oenv)
+
+
+# signals between the loops (rows after osig)
+S_XA, S_XG, S_XV, S_GC, S_TC, S_TT, S_DC, S_RA, S_RG, S_RV, S_RP = range(11)
+S_CMD, S_U, S_RATE, S_RATE_ALL, S_NOMA = 11, 12, 13, 14, 15
+
+
+# ---- which runs can share a batch (Python) ------------------------------------------------
+def lane_key(code: int, D: np.ndarray):
+    """A key equal for runs that can share a batch, or None for a run the vector lanes do not
+    take (the piecewise law). Runs of the structure ``code`` with data vectors ``D``
+    (:func:`l1hsv.sim.engine.pack_data`) share a batch when their keys are equal: the same
+    data layout (block offsets), the same breakpoint times and structural filters with the
+    same sections; :func:`offsets` must also describe their packed controller."""
+    offs = offsets(code)
+    C = E._block(D, E.D_C)
+    rel = [offs[18] - offs[17], *(o - offs[17] for o in offs[19]), offs[20] - offs[17]]
+    if [int(C[i]) for i in range(ctrl.N_CBLOCKS)] != rel \
+            or E._block(D, E.D_P).size != offs[17] - offs[16]:
+        return None
+    if any(E._block(C, blk)[L.LAW] == _LAW_PW
+           for blk in (ctrl.C_PP, ctrl.C_PG, ctrl.C_PV, ctrl.C_PA)):
+        return None
+    F = E._block(C, ctrl.C_PF)
+    sections = tuple((F[b], F[b + 1]) for b in range(1, F.size, ctrl.SECTION_WIDTH))
+    return (code, D.size, D[:E.N_BLOCKS + 1].tobytes(), E._block(D, E.D_TB).tobytes(),
+            C[:ctrl.N_CBLOCKS + 1].tobytes(), sections)
+
+
+# ---- scalar parts, lane by lane ------------------------------------------------------------------
+@kernel
+def _prepass(W, Dl, HIST, UDl, t, code, left, blocks, same_cmd):
+    """Per lane: the commands, the measurement, the delayed outputs, the sines and cosines,
+    the air (what the vector loops read), at the states of the rows of zt. With
+    ``same_cmd`` (every lane has the same command tables) the commands are looked up once."""
+    numba.literally(code)
+    (oz_, ok1, ozt, oz0, om, orr, otr, oair, orc, oy, oud, ofl, oub, oaux, oxm, osig,
+     op, oc, oap, odes, opf, odz, obad, ocl, oout, obz, oenv) = offsets(code)
+    oz = ozt
+    bct, bcv, bco, bsn, batm = blocks
+    if same_cmd:
+        D = Dl[0]
+        ct, cv, co = D[bct[0]:bct[1]], D[bcv[0]:bcv[1]], D[bco[0]:bco[1]]
+        for k in range(3):
+            v = E.interp_command(t, ct, cv, int(co[k]), int(co[k + 1]), left)
+            for lane in range(B):
+                W[(orc + k) * B + lane] = v
+    for lane in range(B):
+        D = Dl[lane]
+        sn, atm = D[bsn[0]:bsn[1]], D[batm[0]:batm[1]]
+        if not same_cmd:
+            ct, cv, co = D[bct[0]:bct[1]], D[bcv[0]:bcv[1]], D[bco[0]:bco[1]]
+            for k in range(3):
+                W[(orc + k) * B + lane] = E.interp_command(t, ct, cv, int(co[k]),
+                                                           int(co[k + 1]), left)
+        nnoise = int(sn[E.SN_N])
+        jn = -1
+        if nnoise > 0:
+            x = t / sn[E.SN_PERIOD]
+            j = int(np.ceil(x - 1e-9)) - 1 if left else int(np.floor(x + 1e-9))
+            jn = E.SN_HEADER + E.N_MEASURED * min(max(j, 0), nnoise - 1)
+        for k in range(E.N_MEASURED):
+            v = W[(oz + k) * B + lane]
+            if jn >= 0:
+                v += sn[jn + k]
+            W[(oy + k) * B + lane] = v
+        hist = HIST[lane]
+        flags = E._delay_flags(sn, hist)
+        W[ofl * B + lane] = flags
+        if flags:
+            ud = UDl[lane]
+            E._delayed(t, sn, hist, ud)
+            W[oud * B + lane] = ud[0]
+            W[(oud + 1) * B + lane] = ud[1]
+        th = W[(oz + VK.THETA) * B + lane]
+        gam = W[(oz + VK.GAMMA) * B + lane]
+        de = W[(oz + VK.DE) * B + lane]
+        W[otr * B + lane] = np.sin(th)
+        W[(otr + 1) * B + lane] = np.cos(th)
+        W[(otr + 2) * B + lane] = np.sin(gam)
+        W[(otr + 3) * B + lane] = np.cos(gam)
+        W[(otr + 4) * B + lane] = np.sin(de)
+        W[(otr + 5) * B + lane] = np.cos(de)
+        h = W[(oz + VK.H) * B + lane]
+        rho, _ = density_and_sound_speed(h, atm)
+        W[oair * B + lane] = rho
+        W[(oair + 1) * B + lane] = table_gravity(h, atm, W[(op + VK.P_G0) * B + lane],
+                                                 W[(op + VK.P_RE) * B + lane])
+
+
+# ---- the plant, in lanes -----------------------------------------------------------------
+@kernel
+def _plant(W, code):
+    """The vehicle's derivative (:func:`l1hsv.vehicle.kernel.vehicle_rhs_sized`) of every
+    lane at the states of the rows of zt into the rows of dz: mass matrix, right-hand side,
+    LDL^T solve, state derivative."""
+    numba.literally(code)
+    n_modes = code & 15
+    n = n_modes
+    N = 4 + n
+    offs = offsets(code)
+    om, orr, otr, oair, oub, op = offs[4], offs[5], offs[6], offs[7], offs[12], offs[16]
+    oz, odz = offs[2], offs[21]
+    ob1 = op + VK.N_SCALARS
+    ob2, ophl, odphl = ob1 + n, ob1 + 2 * n, ob1 + 3 * n
+    oK1 = ob1 + 4 * n
+    oK3 = oK1 + n * n
+    oxi, odxi = oz + VK.XI0, oz + VK.XI0 + n
+    for l in range(B):
+        m0, I0, sig, ll, a = (W[(op + VK.P_M0) * B + l], W[(op + VK.P_I0) * B + l],
+                              W[(op + VK.P_SIGMA) * B + l], W[(op + VK.P_L) * B + l],
+                              W[(op + VK.P_A) * B + l])
+        mt, It, d = (W[(op + VK.P_MT) * B + l], W[(op + VK.P_IT) * B + l],
+                     W[(op + VK.P_D) * B + l])
+        Sb, Jb = W[(op + VK.P_SB) * B + l], W[(op + VK.P_JB) * B + l]
+        Vt = W[(oz + VK.V) * B + l]
+        q = W[(oz + VK.Q) * B + l]
+        de = W[(oz + VK.DE) * B + l]
+        dde = W[(oz + VK.DDE) * B + l]
+        T, Ma = W[oub * B + l], W[(oub + 1) * B + l]
+        sth, cth = W[otr * B + l], W[(otr + 1) * B + l]
+        sg, cg = W[(otr + 2) * B + l], W[(otr + 3) * B + l]
+        sd, cd = W[(otr + 4) * B + l], W[(otr + 5) * B + l]
+        sa, ca = sth * cg - cth * sg, cth * cg + sth * sg
+        alpha = W[(oz + VK.THETA) * B + l] - W[(oz + VK.GAMMA) * B + l]
+
+        wl = 0.0
+        dwl = 0.0
+        b1xi = 0.0
+        b1dxi = 0.0
+        for i in range(n):
+            phl = W[(ophl + i) * B + l]
+            b1 = W[(ob1 + i) * B + l]
+            xi = W[(oxi + i) * B + l]
+            dxi = W[(odxi + i) * B + l]
+            wl += phl * xi
+            dwl += phl * dxi
+            b1xi += b1 * xi
+            b1dxi += b1 * dxi
+        xik1xi = 0.0
+        xik1dxi = 0.0
+        for i in range(n):
+            k1xi_i = 0.0
+            for j in range(n):
+                k1xi_i += W[(oK1 + i * n + j) * B + l] * W[(oxi + j) * B + l]
+            xik1xi += W[(oxi + i) * B + l] * k1xi_i
+            xik1dxi += W[(odxi + i) * B + l] * k1xi_i
+
+        mass = m0 + sig * ll + mt
+        lx = a + ll + d * cd
+        ly = wl + d * sd
+        # mass matrix: the lower triangle and the diagonal (what the solve reads)
+        W[(om + 0) * B + l] = mass
+        W[(om + N + 0) * B + l] = 0.0
+        W[(om + N + 1) * B + l] = mass
+        W[(om + 2 * N + 0) * B + l] = -(sig * b1xi + mt * ly)
+        W[(om + 2 * N + 1) * B + l] = sig * Sb + mt * lx
+        W[(om + 3 * N + 0) * B + l] = -mt * d * sd
+        W[(om + 3 * N + 1) * B + l] = mt * d * cd
+        W[(om + 2 * N + 2) * B + l] = (I0 + It + sig * (xik1xi + Jb)
+                                       + mt * (ly * ly + lx * lx))
+        W[(om + 3 * N + 2) * B + l] = It + mt * d * (ly * sd + lx * cd)
+        W[(om + 3 * N + 3) * B + l] = It + mt * d * d
+        for i in range(n):
+            phl = W[(ophl + i) * B + l]
+            W[(om + (4 + i) * N + 0) * B + l] = 0.0
+            W[(om + (4 + i) * N + 1) * B + l] = sig * W[(ob1 + i) * B + l] + mt * phl
+            W[(om + (4 + i) * N + 2) * B + l] = (sig * (a * W[(ob1 + i) * B + l]
+                                                        + W[(ob2 + i) * B + l])
+                                                 + mt * lx * phl)
+            W[(om + (4 + i) * N + 3) * B + l] = mt * d * cd * phl
+            for j in range(i + 1):
+                W[(om + (4 + i) * N + 4 + j) * B + l] = (
+                    sig * W[(oK1 + j * n + i) * B + l] + mt * W[(ophl + j) * B + l] * phl)
+
+        w = q + dde
+        t1 = -(a + ll) * q * q - 2.0 * dwl * q - d * w * w * cd
+        t2 = -wl * q * q - d * w * w * sd
+        hb0 = sig * (-Sb * q * q - 2.0 * q * b1dxi) + mt * t1
+        hb1 = -sig * q * q * b1xi + mt * t2
+        hb2 = 2.0 * sig * q * xik1dxi + mt * (-ly * t1 + lx * t2)
+        hb3 = mt * d * (-sd * t1 + cd * t2)
+
+        g = W[(oair + 1) * B + l]
+        rho = W[oair * B + l]
+        qs = 0.5 * rho * Vt * Vt * W[(op + VK.P_S) * B + l]
+        cl = (W[(op + VK.P_CL0) * B + l] + W[(op + VK.P_CLA) * B + l] * alpha
+              + W[(op + VK.P_CLD) * B + l] * de)
+        cdr = (W[(op + VK.P_CD0) * B + l] + W[(op + VK.P_CDA) * B + l] * alpha
+               + W[(op + VK.P_CDA2) * B + l] * alpha * alpha
+               + W[(op + VK.P_CDD) * B + l] * de + W[(op + VK.P_CDD2) * B + l] * de * de)
+        cm = (W[(op + VK.P_CM0) * B + l] + W[(op + VK.P_CMA) * B + l] * alpha
+              + W[(op + VK.P_CMD) * B + l] * de)
+        Lf, Df, Mom = qs * cl, qs * cdr, qs * W[(op + VK.P_CBAR) * B + l] * cm
+        F1 = Df * ca - Lf * sa
+        F2 = -Lf * ca - Df * sa
+        mg = m0 + sig * ll
+        W[orr * B + l] = F1 - T + mg * g * sth - hb0
+        W[(orr + 1) * B + l] = F2 + mg * g * cth - hb1
+        W[(orr + 2) * B + l] = Mom + sig * g * (Sb * cth - sth * b1xi) - hb2
+        W[(orr + 3) * B + l] = Ma - hb3
+        for i in range(n):
+            k1xi_i = 0.0
+            k1dxi_i = 0.0
+            k3xi_i = 0.0
+            for j in range(n):
+                k1 = W[(oK1 + i * n + j) * B + l]
+                k1xi_i += k1 * W[(oxi + j) * B + l]
+                k1dxi_i += k1 * W[(odxi + j) * B + l]
+                k3xi_i += W[(oK3 + i * n + j) * B + l] * W[(oxi + j) * B + l]
+            W[(orr + 4 + i) * B + l] = (
+                sig * g * cth * W[(ob1 + i) * B + l] - W[(op + VK.P_EI) * B + l] * k3xi_i
+                - W[(op + VK.P_C) * B + l] * k1dxi_i - Ma * W[(odphl + i) * B + l]
+                + sig * q * q * k1xi_i - mt * W[(ophl + i) * B + l] * t2)
+
+    # LDL^T solve of M z = R (engine: solve_spd), the lanes innermost (LLVM keeps the loops
+    # over the matrix's rows and columns; a lane loop inside them is what it vectorises)
+    obad = offs[22]
+    for l in range(B):
+        W[obad * B + l] = 0.0
+    for j in range(N):
+        ojj = om + j * N + j
+        for k in range(j):
+            ojk, okk = om + j * N + k, om + k * N + k
+            for l in range(B):
+                mjk = W[ojk * B + l]
+                W[ojj * B + l] = W[ojj * B + l] - mjk * mjk * W[okk * B + l]
+        for l in range(B):
+            s = W[ojj * B + l]
+            W[obad * B + l] = 1.0 if s <= 0.0 else W[obad * B + l]
+            if j > 0:
+                W[(om + j) * B + l] = 1.0 / s
+        for i in range(j + 1, N):
+            oij = om + i * N + j
+            for k in range(j):
+                oik, ojk, okk = om + i * N + k, om + j * N + k, om + k * N + k
+                for l in range(B):
+                    W[oij * B + l] = (W[oij * B + l]
+                                      - W[oik * B + l] * W[ojk * B + l] * W[okk * B + l])
+            for l in range(B):
+                W[oij * B + l] = W[oij * B + l] * (1.0 / W[ojj * B + l])
+    for i in range(N):
+        for k in range(i):
+            oik = om + i * N + k
+            for l in range(B):
+                W[(orr + i) * B + l] = W[(orr + i) * B + l] - W[oik * B + l] * W[(orr + k) * B + l]
+    for l in range(B):
+        W[orr * B + l] = W[orr * B + l] / W[om * B + l]
+    for i in range(1, N):
+        for l in range(B):
+            W[(orr + i) * B + l] = W[(orr + i) * B + l] * W[(om + i) * B + l]
+    for i in range(N - 1, -1, -1):
+        for k in range(i + 1, N):
+            oki = om + k * N + i
+            for l in range(B):
+                W[(orr + i) * B + l] = W[(orr + i) * B + l] - W[oki * B + l] * W[(orr + k) * B + l]
+    for i in range(N):
+        for l in range(B):
+            W[(orr + i) * B + l] = np.nan if W[obad * B + l] != 0.0 else W[(orr + i) * B + l]
+
+    for l in range(B):
+        Vt = W[(oz + VK.V) * B + l]
+        sth, cth = W[otr * B + l], W[(otr + 1) * B + l]
+        sg, cg = W[(otr + 2) * B + l], W[(otr + 3) * B + l]
+        sa, ca = sth * cg - cth * sg, cth * cg + sth * sg
+        z0, z1 = W[orr * B + l], W[(orr + 1) * B + l]
+        W[(odz + VK.H) * B + l] = Vt * sg
+        W[(odz + VK.V) * B + l] = -z0 * ca + z1 * sa
+        W[(odz + VK.GAMMA) * B + l] = (-z0 * sa - z1 * ca) / Vt
+        W[(odz + VK.THETA) * B + l] = W[(oz + VK.Q) * B + l]
+        W[(odz + VK.Q) * B + l] = W[(orr + 2) * B + l]
+        W[(odz + VK.DE) * B + l] = W[(oz + VK.DDE) * B + l]
+        W[(odz + VK.DDE) * B + l] = W[(orr + 3) * B + l]
+        for i in range(n):
+            W[(odz + VK.XI0 + i) * B + l] = W[(oz + VK.XI0 + n + i) * B + l]
+            W[(odz + VK.XI0 + n + i) * B + l] = W[(orr + 4 + i) * B + l]
+
+
+# ---- the controller, in lanes ------------------------------------------------------------
+@njit(inline="always")
+def _proj(theta, y, centre, half_width, eps):
+    """:func:`l1hsv.l1.projection.proj_scalar` without branches."""
+    d = theta - centre
+    w2 = half_width * half_width
+    num = (eps + 1.0) * d * d - w2
+    res = y * (1.0 - num / (eps * w2))
+    return y if (d * y <= 0.0) | (num <= 0.0) else res
+
+
+@njit(inline="always")
+def _layer2(theta, y, centre, half_width, eps, gain):
+    """:func:`l1hsv.l1.core._layer_rate2` without branches."""
+    d = theta - centre
+    w2 = half_width * half_width
+    g = gain * y * 2.0 * (eps + 1.0) * d / (eps * w2)
+    return 0.0 if (d * y <= 0.0) | ((eps + 1.0) * d * d <= w2) else g * g
+
+
+@kernel
+def _law(W, code, k, monitor):
+    """Loop ``k`` of :data:`l1hsv.autopilot.cascade.LOOPS` in every lane
+    (:func:`l1hsv.autopilot.cascade._limited_loop` with the law of
+    :func:`l1hsv.l1.core.law_deriv_at`; compiled per structure and loop, every offset a
+    constant): reads the reference, nominal command, limits and scale from the signal rows
+    (r at S_CMD, nominal at S_U, lo at S_RATE, hi at S_RATE_ALL, scale at S_NOMA) and writes
+    back the command (S_CMD), the law's signal (S_U) and, with ``monitor``, the rate squared
+    (S_RATE)."""
+    numba.literally(code)
+    numba.literally(k)
+    numba.literally(monitor)
+    n_modes, nx, nz, ccode = E._layout(code)
+    end, ostates, sp, sg, sv, sa = ctrl.layout(ccode, nx)
+    offs = offsets(code)
+    osig = offs[15]
+    o = ostates[k]
+    n, nd, nth = (sp, sg, sv, sa)[k]
+    p = offs[19][k]
+    ox = (offs[14], osig + S_XG, osig + S_XV, osig + S_XA)[k]
+    oa, ob, opb, oad, obd, occ = L.param_offsets(n, nd)
+    i_th, i_si, i_om, i_d = L.state_offsets(n, nth)
+    zo, dzo = offs[2] + o, offs[21] + o
+    for l in range(B):
+        r = W[(osig + S_CMD) * B + l]
+        nominal = W[(osig + S_U) * B + l]
+        lo = W[(osig + S_RATE) * B + l]
+        hi = W[(osig + S_RATE_ALL) * B + l]
+        s = W[(osig + S_NOMA) * B + l]
+        law = W[(p + L.LAW) * B + l]
+        eps = W[(p + L.EPS) * B + l]
+        # regressor: inf-norm, or theta^T x
+        regn = 0.0
+        for i in range(n):
+            ax = abs(W[(ox + i) * B + l])
+            regn = ax if ax > regn else regn
+        thr_st = 0.0
+        for i in range(nth):
+            thr_st += W[(zo + i_th + i) * B + l] * W[(ox + i) * B + l]
+        by_norm = W[(p + L.REG) * B + l] == 0.0
+        reg = regn if by_norm else 0.0
+        thr = W[(zo + i_th) * B + l] * regn if by_norm else thr_st
+        sigma = W[(zo + i_si) * B + l]
+        omega = W[(zo + i_om) * B + l]
+        # the law's signal
+        chi = 0.0
+        for i in range(nd):
+            chi += W[(p + occ + i) * B + l] * W[(zo + i_d + i) * B + l]
+        u_l1 = -W[(p + L.K) * B + l] * chi
+        u_mr = (W[(p + L.KG) * B + l] * r - thr - sigma) / omega
+        u = u_mr if law == _LAW_MRAC else u_l1
+        # the limited command, the signal the plant gets
+        raw = nominal + s * u
+        cmd = lo if raw < lo else (hi if raw > hi else raw)
+        ua = u if cmd == raw else (cmd - nominal) / s
+        # adaptive laws
+        e = 0.0
+        for i in range(n):
+            e += (W[(zo + i) * B + l] - W[(ox + i) * B + l]) * W[(p + opb + i) * B + l]
+        adapt = law != _LAW_FIXED
+        g_th = W[(p + L.G_TH) * B + l]
+        g_si = W[(p + L.G_SI) * B + l]
+        g_om = W[(p + L.G_OM) * B + l]
+        th_max = W[(p + L.TH_MAX) * B + l]
+        si_b = W[(p + L.SI_B) * B + l]
+        om_lo, om_hi = W[(p + L.OM_LO) * B + l], W[(p + L.OM_HI) * B + l]
+        # the ball projection (regressor = state)
+        nrm2 = 0.0
+        for i in range(nth):
+            ti = W[(zo + i_th + i) * B + l]
+            nrm2 += ti * ti
+        tm2 = th_max * th_max
+        fb = ((eps + 1.0) * nrm2 - tm2) / (eps * tm2)
+        cb = 2.0 * (eps + 1.0) / (eps * tm2)
+        ytg = 0.0
+        for i in range(nth):
+            ytg += -e * W[(ox + i) * B + l] * cb * W[(zo + i_th + i) * B + l]
+        scale = ytg * fb / (cb * cb * nrm2) if (fb > 0.0) & (ytg > 0.0) else 0.0
+        th_sc = g_th * _proj(W[(zo + i_th) * B + l], -e * reg, 0.0, th_max, eps)
+        for i in range(nth):
+            ball = g_th * (-e * W[(ox + i) * B + l] - cb * W[(zo + i_th + i) * B + l] * scale)
+            v = (th_sc if i == 0 else 0.0) if by_norm else ball
+            W[(dzo + i_th + i) * B + l] = v if adapt else 0.0
+        dsi = g_si * _proj(sigma, -e, 0.0, si_b, eps)
+        dom = g_om * _proj(omega, -e * ua, 0.5 * (om_lo + om_hi), 0.5 * (om_hi - om_lo), eps)
+        W[(dzo + i_si) * B + l] = dsi if adapt else 0.0
+        W[(dzo + i_om) * B + l] = dom if adapt else 0.0
+        if monitor:
+            x2s = 0.0
+            for i in range(n):
+                xi = W[(ox + i) * B + l]
+                x2s += xi * xi
+            x2 = reg * reg if by_norm else x2s
+            rate2 = abs(W[(p + L.BPB) * B + l]) * (g_th * x2 + g_si + g_om * ua * ua)
+            ksp = W[(p + L.KSP) * B + l]
+            rate2 = max(rate2, ksp * ksp)
+            rate2 = max(rate2, _layer2(sigma, -e, 0.0, si_b, eps, g_si))
+            rate2 = max(rate2, _layer2(omega, -e * ua, 0.5 * (om_lo + om_hi),
+                                       0.5 * (om_hi - om_lo), eps, g_om))
+            lt = _layer2(W[(zo + i_th) * B + l], -e * reg, 0.0, th_max, eps, g_th)
+            rate2 = max(rate2, lt) if by_norm else rate2
+            W[(osig + S_RATE) * B + l] = rate2 if adapt else 0.0
+        # predictor
+        eta = omega * ua + thr + sigma
+        ksp = W[(p + L.KSP) * B + l]
+        for i in range(n):
+            acc = 0.0
+            for j in range(n):
+                acc += W[(p + oa + i * n + j) * B + l] * W[(zo + j) * B + l]
+            v = acc + W[(p + ob + i) * B + l] * eta
+            vk = v - ksp * (W[(zo + i) * B + l] - W[(ox + i) * B + l])
+            W[(dzo + i) * B + l] = vk if ksp != 0.0 else v
+        # the control law's filter, held while it would push further into a limit
+        rbar = eta - W[(p + L.KG) * B + l] * r
+        is_mrac = law == _LAW_MRAC
+        held = cmd != raw
+        direction = (1.0 if raw > cmd else -1.0) * (1.0 if s > 0 else -1.0)
+        du = 0.0
+        for i in range(nd):
+            acc = 0.0
+            for j in range(nd):
+                acc += W[(p + oad + i * nd + j) * B + l] * W[(zo + i_d + j) * B + l]
+            v = 0.0 if is_mrac else acc + W[(p + obd + i) * B + l] * rbar
+            W[(dzo + i_d + i) * B + l] = v
+            du -= W[(p + L.K) * B + l] * W[(p + occ + i) * B + l] * v
+        stop = held & (du * direction > 0.0) & (not is_mrac)
+        for i in range(nd):
+            v = W[(dzo + i_d + i) * B + l]
+            W[(dzo + i_d + i) * B + l] = 0.0 if stop else v
+        W[(osig + S_CMD) * B + l] = cmd
+        W[(osig + S_U) * B + l] = u
+
+
+@njit(inline="always")
+def _setup(W, osig, lane, r, nominal, lo, hi, s):
+    W[(osig + S_CMD) * B + lane] = r
+    W[(osig + S_U) * B + lane] = nominal
+    W[(osig + S_RATE) * B + lane] = lo
+    W[(osig + S_RATE_ALL) * B + lane] = hi
+    W[(osig + S_NOMA) * B + lane] = s
+
+
+@kernel
+def _cascade(W, code, monitor):
+    """The autopilot of every lane (:func:`l1hsv.autopilot.cascade.cascade_deriv`) at the
+    states of the rows of zt into the rows of dz."""
+    numba.literally(code)
+    numba.literally(monitor)
+    n_modes, nx, nz, ccode = E._layout(code)
+    end, (op_, og, ov, oa_, of), sp, sg, sv, sa = ctrl.layout(ccode, nx)
+    (_, _, _, _, _, _, _, _, orc, oy, oud, ofl, oub, oaux, oxm, osig,
+     _, _, oap, (ppp, ppg, ppv, ppa), opf, _, _, _, _, _, _) = offsets(code)
+    oz, odz = offsets(code)[2], offsets(code)[21]
+    A = oap
+    osa = osig                 # signal block of each loop: 5 inputs and the rate, reused
+    # altitude loop
+    for l in range(B):
+        h = W[oy * B + l]
+        g0, gmax = W[(A + ctrl.A_G0) * B + l], W[(A + ctrl.A_GMAX) * B + l]
+        sxh, h0 = W[(A + ctrl.A_SXH) * B + l], W[(A + ctrl.A_H0) * B + l]
+        xa = sxh * (h - h0)
+        W[(osig + S_XA) * B + l] = xa
+        _setup(W, osa, l, sxh * (W[(orc + 2) * B + l] - h0), g0 + W[(A + ctrl.A_KH) * B + l] * xa,
+               g0 - gmax, g0 + gmax, W[(A + ctrl.A_SH) * B + l])
+    _law(W, code, 3, monitor)
+    for l in range(B):
+        g0, gmax = W[(A + ctrl.A_G0) * B + l], W[(A + ctrl.A_GMAX) * B + l]
+        outer = W[(A + ctrl.A_OUTER_ALT) * B + l] != 0.0
+        g_c = W[orc * B + l]
+        hold = g0 - gmax if g_c < g0 - gmax else (g0 + gmax if g_c > g0 + gmax else g_c)
+        W[(osig + S_GC) * B + l] = (W[(osa + S_CMD) * B + l] + W[(A + ctrl.A_W_ALT) * B + l]
+                                    if outer else hold)
+        W[(oaux + 7) * B + l] = W[(osa + S_U) * B + l] if outer else 0.0
+        W[(osig + S_RA) * B + l] = (W[(osa + S_RATE) * B + l] if outer else 0.0) if monitor \
+            else 0.0
+    for i in range(oa_, end):
+        for l in range(B):
+            outer = W[(A + ctrl.A_OUTER_ALT) * B + l] != 0.0
+            W[(odz + i) * B + l] = W[(odz + i) * B + l] if outer else 0.0
+    # flight-path loop
+    for l in range(B):
+        g0 = W[(A + ctrl.A_G0) * B + l]
+        th0, thmax = W[(A + ctrl.A_TH0) * B + l], W[(A + ctrl.A_THMAX) * B + l]
+        sxg = W[(A + ctrl.A_SXG) * B + l]
+        xg = sxg * (W[(oy + 2) * B + l] - g0)
+        W[(osig + S_XG) * B + l] = xg
+        _setup(W, osa, l, sxg * (W[(osig + S_GC) * B + l] - g0),
+               th0 + W[(A + ctrl.A_KG) * B + l] * xg, th0 - thmax, th0 + thmax,
+               W[(A + ctrl.A_SG) * B + l])
+    _law(W, code, 1, monitor)
+    for l in range(B):
+        W[(osig + S_TC) * B + l] = W[(osa + S_CMD) * B + l] + W[(A + ctrl.A_W_GAM) * B + l]
+        W[(oaux + 8) * B + l] = W[(osa + S_U) * B + l]
+        if monitor:
+            W[(osig + S_RA) * B + l] = max(W[(osig + S_RA) * B + l], W[(osa + S_RATE) * B + l])
+    # speed loop
+    for l in range(B):
+        sxv, v0 = W[(A + ctrl.A_SXV) * B + l], W[(A + ctrl.A_V0) * B + l]
+        xv = sxv * (W[(oy + 1) * B + l] - v0)
+        W[(osig + S_XV) * B + l] = xv
+        _setup(W, osa, l, sxv * (W[(orc + 1) * B + l] - v0),
+               W[(A + ctrl.A_T0) * B + l] + W[(A + ctrl.A_KV) * B + l] * xv,
+               W[(A + ctrl.A_TMIN) * B + l], W[(A + ctrl.A_TMAX) * B + l],
+               W[(A + ctrl.A_SV) * B + l])
+    _law(W, code, 2, monitor)
+    for l in range(B):
+        W[(osig + S_TT) * B + l] = W[(osa + S_CMD) * B + l] + W[(A + ctrl.A_W_VEL) * B + l]
+        W[(oaux + 9) * B + l] = W[(osa + S_U) * B + l]
+        if monitor:
+            W[(osig + S_RA) * B + l] = max(W[(osig + S_RA) * B + l], W[(osa + S_RATE) * B + l])
+    # the sensor filter on the pitch measurement (sections alike in every lane)
+    for l in range(B):
+        W[oxm * B + l] = W[(oy + 3) * B + l] - W[(A + ctrl.A_TH0) * B + l]
+        W[(oxm + 1) * B + l] = W[(oy + 4) * B + l]
+    k = of
+    for i in range(int(W[opf * B])):
+        b = opf + 1 + ctrl.SECTION_WIDTH * i
+        ch = 0 if W[b * B] == 0.0 else 1
+        second = W[(b + 1) * B] == 2.0
+        for l in range(B):
+            w, c1, c2 = W[(b + 2) * B + l], W[(b + 3) * B + l], W[(b + 4) * B + l]
+            b0, a1 = W[(b + 5) * B + l], W[(b + 6) * B + l]
+            u = W[(oxm + ch) * B + l]
+            s1 = W[(oz + k) * B + l]
+            if second:
+                s2 = W[(oz + k + 1) * B + l]
+                y = c1 * s1 + c2 * s2 + b0 * u
+                W[(odz + k) * B + l] = w * s2
+                W[(odz + k + 1) * B + l] = w * (u - s1) - a1 * s2
+            else:
+                y = c1 * s1 + b0 * u
+                W[(odz + k) * B + l] = w * (u - s1)
+            W[(oxm + ch) * B + l] = y
+        k += 2 if second else 1
+    # pitch loop
+    for l in range(B):
+        th0 = W[(A + ctrl.A_TH0) * B + l]
+        demax = W[(A + ctrl.A_DEMAX) * B + l]
+        _setup(W, osa, l, W[(osig + S_TC) * B + l] - th0,
+               W[(A + ctrl.A_DE0) * B + l] + W[(A + ctrl.A_KP_TH) * B + l] * W[oxm * B + l]
+               + W[(A + ctrl.A_KP_Q) * B + l] * W[(oxm + 1) * B + l],
+               -demax, demax, W[(A + ctrl.A_SP) * B + l])
+    _law(W, code, 0, monitor)
+    for l in range(B):
+        de_cmd = W[(osa + S_CMD) * B + l] + W[(A + ctrl.A_W_PIT) * B + l]
+        fl = W[ofl * B + l]
+        d_el = (fl == 2.0) | (fl == 3.0)
+        d_th = (fl == 1.0) | (fl == 3.0)
+        de_in = W[(oud + 1) * B + l] if d_el else de_cmd
+        w_s = W[(A + ctrl.A_WS) * B + l]
+        de = W[(oz + VK.DE) * B + l]
+        dde = W[(oz + VK.DDE) * B + l]
+        Ma = W[(A + ctrl.A_MA0) * B + l] + W[(A + ctrl.A_JS) * B + l] * (
+            w_s * w_s * (de_in - de) - 2.0 * W[(A + ctrl.A_ZS) * B + l] * w_s * dde)
+        T = W[(osig + S_TT) * B + l]
+        W[oub * B + l] = W[oud * B + l] if d_th else T
+        W[(oub + 1) * B + l] = Ma
+        W[oaux * B + l] = W[(osig + S_GC) * B + l]
+        W[(oaux + 1) * B + l] = W[(osig + S_TC) * B + l]
+        W[(oaux + 2) * B + l] = de_cmd
+        W[(oaux + 3) * B + l] = W[(orc + 1) * B + l]
+        W[(oaux + 4) * B + l] = W[(orc + 2) * B + l]
+        W[(oaux + 5) * B + l] = T
+        W[(oaux + 6) * B + l] = Ma
+        W[(oaux + 10) * B + l] = W[(osa + S_U) * B + l]
+        if monitor:
+            W[(oaux + ctrl.AUX_RATE) * B + l] = np.sqrt(
+                max(W[(osig + S_RA) * B + l], W[(osa + S_RATE) * B + l]))
+
+
+@kernel
+def _deriv(W, Dl, HIST, UDl, t, code, left, monitor, blocks, same_cmd):
+    """dz/dt of every lane's closed loop at ``t``: states at the rows of zt, derivative to
+    the rows of dz (fixed rows: every offset a constant; the integrator copies in and out).
+    The scalar pre-pass, the controller, the plant."""
+    numba.literally(code)
+    numba.literally(monitor)
+    _prepass(W, Dl, HIST, UDl, t, code, left, blocks, same_cmd)
+    _cascade(W, code, monitor)
+    _plant(W, code)
+
+
+@njit(inline="always")
+def _eval(W, Dl, HIST, UDl, t, src, dst, code, left, monitor, blocks, same_cmd):
+    """:func:`_deriv` on the states at rows ``src`` into rows ``dst`` (copies in and out of
+    its fixed rows)."""
+    offs = offsets(code)
+    nz = E._layout(code)[2]
+    ozt, odz = offs[2], offs[21]
+    if src != ozt:
+        for i in range(nz * B):
+            W[ozt * B + i] = W[src * B + i]
+    _deriv(W, Dl, HIST, UDl, t, code, left, monitor, blocks, same_cmd)
+    for i in range(nz * B):
+        W[dst * B + i] = W[odz * B + i]
+
+
+# ---- the integrator, in lanes ------------------------------------------------------------
+@njit(inline="always")
+def _axpy(W, out, base, h, k, nz):
+    """Rows ``out = base + h * k`` (``nz`` rows of every lane)."""
+    for i in range(nz * B):
+        W[out * B + i] = W[base * B + i] + h * W[k * B + i]
+
+
+@njit(inline="always")
+def _record_lane(hist, step, W, oaux, lane):
+    i = 2 + 2 * ((step - 1) % int(hist[1]))
+    hist[i] = W[(oaux + ctrl.AUX_T) * B + lane]
+    hist[i + 1] = W[(oaux + ctrl.AUX_DE_CMD) * B + lane]
+
+
+@kernel
+def _integrate(W, Dl, HIST, UDl, dt, n_steps, log_every, ENV, TL, ZL, AL, NL, OUT, live,
+               pending, blocks, same_cmd, tb, code):
+    """The stepping of :func:`run_lanes_compiled` on preallocated arrays: the loop of
+    :func:`l1hsv.sim.engine._integrate` for every lane, ``live[lane]`` 1 while a lane runs.
+    Fills the logs ``TL[lane]``, ``ZL[lane]``, ``AL[lane]``, the rows logged ``NL[lane]`` and
+    ``OUT[lane] = [status, fail_step, fail_index, clip_count, stiff_step, max_rate_dt]``."""
+    numba.literally(code)
+    n_modes, nx, nz, ccode = E._layout(code)
+    (oz, ok1, ozt, oz0, om, orr, otr, oair, orc, oy, oud, ofl, oub, oaux, oxm, osig,
+     op, oc, oap, odes, opf, odz, obad, ocl, oout, obz, oenv) = offsets(code)
+    ok2, ok3, ok4 = ok1 + nz, ok1 + 2 * nz, ok1 + 3 * nz
+    end, (op_, og, ov, oa_, of), sp, sg, sv, sa = ctrl.layout(ccode, nx)
+    n_log_rows = TL.shape[1]
+    delays = False
+    for lane in range(B):
+        if HIST[lane, 0] > 0.0:
+            delays = True
+    if delays:                           # the delay lines hold the outputs at 0 before 0
+        _eval(W, Dl, HIST, UDl, 0.0, oz, ok1, code, False, True, blocks, same_cmd)
+        for lane in range(B):
+            hist = HIST[lane]
+            if hist[0] > 0.0:
+                for i in range(int(hist[1])):
+                    hist[2 + 2 * i] = W[(oaux + ctrl.AUX_T) * B + lane]
+                    hist[3 + 2 * i] = W[(oaux + ctrl.AUX_DE_CMD) * B + lane]
+    _eval(W, Dl, HIST, UDl, 0.0, oz, ok1, code, False, True, blocks, same_cmd)
+    n_live = 0
+    for lane in range(B):
+        TL[lane, 0] = 0.0
+        for i in range(nz):
+            ZL[lane, 0, i] = W[(oz + i) * B + lane]
+        for i in range(E.N_AUX):
+            AL[lane, 0, i] = W[(oaux + i) * B + lane]
+        NL[lane] = 1
+        OUT[lane, 0] = E.STATUS_OK
+        OUT[lane, 1] = n_steps
+        OUT[lane, 2] = -1
+        OUT[lane, 3] = 0.0
+        OUT[lane, 4] = -1
+        OUT[lane, 5] = 0.0
+        pending[lane] = -1
+        n_live += live[lane]
+    ib = 0
+    nb = tb.size
+    h_ = 0.0
+    for step in range(1, n_steps + 1):
+        if n_live == 0:
+            break
+        t0 = (step - 1) * dt
+        t1 = step * dt
+        while ib < nb and tb[ib] <= t0:
+            ib += 1
+        a = t0
+        while True:                      # split the step at breakpoints strictly inside it
+            b = t1
+            h_ = dt
+            if ib < nb and tb[ib] < t1:
+                b = tb[ib]
+                ib += 1
+            if a != t0 or b != t1:
+                h_ = b - a
+            h2 = 0.5 * h_
+            _eval(W, Dl, HIST, UDl, a, oz, ok1, code, False, True, blocks, same_cmd)
+            for lane in range(B):
+                if not live[lane]:
+                    continue
+                rdt = W[(oaux + ctrl.AUX_RATE) * B + lane] * h_
+                if a == t0:
+                    row = pending[lane]
+                    if row >= 0:
+                        for i in range(E.N_AUX):
+                            AL[lane, row, i] = W[(oaux + i) * B + lane]
+                    if HIST[lane, 0] > 0.0:
+                        _record_lane(HIST[lane], step, W, oaux, lane)
+                if rdt > OUT[lane, 5]:
+                    OUT[lane, 5] = rdt
+                if rdt > E.STIFF_LIMIT and OUT[lane, 4] < 0:
+                    OUT[lane, 4] = step
+            _axpy(W, ozt, oz, h2, ok1, nz)
+            _eval(W, Dl, HIST, UDl, a + h2, ozt, ok2, code, False, False, blocks, same_cmd)
+            _axpy(W, ozt, oz, h2, ok2, nz)
+            _eval(W, Dl, HIST, UDl, a + h2, ozt, ok3, code, False, False, blocks, same_cmd)
+            _axpy(W, ozt, oz, h_, ok3, nz)
+            _eval(W, Dl, HIST, UDl, b, ozt, ok4, code, True, False, blocks, same_cmd)
+            h6 = h_ / 6.0
+            for i in range(nz * B):
+                W[oz * B + i] = W[oz * B + i] + h6 * (W[ok1 * B + i] + 2.0 * W[ok2 * B + i]
+                                                      + 2.0 * W[ok3 * B + i] + W[ok4 * B + i])
+            _rare(W, oz, obz, nz)       # subnormal: zero; the first non-finite state
+            for lane in range(B):
+                bad = int(W[obz * B + lane])
+                if bad >= 0 and live[lane]:
+                    OUT[lane, 0] = E.STATUS_NONFINITE
+                    OUT[lane, 1] = step
+                    OUT[lane, 2] = bad
+                    live[lane] = 0
+                    n_live -= 1
+                if bad >= 0:             # failed lanes go on from their start, unlogged
+                    for i in range(nz):
+                        W[(oz + i) * B + lane] = W[(oz0 + i) * B + lane]
+            if b >= t1:
+                break
+            a = b
+        # after the step: the estimates back into their sets, the envelope, the log
+        explicit = False
+        for l in range(B):
+            W[ocl * B + l] = 0.0
+        _clip(W, oz + op_, odes[0], sp[0], sp[2], ocl)
+        _clip(W, oz + og, odes[1], sg[0], sg[2], ocl)
+        _clip(W, oz + ov, odes[2], sv[0], sv[2], ocl)
+        _clip(W, oz + oa_, odes[3], sa[0], sa[2], ocl)
+        _outside(W, oz, oout, oenv, n_modes)
+        for lane in range(B):
+            if not live[lane]:
+                continue
+            OUT[lane, 3] += W[ocl * B + lane]
+            pending[lane] = -1
+            outside = int(W[oout * B + lane])
+            if (step % log_every == 0 or outside >= 0) and NL[lane] < n_log_rows:
+                row = NL[lane]
+                TL[lane, row] = t1
+                for i in range(nz):
+                    ZL[lane, row, i] = W[(oz + i) * B + lane]
+                if outside >= 0 or step == n_steps:
+                    explicit = True
+                    pending[lane] = -2 - row     # filled below
+                else:
+                    pending[lane] = row
+                NL[lane] = row + 1
+            if outside >= 0:
+                OUT[lane, 0] = E.STATUS_ENVELOPE
+                OUT[lane, 1] = step
+                OUT[lane, 2] = outside
+        if explicit:                     # no next step for these lanes: evaluate them here
+            _eval(W, Dl, HIST, UDl, t1, oz, ozt, code, False, True, blocks, same_cmd)
+            for lane in range(B):
+                if pending[lane] <= -2:
+                    row = -2 - pending[lane]
+                    for i in range(E.N_AUX):
+                        AL[lane, row, i] = W[(oaux + i) * B + lane]
+                    pending[lane] = -1
+        for lane in range(B):
+            if live[lane] and OUT[lane, 0] != E.STATUS_OK:
+                live[lane] = 0
+                n_live -= 1
+                for i in range(nz):
+                    W[(oz + i) * B + lane] = W[(oz0 + i) * B + lane]
+
+
+@njit(inline="always")
+def _rare(W, oz, obz, nz):
+    """The rare values after a step, as :func:`l1hsv.sim.engine._rk4` treats them: a subnormal
+    state set to zero, and the first non-finite state of each lane in row ``obz`` (-1: none)."""
+    for l in range(B):
+        W[obz * B + l] = -1.0
+    for i in range(nz):
+        for l in range(B):
+            v = W[(oz + i) * B + l]
+            a = abs(v)
+            W[(oz + i) * B + l] = 0.0 if (a < E.TINY) & (v != 0.0) else v
+            first = (W[obz * B + l] < 0.0) & (not a <= E.HUGE)
+            W[obz * B + l] = float(i) if first else W[obz * B + l]
+
+
+@njit(inline="always")
+def _clip(W, zo, p, n, nth, ocl):
+    """:func:`l1hsv.l1.core.l1_clip_at` of one loop in every lane (the projection laws); adds
+    the clips to row ``ocl``."""
+    i_si = L.state_offsets(n, nth)[1]
+    if nth == 1:
+        _clip_row(W, zo + n, p + L.TH_MAX, -1.0, p + L.TH_MAX, ocl)
+    else:
+        for lane in range(B):
+            th_max = W[(p + L.TH_MAX) * B + lane]
+            nrm2 = 0.0
+            for i in range(nth):
+                v = W[(zo + n + i) * B + lane]
+                nrm2 += v * v
+            if nrm2 > th_max * th_max:
+                s = th_max / np.sqrt(nrm2)
+                for i in range(nth):
+                    W[(zo + n + i) * B + lane] *= s
+                W[ocl * B + lane] += 1.0
+    _clip_row(W, zo + i_si, p + L.SI_B, -1.0, p + L.SI_B, ocl)
+    _clip_row(W, zo + i_si + 1, p + L.OM_LO, 1.0, p + L.OM_HI, ocl)
+
+
+@njit(inline="always")
+def _clip_row(W, row, olo, slo, ohi, ocl):
+    """Row ``row`` put into [slo * W[olo], W[ohi]] in every lane
+    (:func:`l1hsv.l1.projection.clip_interval`), the clips counted in row ``ocl``."""
+    for l in range(B):
+        v = W[row * B + l]
+        lo = slo * W[olo * B + l]
+        hi = W[ohi * B + l]
+        W[row * B + l] = hi if v > hi else (lo if v < lo else v)
+        W[ocl * B + l] += 1.0 if (v > hi) | (v < lo) else 0.0
+
+
+@njit(inline="always")
+def _outside(W, oz, oout, oenv, n_modes):
+    """:func:`l1hsv.sim.engine._outside` in every lane: the first state outside the envelope
+    (rows ``oenv``) in row ``oout`` (-1: none)."""
+    for l in range(B):
+        v = W[(oz + VK.V) * B + l]
+        h = W[(oz + VK.H) * B + l]
+        ang = W[(oenv + E.E_ANG) * B + l]
+        k = -1.0
+        k = float(VK.V) if (k < 0) & (not (W[(oenv + E.E_VMIN) * B + l] <= v
+                                           <= W[(oenv + E.E_VMAX) * B + l])) else k
+        k = float(VK.H) if (k < 0) & (not (W[(oenv + E.E_HMIN) * B + l] <= h
+                                           <= W[(oenv + E.E_HMAX) * B + l])) else k
+        k = float(VK.GAMMA) if (k < 0) & (abs(W[(oz + VK.GAMMA) * B + l]) > ang) else k
+        k = float(VK.THETA) if (k < 0) & (abs(W[(oz + VK.THETA) * B + l]) > ang) else k
+        k = float(VK.Q) if (k < 0) & (abs(W[(oz + VK.Q) * B + l]) > W[(oenv + E.E_Q) * B + l]) \
+            else k
+        k = float(VK.DE) if (k < 0) & (abs(W[(oz + VK.DE) * B + l])
+                                       > W[(oenv + E.E_DE) * B + l]) else k
+        W[oout * B + l] = k
+    for i in range(n_modes):
+        for l in range(B):
+            k = W[oout * B + l]
+            far = abs(W[(oz + VK.XI0 + i) * B + l]) > W[(oenv + E.E_XI) * B + l]
+            W[oout * B + l] = float(VK.XI0 + i) if (k < 0) & far else k
+
+
+@njit
+def run_lanes_compiled(Z0, Dl, ENV, live, dt, n_steps, log_every, code):
+    """:func:`l1hsv.sim.engine.run_closed_loop` for :data:`B` lanes at once: ``Z0`` (B x nz),
+    ``Dl`` (B x len(D), one data vector per lane, of equal :func:`lane_key`),
+    ``ENV`` (B x 8), ``live`` (B, 1 for the lanes to run and log). Returns (TL, ZL, AL, NL,
+    OUT): per lane the times, states and aux outputs logged, the rows logged and
+    ``[status, fail_step, fail_index, clip_count, stiff_step, max_rate_dt]``."""
+    numba.literally(code)
+    n_modes, nx, nz, ccode = E._layout(code)
+    offs = offsets(code)
+    op, oc = offs[16], offs[17]
+    D0 = Dl[0]
+    pa, pb = int(D0[E.D_P]), int(D0[E.D_P + 1])
+    ca, cb = int(D0[E.D_C]), int(D0[E.D_C + 1])
+    W = np.zeros((oc + cb - ca) * B)
+    for lane in range(B):
+        for k in range(pb - pa):
+            W[(op + k) * B + lane] = Dl[lane, pa + k]
+        for k in range(cb - ca):
+            W[(oc + k) * B + lane] = Dl[lane, ca + k]
+        for i in range(nz):
+            W[(offs[0] + i) * B + lane] = Z0[lane, i]
+            W[(offs[3] + i) * B + lane] = Z0[lane, i]
+    blocks = ((int(D0[E.D_CT]), int(D0[E.D_CT + 1])), (int(D0[E.D_CV]), int(D0[E.D_CV + 1])),
+              (int(D0[E.D_CO]), int(D0[E.D_CO + 1])), (int(D0[E.D_SN]), int(D0[E.D_SN + 1])),
+              (int(D0[E.D_ATM]), int(D0[E.D_ATM + 1])))
+    tb = D0[int(D0[E.D_TB]):int(D0[E.D_TB + 1])].copy()
+    same_cmd = True
+    for lane in range(1, B):
+        for k in range(blocks[0][0], blocks[2][1]):
+            if Dl[lane, k] != D0[k]:
+                same_cmd = False
+    for lane in range(B):
+        for k in range(8):
+            W[(offs[26] + k) * B + lane] = ENV[lane, k]
+    hl = 2
+    for lane in range(B):
+        hist = E.new_history(Dl[lane, blocks[3][0]:blocks[3][1]], dt)
+        hl = max(hl, hist.size)
+    HIST = np.zeros((B, hl))
+    for lane in range(B):
+        hist = E.new_history(Dl[lane, blocks[3][0]:blocks[3][1]], dt)
+        HIST[lane, :hist.size] = hist
+    UDl = np.zeros((B, 2))
+    n_log = n_steps // log_every + 1
+    TL = np.empty((B, n_log + 1))
+    ZL = np.empty((B, n_log + 1, nz))
+    AL = np.empty((B, n_log + 1, E.N_AUX))
+    NL = np.zeros(B, dtype=np.int64)
+    OUT = np.zeros((B, 6))
+    lv = live.copy()
+    _integrate(W, Dl, HIST, UDl, dt, n_steps, log_every, ENV, TL, ZL, AL, NL, OUT, lv,
+               np.zeros(B, dtype=np.int64), blocks, same_cmd, tb, code)
+    return TL, ZL, AL, NL, OUT
+
+
+@functools.cache
+def runner(code: int):
+    """:func:`run_lanes_compiled` with ``code`` bound (as :func:`l1hsv.sim.engine.runner`)."""
+    @njit
+    def run(Z0, Dl, ENV, live, dt, n_steps, log_every):
+        return run_lanes_compiled(Z0, Dl, ENV, live, dt, n_steps, log_every, code)
+
+    return run
