@@ -10,8 +10,8 @@ first ``--sample`` of them also go through :func:`l1hsv.simulate`, one call per 
 of the same number of threads. The two paths' results are compared variable by variable over
 the whole logged trajectory:
 ``max_rel_diff_vs_single`` is the largest max|a - b| / max|b| over every variable and sampled
-run (0.0: bit for bit). Before timing, one short run of the structure loads (or compiles) the
-compiled loop, so neither path pays for it.
+run (0.0: bit for bit). Before timing, short runs of the structure load (or compile) the compiled
+loops of both paths, so neither pays for it.
 
 Prints a table; with ``--json`` one object: ``runs``, ``workers``, ``wall_s``, ``runs_per_s``,
 ``single_path_runs_per_s``, ``max_rel_diff_vs_single`` and the details (the statuses, the
@@ -75,8 +75,10 @@ def measure(runs: int, workers: int, sample: int, modes: int, controller: str) -
 
     cs = cases(runs, modes, controller)
     warm = cs[0]
-    list(simulate_iter([Case(warm.scenario, warm.vehicle, controller,
-                        overrides={**warm.overrides, "t_final": 1.0})]))   # load the loop
+    short = Case(warm.scenario, warm.vehicle, controller,
+                 overrides={**warm.overrides, "t_final": 1.0})
+    list(simulate_iter([short, short]))      # load the loops: a batch of two, and one run
+    simulate(short.vehicle, short.autopilot, short.scenario, short.dt, **short.overrides)
     k = min(sample, runs)
     kept, statuses, loop = {}, Counter(), []
     t = time.perf_counter()

@@ -378,3 +378,113 @@ def pack_cascade(config, gains, op, outer_altitude: bool, x_start=None) -> Packe
     slices = {LOOPS[i]: (int(bounds[i]), int(bounds[i + 1])) for i in range(4)}
     C.setflags(write=False)
     return PackedCascade(C, x0, code, slices, laws, sf, (int(bounds[4]), int(end)))
+
+# ---- the lane form (sim/lanes.py): the cascade's inputs and outputs for B runs at once ---------
+#: The rows of a lane buffer (``W[row * B + lane]``) that :func:`lane_inputs`,
+#: :func:`lane_outputs` and :func:`lane_pitch_measured` take, in this order: the states being
+#: evaluated, the commands [gamma_c, V_c, h_c], the measurement (5), the delayed outputs (2),
+#: the delay flags, the plant input (2), aux (:data:`AUX_NAMES`), the filtered pitch
+#: measurement (2), the signals between the loops (:data:`N_SIG`), the autopilot vector.
+LANE_ROWS = ("z", "commands", "measured", "delayed", "delay_flags", "plant_input", "aux",
+             "pitch_measured", "signals", "ap")
+#: Signal rows (after ``signals``): the altitude, flight-path and speed loops' measured
+#: states, the gamma and pitch commands, the thrust, the largest adaptation rate (squared).
+S_XA, S_XG, S_XV, S_GC, S_TC, S_TT, S_RA = range(7)
+N_SIG = 7
+
+
+@njit(inline="always")
+def lane_pitch_measured(W, R, B):
+    """The pitch loop's measured [theta - theta*, q] of every lane, before the sensor filter."""
+    oz, orc, oy, oud, ofl, oub, oaux, oxm, osig, A = R
+    for l in range(B):
+        W[oxm * B + l] = W[(oy + 3) * B + l] - W[(A + A_TH0) * B + l]
+        W[(oxm + 1) * B + l] = W[(oy + 4) * B + l]
+
+
+@njit(inline="always")
+def lane_inputs(W, R, k, l, B):
+    """The lane form of :func:`cascade_deriv`'s loop ``k`` of :data:`LOOPS` (for
+    :mod:`l1hsv.sim.lanes`): lane ``l``'s measured loop state written to its signal row, and
+    (r, nominal, lo, hi, scale) of :func:`_limited_loop`. ``R``: the rows of the lane buffer
+    (:data:`LANE_ROWS`), ``B`` its number of lanes."""
+    oz, orc, oy, oud, ofl, oub, oaux, oxm, osig, A = R
+    if k == 3:                          # altitude -> gamma command
+        g0, gmax = W[(A + A_G0) * B + l], W[(A + A_GMAX) * B + l]
+        sxh, h0 = W[(A + A_SXH) * B + l], W[(A + A_H0) * B + l]
+        x = sxh * (W[oy * B + l] - h0)
+        W[(osig + S_XA) * B + l] = x
+        return (sxh * (W[(orc + 2) * B + l] - h0), g0 + W[(A + A_KH) * B + l] * x,
+                g0 - gmax, g0 + gmax, W[(A + A_SH) * B + l])
+    if k == 1:                          # flight path -> pitch command
+        g0 = W[(A + A_G0) * B + l]
+        th0, thmax = W[(A + A_TH0) * B + l], W[(A + A_THMAX) * B + l]
+        sxg = W[(A + A_SXG) * B + l]
+        x = sxg * (W[(oy + 2) * B + l] - g0)
+        W[(osig + S_XG) * B + l] = x
+        return (sxg * (W[(osig + S_GC) * B + l] - g0), th0 + W[(A + A_KG) * B + l] * x,
+                th0 - thmax, th0 + thmax, W[(A + A_SG) * B + l])
+    if k == 2:                          # speed -> thrust
+        sxv, v0 = W[(A + A_SXV) * B + l], W[(A + A_V0) * B + l]
+        x = sxv * (W[(oy + 1) * B + l] - v0)
+        W[(osig + S_XV) * B + l] = x
+        return (sxv * (W[(orc + 1) * B + l] - v0),
+                W[(A + A_T0) * B + l] + W[(A + A_KV) * B + l] * x,
+                W[(A + A_TMIN) * B + l], W[(A + A_TMAX) * B + l],
+                W[(A + A_SV) * B + l])
+    th0 = W[(A + A_TH0) * B + l]   # pitch -> elevator command (measured: the filter's)
+    demax = W[(A + A_DEMAX) * B + l]
+    return (W[(osig + S_TC) * B + l] - th0,
+            W[(A + A_DE0) * B + l] + W[(A + A_KP_TH) * B + l] * W[oxm * B + l]
+            + W[(A + A_KP_Q) * B + l] * W[(oxm + 1) * B + l], -demax, demax,
+            W[(A + A_SP) * B + l])
+
+
+@njit(inline="always")
+def lane_outputs(W, R, k, l, cmd, u, rate2, monitor, dzo, size, B):
+    """Lane ``l``'s results of loop ``k`` (:func:`lane_inputs`): the next loop's command, the
+    logged signal, the largest rate so far; after the pitch loop the servo, the plant input
+    ``[T, M_a]`` and the aux row (:data:`AUX_NAMES`)."""
+    oz, orc, oy, oud, ofl, oub, oaux, oxm, osig, A = R
+    if k == 3:
+        outer = W[(A + A_OUTER_ALT) * B + l] != 0.0
+        g0, gmax = W[(A + A_G0) * B + l], W[(A + A_GMAX) * B + l]
+        g_c = W[orc * B + l]
+        hold = g0 - gmax if g_c < g0 - gmax else (g0 + gmax if g_c > g0 + gmax else g_c)
+        W[(osig + S_GC) * B + l] = cmd + W[(A + A_W_ALT) * B + l] if outer else hold
+        W[(oaux + 7) * B + l] = u if outer else 0.0
+        W[(osig + S_RA) * B + l] = rate2 if outer else 0.0
+        for i in range(size):           # a held outer loop's states stay put
+            W[(dzo + i) * B + l] = W[(dzo + i) * B + l] if outer else 0.0
+    elif k == 1:
+        W[(osig + S_TC) * B + l] = cmd + W[(A + A_W_GAM) * B + l]
+        W[(oaux + 8) * B + l] = u
+        W[(osig + S_RA) * B + l] = max(W[(osig + S_RA) * B + l], rate2)
+    elif k == 2:
+        W[(osig + S_TT) * B + l] = cmd + W[(A + A_W_VEL) * B + l]
+        W[(oaux + 9) * B + l] = u
+        W[(osig + S_RA) * B + l] = max(W[(osig + S_RA) * B + l], rate2)
+    else:
+        de_cmd = cmd + W[(A + A_W_PIT) * B + l]
+        fl = W[ofl * B + l]
+        d_el = (fl == 2.0) | (fl == 3.0)
+        d_th = (fl == 1.0) | (fl == 3.0)
+        de_in = W[(oud + 1) * B + l] if d_el else de_cmd
+        w_s = W[(A + A_WS) * B + l]
+        de = W[(oz + 5) * B + l]
+        dde = W[(oz + 6) * B + l]
+        Ma = W[(A + A_MA0) * B + l] + W[(A + A_JS) * B + l] * (
+            w_s * w_s * (de_in - de) - 2.0 * W[(A + A_ZS) * B + l] * w_s * dde)
+        T = W[(osig + S_TT) * B + l]
+        W[oub * B + l] = W[oud * B + l] if d_th else T
+        W[(oub + 1) * B + l] = Ma
+        W[oaux * B + l] = W[(osig + S_GC) * B + l]
+        W[(oaux + 1) * B + l] = W[(osig + S_TC) * B + l]
+        W[(oaux + 2) * B + l] = de_cmd
+        W[(oaux + 3) * B + l] = W[(orc + 1) * B + l]
+        W[(oaux + 4) * B + l] = W[(orc + 2) * B + l]
+        W[(oaux + 5) * B + l] = T
+        W[(oaux + 6) * B + l] = Ma
+        W[(oaux + 10) * B + l] = u
+        if monitor:
+            W[(oaux + AUX_RATE) * B + l] = np.sqrt(max(W[(osig + S_RA) * B + l], rate2))

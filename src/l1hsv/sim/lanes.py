@@ -85,7 +85,7 @@ def offsets(code):
     oaux = oub + 2
     oxm = oaux + E.N_AUX
     osig = oxm + 2
-    odz = osig + 16
+    odz = osig + ctrl.N_SIG
     obad = odz + nz
     ocl = obad + 1             # clips of the step, per lane
     oout = ocl + 1             # first state outside the envelope (-1: none)
@@ -103,9 +103,6 @@ def offsets(code):
             op, oc, oap, (opp, opg, opv, opa), opf, odz, obad, ocl, oout, obz, oenv)
 
 
-# signals between the loops (rows after osig)
-S_XA, S_XG, S_XV, S_GC, S_TC, S_TT, S_DC, S_RA, S_RG, S_RV, S_RP = range(11)
-S_CMD, S_U, S_RATE, S_RATE_ALL, S_NOMA = 11, 12, 13, 14, 15
 
 
 # ---- which runs can share a batch (Python) ------------------------------------------------
@@ -401,13 +398,13 @@ def _layer2(theta, y, centre, half_width, eps, gain):
 
 @kernel
 def _law(W, code, k, monitor):
-    """Loop ``k`` of :data:`l1hsv.autopilot.cascade.LOOPS` in every lane
-    (:func:`l1hsv.autopilot.cascade._limited_loop` with the law of
-    :func:`l1hsv.l1.core.law_deriv_at`; compiled per structure and loop, every offset a
-    constant): reads the reference, nominal command, limits and scale from the signal rows
-    (r at S_CMD, nominal at S_U, lo at S_RATE, hi at S_RATE_ALL, scale at S_NOMA) and writes
-    back the command (S_CMD), the law's signal (S_U) and, with ``monitor``, the rate squared
-    (S_RATE)."""
+    """Loop ``k`` of :data:`l1hsv.autopilot.cascade.LOOPS` in every lane, compiled per
+    structure and loop (every offset a constant): its measured state, reference, nominal
+    command, limits and scale (:func:`l1hsv.autopilot.cascade.lane_inputs`), the law
+    (:func:`l1hsv.autopilot.cascade._limited_loop` with :func:`l1hsv.l1.core.law_deriv_at`),
+    and what the next loop reads (:func:`l1hsv.autopilot.cascade.lane_outputs`); the pitch
+    loop ends with the servo. The autopilot vector is read by the cascade's lane functions
+    only (:func:`l1hsv.autopilot.cascade.lane_inputs`)."""
     numba.literally(code)
     numba.literally(k)
     numba.literally(monitor)
@@ -418,16 +415,14 @@ def _law(W, code, k, monitor):
     o = ostates[k]
     n, nd, nth = (sp, sg, sv, sa)[k]
     p = offs[19][k]
-    ox = (offs[14], osig + S_XG, osig + S_XV, osig + S_XA)[k]
+    ox = (offs[14], osig + ctrl.S_XG, osig + ctrl.S_XV, osig + ctrl.S_XA)[k]
     oa, ob, opb, oad, obd, occ = L.param_offsets(n, nd)
     i_th, i_si, i_om, i_d = L.state_offsets(n, nth)
     zo, dzo = offs[2] + o, offs[21] + o
+    R = _controller_rows(offs)
     for l in range(B):
-        r = W[(osig + S_CMD) * B + l]
-        nominal = W[(osig + S_U) * B + l]
-        lo = W[(osig + S_RATE) * B + l]
-        hi = W[(osig + S_RATE_ALL) * B + l]
-        s = W[(osig + S_NOMA) * B + l]
+        r, nominal, lo, hi, s = ctrl.lane_inputs(W, R, k, l, B)
+        rate2 = 0.0
         law = W[(p + L.LAW) * B + l]
         eps = W[(p + L.EPS) * B + l]
         # regressor: inf-norm, or theta^T x
@@ -500,7 +495,7 @@ def _law(W, code, k, monitor):
                                        0.5 * (om_hi - om_lo), eps, g_om))
             lt = _layer2(W[(zo + i_th) * B + l], -e * reg, 0.0, th_max, eps, g_th)
             rate2 = max(rate2, lt) if by_norm else rate2
-            W[(osig + S_RATE) * B + l] = rate2 if adapt else 0.0
+            rate2 = rate2 if adapt else 0.0
         # predictor
         eta = omega * ua + thr + sigma
         ksp = W[(p + L.KSP) * B + l]
@@ -528,91 +523,32 @@ def _law(W, code, k, monitor):
         for i in range(nd):
             v = W[(dzo + i_d + i) * B + l]
             W[(dzo + i_d + i) * B + l] = 0.0 if stop else v
-        W[(osig + S_CMD) * B + l] = cmd
-        W[(osig + S_U) * B + l] = u
+        ctrl.lane_outputs(W, R, k, l, cmd, u, rate2, monitor, dzo, L.state_size(n, nd, nth), B)
 
 
 @njit(inline="always")
-def _setup(W, osig, lane, r, nominal, lo, hi, s):
-    W[(osig + S_CMD) * B + lane] = r
-    W[(osig + S_U) * B + lane] = nominal
-    W[(osig + S_RATE) * B + lane] = lo
-    W[(osig + S_RATE_ALL) * B + lane] = hi
-    W[(osig + S_NOMA) * B + lane] = s
+def _controller_rows(offs):
+    """The rows :data:`l1hsv.autopilot.cascade.LANE_ROWS` names, from :func:`offsets`."""
+    return (offs[2], offs[8], offs[9], offs[10], offs[11], offs[12], offs[13], offs[14],
+            offs[15], offs[18])
 
 
 @kernel
 def _cascade(W, code, monitor):
     """The autopilot of every lane (:func:`l1hsv.autopilot.cascade.cascade_deriv`) at the
-    states of the rows of zt into the rows of dz."""
+    states of the rows of zt into the rows of dz: altitude, flight-path and speed loops, the
+    structural filter on the pitch measurement, the pitch loop and the servo."""
     numba.literally(code)
     numba.literally(monitor)
     n_modes, nx, nz, ccode = E._layout(code)
     end, (op_, og, ov, oa_, of), sp, sg, sv, sa = ctrl.layout(ccode, nx)
-    (_, _, _, _, _, _, _, _, orc, oy, oud, ofl, oub, oaux, oxm, osig,
-     _, _, oap, (ppp, ppg, ppv, ppa), opf, _, _, _, _, _, _) = offsets(code)
-    oz, odz = offsets(code)[2], offsets(code)[21]
-    A = oap
-    osa = osig                 # signal block of each loop: 5 inputs and the rate, reused
-    # altitude loop
-    for l in range(B):
-        h = W[oy * B + l]
-        g0, gmax = W[(A + ctrl.A_G0) * B + l], W[(A + ctrl.A_GMAX) * B + l]
-        sxh, h0 = W[(A + ctrl.A_SXH) * B + l], W[(A + ctrl.A_H0) * B + l]
-        xa = sxh * (h - h0)
-        W[(osig + S_XA) * B + l] = xa
-        _setup(W, osa, l, sxh * (W[(orc + 2) * B + l] - h0), g0 + W[(A + ctrl.A_KH) * B + l] * xa,
-               g0 - gmax, g0 + gmax, W[(A + ctrl.A_SH) * B + l])
+    offs = offsets(code)
+    oz, odz, oxm, opf = offs[2], offs[21], offs[14], offs[20]
     _law(W, code, 3, monitor)
-    for l in range(B):
-        g0, gmax = W[(A + ctrl.A_G0) * B + l], W[(A + ctrl.A_GMAX) * B + l]
-        outer = W[(A + ctrl.A_OUTER_ALT) * B + l] != 0.0
-        g_c = W[orc * B + l]
-        hold = g0 - gmax if g_c < g0 - gmax else (g0 + gmax if g_c > g0 + gmax else g_c)
-        W[(osig + S_GC) * B + l] = (W[(osa + S_CMD) * B + l] + W[(A + ctrl.A_W_ALT) * B + l]
-                                    if outer else hold)
-        W[(oaux + 7) * B + l] = W[(osa + S_U) * B + l] if outer else 0.0
-        W[(osig + S_RA) * B + l] = (W[(osa + S_RATE) * B + l] if outer else 0.0) if monitor \
-            else 0.0
-    for i in range(oa_, end):
-        for l in range(B):
-            outer = W[(A + ctrl.A_OUTER_ALT) * B + l] != 0.0
-            W[(odz + i) * B + l] = W[(odz + i) * B + l] if outer else 0.0
-    # flight-path loop
-    for l in range(B):
-        g0 = W[(A + ctrl.A_G0) * B + l]
-        th0, thmax = W[(A + ctrl.A_TH0) * B + l], W[(A + ctrl.A_THMAX) * B + l]
-        sxg = W[(A + ctrl.A_SXG) * B + l]
-        xg = sxg * (W[(oy + 2) * B + l] - g0)
-        W[(osig + S_XG) * B + l] = xg
-        _setup(W, osa, l, sxg * (W[(osig + S_GC) * B + l] - g0),
-               th0 + W[(A + ctrl.A_KG) * B + l] * xg, th0 - thmax, th0 + thmax,
-               W[(A + ctrl.A_SG) * B + l])
     _law(W, code, 1, monitor)
-    for l in range(B):
-        W[(osig + S_TC) * B + l] = W[(osa + S_CMD) * B + l] + W[(A + ctrl.A_W_GAM) * B + l]
-        W[(oaux + 8) * B + l] = W[(osa + S_U) * B + l]
-        if monitor:
-            W[(osig + S_RA) * B + l] = max(W[(osig + S_RA) * B + l], W[(osa + S_RATE) * B + l])
-    # speed loop
-    for l in range(B):
-        sxv, v0 = W[(A + ctrl.A_SXV) * B + l], W[(A + ctrl.A_V0) * B + l]
-        xv = sxv * (W[(oy + 1) * B + l] - v0)
-        W[(osig + S_XV) * B + l] = xv
-        _setup(W, osa, l, sxv * (W[(orc + 1) * B + l] - v0),
-               W[(A + ctrl.A_T0) * B + l] + W[(A + ctrl.A_KV) * B + l] * xv,
-               W[(A + ctrl.A_TMIN) * B + l], W[(A + ctrl.A_TMAX) * B + l],
-               W[(A + ctrl.A_SV) * B + l])
     _law(W, code, 2, monitor)
-    for l in range(B):
-        W[(osig + S_TT) * B + l] = W[(osa + S_CMD) * B + l] + W[(A + ctrl.A_W_VEL) * B + l]
-        W[(oaux + 9) * B + l] = W[(osa + S_U) * B + l]
-        if monitor:
-            W[(osig + S_RA) * B + l] = max(W[(osig + S_RA) * B + l], W[(osa + S_RATE) * B + l])
     # the sensor filter on the pitch measurement (sections alike in every lane)
-    for l in range(B):
-        W[oxm * B + l] = W[(oy + 3) * B + l] - W[(A + ctrl.A_TH0) * B + l]
-        W[(oxm + 1) * B + l] = W[(oy + 4) * B + l]
+    ctrl.lane_pitch_measured(W, _controller_rows(offs), B)
     k = of
     for i in range(int(W[opf * B])):
         b = opf + 1 + ctrl.SECTION_WIDTH * i
@@ -633,40 +569,7 @@ def _cascade(W, code, monitor):
                 W[(odz + k) * B + l] = w * (u - s1)
             W[(oxm + ch) * B + l] = y
         k += 2 if second else 1
-    # pitch loop
-    for l in range(B):
-        th0 = W[(A + ctrl.A_TH0) * B + l]
-        demax = W[(A + ctrl.A_DEMAX) * B + l]
-        _setup(W, osa, l, W[(osig + S_TC) * B + l] - th0,
-               W[(A + ctrl.A_DE0) * B + l] + W[(A + ctrl.A_KP_TH) * B + l] * W[oxm * B + l]
-               + W[(A + ctrl.A_KP_Q) * B + l] * W[(oxm + 1) * B + l],
-               -demax, demax, W[(A + ctrl.A_SP) * B + l])
     _law(W, code, 0, monitor)
-    for l in range(B):
-        de_cmd = W[(osa + S_CMD) * B + l] + W[(A + ctrl.A_W_PIT) * B + l]
-        fl = W[ofl * B + l]
-        d_el = (fl == 2.0) | (fl == 3.0)
-        d_th = (fl == 1.0) | (fl == 3.0)
-        de_in = W[(oud + 1) * B + l] if d_el else de_cmd
-        w_s = W[(A + ctrl.A_WS) * B + l]
-        de = W[(oz + VK.DE) * B + l]
-        dde = W[(oz + VK.DDE) * B + l]
-        Ma = W[(A + ctrl.A_MA0) * B + l] + W[(A + ctrl.A_JS) * B + l] * (
-            w_s * w_s * (de_in - de) - 2.0 * W[(A + ctrl.A_ZS) * B + l] * w_s * dde)
-        T = W[(osig + S_TT) * B + l]
-        W[oub * B + l] = W[oud * B + l] if d_th else T
-        W[(oub + 1) * B + l] = Ma
-        W[oaux * B + l] = W[(osig + S_GC) * B + l]
-        W[(oaux + 1) * B + l] = W[(osig + S_TC) * B + l]
-        W[(oaux + 2) * B + l] = de_cmd
-        W[(oaux + 3) * B + l] = W[(orc + 1) * B + l]
-        W[(oaux + 4) * B + l] = W[(orc + 2) * B + l]
-        W[(oaux + 5) * B + l] = T
-        W[(oaux + 6) * B + l] = Ma
-        W[(oaux + 10) * B + l] = W[(osa + S_U) * B + l]
-        if monitor:
-            W[(oaux + ctrl.AUX_RATE) * B + l] = np.sqrt(
-                max(W[(osig + S_RA) * B + l], W[(osa + S_RATE) * B + l]))
 
 
 @kernel
@@ -681,10 +584,12 @@ def _deriv(W, Dl, HIST, UDl, t, code, left, monitor, blocks, same_cmd):
     _plant(W, code)
 
 
-@njit(inline="always")
+@kernel
 def _eval(W, Dl, HIST, UDl, t, src, dst, code, left, monitor, blocks, same_cmd):
     """:func:`_deriv` on the states at rows ``src`` into rows ``dst`` (copies in and out of
     its fixed rows)."""
+    numba.literally(code)
+    numba.literally(monitor)
     offs = offsets(code)
     nz = E._layout(code)[2]
     ozt, odz = offs[2], offs[21]
@@ -800,9 +705,9 @@ def _integrate(W, Dl, HIST, UDl, dt, n_steps, log_every, ENV, TL, ZL, AL, NL, OU
             for i in range(nz * B):
                 W[oz * B + i] = W[oz * B + i] + h6 * (W[ok1 * B + i] + 2.0 * W[ok2 * B + i]
                                                       + 2.0 * W[ok3 * B + i] + W[ok4 * B + i])
-            _rare(W, oz, obz, nz)       # subnormal: zero; the first non-finite state
+            rare = _rare(W, oz, obz, nz)     # subnormal: zero; the first non-finite state
             for lane in range(B):
-                bad = int(W[obz * B + lane])
+                bad = int(W[obz * B + lane]) if rare else -1
                 if bad >= 0 and live[lane]:
                     OUT[lane, 0] = E.STATUS_NONFINITE
                     OUT[lane, 1] = step
@@ -863,17 +768,29 @@ def _integrate(W, Dl, HIST, UDl, dt, n_steps, log_every, ENV, TL, ZL, AL, NL, OU
 
 @njit(inline="always")
 def _rare(W, oz, obz, nz):
-    """The rare values after a step, as :func:`l1hsv.sim.engine._rk4` treats them: a subnormal
-    state set to zero, and the first non-finite state of each lane in row ``obz`` (-1: none)."""
-    for l in range(B):
-        W[obz * B + l] = -1.0
-    for i in range(nz):
-        for l in range(B):
-            v = W[(oz + i) * B + l]
-            a = abs(v)
-            W[(oz + i) * B + l] = 0.0 if (a < E.TINY) & (v != 0.0) else v
-            first = (W[obz * B + l] < 0.0) & (not a <= E.HUGE)
-            W[obz * B + l] = float(i) if first else W[obz * B + l]
+    """The rare values after a step, as :func:`l1hsv.sim.engine._rk4` treats them: whether any
+    lane holds a subnormal or non-finite state (one vectorised pass); if so, subnormal states
+    set to zero and each lane's first non-finite state in row ``obz`` (-1: none)."""
+    count = 0
+    for i in range(nz * B):
+        v = W[oz * B + i]
+        a = abs(v)
+        count += 1 if ((a < E.TINY) & (v != 0.0)) | (not a <= E.HUGE) else 0
+    if count == 0:
+        return False
+    for lane in range(B):
+        bad = -1
+        for i in range(nz):
+            v = W[(oz + i) * B + lane]
+            if not E.TINY <= abs(v) <= E.HUGE:
+                if v == 0.0:
+                    pass
+                elif abs(v) < E.TINY:
+                    W[(oz + i) * B + lane] = 0.0
+                elif bad < 0:
+                    bad = i
+        W[obz * B + lane] = bad
+    return True
 
 
 @njit(inline="always")
