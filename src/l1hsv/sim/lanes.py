@@ -16,9 +16,11 @@ not overlap: with one buffer and constant offsets it can; with one array per qua
 alias checks give up.
 
 **Scalar parts.** What cannot run in packed form is done lane by lane before each evaluation:
-the commands (table lookups), the sensors' noise, the input delays, the sines and cosines and
-the atmosphere (library calls and table lookups); and after each step the projection's clips,
-the envelope check and the logging.
+the commands (table lookups; once for all lanes when their tables are the same), the sensors'
+noise, the input delays, the sines and cosines and the atmosphere (library calls and table
+lookups); and after each step the logging, and the fix-up of subnormal or non-finite states
+when one vectorised test finds any. The projection's clips and the envelope check run in
+lanes.
 
 **Branches.** A test that can differ from run to run is computed on both sides and selected
 per lane (the projection operator, the limits, anti-windup, the law of each loop). Only the
