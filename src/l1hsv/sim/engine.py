@@ -437,6 +437,20 @@ def _rk4(z, a, b, h, D, k1, k2, k3, k4, zt, aux, M, ws, hist, record, code, nz, 
     return bad, rate
 
 
+@njit(inline="always")
+def split_step(tb, ib, a, t0, t1, dt):
+    """The next RK4 step of the step [t0, t1] from ``a``: (its end, its length, the index of
+    the next breakpoint in ``tb``), ending at the first breakpoint strictly inside the step."""
+    b = t1
+    h = dt
+    if ib < tb.size and tb[ib] < t1:
+        b = tb[ib]
+        ib += 1
+    if a != t0 or b != t1:
+        h = b - a
+    return b, h, ib
+
+
 @kernel
 def _integrate(z, dt, n_steps, log_every, D, env, TL, Z, AUX, work, aux, M, ws, hist, out,
                code):
@@ -478,13 +492,7 @@ def _integrate(z, dt, n_steps, log_every, D, env, TL, Z, AUX, work, aux, M, ws, 
         a = t0
         bad = -1
         while True:                      # split the step at breakpoints strictly inside it
-            b = t1
-            h = dt
-            if ib < nb and tb[ib] < t1:
-                b = tb[ib]
-                ib += 1
-            if a != t0 or b != t1:
-                h = b - a
+            b, h, ib = split_step(tb, ib, a, t0, t1, dt)
             bad, rate = _rk4(z, a, b, h, D, k1, k2, k3, k4, zt, aux, M, ws, hist,
                              step if a == t0 and hist[0] > 0.0 else 0, code, nz, AUX,
                              pending if a == t0 else -1)

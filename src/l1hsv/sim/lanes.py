@@ -673,13 +673,7 @@ def _integrate(W, Dl, HIST, UDl, dt, n_steps, log_every, ENV, TL, ZL, AL, NL, OU
             ib += 1
         a = t0
         while True:                      # split the step at breakpoints strictly inside it
-            b = t1
-            h_ = dt
-            if ib < nb and tb[ib] < t1:
-                b = tb[ib]
-                ib += 1
-            if a != t0 or b != t1:
-                h_ = b - a
+            b, h_, ib = E.split_step(tb, ib, a, t0, t1, dt)
             h2 = 0.5 * h_
             _eval(W, Dl, HIST, UDl, a, oz, ok1, code, False, True, blocks, same_cmd)
             for lane in range(B):
