@@ -104,12 +104,15 @@ class RunFolder:
             while not p.exists():
                 missing.append(p)
                 p = p.parent
-            from l1hsv._signals import on_abort
+            from l1hsv._signals import held, on_abort
 
-            self.path.mkdir(parents=True, exist_ok=True)
-            self._created = missing
-            self._stage = Path(tempfile.mkdtemp(prefix=".l1hsv-run-", dir=self.path))
-            on_abort(self.abandon)
+            # held: an interrupt between the folder's creation and its registration for
+            # clean-up would leave it behind (seen once in 16 SIGINTs 0.6 s into a run)
+            with held():
+                self.path.mkdir(parents=True, exist_ok=True)
+                self._created = missing
+                self._stage = Path(tempfile.mkdtemp(prefix=".l1hsv-run-", dir=self.path))
+                on_abort(self.abandon)
         return self._stage
 
     def final(self, staged: Path) -> Path:

@@ -149,13 +149,20 @@ def _setup(args):
     if not 1 <= args.modes <= 8:
         raise ParameterError("--modes", f"must be 1..8, got {args.modes}")
     autopilot = load_autopilot(args.autopilot) if args.autopilot is not None else None
-    folder = RunFolder(out_dir, " ".join(["l1hsv", *sys.argv[1:]]))
+    return autopilot, RunFolder(out_dir, " ".join(["l1hsv", *sys.argv[1:]]))
+
+
+def _open(folder) -> None:
+    """Create the staging folder, now that every input is valid: called first thing inside
+    ``with folder:``, so that an interrupt at any moment after it removes the folder again."""
+    from l1hsv.errors import ParameterError
+
     try:
-        folder.open()     # the staging folder, now that every input is valid
+        folder.open()
     except OSError as exc:
         folder.abandon()
-        raise ParameterError("--out", f"cannot write to {str(out_dir)!r}: {exc.strerror}") from exc
-    return autopilot, folder
+        raise ParameterError("--out", f"cannot write to {str(folder.path)!r}: "
+                                      f"{exc.strerror}") from exc
 
 
 def _print_row(row):
@@ -199,6 +206,7 @@ def run_simulate(args) -> int:
     scenario = load_scenario(args.scenario)
     autopilot, folder = _setup(args)
     with folder:
+        _open(folder)
         result, _, data_files, figure_files, row = _run_one(scenario, args, autopilot, folder)
         folder.commit()
     if args.json:
@@ -225,6 +233,7 @@ def run_reproduce(args) -> int:
                  ("paper-l1", "paper-printed") else "paper-printed", chosen)]
     rows, entries = [], []
     with folder:
+        _open(folder)
         for label, autopilot in plan:
             for name in ("gamma-step", "speed-step", "altitude-step"):
                 scenario = BUILTIN[name]
