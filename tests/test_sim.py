@@ -160,14 +160,19 @@ def test_divergence_is_reported_with_time_and_state():
 def test_leaving_the_envelope_stops_the_run_there():
     """The non-adaptive baseline with a servo far slower than the short period: theta runs
     away smoothly and the run stops when it leaves the envelope (|theta| > 1.2 rad), before
-    anything is non-finite (measured: at 8.754 s, theta -1.209 rad, q -8.95 rad/s)."""
+    anything is non-finite (measured: at 1.736 s, theta 1.205 rad, q 8.50 rad/s). The runaway
+    grows about 7-fold a second from a pitch offset of 1e-5 rad; each tenfold smaller offset
+    adds 0.32 s. Without the offset it grows from the trim's rounding residual, and its time
+    depends on the last bits of the machine's arithmetic (8.754 s on one host, 18.12 s on
+    another, for the same code)."""
     from l1hsv.autopilot.config import load_autopilot
 
     ap = load_autopilot("baseline").replace(servo_omega_rad_s=0.5)
-    r = simulate(autopilot=ap, scenario=BUILTIN["gamma-step"], t_final=60.0)
+    r = simulate(autopilot=ap, scenario=BUILTIN["gamma-step"], t_final=60.0,
+                 initial_offset={"theta": 1e-5})
     assert r.status is Status.DIVERGED and r.cause is Cause.LEFT_ENVELOPE
     assert r.failed_state == "theta" and abs(r.last_state["theta"]) > 1.2
-    assert r.t_fail_s == pytest.approx(8.754, abs=0.05)
+    assert r.t_fail_s == pytest.approx(1.736, abs=0.05)
     assert float(r.dataset.time[-1]) == pytest.approx(r.t_fail_s)   # the failing step logged
     # every logged state finite (the reference response is NaN at that off-grid last sample)
     assert np.all(np.isfinite(r.dataset.drop_vars("gamma_reference").to_array().values))
