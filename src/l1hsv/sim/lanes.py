@@ -9,7 +9,7 @@ bit (``tests/test_lanes.py``).
 
 **Layout.** Everything the vector loops touch lives in one flat buffer ``W`` with the lane index
 innermost, ``W[k * B + lane]``, and every offset ``k`` a compile-time constant of the structure
-code (:func:`offsets`): the states, the four RK4 stages, the mass matrices, the signals between
+code (:func:`offsets`): the states, the RK4 stages' sum, the mass matrices, the signals between
 the controller's loops, then the runs' vehicle parameters ``P`` and controller block ``C``. LLVM
 vectorises such loops only when it can prove that the loads and stores of different lanes do
 not overlap: with one buffer and constant offsets it can; with one array per quantity its
@@ -17,10 +17,10 @@ alias checks give up.
 
 **Scalar parts.** What cannot run in packed form is done lane by lane before each evaluation:
 the commands (table lookups; once for all lanes when their tables are the same), the sensors'
-noise, the input delays, the sines and cosines and the atmosphere (library calls and table
-lookups); and after each step the logging, and the fix-up of subnormal or non-finite states
-when one vectorised test finds any. The projection's clips and the envelope check run in
-lanes.
+noise, the input delays and the atmosphere (table lookups); and after each step the logging,
+and the fix-up of subnormal or non-finite states when one vectorised test finds any. The sines
+and cosines (the polynomials of :mod:`l1hsv.vehicle.trig`, which the single-run loop calls
+too), the projection's clips and the envelope check run in lanes.
 
 **Branches.** A test that can differ from run to run is computed on both sides and selected
 per lane (the projection operator, the limits, anti-windup, the law of each loop). Only the
@@ -46,6 +46,7 @@ from l1hsv.l1 import layout as L
 from l1hsv.sim import engine as E
 from l1hsv.vehicle import kernel as VK
 from l1hsv.vehicle.atmosphere import density_and_sound_speed, table_gravity
+from l1hsv.vehicle.trig import SMALL_ANGLE, sin_cos_poly
 
 #: Lanes per batch (a compile-time constant: 8 doubles are two AVX2 or one AVX-512 vector;
 #: a smaller batch fills the rest with copies of its first lane, not logged).
@@ -63,9 +64,9 @@ def design_size(n, nd):
 
 @njit(inline="always")
 def offsets(code):
-    """Row offsets in ``W`` (multiply by :data:`B`): states z, stages k1..k4, stage state zt,
-    initial state z0, mass matrix M (N x N), its right-hand side R, trig (sin/cos of theta,
-    gamma, delta_e), air (rho, g), commands (3), measurement (5), delayed outputs (2), delay
+    """Row offsets in ``W`` (multiply by :data:`B`): states z, the RK4 stages' running sum, stage
+    state zt, initial state z0, mass matrix M (N x N), its right-hand side R, trig (sin/cos of
+    theta, gamma, delta_e), air (rho, g), commands (3), measurement (5), delayed outputs (2), delay
     flags, plant input (2), aux, filtered pitch measurement (2), the loops' signals, then P and
     C (offsets of P, of C, of C's autopilot vector and four designs, of its sensor filter)."""
     n_modes, nx, nz, ccode = E._layout(code)
@@ -73,7 +74,7 @@ def offsets(code):
     N = 4 + n_modes
     oz = 0
     ok1 = oz + nz
-    ozt = ok1 + 4 * nz
+    ozt = ok1 + nz
     oz0 = ozt + nz
     om = oz0 + nz
     orr = om + N * N
@@ -132,8 +133,8 @@ def lane_key(code: int, D: np.ndarray):
 # ---- scalar parts, lane by lane ------------------------------------------------------------------
 @kernel
 def _prepass(W, Dl, HIST, UDl, t, code, left, blocks, same_cmd):
-    """Per lane: the commands, the measurement, the delayed outputs, the sines and cosines,
-    the air (what the vector loops read), at the states of the rows of zt. With
+    """What the vector loops read, at the states of the rows of zt: per lane the commands, the
+    measurement, the delayed outputs and the air; then the sines and cosines in lanes. With
     ``same_cmd`` (every lane has the same command tables) the commands are looked up once."""
     numba.literally(code)
     (oz_, ok1, ozt, oz0, om, orr, otr, oair, orc, oy, oud, ofl, oub, oaux, oxm, osig,
@@ -174,20 +175,37 @@ def _prepass(W, Dl, HIST, UDl, t, code, left, blocks, same_cmd):
             E._delayed(t, sn, hist, ud)
             W[oud * B + lane] = ud[0]
             W[(oud + 1) * B + lane] = ud[1]
-        th = W[(oz + VK.THETA) * B + lane]
-        gam = W[(oz + VK.GAMMA) * B + lane]
-        de = W[(oz + VK.DE) * B + lane]
-        W[otr * B + lane] = np.sin(th)
-        W[(otr + 1) * B + lane] = np.cos(th)
-        W[(otr + 2) * B + lane] = np.sin(gam)
-        W[(otr + 3) * B + lane] = np.cos(gam)
-        W[(otr + 4) * B + lane] = np.sin(de)
-        W[(otr + 5) * B + lane] = np.cos(de)
         h = W[(oz + VK.H) * B + lane]
         rho, _ = density_and_sound_speed(h, atm)
         W[oair * B + lane] = rho
         W[(oair + 1) * B + lane] = table_gravity(h, atm, W[(op + VK.P_G0) * B + lane],
                                                  W[(op + VK.P_RE) * B + lane])
+    # the sines and cosines of theta, gamma, delta_e (vehicle.trig.sin_cos): the polynomials in
+    # every lane (packed), the C library's only in a lane with an angle beyond them
+    far = (_trig_row(W, oz + VK.THETA, otr) + _trig_row(W, oz + VK.GAMMA, otr + 2)
+           + _trig_row(W, oz + VK.DE, otr + 4))
+    if far:
+        for k, row in enumerate((VK.THETA, VK.GAMMA, VK.DE)):
+            for lane in range(B):
+                x = W[(oz + row) * B + lane]
+                if not abs(x) <= SMALL_ANGLE:
+                    W[(otr + 2 * k) * B + lane] = np.sin(x)
+                    W[(otr + 2 * k + 1) * B + lane] = np.cos(x)
+
+
+@njit(inline="always")
+def _trig_row(W, src, dst):
+    """Rows ``dst, dst + 1`` = the polynomial sine and cosine of row ``src`` in every lane
+    (:func:`l1hsv.vehicle.trig.sin_cos_poly`); returns the number of lanes whose angle is
+    beyond :data:`~l1hsv.vehicle.trig.SMALL_ANGLE` (or not finite)."""
+    far = 0
+    for lane in range(B):
+        x = W[src * B + lane]
+        s, c = sin_cos_poly(x)
+        W[dst * B + lane] = s
+        W[(dst + 1) * B + lane] = c
+        far += 0 if abs(x) <= SMALL_ANGLE else 1
+    return far
 
 
 # ---- the plant, in lanes -----------------------------------------------------------------
@@ -587,28 +605,30 @@ def _deriv(W, Dl, HIST, UDl, t, code, left, monitor, blocks, same_cmd):
 
 
 @kernel
-def _eval(W, Dl, HIST, UDl, t, src, dst, code, left, monitor, blocks, same_cmd):
-    """:func:`_deriv` on the states at rows ``src`` into rows ``dst`` (copies in and out of
-    its fixed rows)."""
+def _eval(W, Dl, HIST, UDl, t, src, code, left, monitor, blocks, same_cmd):
+    """:func:`_deriv` on the states at rows ``src`` (copied into its fixed rows)."""
     numba.literally(code)
     numba.literally(monitor)
     offs = offsets(code)
     nz = E._layout(code)[2]
-    ozt, odz = offs[2], offs[21]
+    ozt = offs[2]
     if src != ozt:
         for i in range(nz * B):
             W[ozt * B + i] = W[src * B + i]
     _deriv(W, Dl, HIST, UDl, t, code, left, monitor, blocks, same_cmd)
-    for i in range(nz * B):
-        W[dst * B + i] = W[odz * B + i]
 
 
 # ---- the integrator, in lanes ------------------------------------------------------------
 @njit(inline="always")
-def _axpy(W, out, base, h, k, nz):
-    """Rows ``out = base + h * k`` (``nz`` rows of every lane)."""
+def _stage(W, oz, ozt, oacc, odz, h, w, nz):
+    """After a stage's derivative (rows ``odz``): the sum of the stages so far into rows
+    ``oacc`` (``w`` times the derivative added; the first stage, ``w = 0``, sets it) and the
+    next stage's state ``zt = z + h * dz``. The sum is formed in the order of the single-run
+    step, ``((k1 + 2 k2) + 2 k3) + k4``, so the results are the same bit for bit."""
     for i in range(nz * B):
-        W[out * B + i] = W[base * B + i] + h * W[k * B + i]
+        d = W[odz * B + i]
+        W[oacc * B + i] = d if w == 0.0 else W[oacc * B + i] + w * d
+        W[ozt * B + i] = W[oz * B + i] + h * d
 
 
 @njit(inline="always")
@@ -629,7 +649,6 @@ def _integrate(W, Dl, HIST, UDl, dt, n_steps, log_every, ENV, TL, ZL, AL, NL, OU
     n_modes, nx, nz, ccode = E._layout(code)
     (oz, ok1, ozt, oz0, om, orr, otr, oair, orc, oy, oud, ofl, oub, oaux, oxm, osig,
      op, oc, oap, odes, opf, odz, obad, ocl, oout, obz, oenv) = offsets(code)
-    ok2, ok3, ok4 = ok1 + nz, ok1 + 2 * nz, ok1 + 3 * nz
     end, (op_, og, ov, oa_, of), sp, sg, sv, sa = ctrl.layout(ccode, nx)
     n_log_rows = TL.shape[1]
     delays = False
@@ -637,14 +656,14 @@ def _integrate(W, Dl, HIST, UDl, dt, n_steps, log_every, ENV, TL, ZL, AL, NL, OU
         if HIST[lane, 0] > 0.0:
             delays = True
     if delays:                           # the delay lines hold the outputs at 0 before 0
-        _eval(W, Dl, HIST, UDl, 0.0, oz, ok1, code, False, True, blocks, same_cmd)
+        _eval(W, Dl, HIST, UDl, 0.0, oz, code, False, True, blocks, same_cmd)
         for lane in range(B):
             hist = HIST[lane]
             if hist[0] > 0.0:
                 for i in range(int(hist[1])):
                     hist[2 + 2 * i] = W[(oaux + ctrl.AUX_T) * B + lane]
                     hist[3 + 2 * i] = W[(oaux + ctrl.AUX_DE_CMD) * B + lane]
-    _eval(W, Dl, HIST, UDl, 0.0, oz, ok1, code, False, True, blocks, same_cmd)
+    _eval(W, Dl, HIST, UDl, 0.0, oz, code, False, True, blocks, same_cmd)
     n_live = 0
     for lane in range(B):
         TL[lane, 0] = 0.0
@@ -675,7 +694,7 @@ def _integrate(W, Dl, HIST, UDl, dt, n_steps, log_every, ENV, TL, ZL, AL, NL, OU
         while True:                      # split the step at breakpoints strictly inside it
             b, h_, ib = E.split_step(tb, ib, a, t0, t1, dt)
             h2 = 0.5 * h_
-            _eval(W, Dl, HIST, UDl, a, oz, ok1, code, False, True, blocks, same_cmd)
+            _eval(W, Dl, HIST, UDl, a, oz, code, False, True, blocks, same_cmd)
             for lane in range(B):
                 if not live[lane]:
                     continue
@@ -691,16 +710,16 @@ def _integrate(W, Dl, HIST, UDl, dt, n_steps, log_every, ENV, TL, ZL, AL, NL, OU
                     OUT[lane, 5] = rdt
                 if rdt > E.STIFF_LIMIT and OUT[lane, 4] < 0:
                     OUT[lane, 4] = step
-            _axpy(W, ozt, oz, h2, ok1, nz)
-            _eval(W, Dl, HIST, UDl, a + h2, ozt, ok2, code, False, False, blocks, same_cmd)
-            _axpy(W, ozt, oz, h2, ok2, nz)
-            _eval(W, Dl, HIST, UDl, a + h2, ozt, ok3, code, False, False, blocks, same_cmd)
-            _axpy(W, ozt, oz, h_, ok3, nz)
-            _eval(W, Dl, HIST, UDl, b, ozt, ok4, code, True, False, blocks, same_cmd)
+            # the stages' sum in rows ok1, the stage state in rows ozt: no copies in or out
+            _stage(W, oz, ozt, ok1, odz, h2, 0.0, nz)
+            _deriv(W, Dl, HIST, UDl, a + h2, code, False, False, blocks, same_cmd)
+            _stage(W, oz, ozt, ok1, odz, h2, 2.0, nz)
+            _deriv(W, Dl, HIST, UDl, a + h2, code, False, False, blocks, same_cmd)
+            _stage(W, oz, ozt, ok1, odz, h_, 2.0, nz)
+            _deriv(W, Dl, HIST, UDl, b, code, True, False, blocks, same_cmd)
             h6 = h_ / 6.0
             for i in range(nz * B):
-                W[oz * B + i] = W[oz * B + i] + h6 * (W[ok1 * B + i] + 2.0 * W[ok2 * B + i]
-                                                      + 2.0 * W[ok3 * B + i] + W[ok4 * B + i])
+                W[oz * B + i] = W[oz * B + i] + h6 * (W[ok1 * B + i] + W[odz * B + i])
             rare = _rare(W, oz, obz, nz)     # subnormal: zero; the first non-finite state
             for lane in range(B):
                 bad = int(W[obz * B + lane]) if rare else -1
@@ -747,7 +766,7 @@ def _integrate(W, Dl, HIST, UDl, dt, n_steps, log_every, ENV, TL, ZL, AL, NL, OU
                 OUT[lane, 1] = step
                 OUT[lane, 2] = outside
         if explicit:                     # no next step for these lanes: evaluate them here
-            _eval(W, Dl, HIST, UDl, t1, oz, ozt, code, False, True, blocks, same_cmd)
+            _eval(W, Dl, HIST, UDl, t1, oz, code, False, True, blocks, same_cmd)
             for lane in range(B):
                 if pending[lane] <= -2:
                     row = -2 - pending[lane]

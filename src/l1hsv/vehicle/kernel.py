@@ -29,6 +29,7 @@ import numpy as np
 
 from l1hsv._numba import kernel, njit
 from l1hsv.vehicle.atmosphere import density_and_sound_speed, table_gravity
+from l1hsv.vehicle.trig import sin_cos
 
 # ---- state and input layout -------------------------------------------------------------------
 H, V, GAMMA, THETA, Q, DE, DDE, XI0 = range(8)
@@ -101,9 +102,10 @@ def aero_forces(h, V, alpha, delta, P, atm):
 def assemble(x, u, P, atm, M, rhs):
     """Fill the mass matrix ``M`` and ``rhs = Q - h`` of ``M zdd = rhs`` (see module doc)."""
     th, gam, de = x[THETA], x[GAMMA], x[DE]
-    sth, cth = np.sin(th), np.cos(th)
-    sg, cg = np.sin(gam), np.cos(gam)
-    assemble_trig(x, u, P, atm, M, rhs, np.sin(de), np.cos(de), sth, cth,
+    sth, cth = sin_cos(th)
+    sg, cg = sin_cos(gam)
+    sd, cd = sin_cos(de)
+    assemble_trig(x, u, P, atm, M, rhs, sd, cd, sth, cth,
                   sth * cg - cth * sg, cth * cg + sth * sg, int(P[P_N]))
 
 
@@ -259,10 +261,11 @@ def vehicle_rhs_sized(x, u, P, atm, dx, M, z, n):
     compiled simulator passes a compile-time constant, and the loops over the modes and the
     mass matrix get constant lengths (measured: 121 -> 91 ns per evaluation with one mode)."""
     Vt, gam, th, de = x[V], x[GAMMA], x[THETA], x[DE]
-    sth, cth = np.sin(th), np.cos(th)
-    sg, cg = np.sin(gam), np.cos(gam)
+    sth, cth = sin_cos(th)
+    sg, cg = sin_cos(gam)
+    sd, cd = sin_cos(de)
     sa, ca = sth * cg - cth * sg, cth * cg + sth * sg     # alpha = theta - gamma
-    assemble_trig(x, u, P, atm, M, z, np.sin(de), np.cos(de), sth, cth, sa, ca, n)
+    assemble_trig(x, u, P, atm, M, z, sd, cd, sth, cth, sa, ca, n)
     solve_spd(M, z, 4 + n)
     dx[H] = Vt * sg
     dx[V] = -z[0] * ca + z[1] * sa
