@@ -20,7 +20,7 @@ import inspect
 import math
 import time
 from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 from l1hsv.errors import L1HSVError, ParameterError
@@ -228,10 +228,31 @@ def _iterate(cases: list[Case], workers: int, lanes: int, return_exceptions: boo
         for f in done:
             yield from f.result()
 
+    loaded: dict[tuple, Any] = {}      # the files a name stands for, read once per call
+
+    def resolved(case: Case) -> Case:
+        """``case`` with a named autopilot and scenario loaded (the same objects for every case
+        that names them: reading them was 70 % of preparing a case, 4.9 of 7.1 ms)."""
+        from l1hsv.autopilot.config import load_autopilot
+        from l1hsv.scenarios import load_scenario
+
+        change = {}
+        if case.autopilot is None or isinstance(case.autopilot, str):
+            key = ("autopilot", case.autopilot)
+            if key not in loaded:
+                loaded[key] = load_autopilot(case.autopilot)
+            change["autopilot"] = loaded[key]
+        if isinstance(case.scenario, str):
+            key = ("scenario", case.scenario)
+            if key not in loaded:
+                loaded[key] = load_scenario(case.scenario)
+            change["scenario"] = loaded[key]
+        return replace(case, **change) if change else case
+
     try:
         for i, case in enumerate(cases):
             try:
-                p = case.prepare()
+                p = resolved(case).prepare()
             except L1HSVError as exc:
                 if not return_exceptions:
                     raise
