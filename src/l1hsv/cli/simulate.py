@@ -154,13 +154,12 @@ def _setup(args):
 
 def _open(folder) -> None:
     """Create the staging folder, now that every input is valid: called first thing inside
-    ``with folder:``, so that an interrupt at any moment after it removes the folder again."""
+    ``with folder:``, whose exit removes what it made on any error or interrupt."""
     from l1hsv.errors import ParameterError
 
     try:
         folder.open()
     except OSError as exc:
-        folder.abandon()
         raise ParameterError("--out", f"cannot write to {str(folder.path)!r}: "
                                       f"{exc.strerror}") from exc
 
