@@ -63,6 +63,27 @@ def test_kernel_equals_sympy_derivation(n):
         np.testing.assert_allclose(dx, expected, rtol=1e-12, atol=1e-12 * scale.max())
 
 
+@pytest.mark.parametrize("n", [1, 4, 8])
+def test_structured_solve_equals_a_dense_solve_of_the_mass_matrix(n):
+    """The kernel solves M z'' = Q - h through the Schur complement of the constant modal block
+    (docs/model.md); a dense LAPACK solve of the full matrix (``kernel.assemble``) gives the
+    same accelerations, also for mode counts beyond the SymPy test's."""
+    rng = np.random.default_rng(7 + n)
+    N = 4 + n
+    for _ in range(5):
+        v = _random_vehicle(rng, n)
+        P, atm = v.packed
+        x = _random_state(rng, v)
+        u = np.array([rng.uniform(0, 5e4), rng.uniform(-5e3, 5e3)])
+        M, r = np.empty((N, N)), np.empty(N)
+        kernel.assemble(x, u, P, atm, M, r)
+        want = np.linalg.solve(M, r)
+        dx = v.rhs(x, u)
+        got = np.concatenate([[dx[kernel.Q], dx[kernel.DDE]], dx[kernel.XI0 + n:]])
+        want = np.concatenate([want[2:4], want[4:]])
+        np.testing.assert_allclose(got, want, rtol=1e-12, atol=1e-12 * np.abs(want).max())
+
+
 #: Entries of the paper's H(x) (eq. (2) with the appendix's a1..a7, b1..b5) that differ from the
 #: derivation, and the reason (see docs/model.md, "The paper's H(x) against the derivation").
 PAPER_H_MISPRINTS = {

@@ -65,7 +65,8 @@ def design_size(n, nd):
 @njit(inline="always")
 def offsets(code):
     """Row offsets in ``W`` (multiply by :data:`B`): states z, the RK4 stages' running sum, stage
-    state zt, initial state z0, mass matrix M (N x N), its right-hand side R, trig (sin/cos of
+    state zt, initial state z0, mass matrix work M (N x N: the rigid block, and
+    F^-1 R_f in column 0 below it), its right-hand side R, trig (sin/cos of
     theta, gamma, delta_e), air (rho, g), commands (3), measurement (5), delayed outputs (2), delay
     flags, plant input (2), aux, filtered pitch measurement (2), the loops' signals, then P and
     C (offsets of P, of C, of C's autopilot vector and four designs, of its sensor filter)."""
@@ -95,7 +96,7 @@ def offsets(code):
     obz = oout + 1             # first non-finite state (-1: none)
     oenv = obz + 1             # the envelope (8)
     op = oenv + 8
-    oc = op + VK.N_SCALARS + 4 * n_modes + 2 * n_modes * n_modes
+    oc = op + VK.flex_offsets(n_modes)[6]
     oap = oc + ctrl.N_CBLOCKS + 1
     opp = oap + ctrl.N_AP
     opg = opp + design_size(sp[0], sp[1])
@@ -212,8 +213,9 @@ def _trig_row(W, src, dst):
 @kernel
 def _plant(W, code):
     """The vehicle's derivative (:func:`l1hsv.vehicle.kernel.vehicle_rhs_sized`) of every
-    lane at the states of the rows of zt into the rows of dz: mass matrix, right-hand side,
-    LDL^T solve, state derivative."""
+    lane at the states of the rows of zt into the rows of dz: the mass matrix's rigid block,
+    the right-hand side, the structured solve (:func:`l1hsv.vehicle.kernel.solve_schur`),
+    state derivative."""
     numba.literally(code)
     n_modes = code & 15
     n = n_modes
@@ -222,7 +224,7 @@ def _plant(W, code):
     om, orr, otr, oair, oub, op = offs[4], offs[5], offs[6], offs[7], offs[12], offs[16]
     oz, odz = offs[2], offs[21]
     ob1 = op + VK.N_SCALARS
-    ob2, ophl, odphl = ob1 + n, ob1 + 2 * n, ob1 + 3 * n
+    ophl, odphl = ob1 + 2 * n, ob1 + 3 * n
     oK1 = ob1 + 4 * n
     oK3 = oK1 + n * n
     oxi, odxi = oz + VK.XI0, oz + VK.XI0 + n
@@ -269,7 +271,8 @@ def _plant(W, code):
         mass = m0 + sig * ll + mt
         lx = a + ll + d * cd
         ly = wl + d * sd
-        # mass matrix: the lower triangle and the diagonal (what the solve reads)
+        # the mass matrix's rigid block: its lower triangle and diagonal (what the solve
+        # reads; the modal block is constant, its part of the solve precomputed in P)
         W[(om + 0) * B + l] = mass
         W[(om + N + 0) * B + l] = 0.0
         W[(om + N + 1) * B + l] = mass
@@ -281,17 +284,6 @@ def _plant(W, code):
                                        + mt * (ly * ly + lx * lx))
         W[(om + 3 * N + 2) * B + l] = It + mt * d * (ly * sd + lx * cd)
         W[(om + 3 * N + 3) * B + l] = It + mt * d * d
-        for i in range(n):
-            phl = W[(ophl + i) * B + l]
-            W[(om + (4 + i) * N + 0) * B + l] = 0.0
-            W[(om + (4 + i) * N + 1) * B + l] = sig * W[(ob1 + i) * B + l] + mt * phl
-            W[(om + (4 + i) * N + 2) * B + l] = (sig * (a * W[(ob1 + i) * B + l]
-                                                        + W[(ob2 + i) * B + l])
-                                                 + mt * lx * phl)
-            W[(om + (4 + i) * N + 3) * B + l] = mt * d * cd * phl
-            for j in range(i + 1):
-                W[(om + (4 + i) * N + 4 + j) * B + l] = (
-                    sig * W[(oK1 + j * n + i) * B + l] + mt * W[(ophl + j) * B + l] * phl)
 
         w = q + dde
         t1 = -(a + ll) * q * q - 2.0 * dwl * q - d * w * w * cd
@@ -333,12 +325,46 @@ def _plant(W, code):
                 - W[(op + VK.P_C) * B + l] * k1dxi_i - Ma * W[(odphl + i) * B + l]
                 + sig * q * q * k1xi_i - mt * W[(ophl + i) * B + l] * t2)
 
-    # LDL^T solve of M z = R (engine: solve_spd), the lanes innermost (LLVM keeps the loops
-    # over the matrix's rows and columns; a lane loop inside them is what it vectorises)
+    # the solve of M z = R as the engine's (solve_schur): the Schur complement of the constant
+    # modal block, an LDL^T solve of it (solve_spd), the modal rows; the lanes innermost (LLVM
+    # keeps the loops over the rows and columns; a lane loop inside them is what it vectorises)
     obad = offs[22]
+    _, _, _, oFi, ou1, osc, _ = VK.flex_offsets(n)
+    oFi, ou1, osc = op + oFi, op + ou1, op + osc
+    ou2, oup = ou1 + n, ou1 + 2 * n
     for l in range(B):
         W[obad * B + l] = 0.0
-    for j in range(N):
+        cd = W[(otr + 5) * B + l]
+        lx = W[(op + VK.P_A) * B + l] + W[(op + VK.P_L) * B + l] + W[(op + VK.P_D) * B + l] * cd
+        e = W[(op + VK.P_D) * B + l] * cd
+        s1p = W[(osc + VK.S1P) * B + l]
+        s2p = W[(osc + VK.S2P) * B + l]
+        spp = W[(osc + VK.SPP) * B + l]
+        W[(om + N + 1) * B + l] = W[(om + N + 1) * B + l] - W[(osc + VK.S11) * B + l]
+        W[(om + 2 * N + 1) * B + l] = (W[(om + 2 * N + 1) * B + l]
+                                       - (W[(osc + VK.S12) * B + l] + lx * s1p))
+        W[(om + 3 * N + 1) * B + l] = W[(om + 3 * N + 1) * B + l] - e * s1p
+        W[(om + 2 * N + 2) * B + l] = (W[(om + 2 * N + 2) * B + l]
+                                       - (W[(osc + VK.S22) * B + l]
+                                          + lx * (2.0 * s2p + lx * spp)))
+        W[(om + 3 * N + 2) * B + l] = W[(om + 3 * N + 2) * B + l] - e * (s2p + lx * spp)
+        W[(om + 3 * N + 3) * B + l] = W[(om + 3 * N + 3) * B + l] - e * e * spp
+        a1 = 0.0
+        a2 = 0.0
+        ap = 0.0
+        for i in range(n):
+            r = W[(orr + 4 + i) * B + l]
+            a1 += W[(ou1 + i) * B + l] * r
+            a2 += W[(ou2 + i) * B + l] * r
+            ap += W[(oup + i) * B + l] * r
+            s = 0.0
+            for j in range(n):
+                s += W[(oFi + i * n + j) * B + l] * W[(orr + 4 + j) * B + l]
+            W[(om + (4 + i) * N) * B + l] = s
+        W[(orr + 1) * B + l] = W[(orr + 1) * B + l] - a1
+        W[(orr + 2) * B + l] = W[(orr + 2) * B + l] - (a2 + lx * ap)
+        W[(orr + 3) * B + l] = W[(orr + 3) * B + l] - e * ap
+    for j in range(4):
         ojj = om + j * N + j
         for k in range(j):
             ojk, okk = om + j * N + k, om + k * N + k
@@ -350,7 +376,7 @@ def _plant(W, code):
             W[obad * B + l] = 1.0 if s <= 0.0 else W[obad * B + l]
             if j > 0:
                 W[(om + j) * B + l] = 1.0 / s
-        for i in range(j + 1, N):
+        for i in range(j + 1, 4):
             oij = om + i * N + j
             for k in range(j):
                 oik, ojk, okk = om + i * N + k, om + j * N + k, om + k * N + k
@@ -359,21 +385,30 @@ def _plant(W, code):
                                       - W[oik * B + l] * W[ojk * B + l] * W[okk * B + l])
             for l in range(B):
                 W[oij * B + l] = W[oij * B + l] * (1.0 / W[ojj * B + l])
-    for i in range(N):
+    for i in range(4):
         for k in range(i):
             oik = om + i * N + k
             for l in range(B):
                 W[(orr + i) * B + l] = W[(orr + i) * B + l] - W[oik * B + l] * W[(orr + k) * B + l]
     for l in range(B):
         W[orr * B + l] = W[orr * B + l] / W[om * B + l]
-    for i in range(1, N):
+    for i in range(1, 4):
         for l in range(B):
             W[(orr + i) * B + l] = W[(orr + i) * B + l] * W[(om + i) * B + l]
-    for i in range(N - 1, -1, -1):
-        for k in range(i + 1, N):
+    for i in range(3, -1, -1):
+        for k in range(i + 1, 4):
             oki = om + k * N + i
             for l in range(B):
                 W[(orr + i) * B + l] = W[(orr + i) * B + l] - W[oki * B + l] * W[(orr + k) * B + l]
+    for l in range(B):
+        cd = W[(otr + 5) * B + l]
+        lx = W[(op + VK.P_A) * B + l] + W[(op + VK.P_L) * B + l] + W[(op + VK.P_D) * B + l] * cd
+        e = W[(op + VK.P_D) * B + l] * cd
+        y1, y2 = W[(orr + 1) * B + l], W[(orr + 2) * B + l]
+        c3 = y2 * lx + W[(orr + 3) * B + l] * e
+        for i in range(n):
+            W[(orr + 4 + i) * B + l] = (W[(om + (4 + i) * N) * B + l] - y1 * W[(ou1 + i) * B + l]
+                                        - y2 * W[(ou2 + i) * B + l] - c3 * W[(oup + i) * B + l])
     for i in range(N):
         for l in range(B):
             W[(orr + i) * B + l] = np.nan if W[obad * B + l] != 0.0 else W[(orr + i) * B + l]

@@ -28,6 +28,7 @@ from __future__ import annotations
 import numpy as np
 
 from l1hsv._numba import kernel, njit
+from l1hsv.errors import ParameterError
 from l1hsv.vehicle.atmosphere import density_and_sound_speed, table_gravity
 from l1hsv.vehicle.trig import sin_cos
 
@@ -41,10 +42,55 @@ T_IN, MA_IN = 0, 1
  P_CL0, P_CLA, P_CLD, P_CD0, P_CDA, P_CDA2, P_CDD, P_CDD2, P_CM0, P_CMA, P_CMD,
  P_G0, P_RE, P_N, P_SB, P_JB) = range(28)
 N_SCALARS = 28
+#: Scalars of the Schur-complement solve at the end of the packed vector (see
+#: :func:`flex_offsets`): c1.F^-1 c1, c1.F^-1 c2, c1.F^-1 p, c2.F^-1 c2, c2.F^-1 p, p.F^-1 p.
+S11, S12, S1P, S22, S2P, SPP = range(6)
 
 
 def n_states(n_modes: int) -> int:
     return N_RIGID + 2 * n_modes
+
+
+@njit(inline="always")
+def flex_offsets(n):
+    """Offsets in the packed vector of the mode data (``n`` modes): b1, b2, phi(l), phi'(l),
+    K1, K3, then what the solve precomputes from them: ``F^-1`` (n x n, the inverse of the
+    constant modal block ``F = sigma K1 + m_t phi(l) phi(l)^T`` of the mass matrix),
+    ``F^-1 c1``, ``F^-1 c2``, ``F^-1 p`` (``c1 = sigma b1 + m_t phi(l)``,
+    ``c2 = sigma (a b1 + b2)``, ``p = m_t phi(l)``), the six scalars :data:`S11` ...; and the
+    end."""
+    ob1 = N_SCALARS
+    oK1 = ob1 + 4 * n
+    oK3 = oK1 + n * n
+    oFi = oK3 + n * n
+    ou1 = oFi + n * n
+    osc = ou1 + 3 * n
+    return ob1, oK1, oK3, oFi, ou1, osc, osc + 6
+
+
+def p_size(n_modes: int) -> int:
+    """Length of the packed parameter vector for ``n_modes`` modes."""
+    return flex_offsets(n_modes)[-1]
+
+
+def _schur_data(params) -> list[np.ndarray]:
+    """What :func:`solve_schur` precomputes of the constant modal block (see
+    :func:`flex_offsets`)."""
+    m = params.modes
+    F = params.sigma * m.K1 + params.mt * np.outer(m.phi_tip, m.phi_tip)
+    try:
+        np.linalg.cholesky(F)
+    except np.linalg.LinAlgError:
+        raise ParameterError("modes", "the modal block sigma K1 + m_t phi(l) phi(l)^T of the "
+                                      "mass matrix is not positive definite") from None
+    Fi = np.linalg.inv(F)
+    Fi = 0.5 * (Fi + Fi.T)
+    c1 = params.sigma * m.b1 + params.mt * m.phi_tip
+    c2 = params.sigma * (params.a * m.b1 + m.b2)
+    p = params.mt * m.phi_tip
+    u1, u2, up = Fi @ c1, Fi @ c2, Fi @ p
+    scalars = np.array([c1 @ u1, c1 @ u2, c1 @ up, c2 @ u2, c2 @ up, p @ up])
+    return [Fi.ravel(), u1, u2, up, scalars]
 
 
 def pack_params(params) -> np.ndarray:
@@ -61,7 +107,8 @@ def pack_params(params) -> np.ndarray:
                a * l + 0.5 * l * l, ((a + l) ** 3 - a**3) / 3.0]
     assert len(scalars) == N_SCALARS
     packed = np.concatenate([np.array(scalars), m.b1, m.b2, m.phi_tip, m.dphi_tip,
-                             m.K1.ravel(), m.K3.ravel()])
+                             m.K1.ravel(), m.K3.ravel(), *_schur_data(params)])
+    assert packed.size == p_size(n)
     packed.setflags(write=False)
     return packed
 
@@ -106,14 +153,15 @@ def assemble(x, u, P, atm, M, rhs):
     sg, cg = sin_cos(gam)
     sd, cd = sin_cos(de)
     assemble_trig(x, u, P, atm, M, rhs, sd, cd, sth, cth,
-                  sth * cg - cth * sg, cth * cg + sth * sg, int(P[P_N]))
+                  sth * cg - cth * sg, cth * cg + sth * sg, int(P[P_N]), True)
 
 
 @njit(inline="always")
-def assemble_trig(x, u, P, atm, M, rhs, sd, cd, sth, cth, sa, ca, n):
+def assemble_trig(x, u, P, atm, M, rhs, sd, cd, sth, cth, sa, ca, n, full):
     """:func:`assemble` with the sines and cosines of delta_e, theta and alpha and the number
     of modes ``n`` (= ``P[P_N]``) given: a caller that knows ``n`` at compile time gets loops
-    of constant length."""
+    of constant length. Without ``full`` only the rigid 4 x 4 block of ``M`` is filled (what
+    :func:`solve_schur` reads: the rest of the mass matrix is constant, precomputed in ``P``)."""
     # mode data read in place from P (views would cost more than the arithmetic)
     ob1 = N_SCALARS
     ob2, ophl, odphl = ob1 + n, ob1 + 2 * n, ob1 + 3 * n
@@ -161,14 +209,15 @@ def assemble_trig(x, u, P, atm, M, rhs, sd, cd, sth, cth, sa, ca, n):
     M[2, 2] = I0 + It + sig * (xik1xi + Jb) + mt * (ly * ly + lx * lx)
     M[2, 3] = It + mt * d * (ly * sd + lx * cd)
     M[3, 3] = It + mt * d * d
-    for i in range(n):
-        M[0, 4 + i] = 0.0
-        M[1, 4 + i] = sig * P[ob1 + i] + mt * P[ophl + i]
-        M[2, 4 + i] = sig * (a * P[ob1 + i] + P[ob2 + i]) + mt * lx * P[ophl + i]
-        M[3, 4 + i] = mt * d * cd * P[ophl + i]
-        for j in range(n):
-            M[4 + i, 4 + j] = sig * P[oK1 + i * n + j] + mt * P[ophl + i] * P[ophl + j]
-    for i in range(N):
+    if full:
+        for i in range(n):
+            M[0, 4 + i] = 0.0
+            M[1, 4 + i] = sig * P[ob1 + i] + mt * P[ophl + i]
+            M[2, 4 + i] = sig * (a * P[ob1 + i] + P[ob2 + i]) + mt * lx * P[ophl + i]
+            M[3, 4 + i] = mt * d * cd * P[ophl + i]
+            for j in range(n):
+                M[4 + i, 4 + j] = sig * P[oK1 + i * n + j] + mt * P[ophl + i] * P[ophl + j]
+    for i in range(N if full else 4):
         for j in range(i):
             M[i, j] = M[j, i]
 
@@ -247,6 +296,48 @@ def vehicle_rhs(x, u, P, atm, dx):
     vehicle_rhs_ws(x, u, P, atm, dx, np.empty((4 + n, 4 + n)), np.empty(4 + n))
 
 
+@njit(inline="always")
+def solve_schur(M, z, P, n, cd):
+    """Solve ``M y = z`` (``z`` becomes ``y``) for the vehicle's mass matrix of which
+    :func:`assemble_trig` filled the rigid block ``A = M[:4, :4]`` (its lower triangle; ``M``
+    is N x N work space, N = 4 + n). The modal block ``F`` is constant and the coupling
+    ``C = M[:4, 4:]`` has the rows ``0, c1, c2 + l_x p, d cos(delta_e) p`` (see
+    :func:`flex_offsets`), so with ``F^-1`` and its products precomputed the solve is the
+    Schur complement's: ``(A - C F^-1 C^T) y_r = z_r - C F^-1 z_f`` (4 x 4, LDL^T), then
+    ``y_f = F^-1 z_f - F^-1 C^T y_r``: O(n^2) work instead of O((4 + n)^3). A non-positive
+    pivot of the Schur complement (M not positive definite, F being so) gives NaN."""
+    _, _, _, oFi, ou1, osc, _ = flex_offsets(n)
+    ou2, oup = ou1 + n, ou1 + 2 * n
+    lx = P[P_A] + P[P_L] + P[P_D] * cd
+    e = P[P_D] * cd
+    s1p, s2p, spp = P[osc + S1P], P[osc + S2P], P[osc + SPP]
+    M[1, 1] -= P[osc + S11]
+    M[2, 1] -= P[osc + S12] + lx * s1p
+    M[3, 1] -= e * s1p
+    M[2, 2] -= P[osc + S22] + lx * (2.0 * s2p + lx * spp)
+    M[3, 2] -= e * (s2p + lx * spp)
+    M[3, 3] -= e * e * spp
+    a1 = 0.0
+    a2 = 0.0
+    ap = 0.0
+    for i in range(n):
+        r = z[4 + i]
+        a1 += P[ou1 + i] * r
+        a2 += P[ou2 + i] * r
+        ap += P[oup + i] * r
+        s = 0.0
+        for j in range(n):                 # F^-1 z_f, kept in the unused column 0 below A
+            s += P[oFi + i * n + j] * z[4 + j]
+        M[4 + i, 0] = s
+    z[1] -= a1
+    z[2] -= a2 + lx * ap
+    z[3] -= e * ap
+    solve_spd(M, z, 4)
+    c3 = z[2] * lx + z[3] * e
+    for i in range(n):
+        z[4 + i] = M[4 + i, 0] - z[1] * P[ou1 + i] - z[2] * P[ou2 + i] - c3 * P[oup + i]
+
+
 @kernel
 def vehicle_rhs_ws(x, u, P, atm, dx, M, z):
     """:func:`vehicle_rhs` with caller-provided work arrays ``M`` (N x N) and ``z`` (N),
@@ -265,8 +356,8 @@ def vehicle_rhs_sized(x, u, P, atm, dx, M, z, n):
     sg, cg = sin_cos(gam)
     sd, cd = sin_cos(de)
     sa, ca = sth * cg - cth * sg, cth * cg + sth * sg     # alpha = theta - gamma
-    assemble_trig(x, u, P, atm, M, z, sd, cd, sth, cth, sa, ca, n)
-    solve_spd(M, z, 4 + n)
+    assemble_trig(x, u, P, atm, M, z, sd, cd, sth, cth, sa, ca, n, False)
+    solve_schur(M, z, P, n, cd)
     dx[H] = Vt * sg
     dx[V] = -z[0] * ca + z[1] * sa
     dx[GAMMA] = (-z[0] * sa - z[1] * ca) / Vt
