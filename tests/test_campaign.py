@@ -199,6 +199,15 @@ def test_a_dask_cluster_gives_the_same_table(tmp_path):
         run_campaign(c, tmp_path / "bad", scheduler="nowhere")
 
 
+def test_a_scheduler_without_distributed_names_the_extra(tmp_path, monkeypatch):
+    """dask.distributed is the optional extra "cluster": without it, --scheduler says so."""
+    monkeypatch.setitem(sys.modules, "distributed", None)     # import distributed -> ImportError
+    c = campaign_from_dict(BASE | {"campaign": BASE["campaign"] | {"runs": 1}})
+    with pytest.raises(ParameterError, match=r"--scheduler.*l1hsv\[cluster\]"):
+        run_campaign(c, tmp_path / "none", scheduler="local")
+    assert not (tmp_path / "none").exists()       # refused before anything is written
+
+
 def test_a_robustness_run_is_designed_on_the_nominal_vehicle(tmp_path):
     """simulate(design_vehicle=...): the gains from the nominal vehicle, the flown one (here a
     heavier mid-fuselage) starting at its own trim; the same vehicle twice changes nothing; the

@@ -634,6 +634,8 @@ def run_campaign(campaign: Campaign, out_dir, *, workers: int | None = None,
 
     if pool not in POOLS:
         raise ParameterError("pool", f"must be one of {POOLS}, got {pool!r}")
+    if scheduler is not None:
+        _dask_api(scheduler)
 
     out = Path(out_dir)
     table = RunTable(out / "runs")
@@ -703,15 +705,24 @@ def delay_margin_table(out_dir):
     return RunTable(folder).read()
 
 
-def _on_dask(campaign, todo, scheduler: str, workers: int, take) -> None:
-    """The runs as tasks of a Dask cluster, their rows taken as they complete."""
-    try:
-        from distributed import Client, LocalCluster, as_completed
-    except ImportError as exc:          # pragma: no cover - a dependency of l1hsv
-        raise ParameterError("--scheduler", f"needs dask.distributed ({exc})") from None
+def _dask_api(scheduler):
+    """``distributed``'s (Client, LocalCluster, as_completed), once ``scheduler`` is checked:
+    "local" or an address, and the optional dependency installed (before anything is
+    written)."""
     if not isinstance(scheduler, str) or not (scheduler == "local" or "://" in scheduler):
         raise ParameterError("--scheduler", f"must be 'local' or an address "
                                             f"tcp://HOST:PORT, got {scheduler!r}")
+    try:
+        from distributed import Client, LocalCluster, as_completed
+    except ImportError as exc:          # an optional dependency: the extra "cluster"
+        raise ParameterError("--scheduler", f"needs dask.distributed, not installed ({exc}): "
+                                            "pip install 'l1hsv[cluster]'") from None
+    return Client, LocalCluster, as_completed
+
+
+def _on_dask(campaign, todo, scheduler: str, workers: int, take) -> None:
+    """The runs as tasks of a Dask cluster, their rows taken as they complete."""
+    Client, LocalCluster, as_completed = _dask_api(scheduler)
     cluster = None
     try:
         if scheduler == "local":
