@@ -93,8 +93,12 @@ def measure(runs: int, workers: int, sample: int, modes: int, controller: str) -
     def one(c):
         return simulate(c.vehicle, c.autopilot, c.scenario, c.dt, **c.overrides)
 
+    from threadpoolctl import threadpool_limits
+
     t = time.perf_counter()
-    with ThreadPoolExecutor(max_workers=workers) as pool:
+    # like with like: one BLAS thread per call, as the ensemble path runs (l1hsv.sim.ensemble)
+    with threadpool_limits(limits=1, user_api="blas"), \
+            ThreadPoolExecutor(max_workers=workers) as pool:
         single = list(pool.map(one, cs[:k]))
     wall_single = time.perf_counter() - t
     loop = np.array(loop)

@@ -99,3 +99,21 @@ def test_bad_arguments_are_refused():
         simulate_many([Case(SC)], workers=0)
     with pytest.raises(ParameterError, match="lanes"):
         simulate_many([Case(SC)], lanes=0)
+
+
+def test_blas_runs_one_thread_while_the_runs_go_and_is_restored_after():
+    """The ensemble limits BLAS to one thread per call while it iterates (its pool threads
+    would spin on the workers' cores) and gives the setting back when the iteration ends."""
+    from threadpoolctl import threadpool_info, threadpool_limits
+
+    def blas_threads():
+        return [i["num_threads"] for i in threadpool_info() if i["user_api"] == "blas"]
+
+    case = Case(SC, overrides={"t_final": 1.0})
+    with threadpool_limits(limits=2, user_api="blas"):
+        assert blas_threads() and set(blas_threads()) == {2}
+        it = simulate_iter([case, case], workers=1)
+        next(it)
+        assert set(blas_threads()) == {1}
+        assert len(list(it)) == 1
+        assert set(blas_threads()) == {2}

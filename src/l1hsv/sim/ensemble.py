@@ -12,6 +12,14 @@ same compiled code on the same packed inputs (``tests/test_ensemble.py`` checks 
 controller, 1 and 3 modes, and a batch in which some runs diverge). Runs that can share a batch
 advance together in vector lanes (:mod:`l1hsv.sim.lanes`), the others one after the other
 through the single-run loop.
+
+While the runs go, BLAS runs one thread per call, process-wide (``threadpoolctl``; restored
+when the iteration ends). The preparation's linear algebra is small (trim, a 30 x 30
+eigenproblem, 4 x 4 Lyapunov equations), and after each call OpenBLAS's pool threads spin,
+waiting for more work, on the cores the workers run on: in a one-worker ensemble on this
+2-core machine they took 15 % of the samples while the loop ran (``perf``). With two workers
+and 100 runs (four paired rounds on a loaded host) the time per run beyond the compiled loop
+went from 14-23 ms to 14-18 ms and the wall time by a median 0.96x.
 """
 
 from __future__ import annotations
@@ -249,6 +257,9 @@ def _iterate(cases: list[Case], workers: int, lanes: int, return_exceptions: boo
             change["scenario"] = loaded[key]
         return replace(case, **change) if change else case
 
+    from threadpoolctl import threadpool_limits
+
+    blas = threadpool_limits(limits=1, user_api="blas")    # see the module's doc
     try:
         for i, case in enumerate(cases):
             try:
@@ -271,6 +282,7 @@ def _iterate(cases: list[Case], workers: int, lanes: int, return_exceptions: boo
             yield from drain(block=True)
     finally:
         pool.shutdown(wait=True, cancel_futures=True)
+        blas.restore_original_limits()
 
 
 def simulate_many(cases: Iterable, workers: int | None = 1, *, lanes: int = LANES,
