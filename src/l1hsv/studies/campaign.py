@@ -602,6 +602,15 @@ def _task(campaign: Campaign, kind: str, key) -> list[dict]:
     return [{"run": key[0], "scenario": spec.scenario, **search_point(spec, controller, gamma)}]
 
 
+def _one_blas_thread() -> None:
+    """A worker process's initializer: BLAS one thread per call for the process's life. The
+    workers already occupy the cores; a BLAS pool's threads would spin on them after every
+    small call (trim, the step check's eigenvalues, the metrics' filters)."""
+    from threadpoolctl import threadpool_limits
+
+    threadpool_limits(limits=1, user_api="blas")
+
+
 def _chunks(keys: list, workers: int) -> list[list]:
     """The Monte Carlo keys in batches of one controller and scenario, at most
     :data:`~l1hsv.sim.ensemble.LANES` and small enough that each worker gets several (the
@@ -673,6 +682,9 @@ def run_campaign(campaign: Campaign, out_dir, *, workers: int | None = None,
                 dm_table.flush()
             last = time.monotonic()
 
+    from threadpoolctl import threadpool_limits
+
+    blas = threadpool_limits(limits=1, user_api="blas")   # in this process (_one_blas_thread)
     try:
         if scheduler is not None:
             _on_dask(campaign, todo, scheduler, workers, take)
@@ -682,12 +694,16 @@ def run_campaign(campaign: Campaign, out_dir, *, workers: int | None = None,
         else:
             from concurrent.futures import ProcessPoolExecutor, ThreadPoolExecutor, as_completed
 
-            ex = ProcessPoolExecutor if pool == "processes" else ThreadPoolExecutor
-            with ex(max_workers=workers) as px:
+            if pool == "processes":
+                px = ProcessPoolExecutor(max_workers=workers, initializer=_one_blas_thread)
+            else:
+                px = ThreadPoolExecutor(max_workers=workers)
+            with px:
                 futures = {px.submit(_task, campaign, kind, k): kind for kind, k in todo}
                 for f in as_completed(futures):
                     take(futures[f], f.result())
     finally:
+        blas.restore_original_limits()
         table.flush()
         if dm_table is not None:
             dm_table.flush()
