@@ -105,3 +105,36 @@ def test_bad_options(args, needle, tmp_path):
     lines = [ln for ln in r.stderr.splitlines() if ln.strip()]
     assert len(lines) == 1 and needle in lines[0], r.stderr
     assert not any(tmp_path.iterdir())      # nothing half-written
+
+
+@pytest.mark.parametrize("name", ["../../escaped", "sub/dir", "a:b", ".hidden", " padded",
+                                  "x" * 121, "tab\there"])
+def test_a_scenario_name_that_cannot_name_files_is_refused_before_anything_runs(name, tmp_path,
+                                                                               capsys):
+    """The run's files are named after its scenario: a name that would write outside the
+    output folder, into a subfolder, a hidden file or past the file-name limit is refused
+    with its key, and nothing is written anywhere."""
+    text = (EXAMPLES / "gamma-step.toml").read_text().replace('name = "gamma-step"',
+                                                              f"name = {json.dumps(name)}")
+    path = tmp_path / "in" / "sc.toml"
+    path.parent.mkdir()
+    path.write_text(text)
+    out = tmp_path / "deep" / "out"
+    assert main(["simulate", str(path), "--t-final", "5", "--no-figures", "--out",
+                 str(out)]) == 2
+    assert "name" in capsys.readouterr().err
+    assert sorted(p.relative_to(tmp_path) for p in tmp_path.rglob("*")) == \
+        [Path("in"), Path("in/sc.toml")]
+
+
+def test_a_scenario_name_with_spaces_and_letters_beyond_ascii_names_its_files(tmp_path,
+                                                                             capsys):
+    text = (EXAMPLES / "gamma-step.toml").read_text().replace('name = "gamma-step"',
+                                                              'name = "Manöver 2 (kurz)"')
+    path = tmp_path / "sc.toml"
+    path.write_text(text)
+    assert main(["simulate", str(path), "--t-final", "5", "--no-figures", "--out",
+                 str(tmp_path / "out"), "--json"]) == 0
+    d = json.loads(capsys.readouterr().out)
+    assert [Path(f).name for f in d["data_files"]] == ["Manöver 2 (kurz).nc"]
+    assert (tmp_path / "out" / "Manöver 2 (kurz).nc").is_file()

@@ -3,9 +3,30 @@
 from __future__ import annotations
 
 import os
+import re
 import tempfile
 from collections.abc import Callable
 from pathlib import Path
+
+#: Characters a file stem made of a user's name may not hold: separators, the characters other
+#: systems refuse in file names, control characters.
+_BAD_STEM = re.compile(r'[\x00-\x1f\x7f/\\<>:"|?*]')
+#: Longest stem [bytes of UTF-8]: the temporary files beside it add about 20 to a 255 limit.
+STEM_MAX_BYTES = 120
+
+
+def check_stem(name, key: str) -> str:
+    """``name`` if it can name files inside an output folder (never outside it, never hidden):
+    otherwise a :class:`~l1hsv.errors.ParameterError` naming ``key``."""
+    from l1hsv.errors import ParameterError
+
+    if (not isinstance(name, str) or not name or name != name.strip() or name.startswith(".")
+            or len(name.encode("utf-8", "replace")) > STEM_MAX_BYTES or _BAD_STEM.search(name)):
+        raise ParameterError(key, f"names the output files, so it must be 1-{STEM_MAX_BYTES} "
+                                  f"bytes without / \\ < > : \" | ? * or control characters, "
+                                  f"not start with '.' nor start or end with a space; got "
+                                  f"{name!r}")
+    return name
 
 
 def _umask() -> int:

@@ -13,7 +13,7 @@ import sys
 import time
 from pathlib import Path
 
-from l1hsv._io import RunFolder
+from l1hsv._io import RunFolder, check_stem
 from l1hsv._signals import held
 from l1hsv.cli import _common
 
@@ -203,6 +203,7 @@ def run_simulate(args) -> int:
     from l1hsv.scenarios import load_scenario
 
     scenario = load_scenario(args.scenario)
+    check_stem(scenario.name, "name")         # its files are named after it
     autopilot, folder = _setup(args)
     with folder:
         _open(folder)
@@ -230,6 +231,8 @@ def run_reproduce(args) -> int:
     else:
         plan = [(Path(args.autopilot).stem if args.autopilot not in
                  ("paper-l1", "paper-printed") else "paper-printed", chosen)]
+    for label, _ in plan:                     # the files are named after the label
+        check_stem(label, "--autopilot")
     rows, entries = [], []
     with folder:
         _open(folder)
