@@ -105,7 +105,8 @@ def _number(v) -> bool:
 @dataclass(frozen=True)
 class Dispersion:
     """A quantity's distribution: a positive factor on its nominal value, or for the
-    :data:`VALUE_QUANTITIES` the value itself (>= 0; whole numbers 1..15 for ``n_modes``)."""
+    :data:`VALUE_QUANTITIES` the value itself (>= 0; for ``n_modes`` whole numbers from 1 to
+    :data:`~l1hsv.vehicle.modes.MAX_MODES`)."""
 
     quantity: str
     distribution: str
@@ -143,13 +144,16 @@ class Dispersion:
             raise ParameterError(f"{where}.distribution", f"the number of modes is whole: "
                                  f"fixed or choice, got {self.distribution!r}")
 
+        from l1hsv.vehicle.modes import MAX_MODES
+
         def check(key, v):
             ok = _number(v) and (v > 0 if self.is_factor or key == "sigma" else v >= 0)
             if modes:
-                ok = isinstance(v, int) and not isinstance(v, bool) and 1 <= v <= 15
+                ok = isinstance(v, int) and not isinstance(v, bool) and 1 <= v <= MAX_MODES
             if not ok:
                 raise ParameterError(f"{where}.{key}", f"must be "
-                                     f"{'a whole number 1..15' if modes else what}, got {v!r}")
+                                     f"{f'a whole number 1..{MAX_MODES}' if modes else what}, "
+                                     f"got {v!r}")
 
         if self.distribution == "choice":
             vals = p["values"]
@@ -267,6 +271,8 @@ def _check_runs(runs, where) -> None:
 
 def campaign_from_dict(data: Mapping, base_dir=".", source: str = "<mapping>") -> Campaign:
     """A :class:`Campaign` from a campaign file's tables, every key checked."""
+    from l1hsv.studies import _inputs
+    from l1hsv.vehicle.modes import MAX_MODES
     from l1hsv.vehicle.params import parameter_names
 
     for key in data:
@@ -306,14 +312,24 @@ def campaign_from_dict(data: Mapping, base_dir=".", source: str = "<mapping>") -
         if len(set(v)) != len(v):
             raise ParameterError(f"campaign.{key}", f"names one twice: {v!r}")
         lists[key] = tuple(v)
+    # each name loads (a shipped autopilot or scenario, or a file beside the campaign's): a
+    # campaign whose every run would fail on it is refused here, by its key
+    for key, load in (("controllers", _inputs.autopilot), ("scenarios", _inputs.scenario)):
+        for name in lists[key]:
+            try:
+                load(name, str(base_dir))
+            except L1HSVError as exc:
+                raise ParameterError(f"campaign.{key}", f"{name!r} does not load: {exc}") \
+                    from None
     if c["runs"] != 0 or lists["controllers"]:
         _check_runs(c["runs"], "campaign.runs")
     seed = c["seed"]
     if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
         raise ParameterError("campaign.seed", f"must be a whole number >= 0, got {seed!r}")
     modes = c.get("modes", 1)
-    if isinstance(modes, bool) or not isinstance(modes, int) or not 1 <= modes <= 15:
-        raise ParameterError("campaign.modes", f"must be a whole number in 1..15, got {modes!r}")
+    if isinstance(modes, bool) or not isinstance(modes, int) or not 1 <= modes <= MAX_MODES:
+        raise ParameterError("campaign.modes", f"must be a whole number in 1..{MAX_MODES}, got "
+                                               f"{modes!r}")
     dt = c.get("dt_s", 2e-3)
     if isinstance(dt, bool) or not isinstance(dt, (int, float)) or not 0 < dt <= 0.02:
         raise ParameterError("campaign.dt_s", f"must be in (0, 0.02] s, got {dt!r}")
