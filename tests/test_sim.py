@@ -309,3 +309,13 @@ def test_specialised_derivative_equals_the_plain_python_source(tmp_path):
         got = np.load(tmp_path / f"dz_{n_modes}.npy")
         assert np.all(np.isfinite(d))
         np.testing.assert_allclose(d, got, rtol=1e-12, atol=1e-12 * np.abs(d).max())
+
+
+def test_a_scenario_given_by_name_is_the_built_in_and_an_unknown_name_is_refused():
+    """simulate takes a scenario's name as a Case does: the built-in's run, bit for bit; a
+    name that is neither a built-in nor a file is a ParameterError naming it."""
+    by_name = simulate(None, "paper-l1", "gamma-step", t_final=2.0)
+    by_object = simulate(None, "paper-l1", BUILTIN["gamma-step"], t_final=2.0)
+    assert np.array_equal(by_name.dataset["h"].values, by_object.dataset["h"].values)
+    with pytest.raises(ParameterError, match="no-such-manoeuvre"):
+        simulate(None, "paper-l1", "no-such-manoeuvre", t_final=2.0)

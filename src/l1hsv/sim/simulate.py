@@ -329,8 +329,9 @@ def simulate(vehicle: Vehicle | None = None, autopilot: AutopilotConfig | str | 
     """Simulate ``scenario`` with the closed loop of ``vehicle`` and ``autopilot``.
 
     ``autopilot`` is an :class:`~l1hsv.autopilot.config.AutopilotConfig`, a shipped name
-    ("paper-l1", "mrac", "baseline") or a TOML path (default "paper-l1"). ``scenario`` provides
-    ``name``, ``start`` (``speed_m_s``, ``altitude_m``, ``gamma_rad``), ``outer`` ("gamma" or
+    ("paper-l1", "mrac", "baseline") or a TOML path (default "paper-l1"). ``scenario`` is a
+    built-in's name ("gamma-step", ...), a TOML path or an object that provides ``name``,
+    ``start`` (``speed_m_s``, ``altitude_m``, ``gamma_rad``), ``outer`` ("gamma" or
     "altitude"), ``t_final_s`` and ``breakpoints(channel)`` for the channels "gamma" [rad],
     "speed" [m/s], "altitude" [m] (see :mod:`l1hsv.scenarios`). ``atmosphere``: "us76",
     "frozen" (held at the scenario's start altitude) or an
@@ -402,6 +403,10 @@ def prepare(vehicle: Vehicle | None = None, autopilot: AutopilotConfig | str | N
     trim, linearise, synthesise, pack, check the step at the start."""
     if scenario is None:
         raise ParameterError("scenario", "a scenario is required (e.g. 'gamma-step')")
+    if isinstance(scenario, str):     # a built-in's name or a TOML path, as a Case takes it
+        from l1hsv.scenarios import load_scenario
+
+        scenario = load_scenario(scenario)
     vehicle = vehicle or Vehicle.paper()
     if autopilot is None or isinstance(autopilot, str):
         autopilot = load_autopilot(autopilot)
