@@ -16,7 +16,8 @@ def add_modes(p) -> None:
 def add_atmosphere(p, default="us76", extra="") -> None:
     p.add_argument("--atmosphere", choices=ATMOSPHERE_CHOICES, default=default,
                    help="us76 or frozen: density, speed of sound and gravity held at their "
-                        f"values at the trim point (default: {default or 'see below'}){extra}")
+                        "values at the trim point"
+                        + (f" (default {default})" if default else "") + extra)
 
 
 def add_ei_scale(p) -> None:

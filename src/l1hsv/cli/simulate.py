@@ -35,7 +35,7 @@ def _common_options(p, reproduce=False):
         _common.add_atmosphere(p)
     p.add_argument("--no-figures", action="store_true", help="skip the figures")
     p.add_argument("--max-steps", type=int, default=None, metavar="N",
-                   help="refuse a run of more steps than this (default 1e8, about a minute)")
+                   help="refuse a run of more steps than this (default 100000000, about a minute)")
     p.add_argument("--csv", action="store_true",
                    help="also write the time series as CSV (formatting 640,000 numbers costs "
                         "about 0.2 s a run; the netCDF file holds everything)")
@@ -113,12 +113,19 @@ def _run_one(scenario, args, autopilot, folder, stem=None, atmosphere=None, labe
         "metrics": {k: _num(v) for k, v in metrics.items()},
         "figure_files": [str(f) for f in figure_files],
         "data_files": [str(f) for f in data_files],
-        "wall_time_s": wall, "engine_time_s": result.wall_time_s,
-        "real_time_factor": float(ds.attrs["t_simulated_s"]) / wall if wall > 0 else None,
+        # the compiled loop's time, as the dataset's attribute and report.md give it; the
+        # whole call (checks, trim, design, packing, the loop, the dataset) beside it
+        "wall_time_s": result.wall_time_s, "call_time_s": wall,
+        "real_time_factor": (float(ds.attrs["t_simulated_s"]) / result.wall_time_s
+                             if result.wall_time_s > 0 else None),
         "dt_s": dt, "projection_clips": int(ds.attrs["projection_clips"]),
         "survives_at_half_dt": halved,
     }
     return result, metrics, data_files, figure_files, row
+
+
+def _fmt_rtf(rtf) -> str:
+    return "n/a" if rtf is None else f"{rtf:.3g}x"
 
 
 def _has_event(scenario, ds) -> bool:
@@ -175,7 +182,7 @@ def _print_row(row):
         settle = f"does not reach the command (settles on its own final value in {own} s)"
     print(f"{row['name']:15s} {row['status']:9s} {settle}"
           f"  overshoot {_fmt(row['overshoot_pct'])} %  steady-state error {_fmt(sse)} %"
-          f"  wall {row['wall_time_s']:.2f} s ({row['real_time_factor']:.0f}x real time)")
+          f"  wall {row['wall_time_s']:.3g} s ({_fmt_rtf(row['real_time_factor'])} real time)")
     if row["status"] != "ok":
         print(f"  {row['message']}")
 
