@@ -55,8 +55,8 @@ def point_from_args(args):
     if not math.isfinite(speed) or speed <= 0:
         raise ParameterError("--speed", f"must be a positive speed in m/s, got {speed:g}")
     if not (math.isfinite(args.gamma_deg) and abs(args.gamma_deg) < 30.0):
-        raise ParameterError("--gamma-deg", f"must be finite and within +-30 deg, got "
-                                            f"{args.gamma_deg:g}")
+        raise ParameterError("--gamma-deg", f"must be finite and strictly between -30 and "
+                                            f"+30 deg, got {args.gamma_deg:g}")
     if args.altitude_m is not None:
         h = check_altitude(args.altitude_m, "--altitude-m")
     else:

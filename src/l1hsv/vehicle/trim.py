@@ -104,7 +104,9 @@ def trim(vehicle: Vehicle | None = None, speed_m_s: float = PAPER_SPEED_M_S,
         raise ParameterError("speed_m_s", f"must be a positive finite speed, got {speed_m_s!r}")
     gam = float(gamma_rad)
     if not (math.isfinite(gam) and abs(gam) < math.radians(30)):
-        raise ParameterError("gamma_rad", f"must be finite and within +-30 deg, got {gamma_rad!r}")
+        shown = f"{gam:g} rad ({math.degrees(gam):g} deg)" if math.isfinite(gam) else repr(gam)
+        raise ParameterError("gamma_rad", f"must be finite and strictly between -30 and +30 deg "
+                                          f"(+-0.5236 rad), got {shown}")
 
     p = vehicle.params
     n = p.n_modes
