@@ -94,6 +94,9 @@ def _run_one(scenario, args, autopilot, folder, stem=None, atmosphere=None, labe
                                          else args.t_final, 1.2 * result.t_fail_s + 10.0),
                              **limit)
         halved = again.t_fail_s is None or again.t_fail_s > 1.1 * result.t_fail_s
+        if not halved:
+            result.message += (f"; at dt = {dt / 2:g} s it diverges as well: the closed loop "
+                               f"itself, not the step")
     row = {
         "name": scenario.name, "stem": stem, "status": str(result.status),
         "cause": None if result.cause is None else str(result.cause),

@@ -486,8 +486,8 @@ def finish(prep: Prepared, raw, wall: float) -> SimResult:
     if res.t_stiff_s is not None and res.status is Status.DIVERGED:
         # the largest rate met includes the blow-up itself: it says nothing of a safe step
         res.message += (f"; from t = {res.t_stiff_s:.4g} s the adaptive laws reached a rate "
-                        f"the step cannot resolve (rate x dt > {E.STIFF_LIMIT:g}): run again "
-                        f"with a shorter step")
+                        f"the step cannot resolve (rate x dt > {E.STIFF_LIMIT:g}): the step "
+                        f"may be what diverged; a run at a shorter step tells")
     elif res.t_stiff_s is not None:
         res.status = Status.STIFF
         res.safe_dt_s = float(f"{dt * E.STIFF_LIMIT / max(max_rate_dt, 1e-300):.3g}")
