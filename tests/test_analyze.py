@@ -151,3 +151,14 @@ def test_a_design_file_the_package_does_not_ship_is_refused(tmp_path):
     with pytest.raises(ParameterError) as exc:
         load_autopilot(f)
     assert exc.value.field == "designs.file" and "paper_corrected_l1.toml" in str(exc.value)
+
+
+@pytest.mark.parametrize("name", ["paper-l1", "paper-l1-piecewise", "mrac", "baseline"])
+def test_every_shipped_autopilot_names_every_state_of_its_closed_loop(name):
+    """The analysis names each pole after the state that dominates it: every state of the
+    linearised loop has a name, whatever the law (the piecewise law's one-state loops keep
+    an unused, zero unmatched-estimate slot)."""
+    a = analyze(autopilot=name)
+    assert len(a.states) == len(set(a.states))
+    assert all(p.dominant_state in a.states for p in a.poles)
+    assert 2 * len(a.poles) >= len(a.states)      # one per conjugate pair at least

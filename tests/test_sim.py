@@ -319,3 +319,27 @@ def test_a_scenario_given_by_name_is_the_built_in_and_an_unknown_name_is_refused
     assert np.array_equal(by_name.dataset["h"].values, by_object.dataset["h"].values)
     with pytest.raises(ParameterError, match="no-such-manoeuvre"):
         simulate(None, "paper-l1", "no-such-manoeuvre", t_final=2.0)
+
+
+def test_a_step_at_the_first_sample_is_measured_from_the_command_before_it():
+    """A gamma step at t = 0: the log holds only the value after it, so the step is measured
+    from the scenario's trim value (it was measured from the stepped value: a step of 0)."""
+    from l1hsv.scenarios import Scenario, Step
+
+    base = BUILTIN["gamma-step"]
+    sc = Scenario("step-at-0", base.start, {"gamma": Step(0.0, math.radians(1.0))},
+                  t_final_s=60.0)
+    m = scenario_metrics(simulate(None, "paper-l1", sc).dataset, sc)
+    assert m["step_size_rad"] == math.radians(1.0)
+    assert m["initial_value_rad"] == 0.0 and m["reason"] is None
+
+
+def test_a_doublet_is_said_to_have_no_net_step():
+    from l1hsv.scenarios import Doublet, Scenario
+
+    base = BUILTIN["gamma-step"]
+    sc = Scenario("doublet", base.start, {"gamma": Doublet(10.0, math.radians(0.5), 3.0)},
+                  t_final_s=40.0)
+    m = scenario_metrics(simulate(None, "paper-l1", sc).dataset, sc)
+    assert m["step_size_rad"] == 0.0 and "doublet" in m["reason"]
+    assert math.isnan(m["settling_time_s"])

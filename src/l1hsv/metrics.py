@@ -94,9 +94,12 @@ def _nan_metrics(channel: str) -> dict:
 
 
 def step_metrics(ds: xr.Dataset, channel: str, t_step_s: float, *, band: float = 0.05,
-                 final_fraction: float = 0.05, flex_frequency_hz: float | None = None) -> dict:
+                 final_fraction: float = 0.05, flex_frequency_hz: float | None = None,
+                 command_before: float | None = None) -> dict:
     """Step-response metrics of ``channel`` ("gamma", "speed", "altitude") for a command change
-    at ``t_step_s``. Definitions in the module docstring.
+    at ``t_step_s``. Definitions in the module docstring. ``command_before`` [SI]: the command
+    before the change, for a change at the log's first sample (otherwise the logged command
+    just before ``t_step_s`` is it).
 
     Returns a dict with the units in the keys (channel SI unit: rad, m_s, m), plus ``channel``,
     ``t_step_s``, ``status`` (the result's), ``settled`` (bool) and ``reason`` (None, or why some
@@ -133,7 +136,10 @@ def step_metrics(ds: xr.Dataset, channel: str, t_step_s: float, *, band: float =
     i_step = int(np.flatnonzero(t <= t_step)[-1])
     before = np.flatnonzero(t < t_step)
     y0 = float(y[i_step])
-    r0 = float(r[before[-1]] if before.size else r[0])
+    if before.size:
+        r0 = float(r[before[-1]])
+    else:               # a change at the first sample: the log holds only the value after it
+        r0 = float(r[0] if command_before is None else command_before)
     r_f = float(r[-1])
     final = t >= t[-1] - final_fraction * (t[-1] - t[0])
     y_f = float(np.mean(y[final]))
@@ -142,7 +148,10 @@ def step_metrics(ds: xr.Dataset, channel: str, t_step_s: float, *, band: float =
                 f"step_size_{u}": step, f"steady_state_error_{u}": r_f - y_f})
     scale = max(abs(r0), abs(r_f), 1.0)
     if abs(step) <= 1e-12 * scale:
-        out["reason"] = f"the {r_name} command does not change after t = {t_step} s"
+        moved = np.any(np.abs(r[after] - r0) > 1e-12 * scale)
+        out["reason"] = (f"the {r_name} command returns to its value before t = {t_step} s (a "
+                         f"pulse or a doublet): no net step to measure" if moved else
+                         f"the {r_name} command does not change after t = {t_step} s")
         return out
     out["steady_state_error_pct"] = 100.0 * (r_f - y_f) / step
     if f"{y_name}_reference" in ds:     # the L1 promise: how far from the ideal closed loop
@@ -253,6 +262,7 @@ def scenario_metrics(ds: xr.Dataset, scenario: Scenario, **kwargs) -> dict:
         raise ParameterError("scenario.primary",
                              f"the {scenario.primary!r} command of {scenario.name!r} never moves")
     out = {"scenario": scenario.name, "primary": scenario.primary}
+    kwargs.setdefault("command_before", scenario.initial_value(scenario.primary))
     out.update(step_metrics(ds, scenario.primary, t_step, **kwargs))
     tracked = ("speed", scenario.outer)
     for channel in tracked:

@@ -118,12 +118,13 @@ class PiecewiseConstantLaw:
 
     def split_state(self, x_pc: np.ndarray) -> dict[str, np.ndarray]:
         """Name the parts of a state (or of a time series of states, last axis): x_hat,
-        sigma_hat (matched), sigma_um_hat (unmatched, n - 1 entries), omega_hat (omega_0),
-        x_filter."""
+        sigma_hat (matched), sigma_um_hat (unmatched: the theta slot, :attr:`n_theta` entries;
+        n - 1 of them, or one that stays 0 when n = 1 and there is no unmatched direction),
+        omega_hat (omega_0), x_filter. Together they name every entry of the state."""
         n = self.design.n
         i_th, i_si, i_om, i_d = L.state_offsets(n, self.n_theta)
         x_pc = np.asarray(x_pc)
-        return {"x_hat": x_pc[..., :i_th], "sigma_um_hat": x_pc[..., i_th:i_th + n - 1],
+        return {"x_hat": x_pc[..., :i_th], "sigma_um_hat": x_pc[..., i_th:i_si],
                 "sigma_hat": x_pc[..., i_si], "omega_hat": x_pc[..., i_om],
                 "x_filter": x_pc[..., i_d:]}
 

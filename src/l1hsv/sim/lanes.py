@@ -36,6 +36,7 @@ are not used). The batch ends when no lane is running.
 from __future__ import annotations
 
 import functools
+from collections import namedtuple
 
 import numba
 import numpy as np
@@ -60,6 +61,12 @@ _LAW_MRAC, _LAW_FIXED, _LAW_PW = float(L.LAW_MRAC), float(L.LAW_FIXED), float(L.
 def design_size(n, nd):
     """Length of a packed design of the projection laws (:meth:`L1Design.pack`)."""
     return L.HEADER + n * n + 2 * n + nd * nd + 2 * nd
+
+
+#: The row offsets of :func:`offsets`, by name (multiply by :data:`B`).
+Rows = namedtuple("Rows", ["z", "k1", "zt", "z0", "m", "r", "trig", "air", "cmd", "y", "ud",
+                           "flags", "ub", "aux", "xm", "sig", "p", "c", "ap", "designs", "pf",
+                           "dz", "bad", "clips", "out", "badz", "env"])
 
 
 @njit(inline="always")
@@ -103,8 +110,8 @@ def offsets(code):
     opv = opg + design_size(sg[0], sg[1])
     opa = opv + design_size(sv[0], sv[1])
     opf = opa + design_size(sa[0], sa[1])
-    return (oz, ok1, ozt, oz0, om, orr, otr, oair, orc, oy, oud, ofl, oub, oaux, oxm, osig,
-            op, oc, oap, (opp, opg, opv, opa), opf, odz, obad, ocl, oout, obz, oenv)
+    return Rows(oz, ok1, ozt, oz0, om, orr, otr, oair, orc, oy, oud, ofl, oub, oaux, oxm, osig,
+                op, oc, oap, (opp, opg, opv, opa), opf, odz, obad, ocl, oout, obz, oenv)
 
 
 
@@ -118,9 +125,9 @@ def lane_key(code: int, D: np.ndarray):
     same sections; :func:`offsets` must also describe their packed controller."""
     offs = offsets(code)
     C = E._block(D, E.D_C)
-    rel = [offs[18] - offs[17], *(o - offs[17] for o in offs[19]), offs[20] - offs[17]]
+    rel = [offs.ap - offs.c, *(o - offs.c for o in offs.designs), offs.pf - offs.c]
     if [int(C[i]) for i in range(ctrl.N_CBLOCKS)] != rel \
-            or E._block(D, E.D_P).size != offs[17] - offs[16]:
+            or E._block(D, E.D_P).size != offs.c - offs.p:
         return None
     if any(E._block(C, blk)[L.LAW] == _LAW_PW
            for blk in (ctrl.C_PP, ctrl.C_PG, ctrl.C_PV, ctrl.C_PA)):
@@ -221,12 +228,11 @@ def _plant(W, code):
     n = n_modes
     N = 4 + n
     offs = offsets(code)
-    om, orr, otr, oair, oub, op = offs[4], offs[5], offs[6], offs[7], offs[12], offs[16]
-    oz, odz = offs[2], offs[21]
-    ob1 = op + VK.N_SCALARS
+    om, orr, otr, oair, oub, op = offs.m, offs.r, offs.trig, offs.air, offs.ub, offs.p
+    oz, odz = offs.zt, offs.dz
+    ob1, oK1, oK3, oFi, ou1, osc, _ = VK.flex_offsets(n)
+    ob1, oK1, oK3, oFi, ou1, osc = op + ob1, op + oK1, op + oK3, op + oFi, op + ou1, op + osc
     ophl, odphl = ob1 + 2 * n, ob1 + 3 * n
-    oK1 = ob1 + 4 * n
-    oK3 = oK1 + n * n
     oxi, odxi = oz + VK.XI0, oz + VK.XI0 + n
     for l in range(B):
         m0, I0, sig, ll, a = (W[(op + VK.P_M0) * B + l], W[(op + VK.P_I0) * B + l],
@@ -328,9 +334,7 @@ def _plant(W, code):
     # the solve of M z = R as the engine's (solve_schur): the Schur complement of the constant
     # modal block, an LDL^T solve of it (solve_spd), the modal rows; the lanes innermost (LLVM
     # keeps the loops over the rows and columns; a lane loop inside them is what it vectorises)
-    obad = offs[22]
-    _, _, _, oFi, ou1, osc, _ = VK.flex_offsets(n)
-    oFi, ou1, osc = op + oFi, op + ou1, op + osc
+    obad = offs.bad
     ou2, oup = ou1 + n, ou1 + 2 * n
     for l in range(B):
         W[obad * B + l] = 0.0
@@ -466,14 +470,14 @@ def _law(W, code, k, monitor):
     n_modes, nx, nz, ccode = E._layout(code)
     end, ostates, sp, sg, sv, sa = ctrl.layout(ccode, nx)
     offs = offsets(code)
-    osig = offs[15]
+    osig = offs.sig
     o = ostates[k]
     n, nd, nth = (sp, sg, sv, sa)[k]
-    p = offs[19][k]
-    ox = (offs[14], osig + ctrl.S_XG, osig + ctrl.S_XV, osig + ctrl.S_XA)[k]
+    p = offs.designs[k]
+    ox = (offs.xm, osig + ctrl.S_XG, osig + ctrl.S_XV, osig + ctrl.S_XA)[k]
     oa, ob, opb, oad, obd, occ = L.param_offsets(n, nd)
     i_th, i_si, i_om, i_d = L.state_offsets(n, nth)
-    zo, dzo = offs[2] + o, offs[21] + o
+    zo, dzo = offs.zt + o, offs.dz + o
     R = _controller_rows(offs)
     for l in range(B):
         r, nominal, lo, hi, s = ctrl.lane_inputs(W, R, k, l, B)
@@ -584,8 +588,8 @@ def _law(W, code, k, monitor):
 @njit(inline="always")
 def _controller_rows(offs):
     """The rows :data:`l1hsv.autopilot.cascade.LANE_ROWS` names, from :func:`offsets`."""
-    return (offs[2], offs[8], offs[9], offs[10], offs[11], offs[12], offs[13], offs[14],
-            offs[15], offs[18])
+    return (offs.zt, offs.cmd, offs.y, offs.ud, offs.flags, offs.ub, offs.aux, offs.xm,
+            offs.sig, offs.ap)
 
 
 @kernel
@@ -598,7 +602,7 @@ def _cascade(W, code, monitor):
     n_modes, nx, nz, ccode = E._layout(code)
     end, (op_, og, ov, oa_, of), sp, sg, sv, sa = ctrl.layout(ccode, nx)
     offs = offsets(code)
-    oz, odz, oxm, opf = offs[2], offs[21], offs[14], offs[20]
+    oz, odz, oxm, opf = offs.zt, offs.dz, offs.xm, offs.pf
     _law(W, code, 3, monitor)
     _law(W, code, 1, monitor)
     _law(W, code, 2, monitor)
@@ -640,16 +644,14 @@ def _deriv(W, Dl, HIST, UDl, t, code, left, monitor, blocks, same_cmd):
 
 
 @kernel
-def _eval(W, Dl, HIST, UDl, t, src, code, left, monitor, blocks, same_cmd):
-    """:func:`_deriv` on the states at rows ``src`` (copied into its fixed rows)."""
+def _eval(W, Dl, HIST, UDl, t, code, left, monitor, blocks, same_cmd):
+    """:func:`_deriv` on the states at rows z (copied into its fixed rows zt)."""
     numba.literally(code)
     numba.literally(monitor)
     offs = offsets(code)
     nz = E._layout(code)[2]
-    ozt = offs[2]
-    if src != ozt:
-        for i in range(nz * B):
-            W[ozt * B + i] = W[src * B + i]
+    for i in range(nz * B):
+        W[offs.zt * B + i] = W[offs.z * B + i]
     _deriv(W, Dl, HIST, UDl, t, code, left, monitor, blocks, same_cmd)
 
 
@@ -674,7 +676,7 @@ def _record_lane(hist, step, W, oaux, lane):
 
 
 @kernel
-def _integrate(W, Dl, HIST, UDl, dt, n_steps, log_every, ENV, TL, ZL, AL, NL, OUT, live,
+def _integrate(W, Dl, HIST, UDl, dt, n_steps, log_every, TL, ZL, AL, NL, OUT, live,
                pending, blocks, same_cmd, tb, code):
     """The stepping of :func:`run_lanes_compiled` on preallocated arrays: the loop of
     :func:`l1hsv.sim.engine._integrate` for every lane, ``live[lane]`` 1 while a lane runs.
@@ -691,14 +693,14 @@ def _integrate(W, Dl, HIST, UDl, dt, n_steps, log_every, ENV, TL, ZL, AL, NL, OU
         if HIST[lane, 0] > 0.0:
             delays = True
     if delays:                           # the delay lines hold the outputs at 0 before 0
-        _eval(W, Dl, HIST, UDl, 0.0, oz, code, False, True, blocks, same_cmd)
+        _eval(W, Dl, HIST, UDl, 0.0, code, False, True, blocks, same_cmd)
         for lane in range(B):
             hist = HIST[lane]
             if hist[0] > 0.0:
                 for i in range(int(hist[1])):
                     hist[2 + 2 * i] = W[(oaux + ctrl.AUX_T) * B + lane]
                     hist[3 + 2 * i] = W[(oaux + ctrl.AUX_DE_CMD) * B + lane]
-    _eval(W, Dl, HIST, UDl, 0.0, oz, code, False, True, blocks, same_cmd)
+    _eval(W, Dl, HIST, UDl, 0.0, code, False, True, blocks, same_cmd)
     n_live = 0
     for lane in range(B):
         TL[lane, 0] = 0.0
@@ -729,7 +731,7 @@ def _integrate(W, Dl, HIST, UDl, dt, n_steps, log_every, ENV, TL, ZL, AL, NL, OU
         while True:                      # split the step at breakpoints strictly inside it
             b, h_, ib = E.split_step(tb, ib, a, t0, t1, dt)
             h2 = 0.5 * h_
-            _eval(W, Dl, HIST, UDl, a, oz, code, False, True, blocks, same_cmd)
+            _eval(W, Dl, HIST, UDl, a, code, False, True, blocks, same_cmd)
             for lane in range(B):
                 if not live[lane]:
                     continue
@@ -801,7 +803,7 @@ def _integrate(W, Dl, HIST, UDl, dt, n_steps, log_every, ENV, TL, ZL, AL, NL, OU
                 OUT[lane, 1] = step
                 OUT[lane, 2] = outside
         if explicit:                     # no next step for these lanes: evaluate them here
-            _eval(W, Dl, HIST, UDl, t1, oz, code, False, True, blocks, same_cmd)
+            _eval(W, Dl, HIST, UDl, t1, code, False, True, blocks, same_cmd)
             for lane in range(B):
                 if pending[lane] <= -2:
                     row = -2 - pending[lane]
@@ -915,7 +917,7 @@ def run_lanes_compiled(Z0, Dl, ENV, live, dt, n_steps, log_every, code):
     numba.literally(code)
     n_modes, nx, nz, ccode = E._layout(code)
     offs = offsets(code)
-    op, oc = offs[16], offs[17]
+    op, oc = offs.p, offs.c
     D0 = Dl[0]
     pa, pb = int(D0[E.D_P]), int(D0[E.D_P + 1])
     ca, cb = int(D0[E.D_C]), int(D0[E.D_C + 1])
@@ -926,8 +928,8 @@ def run_lanes_compiled(Z0, Dl, ENV, live, dt, n_steps, log_every, code):
         for k in range(cb - ca):
             W[(oc + k) * B + lane] = Dl[lane, ca + k]
         for i in range(nz):
-            W[(offs[0] + i) * B + lane] = Z0[lane, i]
-            W[(offs[3] + i) * B + lane] = Z0[lane, i]
+            W[(offs.z + i) * B + lane] = Z0[lane, i]
+            W[(offs.z0 + i) * B + lane] = Z0[lane, i]
     blocks = ((int(D0[E.D_CT]), int(D0[E.D_CT + 1])), (int(D0[E.D_CV]), int(D0[E.D_CV + 1])),
               (int(D0[E.D_CO]), int(D0[E.D_CO + 1])), (int(D0[E.D_SN]), int(D0[E.D_SN + 1])),
               (int(D0[E.D_ATM]), int(D0[E.D_ATM + 1])))
@@ -939,7 +941,7 @@ def run_lanes_compiled(Z0, Dl, ENV, live, dt, n_steps, log_every, code):
                 same_cmd = False
     for lane in range(B):
         for k in range(8):
-            W[(offs[26] + k) * B + lane] = ENV[lane, k]
+            W[(offs.env + k) * B + lane] = ENV[lane, k]
     hl = 2
     for lane in range(B):
         hist = E.new_history(Dl[lane, blocks[3][0]:blocks[3][1]], dt)
@@ -956,7 +958,7 @@ def run_lanes_compiled(Z0, Dl, ENV, live, dt, n_steps, log_every, code):
     NL = np.zeros(B, dtype=np.int64)
     OUT = np.zeros((B, 6))
     lv = live.copy()
-    _integrate(W, Dl, HIST, UDl, dt, n_steps, log_every, ENV, TL, ZL, AL, NL, OUT, lv,
+    _integrate(W, Dl, HIST, UDl, dt, n_steps, log_every, TL, ZL, AL, NL, OUT, lv,
                np.zeros(B, dtype=np.int64), blocks, same_cmd, tb, code)
     return TL, ZL, AL, NL, OUT
 

@@ -163,10 +163,8 @@ def assemble_trig(x, u, P, atm, M, rhs, sd, cd, sth, cth, sa, ca, n, full):
     of constant length. Without ``full`` only the rigid 4 x 4 block of ``M`` is filled (what
     :func:`solve_schur` reads: the rest of the mass matrix is constant, precomputed in ``P``)."""
     # mode data read in place from P (views would cost more than the arithmetic)
-    ob1 = N_SCALARS
+    ob1, oK1, oK3, _, _, _, _ = flex_offsets(n)
     ob2, ophl, odphl = ob1 + n, ob1 + 2 * n, ob1 + 3 * n
-    oK1 = ob1 + 4 * n
-    oK3 = oK1 + n * n
     m0, I0, sig, l, a = P[P_M0], P[P_I0], P[P_SIGMA], P[P_L], P[P_A]
     mt, It, d = P[P_MT], P[P_IT], P[P_D]
     Sb, Jb = P[P_SB], P[P_JB]
