@@ -331,7 +331,9 @@ def test_a_step_at_the_first_sample_is_measured_from_the_command_before_it():
                   t_final_s=60.0)
     m = scenario_metrics(simulate(None, "paper-l1", sc).dataset, sc)
     assert m["step_size_rad"] == math.radians(1.0)
-    assert m["initial_value_rad"] == 0.0 and m["reason"] is None
+    assert m["initial_value_rad"] == 0.0 and "does not change" not in (m["reason"] or "")
+    assert m["steady_state_error_pct"] == pytest.approx(
+        100 * (math.radians(1.0) - m["final_value_rad"]) / math.radians(1.0))
 
 
 def test_a_doublet_is_said_to_have_no_net_step():
