@@ -106,3 +106,17 @@ def test_write_params_writes_the_named_file_only(tmp_path):
     assert back.EI == 2.0 * p.EI and back.m0 == p.m0
     assert paper_params().EI == p.EI           # the shipped file is untouched
     assert [f.name for f in tmp_path.iterdir()] == ["mine.toml"]   # no temporary left
+
+
+@pytest.mark.parametrize("n", [True, 1.0, 0, 9])
+def test_the_shipped_vehicle_refuses_what_is_not_a_number_of_modes(n):
+    """True and 1.0 equal 1 but are not a number of modes; 0 and 9 are out of range."""
+    with pytest.raises(ParameterError, match="n_modes"):
+        paper_params(n)
+
+
+def test_the_cli_names_its_own_option_for_a_bad_number_of_modes(capsys):
+    from l1hsv.cli import main
+
+    assert main(["trim", "--modes", "0"]) == 2
+    assert "--modes" in capsys.readouterr().err

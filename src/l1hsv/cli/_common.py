@@ -53,7 +53,12 @@ def vehicle(args, altitude_m: float | None = None, atmosphere: str | None = None
     from l1hsv.errors import ParameterError
     from l1hsv.vehicle.model import Vehicle
 
-    v = Vehicle.paper(args.modes)
+    try:
+        v = Vehicle.paper(args.modes)
+    except ParameterError as exc:          # the option's name, not the parameter's
+        if exc.field != "n_modes":
+            raise
+        raise ParameterError("--modes", str(exc).split(": ", 1)[1]) from None
     scale = getattr(args, "ei_scale", 1.0)
     if not (math.isfinite(scale) and 0.2 <= scale <= 5.0):
         raise ParameterError("--ei-scale", f"must be a factor in [0.2, 5], got {scale:g}")

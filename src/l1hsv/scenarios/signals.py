@@ -180,7 +180,7 @@ class Series:
             raise ParameterError("time_s", "must be finite")
         if not np.all(np.isfinite(v)):
             bad = int(np.flatnonzero(~np.isfinite(v))[0])
-            raise ParameterError("value", f"must be finite; row {bad} is {v[bad]!r}")
+            raise ParameterError("value", f"must be finite; row {bad} is {float(v[bad])}")
         if t[0] < 0.0:
             raise ParameterError("time_s", f"must start at >= 0 s, got {t[0]}")
         d = np.diff(t)

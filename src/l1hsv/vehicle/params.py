@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import numbers
 import tomllib
 from dataclasses import dataclass, field
 from importlib import resources
@@ -208,4 +209,6 @@ def paper_params(n_modes: int = 1) -> VehicleParams:
     """The shipped parameter set: the paper's data plus the fitted and chosen values."""
     with resources.files("l1hsv.vehicle").joinpath("data/paper.toml").open("rb") as fh:
         params = params_from_mapping(tomllib.load(fh), source="l1hsv/vehicle/data/paper.toml")
-    return params if n_modes == params.n_modes else params.with_modes(n_modes)
+    whole = isinstance(n_modes, numbers.Integral) and not isinstance(n_modes, bool)
+    # True or 1.0 equal 1 but are not a number of modes: with_modes checks and refuses them
+    return params if whole and n_modes == params.n_modes else params.with_modes(n_modes)
