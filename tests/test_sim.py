@@ -345,3 +345,22 @@ def test_a_doublet_is_said_to_have_no_net_step():
     m = scenario_metrics(simulate(None, "paper-l1", sc).dataset, sc)
     assert m["step_size_rad"] == 0.0 and "doublet" in m["reason"]
     assert math.isnan(m["settling_time_s"])
+
+
+@pytest.mark.parametrize("channel, signal", [
+    ("altitude", ("to", 91_440.0)),           # above the atmosphere table: 300,000 ft
+    ("speed", ("to", -100.0)),
+    ("gamma", ("to", math.radians(-89.0))),   # past the envelope's 1.2 rad
+])
+def test_a_command_outside_the_envelope_is_refused_before_the_run(channel, signal):
+    """A run must leave the envelope to follow such a command: refused with the channel's
+    key, the value and the range, instead of a run that ends 'diverged' after a chase of dt."""
+    from l1hsv.scenarios import Scenario, Step
+
+    base = BUILTIN["gamma-step"]
+    outer = "altitude" if channel == "altitude" else "gamma"
+    primary = channel
+    sc = Scenario("far", base.start, {channel: Step(10.0, signal[1])}, outer=outer,
+                  primary=primary, t_final_s=20.0)
+    with pytest.raises(ParameterError, match=rf"commands\.{channel}.*outside the envelope"):
+        simulate(None, "paper-l1", sc)

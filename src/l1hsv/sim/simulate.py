@@ -52,6 +52,10 @@ ENVELOPE = {"V_min": 500.0, "V_max": 6000.0, "h_min": H_MIN_M, "h_max": H_MAX_M,
             "angle_max": 1.2, "q_max": 10.0, "delta_e_max": 1.5, "xi_max": 10.0}
 
 CHANNELS = ("gamma", "speed", "altitude")
+#: The range of each channel's command (SI): the envelope's.
+_COMMAND_RANGE = {"gamma": (-ENVELOPE["angle_max"], ENVELOPE["angle_max"], "rad"),
+                  "speed": (ENVELOPE["V_min"], ENVELOPE["V_max"], "m/s"),
+                  "altitude": (ENVELOPE["h_min"], ENVELOPE["h_max"], "m")}
 _UNITS_AUX = dict(zip(E.AUX_NAMES, AUX_UNITS, strict=True))
 _LONG = {"h": "altitude", "V": "speed", "gamma": "flight-path angle", "theta": "pitch angle",
          "q": "pitch rate", "delta_e": "elevator deflection",
@@ -161,6 +165,13 @@ def _command_tables(scenario):
         if not (np.all(np.isfinite(t)) and np.all(np.isfinite(v)) and np.all(np.diff(t) >= 0)):
             raise ParameterError(f"commands.{ch}", "breakpoints must be finite, times "
                                  "non-decreasing")
+        lo, hi, unit = _COMMAND_RANGE[ch]
+        out = np.flatnonzero(~((lo <= v) & (v <= hi)))
+        if out.size:          # the run would have to leave the envelope to follow it
+            i = int(out[0])
+            raise ParameterError(f"commands.{ch}", f"asks for {v[i]:g} {unit} at t = {t[i]:g} "
+                                                   f"s, outside the envelope [{lo:g}, {hi:g}] "
+                                                   f"{unit} where a run is stopped as diverged")
         ts.append(t)
         vs.append(v)
         co.append(co[-1] + t.size)
