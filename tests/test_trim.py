@@ -45,7 +45,7 @@ def test_trim_outside_aero_range_raises_with_diagnostics():
     with pytest.raises(TrimError, match="Mach 334, outside"):
         trim(speed_m_s=1e5)
     # inside the Mach range, but the thin air needs more elevator than it has (50 deg)
-    with pytest.raises(TrimError, match=r"delta_e = 49\.99.* deg, outside") as exc:
+    with pytest.raises(TrimError, match=r"delta_e range .*delta_e = 49\.99") as exc:
         trim(speed_m_s=1900.0, altitude_ft=115000)
     assert exc.value.diagnostics["delta_e_rad"] > 0.5
 

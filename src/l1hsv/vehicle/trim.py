@@ -159,14 +159,14 @@ def trim(vehicle: Vehicle | None = None, speed_m_s: float = PAPER_SPEED_M_S,
                         f"(residual norm {np.linalg.norm(res):.3g})", diag)
     alpha = x[kernel.THETA] - gam
     if not p.alpha_min <= alpha <= p.alpha_max:
-        raise TrimError(f"trim {at} needs alpha = {math.degrees(alpha):.3f} deg, outside the aero "
-                        f"model's range [{math.degrees(p.alpha_min):g}, "
-                        f"{math.degrees(p.alpha_max):g}] deg", diag)
+        raise TrimError(f"no trim {at} inside the aero model's alpha range "
+                        f"[{math.degrees(p.alpha_min):g}, {math.degrees(p.alpha_max):g}] deg: "
+                        f"the solver's solution has alpha = {math.degrees(alpha):.3f} deg", diag)
     de = x[kernel.DE]
     if not p.delta_min <= de <= p.delta_max:
-        raise TrimError(f"trim {at} needs delta_e = {math.degrees(de):.3f} deg, outside the aero "
-                        f"model's range [{math.degrees(p.delta_min):g}, "
-                        f"{math.degrees(p.delta_max):g}] deg", diag)
+        raise TrimError(f"no trim {at} inside the aero model's delta_e range "
+                        f"[{math.degrees(p.delta_min):g}, {math.degrees(p.delta_max):g}] deg: "
+                        f"the solver's solution has delta_e = {math.degrees(de):.3f} deg", diag)
     if u[0] < 0:
         raise TrimError(f"trim {at} needs negative thrust T = {u[0]:.4g} N", diag)
     x_out, u_out = x.copy(), u.copy()
