@@ -128,7 +128,9 @@ def _run_one(scenario, args, autopilot, folder, stem=None, atmosphere=None, labe
 
 
 def _fmt_rtf(rtf) -> str:
-    return "n/a" if rtf is None else f"{rtf:.3g}x"
+    if rtf is None:
+        return "n/a"
+    return f"{rtf:,.0f}x" if rtf >= 100 else f"{rtf:.3g}x"
 
 
 def _has_event(scenario, ds) -> bool:
@@ -176,22 +178,26 @@ def _open(folder) -> None:
 
 def _print_row(row):
     sse = row["steady_state_error_pct"]
-    own = _fmt(row["settling_time_own_final_s"])
+    own = row["settling_time_own_final_s"]
     if not row["metrics"]:
         settle = "no command change inside the run"
     elif row.get("reaches_command"):
-        settle = f"settling {_fmt(row['settling_time_s']):>6} s"
+        settle = f"settling {_fmt(row['settling_time_s'], ' s'):>8}"
+    elif own is None:
+        settle = "does not reach the command (nor settle)"
     else:
-        settle = f"does not reach the command (settles on its own final value in {own} s)"
+        settle = f"does not reach the command (settles on its own final value in {own:.3g} s)"
     print(f"{row['name']:15s} {row['status']:9s} {settle}"
-          f"  overshoot {_fmt(row['overshoot_pct'])} %  steady-state error {_fmt(sse)} %"
+          f"  overshoot {_fmt(row['overshoot_pct'], ' %')}"
+          f"  steady-state error {_fmt(sse, ' %')}"
           f"  wall {row['wall_time_s']:.3g} s ({_fmt_rtf(row['real_time_factor'])} real time)")
     if row["status"] != "ok":
         print(f"  {row['message']}")
 
 
-def _fmt(v):
-    return "n/a" if v is None else f"{v:.3g}"
+def _fmt(v, unit=""):
+    """``v`` to 3 digits with its unit, or n/a (no unit)."""
+    return "n/a" if v is None else f"{v:.3g}{unit}"
 
 
 def _step_too_long(rows, dt) -> None:
