@@ -181,7 +181,7 @@ def load_autopilot(path: str | Path | None = None) -> AutopilotConfig:
     else:
         from l1hsv._io import read_toml_file
 
-        if not isinstance(path, str | Path):
+        if not isinstance(path, str | Path) or (isinstance(path, str) and not path.strip()):
             raise ParameterError("autopilot", f"must be a shipped name {sorted(SHIPPED)}, a "
                                               f"path or an AutopilotConfig, got {path!r}")
         path = Path(path)
