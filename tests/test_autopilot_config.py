@@ -60,7 +60,9 @@ def test_file_round_trip(tmp_path):
 
 
 @pytest.mark.parametrize("old,new,key", [
-    ("omega_rad_s = 100.0", "omega_rad_s = -1.0", "servo_omega_rad_s"),
+    ("omega_rad_s = 100.0", "omega_rad_s = -1.0", "servo.omega_rad_s: must be a positive"),
+    ("delta_e_max_deg = 30.0", "delta_e_max_deg = 0.0",
+     "limits.delta_e_max_deg: must be a positive finite angle in degrees, got 0.0"),
     ("omega_rad_s = 100.0", "omega_rad_s = \"fast\"", "servo.omega_rad_s"),
     ('mode = "match-b"', 'mode = "magic"', "scaling.mode"),
     ('altitude = "km"', 'altitude = "furlong"', "state_units.altitude"),

@@ -196,6 +196,7 @@ def load_autopilot(path: str | Path | None = None) -> AutopilotConfig:
             raise ParameterError(section, f"unknown section in {source}; known: "
                                  + ", ".join([*_OPTIONAL, *_SCHEMA]))
     sf = data.get("structural_filters")
+    prov_filter = None
     if sf is not None:
         if not isinstance(sf, dict) or not isinstance(sf.get("provenance"), str):
             raise ParameterError("structural_filters.provenance", f"missing in {source}")
@@ -243,6 +244,28 @@ def load_autopilot(path: str | Path | None = None) -> AutopilotConfig:
         if not dpath.is_absolute() and base is not None:
             dpath = base / dpath
         designs = load_l1_designs(dpath)
+    try:
+        return _config(values, designs, controller, ts, sf, prov, prov_filter)
+    except ParameterError as exc:         # the file's own key and value, not the field's
+        if exc.field not in _FILE_KEYS:
+            raise
+        sec, key = _FILE_KEYS[exc.field]
+        why = str(exc).split(": ", 1)[1]
+        if key.endswith("_deg"):
+            why = f"must be a positive finite angle in degrees, got {values[(sec, key)]!r}"
+        raise ParameterError(f"{sec}.{key}", f"{why} (in {source})") from None
+
+
+#: The file's key of each :class:`AutopilotConfig` field a file sets by another name or unit.
+_FILE_KEYS = {"servo_omega_rad_s": ("servo", "omega_rad_s"), "servo_zeta": ("servo", "zeta"),
+              "delta_e_max_rad": ("limits", "delta_e_max_deg"),
+              "thrust_min_N": ("limits", "thrust_min_N"),
+              "thrust_max_N": ("limits", "thrust_max_N"),
+              "theta_cmd_max_rad": ("limits", "theta_cmd_max_deg"),
+              "gamma_cmd_max_rad": ("limits", "gamma_cmd_max_deg")}
+
+
+def _config(values, designs, controller, ts, sf, prov, prov_filter) -> AutopilotConfig:
     return AutopilotConfig(
         designs=MappingProxyType(designs),
         controller=controller,
