@@ -347,20 +347,32 @@ def test_a_doublet_is_said_to_have_no_net_step():
     assert math.isnan(m["settling_time_s"])
 
 
-@pytest.mark.parametrize("channel, signal", [
-    ("altitude", ("to", 91_440.0)),           # above the atmosphere table: 300,000 ft
-    ("speed", ("to", -100.0)),
-    ("gamma", ("to", math.radians(-89.0))),   # past the envelope's 1.2 rad
+@pytest.mark.parametrize("channel, value", [
+    ("altitude", 91_440.0),                   # above the atmosphere table: 300,000 ft
+    ("speed", -100.0),
 ])
-def test_a_command_outside_the_envelope_is_refused_before_the_run(channel, signal):
+def test_a_command_outside_the_envelope_is_refused_before_the_run(channel, value):
     """A run must leave the envelope to follow such a command: refused with the channel's
-    key, the value and the range, instead of a run that ends 'diverged' after a chase of dt."""
+    key, the value in SI and in feet and the range, instead of a run that ends 'diverged'
+    after a chase of dt; a command that leaves it only after the run's end is flown."""
     from l1hsv.scenarios import Scenario, Step
 
     base = BUILTIN["gamma-step"]
     outer = "altitude" if channel == "altitude" else "gamma"
-    primary = channel
-    sc = Scenario("far", base.start, {channel: Step(10.0, signal[1])}, outer=outer,
-                  primary=primary, t_final_s=20.0)
-    with pytest.raises(ParameterError, match=rf"commands\.{channel}.*outside the envelope"):
+    sc = Scenario("far", base.start, {channel: Step(10.0, value)}, outer=outer,
+                  primary=channel, t_final_s=20.0)
+    with pytest.raises(ParameterError, match=rf"commands\.{channel}: asks for {value:g} .* ft"):
         simulate(None, "paper-l1", sc)
+    assert simulate(None, "paper-l1", sc, t_final=5.0).ok
+
+
+def test_a_flight_path_command_beyond_the_envelope_is_flown_saturated():
+    """The cascade holds the flight-path command within the autopilot's gamma_cmd_max of trim:
+    a command of -89 deg is not refused, it flies as -10 deg and stays in the envelope."""
+    from l1hsv.scenarios import Scenario, Step
+
+    base = BUILTIN["gamma-step"]
+    sc = Scenario("dive", base.start, {"gamma": Step(1.0, math.radians(-89.0))}, t_final_s=8.0)
+    r = simulate(None, "paper-l1", sc)
+    assert r.ok
+    assert r.dataset["gamma_cmd"].values.min() == pytest.approx(math.radians(-10.0))

@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import inspect
 import math
+import os
 import time
 from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
 from dataclasses import dataclass, field, replace
@@ -72,13 +73,9 @@ class Case:
                 raise _not_a_keyword(f"overrides.{key}", OVERRIDES)
 
     def prepare(self) -> Prepared:
-        """The case checked, trimmed, designed and packed (:func:`~l1hsv.sim.simulate.prepare`)."""
-        scenario = self.scenario
-        if isinstance(scenario, str):
-            from l1hsv.scenarios import load_scenario
-
-            scenario = load_scenario(scenario)
-        return prepare(self.vehicle, self.autopilot, scenario, self.dt, **self.overrides)
+        """The case checked, trimmed, designed and packed (:func:`~l1hsv.sim.simulate.prepare`,
+        which also loads a scenario given by name or path)."""
+        return prepare(self.vehicle, self.autopilot, self.scenario, self.dt, **self.overrides)
 
 
 def _as_case(c, i: int) -> Case:
@@ -250,7 +247,7 @@ def _iterate(cases: list[Case], workers: int, lanes: int, return_exceptions: boo
             if key not in loaded:
                 loaded[key] = load_autopilot(case.autopilot)
             change["autopilot"] = loaded[key]
-        if isinstance(case.scenario, str):
+        if isinstance(case.scenario, str | os.PathLike):
             key = ("scenario", case.scenario)
             if key not in loaded:
                 loaded[key] = load_scenario(case.scenario)

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import json
 import math
+import os
 import time
 from dataclasses import dataclass, field
 from enum import StrEnum
@@ -52,10 +53,33 @@ ENVELOPE = {"V_min": 500.0, "V_max": 6000.0, "h_min": H_MIN_M, "h_max": H_MAX_M,
             "angle_max": 1.2, "q_max": 10.0, "delta_e_max": 1.5, "xi_max": 10.0}
 
 CHANNELS = ("gamma", "speed", "altitude")
-#: The range of each channel's command (SI): the envelope's.
-_COMMAND_RANGE = {"gamma": (-ENVELOPE["angle_max"], ENVELOPE["angle_max"], "rad"),
-                  "speed": (ENVELOPE["V_min"], ENVELOPE["V_max"], "m/s"),
-                  "altitude": (ENVELOPE["h_min"], ENVELOPE["h_max"], "m")}
+#: The range of the speed and altitude commands (SI, and the foot unit for the message): the
+#: envelope's. (A flight-path command has none: the cascade holds it within the autopilot's
+#: gamma_cmd_max of trim, well inside the envelope.)
+_COMMAND_RANGE = {"speed": (ENVELOPE["V_min"], ENVELOPE["V_max"], "m/s", "ft/s"),
+                  "altitude": (ENVELOPE["h_min"], ENVELOPE["h_max"], "m", "ft")}
+
+
+def _check_commands(scenario, t_final: float) -> None:
+    """Refuse a speed or altitude command that leaves the envelope before ``t_final``: a run
+    would have to leave it to follow the command (and be stopped there as diverged)."""
+    from l1hsv.units import FT
+
+    for ch, (lo, hi, unit, ft_unit) in _COMMAND_RANGE.items():
+        t, v = (np.asarray(a, dtype=float) for a in scenario.breakpoints(ch))
+        if t.size == 0 or not (np.all(np.isfinite(t)) and np.all(np.isfinite(v))):
+            continue                     # _command_tables says what is wrong with them
+        # piecewise linear: its extremes up to t_final are breakpoints or the value there
+        vt = np.append(v[t <= t_final], np.interp(t_final, t, v))
+        tt = np.append(t[t <= t_final], t_final)
+        out = np.flatnonzero(~((lo <= vt) & (vt <= hi)))
+        if out.size:
+            i = int(out[0])
+            raise ParameterError(f"commands.{ch}",
+                                 f"asks for {vt[i]:g} {unit} ({vt[i] / FT:g} {ft_unit}) at "
+                                 f"t = {tt[i]:g} s, outside the envelope [{lo:g}, {hi:g}] {unit} "
+                                 f"([{lo / FT:g}, {hi / FT:g}] {ft_unit}): the run would leave "
+                                 f"it to follow the command, and be stopped as diverged")
 _UNITS_AUX = dict(zip(E.AUX_NAMES, AUX_UNITS, strict=True))
 _LONG = {"h": "altitude", "V": "speed", "gamma": "flight-path angle", "theta": "pitch angle",
          "q": "pitch rate", "delta_e": "elevator deflection",
@@ -165,13 +189,6 @@ def _command_tables(scenario):
         if not (np.all(np.isfinite(t)) and np.all(np.isfinite(v)) and np.all(np.diff(t) >= 0)):
             raise ParameterError(f"commands.{ch}", "breakpoints must be finite, times "
                                  "non-decreasing")
-        lo, hi, unit = _COMMAND_RANGE[ch]
-        out = np.flatnonzero(~((lo <= v) & (v <= hi)))
-        if out.size:          # the run would have to leave the envelope to follow it
-            i = int(out[0])
-            raise ParameterError(f"commands.{ch}", f"asks for {v[i]:g} {unit} at t = {t[i]:g} "
-                                                   f"s, outside the envelope [{lo:g}, {hi:g}] "
-                                                   f"{unit} where a run is stopped as diverged")
         ts.append(t)
         vs.append(v)
         co.append(co[-1] + t.size)
@@ -414,7 +431,7 @@ def prepare(vehicle: Vehicle | None = None, autopilot: AutopilotConfig | str | N
     trim, linearise, synthesise, pack, check the step at the start."""
     if scenario is None:
         raise ParameterError("scenario", "a scenario is required (e.g. 'gamma-step')")
-    if isinstance(scenario, str):     # a built-in's name or a TOML path, as a Case takes it
+    if isinstance(scenario, str | os.PathLike):   # a built-in's name or a TOML path
         from l1hsv.scenarios import load_scenario
 
         scenario = load_scenario(scenario)
@@ -424,6 +441,7 @@ def prepare(vehicle: Vehicle | None = None, autopilot: AutopilotConfig | str | N
     vehicle = _vehicle_in(vehicle, atmosphere, scenario)
     t_final = float(scenario.t_final_s if t_final is None else t_final)
     _check_step(dt, t_final)
+    _check_commands(scenario, t_final)
     if autopilot.law == "piecewise":
         ratio = autopilot.sample_time_s / dt
         if round(ratio) < 1 or abs(ratio - round(ratio)) > 1e-9 * ratio:
