@@ -117,3 +117,23 @@ def test_blas_runs_one_thread_while_the_runs_go_and_is_restored_after():
         assert set(blas_threads()) == {1}
         assert len(list(it)) == 1
         assert set(blas_threads()) == {2}
+
+
+def test_blas_limits_that_overlap_without_nesting_leave_no_limit_behind():
+    """Two iterations, the first finished while the second runs: BLAS stays at one thread
+    until the last one ends, then the setting found before either is back."""
+    from threadpoolctl import threadpool_info, threadpool_limits
+
+    def blas_threads():
+        return {i["num_threads"] for i in threadpool_info() if i["user_api"] == "blas"}
+
+    case = Case(SC, overrides={"t_final": 1.0})
+    with threadpool_limits(limits=2, user_api="blas"):
+        a = simulate_iter([case, case], workers=1)
+        b = simulate_iter([case, case], workers=1)
+        next(a)
+        next(b)
+        assert len(list(a)) == 1
+        assert blas_threads() == {1}          # b still runs
+        assert len(list(b)) == 1
+        assert blas_threads() == {2}

@@ -13,20 +13,23 @@ controller, 1 and 3 modes, and a batch in which some runs diverge). Runs that ca
 advance together in vector lanes (:mod:`l1hsv.sim.lanes`), the others one after the other
 through the single-run loop.
 
-While the runs go, BLAS runs one thread per call, process-wide (``threadpoolctl``; restored
-when the iteration ends). The preparation's linear algebra is small (trim, a 30 x 30
-eigenproblem, 4 x 4 Lyapunov equations), and after each call OpenBLAS's pool threads spin,
-waiting for more work, on the cores the workers run on: in a one-worker ensemble on this
-2-core machine they took 15 % of the samples while the loop ran (``perf``). With two workers
-and 100 runs (four paired rounds on a loaded host) the time per run beyond the compiled loop
-went from 14-23 ms to 14-18 ms and the wall time by a median 0.96x.
+While the runs go, BLAS runs one thread per call, process-wide (:func:`one_blas_thread`;
+restored when the last iteration or campaign running in the process ends). The preparation's
+linear algebra is small (trim, a 30 x 30 eigenproblem, 4 x 4 Lyapunov equations), and after
+each call OpenBLAS's pool threads spin, waiting for more work, on the cores the workers run
+on: in a one-worker ensemble on this 2-core machine they took 15 % of the samples while the
+loop ran (``perf``). With two workers and 100 runs (four paired rounds on a loaded host) the
+time per run beyond the compiled loop went from 14-23 ms to 14-18 ms and the wall time by a
+median 0.96x.
 """
 
 from __future__ import annotations
 
+import contextlib
 import inspect
 import math
 import os
+import threading
 import time
 from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
 from dataclasses import dataclass, field, replace
@@ -254,32 +257,59 @@ def _iterate(cases: list[Case], workers: int, lanes: int, return_exceptions: boo
             change["scenario"] = loaded[key]
         return replace(case, **change) if change else case
 
+    with one_blas_thread():           # see the module's doc
+        try:
+            for i, case in enumerate(cases):
+                try:
+                    p = resolved(case).prepare()
+                except L1HSVError as exc:
+                    if not return_exceptions:
+                        raise
+                    yield i, exc
+                    continue
+                key = (p.pk.code, p.dt, p.n_steps, p.log_every)
+                batch = groups.setdefault(key, [])
+                batch.append((i, p))
+                if len(batch) == size:
+                    running.add(pool.submit(_run_batch, groups.pop(key), return_exceptions))
+                if running:
+                    yield from drain(block=len(running) > workers)
+            for batch in groups.values():
+                running.add(pool.submit(_run_batch, batch, return_exceptions))
+            while running:
+                yield from drain(block=True)
+        finally:
+            pool.shutdown(wait=True, cancel_futures=True)
+
+
+_blas_lock = threading.Lock()
+_blas_holders = 0
+_blas_limit = None
+
+
+@contextlib.contextmanager
+def one_blas_thread():
+    """BLAS (numpy's and scipy's OpenBLAS, or whichever is loaded) one thread per call while
+    any holder runs, in any thread: the first in sets it, the last out gives back the setting
+    it found (so iterations that overlap without nesting, or run in several threads, leave no
+    limit behind and lift none early)."""
+    global _blas_holders, _blas_limit
     from threadpoolctl import threadpool_limits
 
-    blas = threadpool_limits(limits=1, user_api="blas")    # see the module's doc
+    with _blas_lock:
+        if _blas_holders == 0:
+            import scipy.linalg  # noqa: F401  - scipy's own BLAS: loaded, so that it is limited
+
+            _blas_limit = threadpool_limits(limits=1, user_api="blas")
+        _blas_holders += 1
     try:
-        for i, case in enumerate(cases):
-            try:
-                p = resolved(case).prepare()
-            except L1HSVError as exc:
-                if not return_exceptions:
-                    raise
-                yield i, exc
-                continue
-            key = (p.pk.code, p.dt, p.n_steps, p.log_every)
-            batch = groups.setdefault(key, [])
-            batch.append((i, p))
-            if len(batch) == size:
-                running.add(pool.submit(_run_batch, groups.pop(key), return_exceptions))
-            if running:
-                yield from drain(block=len(running) > workers)
-        for batch in groups.values():
-            running.add(pool.submit(_run_batch, batch, return_exceptions))
-        while running:
-            yield from drain(block=True)
+        yield
     finally:
-        pool.shutdown(wait=True, cancel_futures=True)
-        blas.restore_original_limits()
+        with _blas_lock:
+            _blas_holders -= 1
+            if _blas_holders == 0:
+                _blas_limit.restore_original_limits()
+                _blas_limit = None
 
 
 def simulate_many(cases: Iterable, workers: int | None = 1, *, lanes: int = LANES,

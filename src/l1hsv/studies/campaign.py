@@ -622,6 +622,7 @@ def _one_blas_thread() -> None:
     """A worker process's initializer: BLAS one thread per call for the process's life. The
     workers already occupy the cores; a BLAS pool's threads would spin on them after every
     small call (trim, the step check's eigenvalues, the metrics' filters)."""
+    import scipy.linalg  # noqa: F401  - scipy's own BLAS: loaded (a spawned worker has not)
     from threadpoolctl import threadpool_limits
 
     threadpool_limits(limits=1, user_api="blas")
@@ -698,31 +699,34 @@ def run_campaign(campaign: Campaign, out_dir, *, workers: int | None = None,
                 dm_table.flush()
             last = time.monotonic()
 
-    from threadpoolctl import threadpool_limits
+    from l1hsv.sim.ensemble import one_blas_thread
 
-    blas = threadpool_limits(limits=1, user_api="blas")   # in this process (_one_blas_thread)
-    try:
-        if scheduler is not None:
-            _on_dask(campaign, todo, scheduler, workers, take)
-        elif workers == 1 or total <= 1:
-            for kind, k in todo:
-                take(kind, _task(campaign, kind, k))
-        else:
-            from concurrent.futures import ProcessPoolExecutor, ThreadPoolExecutor, as_completed
-
-            if pool == "processes":
-                px = ProcessPoolExecutor(max_workers=workers, initializer=_one_blas_thread)
+    with one_blas_thread():           # in this process; the workers: _one_blas_thread
+        try:
+            if scheduler is not None:
+                _on_dask(campaign, todo, scheduler, workers, take)
+            elif workers == 1 or total <= 1:
+                for kind, k in todo:
+                    take(kind, _task(campaign, kind, k))
             else:
-                px = ThreadPoolExecutor(max_workers=workers)
-            with px:
-                futures = {px.submit(_task, campaign, kind, k): kind for kind, k in todo}
-                for f in as_completed(futures):
-                    take(futures[f], f.result())
-    finally:
-        blas.restore_original_limits()
-        table.flush()
-        if dm_table is not None:
-            dm_table.flush()
+                from concurrent.futures import (
+                    ProcessPoolExecutor,
+                    ThreadPoolExecutor,
+                    as_completed,
+                )
+
+                if pool == "processes":
+                    px = ProcessPoolExecutor(max_workers=workers, initializer=_one_blas_thread)
+                else:
+                    px = ThreadPoolExecutor(max_workers=workers)
+                with px:
+                    futures = {px.submit(_task, campaign, kind, k): kind for kind, k in todo}
+                    for f in as_completed(futures):
+                        take(futures[f], f.result())
+        finally:
+            table.flush()
+            if dm_table is not None:
+                dm_table.flush()
     return table
 
 
