@@ -25,6 +25,14 @@ def test_simulate_json(tmp_path, capsys):
         assert Path(f).stat().st_size > 1000
     assert {Path(f).suffix for f in d["figure_files"]} == {".png", ".pdf"}
     assert {Path(f).suffix for f in d["data_files"]} == {".nc", ".csv"}
+    # wall_time_s is the compiled loop's, as the file's attribute gives it; the call's beside it
+    import xarray as xr
+
+    nc = next(f for f in d["data_files"] if f.endswith(".nc"))
+    with xr.open_dataset(nc) as ds:
+        assert d["wall_time_s"] == ds.attrs["wall_time_s"]
+        assert d["real_time_factor"] == ds.attrs["t_simulated_s"] / d["wall_time_s"]
+    assert d["call_time_s"] > d["wall_time_s"] > 0
 
 
 def test_simulate_a_scenario_file(tmp_path, capsys):
@@ -122,7 +130,7 @@ def test_a_scenario_name_that_cannot_name_files_is_refused_before_anything_runs(
     out = tmp_path / "deep" / "out"
     assert main(["simulate", str(path), "--t-final", "5", "--no-figures", "--out",
                  str(out)]) == 2
-    assert "name" in capsys.readouterr().err
+    assert "error: name: names the output files" in capsys.readouterr().err
     assert sorted(p.relative_to(tmp_path) for p in tmp_path.rglob("*")) == \
         [Path("in"), Path("in/sc.toml")]
 

@@ -250,7 +250,7 @@ def load_autopilot(path: str | Path | None = None) -> AutopilotConfig:
         if exc.field not in _FILE_KEYS:
             raise
         sec, key = _FILE_KEYS[exc.field]
-        why = str(exc).split(": ", 1)[1]
+        why = exc.message
         if key.endswith("_deg"):
             why = f"must be a positive finite angle in degrees, got {values[(sec, key)]!r}"
         raise ParameterError(f"{sec}.{key}", f"{why} (in {source})") from None

@@ -58,7 +58,7 @@ def vehicle(args, altitude_m: float | None = None, atmosphere: str | None = None
     except ParameterError as exc:          # the option's name, not the parameter's
         if exc.field != "n_modes":
             raise
-        raise ParameterError("--modes", str(exc).split(": ", 1)[1]) from None
+        raise ParameterError("--modes", exc.message) from None
     scale = getattr(args, "ei_scale", 1.0)
     if not (math.isfinite(scale) and 0.2 <= scale <= 5.0):
         raise ParameterError("--ei-scale", f"must be a factor in [0.2, 5], got {scale:g}")

@@ -17,7 +17,8 @@ def add_parser(subparsers) -> None:
     parser.add_argument("--loop", choices=LOOP_CHOICES, default="all",
                         help="which loop to check (default: all)")
     parser.add_argument("--json", action="store_true",
-                        help="print one JSON array, an object per loop")
+                        help="print JSON: an object for one loop, an array of them for "
+                             "several")
     parser.add_argument("--file", default=None,
                         help="an L1 design TOML file instead of the packaged paper designs")
     parser.set_defaults(run=run)

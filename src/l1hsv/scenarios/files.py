@@ -6,7 +6,7 @@ from __future__ import annotations
 from collections.abc import Mapping
 from pathlib import Path
 
-from l1hsv._io import check_stem, read_toml_file
+from l1hsv._io import read_toml_file
 from l1hsv.errors import ParameterError
 from l1hsv.scenarios.scenario import BUILTIN, Scenario, Start
 from l1hsv.scenarios.signals import (
@@ -116,7 +116,6 @@ def scenario_from_dict(data: Mapping, base_dir=".") -> Scenario:
             raise ParameterError(key, f"unknown key; allowed {sorted(known)}")
     if "name" not in data:
         raise ParameterError("name", "missing")
-    check_stem(data["name"], "name")      # the CLI names the run's files after it
     if "description" in data and not isinstance(data["description"], str):
         raise ParameterError("description", "must be a string")
     commands_table = data.get("commands", {})

@@ -752,7 +752,9 @@ def _dask_api(scheduler):
         from distributed import Client, LocalCluster, as_completed
     except ImportError as exc:          # an optional dependency: the extra "cluster"
         raise ParameterError("--scheduler", f"needs dask.distributed, not installed ({exc}): "
-                                            "pip install 'l1hsv[cluster]'") from None
+                                            "install the extra 'cluster' (pip install "
+                                            "'l1hsv[cluster]', or -e '.[cluster]' in a "
+                                            "checkout)") from None
     return Client, LocalCluster, as_completed
 
 
