@@ -59,7 +59,7 @@ def test_readable_tables(capsys):
 @pytest.mark.parametrize("args,needle", [
     (["trim", "--speed", "-5"], "--speed"),
     (["trim", "--altitude-ft", "500000"], "altitude"),
-    (["trim", "--modes", "12"], "n_modes"),
+    (["trim", "--modes", "12"], "--modes"),
     (["trim", "--bogus"], "unrecognized arguments"),
     (["linearize", "--speed", "abc"], "invalid float"),
 ])
