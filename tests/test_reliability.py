@@ -135,3 +135,24 @@ def test_a_step_the_adaptive_laws_outrun_is_one_error_with_the_way_out(tmp_path)
     assert code == 2 and len(errors) == 1, lines
     assert "--dt" in errors[0] and "too long" in errors[0] and "--dt 0.004" in errors[0]
     assert (tmp_path / "o" / "gamma-step.nc").exists()       # what happened is kept
+
+
+def test_a_signal_in_importlibs_module_lock_callback_is_delivered_again():
+    """importlib's module-lock weak-reference callback drops an exception raised in it ("Exception
+    ignored in ... cb", once in a CI run of the interrupt test above): the handler treats it as
+    it treats llvmlite's callbacks, delivering the signal again a moment later."""
+    import importlib._bootstrap as bootstrap
+    import types
+
+    from l1hsv._signals import _in_llvm
+
+    cb = next(c for c in bootstrap._get_module_lock.__code__.co_consts
+              if getattr(c, "co_name", None) == "cb")
+    def frame(name, code, back=None):
+        return types.SimpleNamespace(f_globals={"__name__": name}, f_code=code, f_back=back)
+
+    here = frame.__code__
+    # the handler's frame is the code the signal interrupted, inside the callback
+    assert _in_llvm(frame("l1hsv.cli", here, frame("importlib._bootstrap", cb)))
+    assert not _in_llvm(frame("l1hsv.cli", here, frame("importlib._bootstrap",
+                                                       cb.replace(co_name="other"))))

@@ -5,8 +5,8 @@ The command line installs :func:`install`: a signal then raises :class:`Interrup
 run, or a file is written (:func:`held`): there it is recorded and raised when the section
 ends; a second signal while one waits (Ctrl-C twice during a long first compile) undoes what
 the run started (:func:`on_abort`) and exits at once. A signal that lands in llvmlite's
-code outside those sections (its C callbacks, where an exception is printed and dropped) is
-delivered again 10 ms later. Raising inside those
+code outside those sections (its C callbacks, where an exception is printed and dropped), or in
+importlib's module-lock callback (the same), is delivered again 10 ms later. Raising inside those
 sections is what broke runs before (measured on ``l1hsv reproduce``: a ``SystemError`` from
 numba's dispatcher returning with the exception set, segfaults inside the compiled simulator,
 a netCDF write that never returned, temporary files left behind). Without :func:`install`
@@ -38,11 +38,16 @@ _cleanups: list = []
 
 
 def _in_llvm(frame) -> bool:
-    """Whether the signal landed in llvmlite's Python code, e.g. the object-cache callbacks
-    it runs from C while numba compiles or loads: an exception raised there is printed and
-    dropped ("Exception ignored on calling ctypes callback function")."""
+    """Whether the signal landed where an exception is printed and dropped instead of raised:
+    llvmlite's Python code, e.g. the object-cache callbacks it runs from C while numba compiles
+    or loads ("Exception ignored on calling ctypes callback function"), or the weak-reference
+    callback of importlib's module locks (``_get_module_lock.<locals>.cb``, run when an import
+    lock is released: "Exception ignored in ... cb", seen once in a CI run)."""
     while frame is not None:
         if frame.f_globals.get("__name__", "").startswith("llvmlite"):
+            return True
+        code = frame.f_code
+        if code.co_name == "cb" and code.co_filename == "<frozen importlib._bootstrap>":
             return True
         frame = frame.f_back
     return False
