@@ -287,6 +287,15 @@ _blas_holders = 0
 _blas_limit = None
 
 
+def limit_blas():
+    """BLAS one thread per call from now on (scipy's own BLAS loaded first, so that it is
+    limited too); returns threadpoolctl's limiter, whose ``restore_original_limits`` undoes it."""
+    import scipy.linalg  # noqa: F401
+    from threadpoolctl import threadpool_limits
+
+    return threadpool_limits(limits=1, user_api="blas")
+
+
 @contextlib.contextmanager
 def one_blas_thread():
     """BLAS (numpy's and scipy's OpenBLAS, or whichever is loaded) one thread per call while
@@ -294,13 +303,9 @@ def one_blas_thread():
     it found (so iterations that overlap without nesting, or run in several threads, leave no
     limit behind and lift none early)."""
     global _blas_holders, _blas_limit
-    from threadpoolctl import threadpool_limits
-
     with _blas_lock:
         if _blas_holders == 0:
-            import scipy.linalg  # noqa: F401  - scipy's own BLAS: loaded, so that it is limited
-
-            _blas_limit = threadpool_limits(limits=1, user_api="blas")
+            _blas_limit = limit_blas()
         _blas_holders += 1
     try:
         yield

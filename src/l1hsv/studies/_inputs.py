@@ -52,6 +52,18 @@ def scenario(name: str, base_dir: str = "."):
     return _scenario(*_key(name, base_dir))
 
 
+def check_loads(key: str, names, load, base_dir: str) -> None:
+    """Load each of ``names`` with ``load`` (:func:`autopilot` or :func:`scenario`): a study
+    whose every run would fail on one is refused when its file is read, by ``key``."""
+    from l1hsv.errors import L1HSVError, ParameterError
+
+    for name in names:
+        try:
+            load(name, str(base_dir))
+        except L1HSVError as exc:
+            raise ParameterError(key, f"{name!r} does not load: {exc}") from None
+
+
 @functools.lru_cache(maxsize=16)
 def nominal_params(n_modes: int):
     """:func:`l1hsv.vehicle.params.paper_params` (immutable), once per process."""

@@ -312,15 +312,9 @@ def campaign_from_dict(data: Mapping, base_dir=".", source: str = "<mapping>") -
         if len(set(v)) != len(v):
             raise ParameterError(f"campaign.{key}", f"names one twice: {v!r}")
         lists[key] = tuple(v)
-    # each name loads (a shipped autopilot or scenario, or a file beside the campaign's): a
-    # campaign whose every run would fail on it is refused here, by its key
-    for key, load in (("controllers", _inputs.autopilot), ("scenarios", _inputs.scenario)):
-        for name in lists[key]:
-            try:
-                load(name, str(base_dir))
-            except L1HSVError as exc:
-                raise ParameterError(f"campaign.{key}", f"{name!r} does not load: {exc}") \
-                    from None
+    # each name loads (a shipped autopilot or scenario, or a file beside the campaign's)
+    _inputs.check_loads("campaign.controllers", lists["controllers"], _inputs.autopilot, base_dir)
+    _inputs.check_loads("campaign.scenarios", lists["scenarios"], _inputs.scenario, base_dir)
     if c["runs"] != 0 or lists["controllers"]:
         _check_runs(c["runs"], "campaign.runs")
     seed = c["seed"]
@@ -622,10 +616,9 @@ def _one_blas_thread() -> None:
     """A worker process's initializer: BLAS one thread per call for the process's life. The
     workers already occupy the cores; a BLAS pool's threads would spin on them after every
     small call (trim, the step check's eigenvalues, the metrics' filters)."""
-    import scipy.linalg  # noqa: F401  - scipy's own BLAS: loaded (a spawned worker has not)
-    from threadpoolctl import threadpool_limits
+    from l1hsv.sim.ensemble import limit_blas
 
-    threadpool_limits(limits=1, user_api="blas")
+    limit_blas()
 
 
 def _chunks(keys: list, workers: int) -> list[list]:

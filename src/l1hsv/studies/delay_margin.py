@@ -52,7 +52,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from l1hsv.errors import L1HSVError, ParameterError
+from l1hsv.errors import ParameterError
 
 #: Cut-off of the control signal's high-frequency part [Hz]: chosen above the pitch loop's
 #: bandwidth and the rigid-body modes, so that what passes is the adaptation's chatter.
@@ -317,14 +317,8 @@ def delay_margin_from_dict(t: Mapping, base_dir=".") -> DelayMarginSpec:
     from l1hsv.vehicle.modes import MAX_MODES
 
     # each name loads, before any search runs (as the Monte Carlo part's names)
-    for key, names, load in (("controllers", cs, _inputs.autopilot),
-                             ("scenario", [t["scenario"]], _inputs.scenario)):
-        for name in names:
-            try:
-                load(name, str(base_dir))
-            except L1HSVError as exc:
-                raise ParameterError(f"{where}.{key}", f"{name!r} does not load: {exc}") \
-                    from None
+    _inputs.check_loads(f"{where}.controllers", cs, _inputs.autopilot, base_dir)
+    _inputs.check_loads(f"{where}.scenario", [t["scenario"]], _inputs.scenario, base_dir)
     return DelayMarginSpec(tuple(cs), t["scenario"], tuple(float(g) for g in gs), tuple(ch),
                            mx, res, dt, num("t_final_s", None, 0.0, 1e5),
                            num("track_tol_pct", 10.0, 0.0, 100.0),
