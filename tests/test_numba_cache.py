@@ -149,3 +149,18 @@ def test_two_processes_compiling_into_one_empty_cache_do_not_corrupt_it(tmp_path
     assert after.returncode == 0 and not after.stderr.strip(), after.stderr
     assert after.stdout == outs[0][0]
     assert not list(cache.rglob("*.tmp.*"))      # no temporary left behind
+
+
+def test_each_closure_compiled_per_code_has_its_own_name():
+    """Numba names compiled code after the qualified name, a per-process counter and the
+    argument types: two processes compiling one closure for two codes can give both cache
+    entries the same symbols with different bodies (one process loading both then fails, as
+    a 1-mode and a 5-mode run did after a parallel test run). The code must be in the name."""
+    from l1hsv.sim import engine as E
+    from l1hsv.sim import lanes as VL
+
+    for factory in (E.runner, E._bound_deriv, VL.runner):
+        a, b = factory(0x101), factory(0x105)
+        assert a.py_func.__qualname__ != b.py_func.__qualname__
+        assert a.py_func.__qualname__.endswith("__v257")
+        assert a.py_func.__name__.endswith("__v257")

@@ -231,6 +231,28 @@ def njit(*args, **kwargs):
     return numba.njit(*args, **options)
 
 
+def named_for(value):
+    """Decorator (below :func:`njit`) for a closure compiled once per ``value`` of a constant
+    it captures: puts the value in the function's name (``run`` -> ``run__v1234``).
+
+    Why: numba names compiled code after the function's qualified name, a per-process counter
+    and the argument types. Two processes that compile the closure for two values can draw the
+    same counter value, and then both cache entries define the same symbols (the function and
+    its environment) with different bodies; a process that loads both runs the second with the
+    first one's environment. Measured: after a parallel test run had filled the cache, a 5-mode
+    ``simulate`` after a 1-mode one in the same process failed with ``SystemError``
+    ("'descr' is NULL"). With the value in the name the symbols differ whenever the bodies do
+    (and each value gets its own cache index file)."""
+    tag = f"__v{value}"
+
+    def rename(func):
+        func.__name__ += tag
+        func.__qualname__ += tag
+        return func
+
+    return rename
+
+
 #: Whether numba accepts the ``_nrt`` target option (its runtime switched off per function).
 try:
     from numba.core.cpu import CPUTargetOptions as _CPUOptions

@@ -38,7 +38,7 @@ import functools
 import numba
 import numpy as np
 
-from l1hsv._numba import kernel, njit
+from l1hsv._numba import kernel, named_for, njit
 from l1hsv.autopilot import cascade as ctrl
 from l1hsv.errors import ParameterError
 from l1hsv.vehicle.kernel import DE, GAMMA, N_RIGID, P_N, THETA, XI0, H, Q, V, vehicle_rhs_sized
@@ -301,6 +301,7 @@ def _bound_deriv(code: int):
     """A compiled wrapper of :func:`closed_loop_deriv` with ``code`` a constant (one per code,
     cached on disk like :func:`runner`)."""
     @njit
+    @named_for(code)
     def deriv(t, z, D, dz, aux, M, ws, hist):
         closed_loop_deriv(t, z, D, dz, aux, M, ws, hist, code, False, False)
 
@@ -366,6 +367,7 @@ def runner(code: int):
     re-dispatching on the literal (about 12 ms a call). Inputs are trusted: check them with
     :func:`check_structure` (``simulate`` packs them consistently)."""
     @njit
+    @named_for(code)
     def run(z0, dt, n_steps, log_every, D, env):
         return run_closed_loop(z0, dt, n_steps, log_every, D, env, code)
 

@@ -41,7 +41,7 @@ from collections import namedtuple
 import numba
 import numpy as np
 
-from l1hsv._numba import kernel, njit
+from l1hsv._numba import kernel, named_for, njit
 from l1hsv.autopilot import cascade as ctrl
 from l1hsv.l1 import layout as L
 from l1hsv.sim import engine as E
@@ -967,6 +967,7 @@ def run_lanes_compiled(Z0, Dl, ENV, live, dt, n_steps, log_every, code):
 def runner(code: int):
     """:func:`run_lanes_compiled` with ``code`` bound (as :func:`l1hsv.sim.engine.runner`)."""
     @njit
+    @named_for(code)
     def run(Z0, Dl, ENV, live, dt, n_steps, log_every):
         return run_lanes_compiled(Z0, Dl, ENV, live, dt, n_steps, log_every, code)
 
