@@ -84,3 +84,14 @@ def test_lost_output_is_an_error_not_a_silent_success():
                              stderr=subprocess.PIPE, text=True, env=env, timeout=300)
     assert res.returncode == 120
     assert "could not write the output" in res.stderr
+
+
+def test_json_output_is_strict(capsys):
+    """Every --json goes through one printer: non-finite numbers (numpy's too) become null."""
+    import numpy as np
+
+    from l1hsv.cli._common import print_json
+
+    print_json({"a": float("inf"), "b": [np.float64("nan"), 1.5, {"c": -np.inf}], "d": (2, "x")})
+    assert json.loads(capsys.readouterr().out) == {"a": None, "b": [None, 1.5, {"c": None}],
+                                                   "d": [2, "x"]}

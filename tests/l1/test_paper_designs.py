@@ -88,8 +88,12 @@ def _main(monkeypatch, argv):
 
 def test_cli_json(monkeypatch, capsys):
     assert _main(monkeypatch, ["design-check", "--json"]) == 0
-    data = json.loads(capsys.readouterr().out)
+    def refuse(name):                   # Python reads Infinity/NaN; other readers do not
+        raise AssertionError(f"{name} in the JSON output")
+
+    data = json.loads(capsys.readouterr().out, parse_constant=refuse)
     assert [d["name"] for d in data] == ["pitch", "gamma", "velocity", "altitude"]
+    assert data[1]["time_delay_margin_s"] is None         # inf: no phase crossover (above)
     for d in data:
         for key in ("Am", "b", "P", "k_g", "C0", "G_l1_norm", "lambda_condition",
                     "time_delay_margin_s", "warnings"):

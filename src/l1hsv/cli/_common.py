@@ -27,8 +27,29 @@ def add_ei_scale(p) -> None:
                         "robustness (default 1)")
 
 
-def add_json(p) -> None:
-    p.add_argument("--json", action="store_true", help="print one JSON object")
+def add_json(p, what="one JSON object") -> None:
+    p.add_argument("--json", action="store_true",
+                   help=f"print {what} (a number that is not finite, such as an unbounded "
+                        "margin, as null)")
+
+
+def _strict(obj):
+    """``obj`` with every non-finite number (an unbounded margin, a value not reached) as None:
+    JSON has no inf or nan, and Python's ``Infinity``/``NaN`` break other readers."""
+    if isinstance(obj, dict):
+        return {k: _strict(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [_strict(v) for v in obj]
+    if isinstance(obj, float) and not math.isfinite(obj):
+        return None
+    return obj
+
+
+def print_json(obj, indent: int | None = None) -> None:
+    """Print ``obj`` as strict JSON (non-finite numbers as null): every command's ``--json``."""
+    import json
+
+    print(json.dumps(_strict(obj), indent=indent, allow_nan=False))
 
 
 def add_autopilot(p, default="paper-l1", extra="") -> None:

@@ -3,7 +3,6 @@ dominant state and its loop, the unstable ones first (docs/autopilot.md)."""
 
 from __future__ import annotations
 
-import json
 import math
 
 from l1hsv.cli import _common
@@ -35,7 +34,7 @@ def run(args) -> int:
                     gamma_rad=gamma, outer=args.outer,
                     atmosphere=None if args.atmosphere == "us76" else args.atmosphere)
     if args.json:
-        print(json.dumps(a.to_dict()))
+        _common.print_json(a.to_dict())
         return 0
     ei = "" if args.ei_scale == 1.0 else f", EI x {args.ei_scale:g}"
     print(f"Closed loop of {a.controller} at V = {speed:g} m/s, h = {h:.1f} m, gamma = "

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-import json
+from l1hsv.cli import _common
 
 
 def add_parser(sub):
@@ -23,7 +23,7 @@ def add_parser(sub):
     p.add_argument("--only", default=None, metavar="I[,J...]",
                    help="run only these draws (e.g. to look at one again); adds to the table")
     p.add_argument("--no-figures", action="store_true", help="no figures in the report")
-    p.add_argument("--json", action="store_true", help="print one JSON object; no progress bar")
+    _common.add_json(p, "one JSON object and no progress bar")
     p.set_defaults(run=run)
 
 
@@ -92,7 +92,7 @@ def run(args) -> int:
                                       for _, r in dm.sort_values(["controller", "gamma"])
                                       .iterrows()]}
     if args.json:
-        print(json.dumps(result))
+        _common.print_json(result)
     else:
         print(f"{result['runs']} runs, {ok} ok, {result['failed']} failed; table "
               f"{result['table']}, report {result['report']}")

@@ -2,8 +2,10 @@
 
 from __future__ import annotations
 
-import json
+import dataclasses
 import math
+
+from l1hsv.cli import _common
 
 LOOP_CHOICES = ("pitch", "gamma", "velocity", "altitude", "all")
 
@@ -16,9 +18,7 @@ def add_parser(subparsers) -> None:
     )
     parser.add_argument("--loop", choices=LOOP_CHOICES, default="all",
                         help="which loop to check (default: all)")
-    parser.add_argument("--json", action="store_true",
-                        help="print JSON: an object for one loop, an array of them for "
-                             "several")
+    _common.add_json(parser, "JSON: an object for one loop, an array of them for several")
     parser.add_argument("--file", default=None,
                         help="an L1 design TOML file instead of the packaged paper designs")
     parser.set_defaults(run=run)
@@ -47,9 +47,11 @@ def run(args) -> int:
         chk = checks.get(name, {})
         res = design_check(designs[name], L2=chk.get("L2"), r_max=chk.get("r_max"),
                            x0=chk.get("x0"), gamma_margin=chk.get("gamma_margin", 0.1))
-        results.append(res.to_dict())
+        # the fields as they are (inf a float, printed as null by --json and "inf" in the
+        # table), not to_dict's strings
+        results.append(dataclasses.asdict(res))
     if args.json:
-        print(json.dumps(results if len(results) > 1 else results[0], indent=2))
+        _common.print_json(results if len(results) > 1 else results[0], indent=2)
         return 0
     header = (f"{'loop':9s} {'k_g':>10s} {'C(0)':>8s} {'||G||_L1':>10s} {'L1':>8s} "
               f"{'lambda':>8s} {'TDM nom [s]':>12s} {'TDM worst [s]':>14s} {'rho_r':>10s}")

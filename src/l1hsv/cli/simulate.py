@@ -7,7 +7,6 @@ manoeuvres and writes ``report.md`` beside them. Only argparse is imported at mo
 
 from __future__ import annotations
 
-import json
 import math
 import sys
 import time
@@ -226,7 +225,7 @@ def run_simulate(args) -> int:
         result, _, data_files, figure_files, row = _run_one(scenario, args, autopilot, folder)
         folder.commit()
     if args.json:
-        print(json.dumps(row))
+        _common.print_json(row)
     else:
         _print_row(row)
         for f in [*figure_files, *data_files]:
@@ -270,7 +269,7 @@ def run_reproduce(args) -> int:
         report = folder.final(write_report(entries, folder.stage, links_to=folder.path))
         folder.commit()
     if args.json:
-        print(json.dumps({"scenarios": rows, "report": str(report)}))
+        _common.print_json({"scenarios": rows, "report": str(report)})
     else:
         print(f"report: {report}")
     _step_too_long(rows, rows[0]["dt_s"])

@@ -5,7 +5,6 @@ Only argparse is imported at module level; the model is imported when a command 
 
 from __future__ import annotations
 
-import json
 import math
 import sys
 
@@ -39,7 +38,7 @@ def add_parser(sub):
     p.add_argument("--write", default=None, metavar="TOML",
                    help="write the fitted parameter set to this file (a parameter TOML, e.g. "
                         "src/l1hsv/vehicle/data/paper.toml in a source checkout)")
-    p.add_argument("--json", action="store_true", help="print one JSON object")
+    _common.add_json(p)
     p.set_defaults(run=run_calibrate)
 
 
@@ -95,7 +94,7 @@ def run_trim(args) -> int:
     op = trim_from_args(args)
     d = op.to_dict()
     if args.json:
-        print(json.dumps(d))
+        _common.print_json(d)
         return 0
     print(f"Trim at V = {d['speed_m_s']:g} m/s, h = {d['altitude_ft']:.0f} ft "
           f"({d['altitude_m']:.1f} m), gamma = {d['gamma_deg']:g} deg, Mach {d['mach']:.3f}, "
@@ -124,7 +123,7 @@ def run_linearize(args) -> int:
         out = lm.to_dict()
         out["operating_point"] = op.to_dict()
         out["paper_comparison"] = comparison
-        print(json.dumps(out))
+        _common.print_json(out)
         return 0
     d = op.to_dict()
     print(f"Linear model at V = {d['speed_m_s']:g} m/s, h = {d['altitude_ft']:.0f} ft, "
@@ -157,12 +156,12 @@ def run_calibrate(args) -> int:
     result = calibrate()
     path = write_params(result.params, args.write) if args.write else None
     if args.json:
-        print(json.dumps({
+        _common.print_json({
             "fitted": {k: getattr(result.params, k) for k in FREE},
             "targets": [{"name": t.name, "paper": t.paper, "model": t.model,
                          "weight": t.weight, "source": t.source} for t in result.targets],
             "report": result.report, "cost": result.cost, "nfev": result.nfev,
-            "message": result.message, "written": str(path) if path else None}))
+            "message": result.message, "written": str(path) if path else None})
         return 0
     print(result.table())
     print(f"\ncost {result.cost:.6g} after {result.nfev} evaluations: {result.message}")
