@@ -122,6 +122,16 @@ def test_cli_bad_file_one_line(monkeypatch, capsys, tmp_path):
     assert err.count("\n") == 1 and "pitch.k" in err
 
 
+@pytest.mark.parametrize("k", ["1e12", "1e30"])
+def test_a_design_too_stiff_for_the_l1_norm_is_refused_at_once(monkeypatch, capsys, tmp_path, k):
+    """A filter gain k = 1e12 once ran for hours in compiled code that no signal stops; 1e30
+    overflowed the step count (a TypingError from numba). Both are refused before any step."""
+    path = _write(tmp_path, _paper_text().replace("k = 20.0", f"k = {k}", 1))
+    assert _main(monkeypatch, ["design-check", "--file", str(path), "--loop", "pitch"]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "pitch:" in err and "too stiff" in err
+
+
 def test_l1_imports_nothing_from_vehicle():
     pattern = re.compile(r"^\s*(from|import)\s+l1hsv\.vehicle", re.MULTILINE)
     for path in (SRC / "l1").rglob("*.py"):

@@ -45,8 +45,11 @@ def run(args) -> int:
         if name not in designs:
             raise DesignError("--loop", f"loop {name!r} not in the design file")
         chk = checks.get(name, {})
-        res = design_check(designs[name], L2=chk.get("L2"), r_max=chk.get("r_max"),
-                           x0=chk.get("x0"), gamma_margin=chk.get("gamma_margin", 0.1))
+        try:
+            res = design_check(designs[name], L2=chk.get("L2"), r_max=chk.get("r_max"),
+                               x0=chk.get("x0"), gamma_margin=chk.get("gamma_margin", 0.1))
+        except DesignError as exc:      # a system built from the loop's design: name the loop
+            raise DesignError(name, f"its checks failed: {exc}") from None
         # the fields as they are (inf a float, printed as null by --json and "inf" in the
         # table), not to_dict's strings
         results.append(dataclasses.asdict(res))

@@ -132,11 +132,18 @@ def _as_abcd(sys):
     return a, b, c, d
 
 
+#: Most integration steps :func:`l1_norm` takes on its first level (chosen: 80 times the paper's
+#: stiffest loop, the velocity loop's 120,000; each refinement doubles them, and a step costs
+#: a few ns per state squared).
+MAX_L1_STEPS = 10**7
+
+
 def l1_norm(sys, rtol: float = 1e-6, atol: float = 1e-14, max_refinements: int = 8) -> L1NormResult:
     """L1 (induced L_inf) norm of a stable LTI system.
 
     ``sys`` is a ``control`` LTI object or an ``(A, B, C, D)`` tuple. Raises
-    :class:`~l1hsv.errors.DesignError` (field ``sys``) if A is not Hurwitz.
+    :class:`~l1hsv.errors.DesignError` (field ``sys``) if A is not Hurwitz, or if it is too
+    stiff for the integration (more than :data:`MAX_L1_STEPS` steps on the first level).
     """
     a, b, c, d = _as_abcd(sys)
     n = a.shape[0]
@@ -155,6 +162,14 @@ def l1_norm(sys, rtol: float = 1e-6, atol: float = 1e-14, max_refinements: int =
     if wmax > 0:
         h = min(h, np.pi / (8.0 * wmax))
     slow = np.abs(eig.real).min()
+    # steps of the first level: the integral runs until the slowest mode has died out, in
+    # steps set by the fastest; refused when too many (a stiff system: compiled, uninterruptible
+    # work of hours, or an integer overflow), before any is done
+    steps0 = max(2.0 * lam[-1] * (40.0 + np.log(1.0 + 1.0 / rtol)) / h, 60.0 / (slow * h))
+    if not steps0 <= MAX_L1_STEPS:
+        raise DesignError("sys", f"too stiff for the L1-norm integration: eigenvalues from "
+                                 f"{slow:.3g} to {np.abs(eig).max():.3g} 1/s in magnitude need "
+                                 f"{steps0:.3g} steps of {h:.3g} s, more than {MAX_L1_STEPS:.0e}")
     prev = None
     err = np.inf
     for level in range(max_refinements + 1):
