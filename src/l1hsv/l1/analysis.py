@@ -132,10 +132,11 @@ def _as_abcd(sys):
     return a, b, c, d
 
 
-#: Most integration steps :func:`l1_norm` takes on its first level (chosen: 80 times the paper's
-#: stiffest loop, the velocity loop's 120,000; each refinement doubles them, and a step costs
-#: a few ns per state squared).
-MAX_L1_STEPS = 10**7
+#: Most integration steps :func:`l1_norm` takes on its first level (chosen: 800 times the paper's
+#: stiffest loop, the velocity loop's 120,000; each refinement doubles them. Measured: a 2-state
+#: loop with poles at 0.02 and 2000 1/s, 1.2e7 steps on its first level, took 1.7 s; at the
+#: bound such a norm takes tens of seconds, beyond it hours).
+MAX_L1_STEPS = 10**8
 
 
 def l1_norm(sys, rtol: float = 1e-6, atol: float = 1e-14, max_refinements: int = 8) -> L1NormResult:
