@@ -17,6 +17,7 @@ from l1hsv.metrics import moving_average_residual, scenario_metrics
 from l1hsv.scenarios import BUILTIN
 from l1hsv.sim.simulate import Cause, Status, simulate
 from l1hsv.vehicle.integrate import simulate_open_loop
+from l1hsv.vehicle.model import Vehicle
 from l1hsv.vehicle.trim import trim
 
 
@@ -376,3 +377,12 @@ def test_a_flight_path_command_beyond_the_envelope_is_flown_saturated():
     r = simulate(None, "paper-l1", sc)
     assert r.ok
     assert r.dataset["gamma_cmd"].values.min() == pytest.approx(math.radians(-10.0))
+
+
+def test_the_logged_spacing_is_the_one_reported():
+    """log_dt is rounded to whole steps: the dataset says the spacing it has (0.02 s at
+    dt = 3 ms is 7 steps, 0.021 s), not the one asked for."""
+    r = simulate(Vehicle.paper(), "baseline", "gamma-step", dt=3e-3, t_final=1.0)
+    t = r.dataset["time"].values
+    assert r.dataset.attrs["log_dt_s"] == pytest.approx(0.021, rel=1e-12)
+    assert np.allclose(np.diff(t), r.dataset.attrs["log_dt_s"], rtol=1e-9)

@@ -361,17 +361,18 @@ def simulate(vehicle: Vehicle | None = None, autopilot: AutopilotConfig | str | 
     built-in's name ("gamma-step", ...), a TOML path or an object that provides ``name``,
     ``start`` (``speed_m_s``, ``altitude_m``, ``gamma_rad``), ``outer`` ("gamma" or
     "altitude"), ``t_final_s`` and ``breakpoints(channel)`` for the channels "gamma" [rad],
-    "speed" [m/s], "altitude" [m] (see :mod:`l1hsv.scenarios`). ``atmosphere``: "us76",
-    "frozen" (held at the scenario's start altitude) or an
-    :class:`~l1hsv.vehicle.atmosphere.Atmosphere`; default: the vehicle's own.
-    ``initial_offset`` adds deviations (SI, rad) to named plant states of the trim state at
-    t = 0, e.g. ``{"theta": 0.01}``: a disturbance the loops must reject. A run of more than
+    "speed" [m/s], "altitude" [m] (see :mod:`l1hsv.scenarios`). ``atmosphere``: "us76", "frozen"
+    (held at the scenario's start altitude) or an :class:`~l1hsv.vehicle.atmosphere.Atmosphere`;
+    default: the vehicle's own. ``log_dt`` [s] is rounded to a whole number of steps (the
+    result's ``log_dt_s`` is the spacing used: 0.021 s for 0.02 s at dt = 3 ms).
+    ``initial_offset`` adds deviations (SI, rad) to named plant states of the trim state at t =
+    0, e.g. ``{"theta": 0.01}``: a disturbance the loops must reject. A run of more than
     ``max_steps`` steps or whose log would take more than ``max_log_bytes`` is refused up front
-    (:data:`MAX_STEPS`, :data:`MAX_LOG_BYTES`). ``design_vehicle``: the vehicle the autopilot
-    is designed on (its trim, linearisation and gains), when it is not the one flown (default:
-    the flown vehicle): a robustness run, the flown vehicle starting at its own trim and the
-    loops holding the design's trim point; it may have another number of modes (a design
-    model that knows fewer or more of them than the flown vehicle has).
+    (:data:`MAX_STEPS`, :data:`MAX_LOG_BYTES`). ``design_vehicle``: the vehicle the autopilot is
+    designed on (its trim, linearisation and gains), when it is not the one flown (default: the
+    flown vehicle): a robustness run, the flown vehicle starting at its own trim and the loops
+    holding the design's trim point; it may have another number of modes (a design model that
+    knows fewer or more of them than the flown vehicle has).
 
     Imperfections of the loop: ``input_delay_s`` holds the controller's outputs back on its
     channels (``{"thrust": s, "elevator": s}``: the thrust, and the elevator command before the
@@ -477,9 +478,10 @@ def prepare(vehicle: Vehicle | None = None, autopilot: AutopilotConfig | str | N
     pk = pack(vehicle, autopilot, gains, op, scenario, x_start,
               sensors_block(delays, noise, noise_seed, noise_period_s, t_final))
     fastest = _start_check(pk, dt)
+    log_every = int(max(1, round(log_dt / dt)))    # the log's spacing: whole steps
     return Prepared(vehicle, autopilot, scenario, design_vehicle, op, lin, gains, pk, fastest,
-                    float(dt), float(log_dt), round(t_final / dt),
-                    int(max(1, round(log_dt / dt))), offsets, delays, noise, noise_seed,
+                    float(dt), log_every * float(dt), round(t_final / dt), log_every,
+                    offsets, delays, noise, noise_seed,
                     noise_period_s)
 
 
