@@ -38,6 +38,9 @@ def _with(**changes):
 @pytest.mark.parametrize("data, field", [
     (_with(campaign__runs=0), "campaign.runs"),
     (_with(campaign__seed=-1), "campaign.seed"),
+    (_with(campaign__name="../../elsewhere"), "campaign.name"),   # names the folder
+    (_with(campaign__name="a/b"), "campaign.name"),
+    (_with(campaign__name=""), "campaign.name"),
     (_with(campaign__controllers=[]), "campaign.controllers"),
     (_with(campaign__controllers=["paper-printed", "nope"]), "campaign.controllers"),
     (_with(campaign__scenarios=["no-such-file.toml"]), "campaign.scenarios"),
@@ -152,6 +155,34 @@ def test_the_cli_prints_one_json_object(tmp_path, capsys):
     assert Path(d["table"]).is_dir() and "Success rate" in Path(d["report"]).read_text()
     assert main(["campaign", str(f), "--out", str(tmp_path / "p"), "--only", "5"]) == 2
     assert "only" in capsys.readouterr().err
+    # a draw the table holds: said, not silently skipped; elsewhere it flies again, the same
+    assert main(["campaign", str(f), "--out", str(tmp_path / "o"), "--only", "1"]) == 2
+    assert "--only: draw(s) 1 are in the table" in capsys.readouterr().err
+    assert main(["campaign", str(f), "--out", str(tmp_path / "q"), "--only", "1", "--json",
+                 "--no-figures"]) == 0
+    again = json.loads(capsys.readouterr().out)
+    a, b = RunTable(Path(d["table"])).read(), RunTable(Path(again["table"])).read()
+    assert b["run"].tolist() == [1]
+    assert b["settling_time_s"].iloc[0] == a.loc[a["run"] == 1, "settling_time_s"].iloc[0]
+    assert main(["campaign", str(f), "--out", "", "--runs", "1"]) == 2
+    assert "--out: must name a folder" in capsys.readouterr().err
+
+
+def test_a_campaign_that_fails_before_a_row_is_on_disk_leaves_no_folder(tmp_path):
+    """E.g. a scheduler that cannot be reached; here the progress callback fails."""
+    c = campaign_from_dict(BASE | {"campaign": BASE["campaign"] | {"runs": 1,
+                                                                   "controllers": ["baseline"]}})
+
+    def fail(done, total, failed):
+        raise RuntimeError("stop")
+
+    with pytest.raises(RuntimeError):
+        run_campaign(c, tmp_path / "new", workers=1, progress=fail)
+    assert not (tmp_path / "new").exists()
+    (tmp_path / "mine").mkdir()                   # a folder that was there stays
+    with pytest.raises(RuntimeError):
+        run_campaign(c, tmp_path / "mine", workers=1, progress=fail)
+    assert (tmp_path / "mine").is_dir()
 
 
 def _toml(d):

@@ -67,6 +67,21 @@ def check_dt(dt) -> float | None:
     return dt
 
 
+def out_folder(value):
+    """``--out`` checked once for every command that writes a folder: a path that is not empty
+    and not an existing file."""
+    from pathlib import Path
+
+    from l1hsv.errors import ParameterError
+
+    if not str(value).strip():
+        raise ParameterError("--out", f"must name a folder, got {str(value)!r}")
+    out = Path(value)
+    if out.exists() and not out.is_dir():
+        raise ParameterError("--out", f"{str(out)!r} exists and is not a folder")
+    return out
+
+
 def vehicle(args, altitude_m: float | None = None, atmosphere: str | None = None):
     """The paper's vehicle with ``--modes`` modes (and its bending stiffness times
     ``--ei-scale`` where the command has it) in ``atmosphere`` (default ``--atmosphere``;

@@ -21,7 +21,8 @@ def add_parser(sub):
     p.add_argument("--resume", action="store_true",
                    help="complete the table in --out: run only what is missing")
     p.add_argument("--only", default=None, metavar="I[,J...]",
-                   help="run only these draws (e.g. to look at one again); adds to the table")
+                   help="run only these draws (e.g. to look at one again, into another --out); "
+                        "adds those not yet in the table")
     p.add_argument("--no-figures", action="store_true", help="no figures in the report")
     _common.add_json(p, "one JSON object and no progress bar")
     p.set_defaults(run=run)
@@ -57,7 +58,16 @@ def run(args) -> int:
     if only is not None:
         for i in only:
             camp.draw(i)                     # checks the range, names the draw
-    out = Path(args.out or f"campaign-{camp.name}")
+    out = (Path(f"campaign-{camp.name}") if args.out is None
+           else _common.out_folder(args.out))
+    if only is not None and (out / "runs").is_dir():
+        from l1hsv.studies.campaign import RunTable
+
+        done = RunTable(out / "runs").done()
+        if all(k in done for k in camp.keys(only)):
+            raise ParameterError("--only", f"draw(s) {', '.join(map(str, sorted(set(only))))} "
+                                           f"are in the table of {str(out)!r} already: "
+                                           f"nothing to fly (another --out flies them again)")
     bar = None
     if not args.json:
         from tqdm import tqdm

@@ -152,11 +152,7 @@ def _setup(args):
     _common.check_dt(args.dt)
     if args.t_final is not None and not (math.isfinite(args.t_final) and args.t_final > 0):
         raise ParameterError("--t-final", f"must be a positive time in s, got {args.t_final:g}")
-    if not str(args.out).strip():
-        raise ParameterError("--out", "must name a folder, got ''")
-    out_dir = Path(args.out)
-    if out_dir.exists() and not out_dir.is_dir():
-        raise ParameterError("--out", f"{str(out_dir)!r} exists and is not a folder")
+    out_dir = _common.out_folder(args.out)
     if not 1 <= args.modes <= 8:
         raise ParameterError("--modes", f"must be 1..8, got {args.modes}")
     autopilot = load_autopilot(args.autopilot) if args.autopilot is not None else None

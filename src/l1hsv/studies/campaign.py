@@ -50,6 +50,7 @@ from pathlib import Path
 
 import numpy as np
 
+from l1hsv._io import check_stem
 from l1hsv.errors import L1HSVError, ParameterError
 from l1hsv.studies.delay_margin import (
     DelayMarginSpec,
@@ -300,8 +301,7 @@ def campaign_from_dict(data: Mapping, base_dir=".", source: str = "<mapping>") -
     for key in ("name", "controllers", "scenarios", "runs", "seed"):
         if key not in c:
             raise ParameterError(f"campaign.{key}", f"missing in {source}")
-    if not isinstance(c["name"], str) or not c["name"]:
-        raise ParameterError("campaign.name", f"must be a non-empty string, got {c['name']!r}")
+    check_stem(c["name"], "campaign.name")     # it names the default output folder
     lists = {}
     for key in ("controllers", "scenarios"):
         v = c[key]
@@ -648,8 +648,10 @@ def run_campaign(campaign: Campaign, out_dir, *, workers: int | None = None,
     ``distributed.LocalCluster`` of ``workers`` processes) or a scheduler's address
     ("tcp://host:port"; its workers need l1hsv installed). ``progress(done, total, failed)``
     is called as rows arrive. Returns the Monte Carlo table (:func:`delay_margin_table` the
-    other)."""
+    other). A campaign that fails or is interrupted before a row is on disk removes the
+    folder it created (e.g. a scheduler that cannot be reached)."""
     import os
+    import shutil
 
     if pool not in POOLS:
         raise ParameterError("pool", f"must be one of {POOLS}, got {pool!r}")
@@ -657,6 +659,18 @@ def run_campaign(campaign: Campaign, out_dir, *, workers: int | None = None,
         _dask_api(scheduler)
 
     out = Path(out_dir)
+    created = not out.exists()
+    try:
+        return _run_campaign(campaign, out, os.cpu_count(), workers, resume, only, progress,
+                             flush_every_s, scheduler, pool)
+    except BaseException:
+        if created and not any(out.rglob("part-*.parquet")):
+            shutil.rmtree(out, ignore_errors=True)
+        raise
+
+
+def _run_campaign(campaign, out, cores, workers, resume, only, progress, flush_every_s,
+                  scheduler, pool) -> RunTable:
     table = RunTable(out / "runs")
     dm_table = RunTable(out / "delay_margin") if campaign.delay_margin is not None else None
     if (table.parts() or (dm_table and dm_table.parts())) and not resume and only is None:
@@ -664,7 +678,7 @@ def run_campaign(campaign: Campaign, out_dir, *, workers: int | None = None,
                                       f"complete it or another folder")
     done = table.done() if resume or only is not None else set()
     mc_keys = [k for k in campaign.keys(only) if k not in done]
-    workers = workers or os.cpu_count() or 1
+    workers = workers or cores or 1
     if dm_table is not None and only is None:
         dm_done = dm_table.done() if resume else set()
         spec = campaign.delay_margin
