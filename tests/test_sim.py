@@ -386,3 +386,40 @@ def test_the_logged_spacing_is_the_one_reported():
     t = r.dataset["time"].values
     assert r.dataset.attrs["log_dt_s"] == pytest.approx(0.021, rel=1e-12)
     assert np.allclose(np.diff(t), r.dataset.attrs["log_dt_s"], rtol=1e-9)
+
+
+@pytest.mark.parametrize("kwargs, field", [
+    ({"scenario": 5}, "scenario"),
+    ({"scenario": {}}, "scenario"),
+    ({"autopilot": 3}, "autopilot"),
+    ({"vehicle": "paper"}, "vehicle"),
+    ({"design_vehicle": "x"}, "design_vehicle"),
+    ({"initial_offset": [1, 2]}, "initial_offset"),
+    ({"initial_offset": {"q": "a"}}, "initial_offset.q"),
+    ({"max_steps": "x"}, "max_steps"),
+    ({"t_final": [10]}, "t_final"),
+    ({"dt": True}, "dt"),
+])
+def test_arguments_of_the_wrong_kind_are_named(kwargs, field):
+    """Not an AttributeError or a TypeError from deep inside."""
+    args = {"scenario": "gamma-step", **kwargs}
+    with pytest.raises(ParameterError) as exc:
+        simulate(**args)
+    assert exc.value.field == field
+
+
+def test_cases_trim_and_linearize_name_arguments_of_the_wrong_kind():
+    from l1hsv import Case
+    from l1hsv.sim.simulate import _number
+    from l1hsv.vehicle.linearize import linearize
+
+    for make, field in ((lambda: Case(5), "scenario"),
+                        (lambda: Case("gamma-step", autopilot=7), "autopilot"),
+                        (lambda: trim(3), "vehicle"),
+                        (lambda: trim(speed_m_s="2380"), "speed_m_s"),
+                        (lambda: trim(altitude_ft="85000"), "altitude_ft"),
+                        (lambda: linearize("x"), "op")):
+        with pytest.raises(ParameterError) as exc:
+            make()
+        assert exc.value.field == field
+    assert _number(np.float32(0.002), "dt") == pytest.approx(0.002)   # numpy numbers are numbers

@@ -4,6 +4,7 @@ open (nominal feedback, scaling of each loop's signal, servo, limits), from a TO
 from __future__ import annotations
 
 import math
+import os
 import tomllib
 from dataclasses import dataclass, field
 from importlib import resources
@@ -181,7 +182,8 @@ def load_autopilot(path: str | Path | None = None) -> AutopilotConfig:
     else:
         from l1hsv._io import read_toml_file
 
-        if not isinstance(path, str | Path) or (isinstance(path, str) and not path.strip()):
+        path = os.fspath(path) if isinstance(path, os.PathLike) else path
+        if not isinstance(path, str) or not path.strip():
             raise ParameterError("autopilot", f"must be a shipped name {sorted(SHIPPED)}, a "
                                               f"path or an AutopilotConfig, got {path!r}")
         path = Path(path)

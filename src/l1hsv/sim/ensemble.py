@@ -37,7 +37,14 @@ from typing import Any
 
 from l1hsv.errors import L1HSVError, ParameterError
 from l1hsv.sim import engine as E
-from l1hsv.sim.simulate import DEFAULT_DT, Prepared, finish, prepare, simulate
+from l1hsv.sim.simulate import (
+    DEFAULT_DT,
+    Prepared,
+    check_types,
+    finish,
+    prepare,
+    simulate,
+)
 
 #: Largest number of lanes in one batch (chosen: the probe of the vector-lane engine found the
 #: batch size hardly mattered from 8 to 64; smaller batches share the work among the threads
@@ -74,6 +81,8 @@ class Case:
         for key in self.overrides:
             if key not in OVERRIDES:
                 raise _not_a_keyword(f"overrides.{key}", OVERRIDES)
+        check_types(self.scenario, self.vehicle, self.autopilot,
+                    self.overrides.get("design_vehicle"))
 
     def prepare(self) -> Prepared:
         """The case checked, trimmed, designed and packed (:func:`~l1hsv.sim.simulate.prepare`,

@@ -279,6 +279,35 @@ def pack(vehicle: Vehicle, config: AutopilotConfig, gains: AutopilotGains, op: O
     return Packed(z0, D, env, code, vehicle.n_states, casc)
 
 
+#: What a scenario object provides (a built-in, a TOML file's or one of the caller's).
+SCENARIO_ATTRS = ("name", "start", "outer", "t_final_s", "breakpoints")
+
+
+def _number(value, key: str) -> float:
+    """``value`` as a float if it is a real number (a numpy one too; not a bool)."""
+    import numbers
+
+    if isinstance(value, bool) or not isinstance(value, numbers.Real):
+        raise ParameterError(key, f"must be a number, got {type(value).__name__} {value!r}")
+    return float(value)
+
+
+def check_types(scenario, vehicle, autopilot, design_vehicle) -> None:
+    """Refuse arguments of the wrong kind up front, naming them (not an AttributeError from
+    deep inside). A scenario given by name or path is checked when it is loaded."""
+    if not isinstance(scenario, str | os.PathLike) and not all(hasattr(scenario, a)
+                                                               for a in SCENARIO_ATTRS):
+        raise ParameterError("scenario", f"must be a built-in's name, a TOML path or a Scenario "
+                                         f"(l1hsv.load_scenario), got {type(scenario).__name__}")
+    for key, v in (("vehicle", vehicle), ("design_vehicle", design_vehicle)):
+        if v is not None and not isinstance(v, Vehicle):
+            raise ParameterError(key, f"must be a Vehicle (e.g. Vehicle.paper()) or None, got "
+                                      f"{type(v).__name__}")
+    if autopilot is not None and not isinstance(autopilot, str | os.PathLike | AutopilotConfig):
+        raise ParameterError("autopilot", f"must be a shipped name, a TOML path or an "
+                                          f"AutopilotConfig, got {type(autopilot).__name__}")
+
+
 def _check_step(dt, t_final):
     if not (isinstance(dt, (int, float)) and math.isfinite(dt) and 0 < dt <= 0.02):
         raise ParameterError("dt", f"must be in (0, 0.02] s, got {dt!r}")
@@ -436,11 +465,18 @@ def prepare(vehicle: Vehicle | None = None, autopilot: AutopilotConfig | str | N
         from l1hsv.scenarios import load_scenario
 
         scenario = load_scenario(scenario)
+    check_types(scenario, vehicle, autopilot, design_vehicle)
     vehicle = vehicle or Vehicle.paper()
-    if autopilot is None or isinstance(autopilot, str):
+    if autopilot is None or isinstance(autopilot, str | os.PathLike):
         autopilot = load_autopilot(autopilot)
     vehicle = _vehicle_in(vehicle, atmosphere, scenario)
-    t_final = float(scenario.t_final_s if t_final is None else t_final)
+    dt, log_dt = _number(dt, "dt"), _number(log_dt, "log_dt")
+    t_final = _number(scenario.t_final_s if t_final is None else t_final, "t_final")
+    max_steps, max_log_bytes = _number(max_steps, "max_steps"), _number(max_log_bytes,
+                                                                         "max_log_bytes")
+    if initial_offset is not None and not isinstance(initial_offset, dict):
+        raise ParameterError("initial_offset", f"must be a dict of state names to deviations, "
+                                               f"got {type(initial_offset).__name__}")
     _check_step(dt, t_final)
     _check_commands(scenario, t_final)
     if autopilot.law == "piecewise":
@@ -471,10 +507,11 @@ def prepare(vehicle: Vehicle | None = None, autopilot: AutopilotConfig | str | N
         if key not in names:
             raise ParameterError("initial_offset", f"unknown state {key!r}; states: "
                                  + ", ".join(names))
-        if not math.isfinite(float(value)):
+        value = _number(value, f"initial_offset.{key}")
+        if not math.isfinite(value):
             raise ParameterError(f"initial_offset.{key}", f"must be finite, got {value!r}")
-        x_start[names.index(key)] += float(value)
-        offsets[key] = float(value)
+        x_start[names.index(key)] += value
+        offsets[key] = value
     pk = pack(vehicle, autopilot, gains, op, scenario, x_start,
               sensors_block(delays, noise, noise_seed, noise_period_s, t_final))
     fastest = _start_check(pk, dt)

@@ -195,6 +195,9 @@ def jacobians(vehicle, x, u) -> tuple[np.ndarray, np.ndarray]:
 
 def linearize(op: OperatingPoint) -> LinearModel:
     """Linearise the vehicle of ``op`` about its state and input."""
+    if not isinstance(op, OperatingPoint):
+        raise ParameterError("op", f"must be an OperatingPoint (from trim), got "
+                                   f"{type(op).__name__}")
     v = op.vehicle
     A, B = jacobians(v, op.x, op.u)
     return LinearModel(A, B, v.state_names, v.state_units, INPUT_NAMES, INPUT_UNITS, op)

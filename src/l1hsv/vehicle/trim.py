@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from numbers import Real
 from typing import Any
 
 import numpy as np
@@ -93,6 +94,13 @@ def trim(vehicle: Vehicle | None = None, speed_m_s: float = PAPER_SPEED_M_S,
     diagnostics when the solver fails or the solution leaves the aerodynamic model's validity
     range or needs negative thrust.
     """
+    if vehicle is not None and not isinstance(vehicle, Vehicle):
+        raise ParameterError("vehicle", f"must be a Vehicle (e.g. Vehicle.paper()) or None, got "
+                                        f"{type(vehicle).__name__}")
+    for key, value in (("speed_m_s", speed_m_s), ("altitude_m", altitude_m),
+                       ("gamma_rad", gamma_rad), ("altitude_ft", altitude_ft)):
+        if value is not None and (isinstance(value, bool) or not isinstance(value, Real)):
+            raise ParameterError(key, f"must be a number, got {type(value).__name__} {value!r}")
     vehicle = vehicle or Vehicle.paper()
     if altitude_m is not None and altitude_ft is not None:
         raise ParameterError("altitude", "give altitude_m or altitude_ft, not both")
