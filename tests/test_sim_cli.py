@@ -146,3 +146,16 @@ def test_a_scenario_name_with_spaces_and_letters_beyond_ascii_names_its_files(tm
     d = json.loads(capsys.readouterr().out)
     assert [Path(f).name for f in d["data_files"]] == ["Manöver 2 (kurz).nc"]
     assert (tmp_path / "out" / "Manöver 2 (kurz).nc").is_file()
+
+
+@pytest.mark.parametrize("args, option", [
+    (["--t-final", "1e-3"], "--t-final"),          # simulate's t_final check, named as the option
+    (["--max-steps", "-5"], "--max-steps"),
+    (["--max-steps", "10"], "--t-final"),          # the run's cost: too long for the limit
+])
+def test_a_refused_option_is_named_as_the_option(tmp_path, capsys, args, option):
+    out = tmp_path / "out"
+    assert main(["simulate", "gamma-step", "--no-figures", "--out", str(out), *args]) == 2
+    err = capsys.readouterr().err
+    assert f"error: {option}:" in err and err.count("\n") == 1
+    assert not out.exists()

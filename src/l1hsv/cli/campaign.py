@@ -56,8 +56,11 @@ def run(args) -> int:
         raise ParameterError("--workers", f"must be in 1..1024, got {args.workers}")
     only = _only(args.only)
     if only is not None:
-        for i in only:
-            camp.draw(i)                     # checks the range, names the draw
+        try:
+            for i in only:
+                camp.draw(i)                 # checks the range, names the draw
+        except ParameterError as exc:
+            raise ParameterError("--only", exc.message) from None
     out = (Path(f"campaign-{camp.name}") if args.out is None
            else _common.out_folder(args.out))
     if only is not None and (out / "runs").is_dir():

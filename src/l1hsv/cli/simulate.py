@@ -16,6 +16,9 @@ from l1hsv._io import RunFolder, check_stem
 from l1hsv._signals import held
 from l1hsv.cli import _common
 
+#: simulate's keywords that are options of these commands, by option.
+OPTIONS = {"dt": "--dt", "t_final": "--t-final", "max_steps": "--max-steps"}
+
 
 def _common_options(p, reproduce=False):
     p.add_argument("--dt", type=float, default=None, metavar="S",
@@ -60,6 +63,7 @@ def _run_one(scenario, args, autopilot, folder, stem=None, atmosphere=None, labe
     """Simulate ``scenario``, write its data files and figures (``<stem>.*``, default the
     scenario's name) into the run folder's staging area; returns (result, metrics, data files,
     figure files, JSON row), the paths final."""
+    from l1hsv.errors import ParameterError
     from l1hsv.metrics import scenario_metrics
     from l1hsv.report import save_dataset
     from l1hsv.sim.simulate import DEFAULT_DT, simulate
@@ -69,8 +73,13 @@ def _run_one(scenario, args, autopilot, folder, stem=None, atmosphere=None, labe
     vehicle = _common.vehicle(args, scenario.start.altitude_m, atmosphere)
     t0 = time.perf_counter()
     limit = {} if args.max_steps is None else {"max_steps": args.max_steps}
-    with held():    # compiled code (loaded, compiled, run) is never interrupted midway
-        result = simulate(vehicle, autopilot, scenario, dt=dt, t_final=args.t_final, **limit)
+    try:
+        with held():    # compiled code (loaded, compiled, run) is never interrupted midway
+            result = simulate(vehicle, autopilot, scenario, dt=dt, t_final=args.t_final, **limit)
+    except ParameterError as exc:       # the option's name, not the keyword's
+        if exc.field not in OPTIONS:
+            raise
+        raise ParameterError(OPTIONS[exc.field], exc.message) from None
     wall = time.perf_counter() - t0
     ds = result.dataset
     data_files = save_dataset(ds, folder.stage, stem, csv=args.csv)
@@ -150,6 +159,8 @@ def _setup(args):
     from l1hsv.errors import ParameterError
 
     _common.check_dt(args.dt)
+    if args.max_steps is not None and args.max_steps < 1:
+        raise ParameterError("--max-steps", f"must be >= 1, got {args.max_steps}")
     if args.t_final is not None and not (math.isfinite(args.t_final) and args.t_final > 0):
         raise ParameterError("--t-final", f"must be a positive time in s, got {args.t_final:g}")
     out_dir = _common.out_folder(args.out)
