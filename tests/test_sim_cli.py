@@ -83,6 +83,7 @@ def test_reproduce_json(tmp_path, capsys):
             assert key in s
     report = Path(d["report"]).read_text()
     assert "170" in report and "200" in report
+    assert report.count(", run 100 s") == 6 and ", run 400 s" not in report   # --t-final
     assert "paper-corrected: gamma-step (frozen atmosphere)" in report
 
 

@@ -181,8 +181,9 @@ def step_metrics(ds: xr.Dataset, channel: str, t_step_s: float, *, band: float =
     if not math.isnan(t_cmd):
         out["settling_time_to_command_s"] = max(t_cmd, t_step) - t_step
     if abs(r_f - y_f) > width:
-        why = (f"{y_name} settled {abs(r_f - y_f):.4g} {u} away from the command, more than the "
-               f"{100 * band:g} % band")
+        off = abs(r_f - y_f)
+        shown = f"{off:.4g} rad ({math.degrees(off):.4g} deg)" if u == "rad" else f"{off:.4g} {u}"
+        why = f"{y_name} settled {shown} away from the command, more than the {100 * band:g} % band"
         out["reason"] = why if out["reason"] is None else f"{out['reason']}; {why}"
 
     f_flex = flex_frequency_hz

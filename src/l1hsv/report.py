@@ -86,7 +86,8 @@ def _section(entry: ReportEntry, out_dir: Path) -> list[str]:
     status = f"- status: **{ds.attrs.get('status', 'ok')}** {ds.attrs.get('message', '')}"
     lines += [status.rstrip(),
               f"- primary channel: {s.primary}, outer loop: {s.outer}, event at "
-              f"{m.get('t_step_s', math.nan):g} s, run {s.t_final_s:g} s"]
+              f"{m.get('t_step_s', math.nan):g} s, run "
+              f"{float(ds.attrs.get('t_final_s', s.t_final_s)):g} s"]
     wall = ds.attrs.get("wall_time_s")
     if wall is not None:
         sim = float(ds["time"].values[-1] - ds["time"].values[0])
