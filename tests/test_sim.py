@@ -423,3 +423,15 @@ def test_cases_trim_and_linearize_name_arguments_of_the_wrong_kind():
             make()
         assert exc.value.field == field
     assert _number(np.float32(0.002), "dt") == pytest.approx(0.002)   # numpy numbers are numbers
+
+
+@pytest.mark.parametrize("start, field", [
+    ({"speed_m_s": 2380.0, "altitude_ft": 85000.0, "gamma_deg": 45.0}, "start.gamma_deg"),
+    ({"speed_m_s": 2380.0, "altitude_ft": 85000.0, "gamma_rad": -0.6}, "start.gamma_rad"),
+])
+def test_a_start_angle_out_of_range_is_named_as_the_file_gives_it(start, field):
+    from l1hsv.scenarios.files import scenario_from_dict
+
+    with pytest.raises(ParameterError) as exc:
+        scenario_from_dict({"name": "s", "t_final_s": 10.0, "outer": "gamma", "start": start})
+    assert exc.value.field == field

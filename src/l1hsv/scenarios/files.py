@@ -3,6 +3,7 @@
 
 from __future__ import annotations
 
+import math
 from collections.abc import Mapping
 from pathlib import Path
 
@@ -102,6 +103,11 @@ def _start(table) -> Start:
     gamma = 0.0
     if any(k.startswith("gamma_") for k in table):
         gamma = _quantity(table, "gamma", "gamma", "start")
+        if not abs(gamma) < math.radians(30.0):          # the trim's range, named as given
+            key = next(k for k in table if k.startswith("gamma_"))
+            raise ParameterError(f"start.{key}", f"must be strictly between -30 and +30 deg, "
+                                                 f"got {table[key]!r} ({math.degrees(gamma):g} "
+                                                 f"deg)")
     return Start(speed_m_s=_quantity(table, "speed", "speed", "start"),
                  altitude_m=_quantity(table, "altitude", "altitude", "start"), gamma_rad=gamma)
 
