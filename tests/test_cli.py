@@ -46,6 +46,11 @@ def test_linearize_json(capsys):
     assert subs["flexible"]["states"] == ["xi1", "xi1_dot"]
     assert all(len(e) == 2 for e in subs["rigid"]["eigenvalues"])
     assert any(r["name"] == "trim xi" for r in d["paper_comparison"])
+    # away from the paper's trim point its numbers compare nothing: not shown
+    assert main(["linearize", "--json", "--speed", "2500", "--altitude-m", "27000"]) == 0
+    assert json.loads(capsys.readouterr().out)["paper_comparison"] is None
+    assert main(["linearize", "--speed", "2500", "--altitude-m", "27000"]) == 0
+    assert "not compared here" in capsys.readouterr().out
 
 
 def test_readable_tables(capsys):

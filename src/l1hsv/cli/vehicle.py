@@ -89,7 +89,7 @@ def _fmt(v):
 
 
 def run_trim(args) -> int:
-    from l1hsv.vehicle.reference import PAPER_ALTITUDE_FT, PAPER_SPEED_M_S, TRIM_PAPER
+    from l1hsv.vehicle.reference import TRIM_PAPER
 
     op = trim_from_args(args)
     d = op.to_dict()
@@ -99,9 +99,7 @@ def run_trim(args) -> int:
     print(f"Trim at V = {d['speed_m_s']:g} m/s, h = {d['altitude_ft']:.0f} ft "
           f"({d['altitude_m']:.1f} m), gamma = {d['gamma_deg']:g} deg, Mach {d['mach']:.3f}, "
           f"{d['n_modes']} mode(s)")
-    paper_point = (abs(d["speed_m_s"] - PAPER_SPEED_M_S) < 1e-9
-                   and abs(d["altitude_ft"] - PAPER_ALTITUDE_FT) < 1e-6
-                   and d["gamma_deg"] == 0)
+    paper_point = _at_paper_point(d)
     print(f"{'quantity':22s} {'ours':>14s} {'paper':>10s}")
     for key in ("theta_deg", "alpha_deg", "delta_e_deg", "xi_m", "thrust_N",
                 "actuator_moment_Nm", "residual_norm"):
@@ -112,13 +110,22 @@ def run_trim(args) -> int:
     return 0
 
 
+def _at_paper_point(d) -> bool:
+    """Whether the operating point ``d`` (:meth:`OperatingPoint.to_dict`) is the paper's trim."""
+    from l1hsv.vehicle.reference import PAPER_ALTITUDE_FT, PAPER_SPEED_M_S
+
+    return (abs(d["speed_m_s"] - PAPER_SPEED_M_S) < 1e-9
+            and abs(d["altitude_ft"] - PAPER_ALTITUDE_FT) < 1e-6 and d["gamma_deg"] == 0)
+
+
 def run_linearize(args) -> int:
     from l1hsv.vehicle.compare import paper_comparison
     from l1hsv.vehicle.linearize import linearize
 
     op = trim_from_args(args)
     lm = linearize(op)
-    comparison = paper_comparison(op, lm)
+    # the paper's numbers belong to its trim point: beside another one they compare nothing
+    comparison = paper_comparison(op, lm) if _at_paper_point(op.to_dict()) else None
     if args.json:
         out = lm.to_dict()
         out["operating_point"] = op.to_dict()
@@ -140,6 +147,12 @@ def run_linearize(args) -> int:
             continue
         eigs = ", ".join(f"{e.real:.5g}{e.imag:+.5g}j" for e in blk.eigenvalues)
         print(f"  {name:9s} [{', '.join(blk.states)}]: {eigs}")
+    if comparison is None:
+        from l1hsv.vehicle.reference import PAPER_ALTITUDE_FT, PAPER_SPEED_M_S
+
+        print(f"\n(The paper's numbers are at its trim point, V = {PAPER_SPEED_M_S:g} m/s, "
+              f"h = {PAPER_ALTITUDE_FT:g} ft, gamma = 0: not compared here.)")
+        return 0
     print("\nOurs beside the paper's")
     print(f"{'quantity':32s} {'ours':>12s} {'paper':>12s} {'unit':>10s}  note")
     for row in comparison:
