@@ -100,3 +100,16 @@ def test_json_output_is_strict(capsys):
     print_json({"a": float("inf"), "b": [np.float64("nan"), 1.5, {"c": -np.inf}], "d": (2, "x")})
     assert json.loads(capsys.readouterr().out) == {"a": None, "b": [None, 1.5, {"c": None}],
                                                    "d": [2, "x"]}
+
+
+def test_calibrate_refuses_an_empty_write_path_before_fitting(capsys):
+    assert main(["calibrate", "--write", ""]) == 2
+    assert "--write: must name a file" in capsys.readouterr().err
+
+
+def test_an_empty_scenario_path_is_named_as_such():
+    from l1hsv.errors import ParameterError
+    from l1hsv.scenarios import load_scenario
+
+    with pytest.raises(ParameterError, match="scenario: must be a name"):
+        load_scenario("")

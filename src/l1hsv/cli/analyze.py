@@ -37,9 +37,10 @@ def run(args) -> int:
         _common.print_json(a.to_dict())
         return 0
     ei = "" if args.ei_scale == 1.0 else f", EI x {args.ei_scale:g}"
-    print(f"Closed loop of {a.controller} at V = {speed:g} m/s, h = {h:.1f} m, gamma = "
-          f"{math.degrees(gamma):g} deg, {a.n_modes} mode(s){ei}, {a.atmosphere}, outer loop "
-          f"{a.outer}: {len(a.states)} states, {len(a.unstable)} unstable pole(s)")
+    print(f"Closed loop of {args.autopilot} ({a.controller} law) at V = {speed:g} m/s, "
+          f"h = {h:.1f} m, gamma = {math.degrees(gamma):g} deg, {a.n_modes} mode(s){ei}, "
+          f"{a.atmosphere}, outer loop {a.outer}: {len(a.states)} states, "
+          f"{len(a.unstable)} unstable pole(s)")
     print(f"{'eigenvalue':>28s} {'f [Hz]':>9s} {'damping':>9s}  dominant state (loop)")
     for p in a.poles:
         e = p.eigenvalue

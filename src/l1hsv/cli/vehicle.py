@@ -164,8 +164,11 @@ def run_linearize(args) -> int:
 
 
 def run_calibrate(args) -> int:
+    from l1hsv.errors import ParameterError
     from l1hsv.vehicle.calibrate import FREE, calibrate, write_params
 
+    if args.write is not None and not args.write.strip():
+        raise ParameterError("--write", f"must name a file, got {args.write!r}")
     result = calibrate()
     path = write_params(result.params, args.write) if args.write else None
     if args.json:

@@ -151,9 +151,9 @@ def load_scenario(path_or_name) -> Scenario:
         return path_or_name
     if isinstance(path_or_name, str) and path_or_name in BUILTIN:
         return BUILTIN[path_or_name]
-    if not isinstance(path_or_name, str | Path):
-        raise ParameterError("scenario", f"must be a name, a path or a Scenario, got "
-                                         f"{path_or_name!r}")
+    if not isinstance(path_or_name, str | Path) or not str(path_or_name).strip():
+        raise ParameterError("scenario", f"must be a name {sorted(BUILTIN)}, a path or a "
+                                         f"Scenario, got {path_or_name!r}")
     path = Path(path_or_name)
     if not path.exists():
         raise ParameterError("scenario", f"{str(path_or_name)!r} is neither a built-in scenario "
