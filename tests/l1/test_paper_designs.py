@@ -71,7 +71,7 @@ def test_loader_names_the_bad_key(tmp_path):
     text = _paper_text().replace("omega_l = 0.5", "omega_l = -0.5", 1)
     with pytest.raises(DesignError) as info:
         load_l1_designs(_write(tmp_path, text))
-    assert info.value.field == "pitch.omega_bounds"
+    assert info.value.field == "pitch.omega_l/omega_h"      # the file's keys
     text = _paper_text().replace('theta_bound = "chosen', 'theta_bound = "guess', 1)
     with pytest.raises(DesignError) as info:
         load_l1_designs(_write(tmp_path, text))
@@ -130,6 +130,18 @@ def test_a_design_too_stiff_for_the_l1_norm_is_refused_at_once(monkeypatch, caps
     assert _main(monkeypatch, ["design-check", "--file", str(path), "--loop", "pitch"]) == 2
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "pitch:" in err and "too stiff" in err
+
+
+@pytest.mark.parametrize("old, new, key", [
+    ("D_num = [1.0]", "D_num = [1.0, 0.0]", "pitch.D_num/D_den"),       # not strictly proper
+    ("omega_l = 0.5", "omega_l = 5.0", "pitch.omega_l/omega_h"),        # omega_l > omega_h
+])
+def test_a_bad_design_names_the_file_keys(monkeypatch, capsys, tmp_path, old, new, key):
+    path = _write(tmp_path, _paper_text().replace(old, new, 1))
+    assert _main(monkeypatch, ["design-check", "--file", str(path)]) == 2
+    assert f"error: {key}:" in capsys.readouterr().err
+    assert _main(monkeypatch, ["design-check", "--file", str(tmp_path / "none.toml")]) == 2
+    assert "error: --file:" in capsys.readouterr().err
 
 
 def test_l1_imports_nothing_from_vehicle():

@@ -34,6 +34,11 @@ def _read(path) -> dict:
         raise DesignError("path", f"{path}: not valid TOML ({exc})") from exc
 
 
+#: The fields of :class:`~l1hsv.l1.design.L1Design` errors that are other keys in the file.
+_FILE_KEYS = {"D": "D_num/D_den", "D.num": "D_num", "D.den": "D_den",
+              "omega_bounds": "omega_l/omega_h"}
+
+
 def _loop(name: str, table) -> L1Design:
     if not isinstance(table, dict):
         raise DesignError(name, "must be a table")
@@ -68,8 +73,9 @@ def _loop(name: str, table) -> L1Design:
             provenance=prov,
             **kwargs,
         )
-    except DesignError as exc:
-        raise DesignError(f"{name}.{exc.field}", str(exc).split(": ", 1)[-1]) from exc
+    except DesignError as exc:      # the library's field, as the file's key
+        field = _FILE_KEYS.get(exc.field, exc.field)
+        raise DesignError(f"{name}.{field}", exc.message) from exc
     except (TypeError, ValueError) as exc:
         raise DesignError(name, f"bad value ({exc})") from exc
 

@@ -37,8 +37,13 @@ def run(args) -> int:
     from l1hsv.errors import DesignError
     from l1hsv.l1.analysis import design_check
 
-    designs = load_l1_designs(args.file)
-    checks = load_check_assumptions(args.file)
+    try:
+        designs = load_l1_designs(args.file)
+        checks = load_check_assumptions(args.file)
+    except DesignError as exc:          # the file itself: the option that names it
+        if exc.field != "path":
+            raise
+        raise DesignError("--file", exc.message) from None
     names = list(designs) if args.loop == "all" else [args.loop]
     results = []
     for name in names:
