@@ -153,6 +153,8 @@ def test_the_cli_prints_one_json_object(tmp_path, capsys):
     d = json.loads(capsys.readouterr().out)
     assert d["runs"] == 2 and d["ok"] == 2 and d["failed"] == 0
     assert Path(d["table"]).is_dir() and "Success rate" in Path(d["report"]).read_text()
+    assert "2 of the campaign's 2 parameter draws (seed 11) in the table, 2 runs" in \
+        Path(d["report"]).read_text()
     assert main(["campaign", str(f), "--out", str(tmp_path / "p"), "--only", "5"]) == 2
     assert "only" in capsys.readouterr().err
     # a draw the table holds: said, not silently skipped; elsewhere it flies again, the same

@@ -135,8 +135,9 @@ def write_report(campaign, df, out_dir, figures: bool = True, dm=None) -> Path:
 
 def _monte_carlo_lines(campaign, df, out: Path, figures: bool) -> list[str]:
     lines = ["",
-             f"{campaign.runs} parameter draws (seed {campaign.seed}), {len(df)} runs in the "
-             f"table; {campaign.modes} mode(s), dt = {campaign.dt_s:g} s, atmosphere "
+             f"{df['run'].nunique() if len(df) else 0} of the campaign's {campaign.runs} "
+             f"parameter draws (seed {campaign.seed}) in the table, {len(df)} runs; "
+             f"{campaign.modes} mode(s), dt = {campaign.dt_s:g} s, atmosphere "
              f"{campaign.atmosphere}"
              + "".join(f", {k} in {v}" for k, v in campaign.atmospheres.items()) + ".", "",
              "Dispersions (factors on the nominal value; delays, noise and modes: values):",
