@@ -170,21 +170,29 @@ def test_the_cli_prints_one_json_object(tmp_path, capsys):
     assert "--out: must name a folder" in capsys.readouterr().err
 
 
-def test_a_campaign_that_fails_before_a_row_is_on_disk_leaves_no_folder(tmp_path):
-    """E.g. a scheduler that cannot be reached; here the progress callback fails."""
+def test_a_campaign_that_fails_before_a_row_is_on_disk_leaves_no_folder(tmp_path, monkeypatch):
+    """E.g. a scheduler that cannot be reached; here the first task fails. A row that was
+    done when the failure came is written (nothing lost), and its folder stays."""
+    import l1hsv.studies.campaign as C
+
     c = campaign_from_dict(BASE | {"campaign": BASE["campaign"] | {"runs": 1,
                                                                    "controllers": ["baseline"]}})
 
-    def fail(done, total, failed):
+    def fail(*args):
         raise RuntimeError("stop")
 
-    with pytest.raises(RuntimeError):
-        run_campaign(c, tmp_path / "new", workers=1, progress=fail)
-    assert not (tmp_path / "new").exists()
-    (tmp_path / "mine").mkdir()                   # a folder that was there stays
-    with pytest.raises(RuntimeError):
-        run_campaign(c, tmp_path / "mine", workers=1, progress=fail)
-    assert (tmp_path / "mine").is_dir()
+    with monkeypatch.context() as m:
+        m.setattr(C, "_task", fail)
+        with pytest.raises(RuntimeError):
+            run_campaign(c, tmp_path / "new", workers=1)
+        assert not (tmp_path / "new").exists()
+        (tmp_path / "mine").mkdir()               # a folder that was there stays
+        with pytest.raises(RuntimeError):
+            run_campaign(c, tmp_path / "mine", workers=1)
+        assert (tmp_path / "mine").is_dir()
+    with pytest.raises(RuntimeError):             # fails after its one row is done
+        run_campaign(c, tmp_path / "late", workers=1, progress=fail)
+    assert RunTable(tmp_path / "late" / "runs").read()["run"].tolist() == [0]
 
 
 def _toml(d):
