@@ -31,7 +31,7 @@ COMMANDS = {
 
 class _Parser(argparse.ArgumentParser):
     def error(self, message: str):  # one line, exit code 2, no usage dump
-        sys.stderr.write(f"l1hsv: error: {message}\n")
+        sys.stderr.write(f"{self.prog}: error: {message}\n")   # "l1hsv trim: error: ..."
         raise SystemExit(2)
 
 
