@@ -55,37 +55,31 @@ def run(args) -> int:
     if args.workers is not None and not 1 <= args.workers <= 1024:
         raise ParameterError("--workers", f"must be in 1..1024, got {args.workers}")
     only = _only(args.only)
-    if only is not None:
-        try:
-            for i in only:
-                camp.draw(i)                 # checks the range, names the draw
-        except ParameterError as exc:
-            raise ParameterError("--only", exc.message) from None
     out = (Path(f"campaign-{camp.name}") if args.out is None
            else _common.out_folder(args.out))
-    if only is not None and (out / "runs").is_dir():
-        from l1hsv.studies.campaign import RunTable
-
-        done = RunTable(out / "runs").done()
-        if all(k in done for k in camp.keys(only)):
-            raise ParameterError("--only", f"draw(s) {', '.join(map(str, sorted(set(only))))} "
-                                           f"are in the table of {str(out)!r} already: "
-                                           f"nothing to fly (another --out flies them again)")
     bar = None
-    if not args.json:
-        from tqdm import tqdm
-
-        bar = tqdm(total=0, unit="run", desc=camp.name, dynamic_ncols=True)
 
     def progress(done, total, failed):
+        nonlocal bar
+        if bar is None and not args.json:        # from the first row: an error prints alone
+            from tqdm import tqdm
+
+            bar = tqdm(total=total, unit="run", desc=camp.name, dynamic_ncols=True)
         if bar is not None:
             bar.total = total
             bar.set_postfix(failed=failed, refresh=False)
             bar.update(done - bar.n)
 
     try:
+        if only is not None:
+            for i in only:
+                camp.draw(i)                 # checks the range, names the draw
         table = run_campaign(camp, out, workers=args.workers, resume=args.resume, only=only,
                              progress=progress, scheduler=args.scheduler)
+    except ParameterError as exc:            # the option's name, not the keyword's
+        if exc.field != "only":
+            raise
+        raise ParameterError("--only", exc.message) from None
     finally:
         if bar is not None:
             bar.close()

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import dataclasses
-import math
 
 from l1hsv.cli import _common
 
@@ -25,11 +24,7 @@ def add_parser(subparsers) -> None:
 
 
 def _fmt(v: float) -> str:
-    if isinstance(v, str):
-        return v
-    if math.isinf(v):
-        return "inf"
-    return f"{v:.6g}"
+    return f"{v:.6g}"          # inf and nan as "inf", "nan"
 
 
 def run(args) -> int:

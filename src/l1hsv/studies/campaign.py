@@ -650,7 +650,6 @@ def run_campaign(campaign: Campaign, out_dir, *, workers: int | None = None,
     is called as rows arrive. Returns the Monte Carlo table (:func:`delay_margin_table` the
     other). A campaign that fails or is interrupted before a row is on disk removes the
     folder it created (e.g. a scheduler that cannot be reached)."""
-    import os
     import shutil
 
     if pool not in POOLS:
@@ -661,16 +660,18 @@ def run_campaign(campaign: Campaign, out_dir, *, workers: int | None = None,
     out = Path(out_dir)
     created = not out.exists()
     try:
-        return _run_campaign(campaign, out, os.cpu_count(), workers, resume, only, progress,
-                             flush_every_s, scheduler, pool)
+        return _run_campaign(campaign, out, workers, resume, only, progress, flush_every_s,
+                             scheduler, pool)
     except BaseException:
         if created and not any(out.rglob("part-*.parquet")):
             shutil.rmtree(out, ignore_errors=True)
         raise
 
 
-def _run_campaign(campaign, out, cores, workers, resume, only, progress, flush_every_s,
-                  scheduler, pool) -> RunTable:
+def _run_campaign(campaign, out, workers, resume, only, progress, flush_every_s, scheduler,
+                  pool) -> RunTable:
+    import os
+
     table = RunTable(out / "runs")
     dm_table = RunTable(out / "delay_margin") if campaign.delay_margin is not None else None
     if (table.parts() or (dm_table and dm_table.parts())) and not resume and only is None:
@@ -678,7 +679,11 @@ def _run_campaign(campaign, out, cores, workers, resume, only, progress, flush_e
                                       f"complete it or another folder")
     done = table.done() if resume or only is not None else set()
     mc_keys = [k for k in campaign.keys(only) if k not in done]
-    workers = workers or cores or 1
+    if only is not None and not mc_keys:
+        raise ParameterError("only", f"draw(s) {', '.join(map(str, sorted(set(only))))} are in "
+                                     f"the table of {str(out)!r} already: nothing to fly "
+                                     f"(another folder flies them again)")
+    workers = workers or os.cpu_count() or 1
     if dm_table is not None and only is None:
         dm_done = dm_table.done() if resume else set()
         spec = campaign.delay_margin
