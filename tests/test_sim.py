@@ -212,6 +212,30 @@ def test_result_exports(runs, tmp_path):
     assert data.shape == (r.dataset.sizes["time"], len(header))
 
 
+def test_the_log_gives_the_metrics_of_the_dataset_without_building_it(tmp_path):
+    """The metrics read from a result's log (plain arrays, as a campaign reads them) equal those
+    of its dataset and of the dataset read back from netCDF; reading the log builds no dataset."""
+    import xarray as xr
+
+    sc = BUILTIN["speed-step"]
+    r = simulate(scenario=sc, t_final=60.0)
+    from_log = scenario_metrics(r, sc)
+    assert "dataset" not in vars(r)            # nothing built yet
+    nc = r.to_netcdf(tmp_path / "run.nc")
+    with xr.open_dataset(nc) as back:
+        from_file = scenario_metrics(back, sc)
+    from_ds = scenario_metrics(r.dataset, sc)
+    assert from_log.keys() == from_ds.keys() == from_file.keys()
+    for k, v in from_log.items():
+        if isinstance(v, float) and math.isnan(v):
+            assert math.isnan(from_ds[k]) and math.isnan(from_file[k]), k
+        else:
+            assert v == from_ds[k] == from_file[k], k
+    assert set(r.log.variables) == set(r.dataset.data_vars)
+    assert r.dataset.attrs == {**r.log.attrs, **r.provenance()}
+    assert r.dataset is r.dataset              # built once
+
+
 def test_a_saturated_command_does_not_wind_up():
     # with thrust limited to 14 kN the 100 m/s speed step holds the limit for about 120 s;
     # without anti-windup this run diverged at t = 61.6 s (measured before the fix)

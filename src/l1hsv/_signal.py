@@ -32,3 +32,37 @@ def moving_average_residual(t: np.ndarray, y: np.ndarray, period_s: float):
     y_c = 0.5 * (y[lo:lo + m] + y[hi:hi + m])
     t_c = 0.5 * (t[lo:lo + m] + t[hi:hi + m])
     return t_c, y_c - avg
+
+
+class _DatasetLog:
+    """An ``xarray.Dataset`` read as a :class:`~l1hsv.sim.simulate.Log` is: ``time``,
+    ``attrs``, ``name in it`` and ``it[name]`` (its Variable's samples, no DataArray built for
+    each look-up: the metrics of a run read about a hundred)."""
+
+    def __init__(self, ds):
+        self._ds = ds
+        self.attrs = ds.attrs
+
+    @property
+    def time(self):
+        return self._ds.variables["time"].values if "time" in self._ds.coords else None
+
+    def __contains__(self, name) -> bool:
+        return name in self._ds
+
+    def __getitem__(self, name: str) -> np.ndarray:
+        return self._ds.variables[name].values
+
+
+def as_log(data):
+    """What the metrics read of a result, from any of its forms: a
+    :class:`~l1hsv.sim.simulate.SimResult` (its ``log``: plain arrays, no dataset built), its
+    :class:`~l1hsv.sim.simulate.Log`, or an ``xarray.Dataset`` (a result's ``dataset``, or
+    one read back from its netCDF file). The answer has ``time`` (None if there is none),
+    ``attrs``, ``name in it`` and ``it[name]`` (the samples)."""
+    log = getattr(data, "log", None)
+    if log is not None:
+        return log
+    if hasattr(data, "data_vars"):
+        return _DatasetLog(data)
+    return data

@@ -1,4 +1,5 @@
-"""Step-response metrics of a simulation result (an ``xarray.Dataset``, see ``docs/scenarios.md``).
+"""Step-response metrics of a simulation result (a :class:`~l1hsv.sim.simulate.SimResult`, its
+``log``, or its ``xarray.Dataset``, read back from netCDF too; see ``docs/scenarios.md``).
 
 Definitions (``t_s`` the step time, ``y`` the response, ``r`` the command, run ``[t0, t_end]``):
 
@@ -38,13 +39,22 @@ Nothing here raises for a run that does not settle or diverged: the numbers are 
 from __future__ import annotations
 
 import math
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
-import xarray as xr
 
-from l1hsv._signal import DEFAULT_FLEX_FREQUENCY_HZ, moving_average_residual
+from l1hsv._signal import DEFAULT_FLEX_FREQUENCY_HZ, as_log, moving_average_residual
 from l1hsv.errors import ParameterError
 from l1hsv.scenarios import CHANNEL_UNIT, CHANNELS, Scenario
+
+if TYPE_CHECKING:
+    import xarray as xr
+
+    from l1hsv.sim.simulate import Log, SimResult
+
+    Result = SimResult | Log | xr.Dataset
+else:
+    Result = Any
 
 #: channel -> (response variable, command variable) in a result Dataset.
 CHANNEL_VARS = {"gamma": ("gamma", "gamma_cmd"), "speed": ("V", "V_cmd"),
@@ -53,21 +63,19 @@ CHANNEL_VARS = {"gamma": ("gamma", "gamma_cmd"), "speed": ("V", "V_cmd"),
 EFFORT_VARS = {"delta_e": "rad", "T": "N", "M_a": "N_m"}
 
 
-def _time(ds: xr.Dataset) -> np.ndarray:
-    if "time" not in ds.coords:
+def _time(log) -> np.ndarray:
+    if log.time is None:
         raise ParameterError("ds.time", "the result has no 'time' coordinate")
-    t = np.asarray(ds.variables["time"].values, dtype=float)
+    t = np.asarray(log.time, dtype=float)
     if t.ndim != 1 or t.size < 2 or not np.all(np.isfinite(t)) or np.any(np.diff(t) <= 0.0):
         raise ParameterError("ds.time", "must be 1-D, finite, strictly increasing, >= 2 samples")
     return t
 
 
-def _var(ds: xr.Dataset, name: str) -> np.ndarray:
-    if name not in ds:
+def _var(log, name: str) -> np.ndarray:
+    if name not in log:
         raise ParameterError(f"ds.{name}", f"the result has no variable {name!r}")
-    # the Variable, not a DataArray built for each look-up: the metrics of a campaign's run
-    # read about a hundred
-    return np.asarray(ds.variables[name].values, dtype=float)
+    return np.asarray(log[name], dtype=float)
 
 
 def _first_crossing(t: np.ndarray, y: np.ndarray, level: float) -> float:
@@ -93,7 +101,7 @@ def _nan_metrics(channel: str) -> dict:
     return dict.fromkeys(keys, math.nan)
 
 
-def step_metrics(ds: xr.Dataset, channel: str, t_step_s: float, *, band: float = 0.05,
+def step_metrics(ds: Result, channel: str, t_step_s: float, *, band: float = 0.05,
                  final_fraction: float = 0.05, flex_frequency_hz: float | None = None,
                  command_before: float | None = None) -> dict:
     """Step-response metrics of ``channel`` ("gamma", "speed", "altitude") for a command change
@@ -103,8 +111,9 @@ def step_metrics(ds: xr.Dataset, channel: str, t_step_s: float, *, band: float =
 
     Returns a dict with the units in the keys (channel SI unit: rad, m_s, m), plus ``channel``,
     ``t_step_s``, ``status`` (the result's), ``settled`` (bool) and ``reason`` (None, or why some
-    numbers are NaN).
+    numbers are NaN). ``ds``: the result, its log or its dataset (:func:`l1hsv._signal.as_log`).
     """
+    ds = as_log(ds)
     if channel not in CHANNELS:
         raise ParameterError("channel", f"unknown channel {channel!r}; channels are {CHANNELS}")
     for name, value, lo, hi in (("band", band, 0.0, 1.0),
@@ -245,19 +254,21 @@ def _band_exit(ta, ya, target, width, t_window) -> float:
     return float(ta[j] + e0 / (e0 - e1) * (ta[j + 1] - ta[j]))
 
 
-def held_deviation(ds: xr.Dataset, channel: str, t_from_s: float = 0.0) -> float:
+def held_deviation(ds: Result, channel: str, t_from_s: float = 0.0) -> float:
     """Peak ``|response - command|`` of ``channel`` from ``t_from_s`` on (SI), NaN if not finite."""
+    ds = as_log(ds)
     t = _time(ds)
     y_name, r_name = CHANNEL_VARS[channel]
     e = np.abs(_var(ds, y_name) - _var(ds, r_name))[t >= t_from_s]
     return float(np.max(e)) if e.size and np.all(np.isfinite(e)) else math.nan
 
 
-def scenario_metrics(ds: xr.Dataset, scenario: Scenario, **kwargs) -> dict:
+def scenario_metrics(ds: Result, scenario: Scenario, **kwargs) -> dict:
     """:func:`step_metrics` of the scenario's primary channel at its event time, plus
     ``scenario``, ``primary`` and, for each other tracked channel that holds, the peak
     deviation from its command ``<channel>_peak_deviation_<unit>`` over the run (e.g. the speed
     lost in the gamma step). ``kwargs`` go to :func:`step_metrics`."""
+    ds = as_log(ds)
     t_step = scenario.event_time_s()
     if math.isnan(t_step):
         raise ParameterError("scenario.primary",

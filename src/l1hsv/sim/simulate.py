@@ -3,17 +3,20 @@
 It trims the vehicle at the scenario's start (in the run's atmosphere), synthesises the loop
 gains from the trim linearisation, packs plant, controller and commands into plain arrays once
 (the one boundary), checks the step against the closed loop, runs the compiled loop
-(:mod:`l1hsv.sim.engine`) and returns a :class:`SimResult`: an ``xarray.Dataset`` with units on
-every variable, a :class:`Status`, and in its attributes everything needed to run it again
+(:mod:`l1hsv.sim.engine`) and returns a :class:`SimResult`: its :class:`Log` (the logged series
+as plain arrays, with units), an ``xarray.Dataset`` of them built on first use, a :class:`Status`,
+and in the dataset's attributes everything needed to run it again
 (:meth:`SimResult.from_netcdf`).
 """
 
 from __future__ import annotations
 
+import functools
 import json
 import math
 import os
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from enum import StrEnum
 from typing import Any
@@ -107,14 +110,45 @@ class Cause(StrEnum):
     LEFT_ENVELOPE = "left-envelope"
 
 
-@dataclass
-class SimResult:
-    """A simulation's labelled result: ``dataset`` (xarray), :class:`Status` and what produced
-    it. For a diverged run, ``cause``, ``t_fail_s``, ``failed_state`` and ``last_state`` (the
-    plant's state at the failing step, SI) say what happened; ``t_stiff_s`` is the first time
-    the step check found the step too long for the adaptive laws (None if never)."""
+@dataclass(frozen=True, eq=False)
+class Log:
+    """A run's logged time series as plain arrays: ``time`` [s] and ``variables`` (name ->
+    (samples, {"units", "long_name"}), along ``time``), with the run's ``attrs`` (status,
+    message, step, flexible frequency, ...; the provenance that re-creates the run is added to
+    the dataset's). ``name in log`` and ``log[name]`` (the samples) read it as it is: the
+    metrics of a campaign's run use it, and no labelled dataset is built
+    (:meth:`to_dataset`)."""
 
-    dataset: Any
+    time: np.ndarray
+    variables: dict[str, tuple[np.ndarray, dict[str, str]]]
+    attrs: dict[str, Any]
+
+    def __contains__(self, name) -> bool:
+        return name in self.variables
+
+    def __getitem__(self, name: str) -> np.ndarray:
+        return self.variables[name][0]
+
+    def to_dataset(self, extra_attrs: dict | None = None):
+        """The series as an ``xarray.Dataset`` (units and long names as attributes of every
+        variable, ``time`` the coordinate), with ``attrs`` and ``extra_attrs``."""
+        import xarray as xr
+
+        return xr.Dataset({k: ("time", v, a) for k, (v, a) in self.variables.items()},
+                          coords={"time": ("time", self.time, {"units": "s",
+                                                               "long_name": "time"})},
+                          attrs={**self.attrs, **(extra_attrs or {})})
+
+
+@dataclass(eq=False)
+class SimResult:
+    """A simulation's labelled result: its :class:`Log`, the ``dataset`` (xarray, built from the
+    log on first use), :class:`Status` and what produced it. For a diverged run, ``cause``,
+    ``t_fail_s``, ``failed_state`` and ``last_state`` (the plant's state at the failing step,
+    SI) say what happened; ``t_stiff_s`` is the first time the step check found the step too
+    long for the adaptive laws (None if never)."""
+
+    log: Log = field(repr=False)
     status: Status
     message: str
     gains: AutopilotGains = field(repr=False)
@@ -126,6 +160,14 @@ class SimResult:
     max_rate_dt: float = 0.0
     safe_dt_s: float | None = None
     wall_time_s: float = 0.0
+    #: the attributes that re-create the run, computed when the dataset is built
+    provenance: Callable[[], dict] | None = field(default=None, repr=False)
+
+    @functools.cached_property
+    def dataset(self):
+        """The log as an ``xarray.Dataset``, its attributes with the run's provenance (built on
+        first use, then kept)."""
+        return self.log.to_dataset(None if self.provenance is None else self.provenance())
 
     @property
     def ok(self) -> bool:
@@ -134,7 +176,7 @@ class SimResult:
 
     @property
     def real_time_factor(self) -> float:
-        t = float(self.dataset.attrs["t_simulated_s"])
+        t = float(self.log.attrs["t_simulated_s"])
         return t / self.wall_time_s if self.wall_time_s > 0 else float("inf")
 
     def to_netcdf(self, path):
@@ -160,7 +202,7 @@ class SimResult:
         return rerun(attrs)
 
     def summary(self) -> dict[str, Any]:
-        return {"scenario": self.dataset.attrs.get("scenario"), "status": str(self.status),
+        return {"scenario": self.log.attrs.get("scenario"), "status": str(self.status),
                 "cause": None if self.cause is None else str(self.cause),
                 "t_fail_s": self.t_fail_s, "failed_state": self.failed_state,
                 "t_stiff_s": self.t_stiff_s, "message": self.message,
@@ -534,10 +576,11 @@ def finish(prep: Prepared, raw, wall: float) -> SimResult:
     offsets, delays, noise = prep.offsets, prep.delays, prep.noise
     noise_seed, noise_period_s = prep.noise_seed, prep.noise_period_s
     design_vehicle = prep.design_vehicle
-    ds = _dataset(vehicle, pk, TL[:n_logged], Z[:n_logged], AUX[:n_logged],
-                  _reference(autopilot, gains, op, scenario, AUX[:n_logged], status,
-                             log_every * dt))
-    res = SimResult(ds, Status.OK, f"completed {n_steps * dt:g} s", gains, wall_time_s=wall,
+    variables = _variables(vehicle, pk, Z[:n_logged], AUX[:n_logged])
+    variables.update(_reference(autopilot, gains, op, scenario, AUX[:n_logged], status,
+                                log_every * dt))
+    log = Log(np.asarray(TL[:n_logged]), variables, {})
+    res = SimResult(log, Status.OK, f"completed {n_steps * dt:g} s", gains, wall_time_s=wall,
                     max_rate_dt=float(max_rate_dt))
     if stiff_step >= 0:
         res.t_stiff_s = stiff_step * dt
@@ -563,7 +606,7 @@ def finish(prep: Prepared, raw, wall: float) -> SimResult:
                         f"the step cannot resolve (rate x dt up to {max_rate_dt:.3g} > "
                         f"{E.STIFF_LIMIT:g}): run again with dt <= {res.safe_dt_s:g} s")
     flex = [m for m in lin.modes() if m.dominant_state.startswith("xi")]
-    ds.attrs.update({
+    log.attrs.update({
         "flex_frequency_hz": float(flex[0].frequency_hz) if flex else float("nan"),
         "scenario": scenario.name, "status": str(res.status), "message": res.message,
         "cause": "" if res.cause is None else str(res.cause),
@@ -576,12 +619,12 @@ def finish(prep: Prepared, raw, wall: float) -> SimResult:
         "t_simulated_s": float(fail_step * dt), "n_modes": vehicle.n_modes,
         "projection_clips": int(clips), "outer": scenario.outer,
         "atmosphere": vehicle.atmosphere.to_attr(), "controller": autopilot.controller,
-        "wall_time_s": wall, **_provenance_attrs(vehicle, autopilot, scenario, offsets),
+        "wall_time_s": wall,
         "input_delay_json": json.dumps(dict(zip(E.DELAY_CHANNELS, delays, strict=True))),
         "sensor_noise_json": json.dumps({"sigma": noise, "seed": noise_seed,
                                          "period_s": float(noise_period_s)})})
-    if design_vehicle is not None:
-        ds.attrs["design_vehicle_params_json"] = _params_json(design_vehicle)
+    res.provenance = functools.partial(_provenance_attrs, vehicle, autopilot, scenario, offsets,
+                                       design_vehicle)
     return res
 
 
@@ -607,12 +650,13 @@ def _reference(autopilot, gains, op, scenario, AUX, status, log_dt) -> dict:
     if n:
         ref[:n] = y0 + reference_response(autopilot.designs[loop], s_x * (r[:n] - y0),
                                           log_dt) / s_x
-    return {f"{y}_reference": ("time", ref, {
+    return {f"{y}_reference": (ref, {
         "units": _UNITS_AUX[cmd],
         "long_name": f"{_LONG.get(y, y)}, the {loop} loop's L1 reference system"})}
 
 
-def _provenance_attrs(vehicle, autopilot, scenario, offsets) -> dict[str, str]:
+def _provenance_attrs(vehicle, autopilot, scenario, offsets,
+                      design_vehicle=None) -> dict[str, str]:
     """The attributes that re-create a run (JSON strings: netCDF attributes are flat)."""
     import l1hsv
 
@@ -629,7 +673,9 @@ def _provenance_attrs(vehicle, autopilot, scenario, offsets) -> dict[str, str]:
                                            "density_scale": atm.density_scale}),
             "autopilot_json": json.dumps(autopilot.to_dict()),
             "scenario_json": json.dumps(spec),
-            "initial_offset_json": json.dumps(offsets)}
+            "initial_offset_json": json.dumps(offsets),
+            **({} if design_vehicle is None
+               else {"design_vehicle_params_json": _params_json(design_vehicle)})}
 
 
 def _params_json(vehicle) -> str:
@@ -682,34 +728,33 @@ def _l1_state_name(pk: Packed, i: int) -> str:
     return f"state {i}"
 
 
-def _dataset(vehicle, pk: Packed, t, Z, AUX, extra=None):
-    import xarray as xr
-
+def _variables(vehicle, pk: Packed, Z, AUX) -> dict[str, tuple[np.ndarray, dict[str, str]]]:
+    """The logged series of a run by name: the plant's states, the logged signals, the air along
+    the path, the loops' estimates and the structural filter's states (the samples of ``Z`` and
+    ``AUX``, views where they can be), each with its units and long name."""
     data = {}
     for i, (name, unit) in enumerate(zip(vehicle.state_names, vehicle.state_units, strict=True)):
-        data[name] = ("time", Z[:, i], {"units": unit, "long_name": _LONG.get(name, name)})
+        data[name] = (Z[:, i], {"units": unit, "long_name": _LONG.get(name, name)})
     for i, name in enumerate(E.AUX_NAMES):
-        data[name] = ("time", AUX[:, i], {"units": _UNITS_AUX[name],
-                                          "long_name": _LONG.get(name, name)})
+        data[name] = (AUX[:, i], {"units": _UNITS_AUX[name], "long_name": _LONG.get(name, name)})
     from l1hsv.vehicle.atmosphere import air_series
 
     P, atm = vehicle.packed
     rho, a, g = air_series(np.ascontiguousarray(Z[:, 0]), atm, vehicle.params.g0,
                            vehicle.params.earth_radius)
-    data["air_density"] = ("time", rho, {"units": "kg/m^3", "long_name": "air density"})
-    data["speed_of_sound"] = ("time", a, {"units": "m/s", "long_name": "speed of sound"})
-    data["gravity"] = ("time", g, {"units": "m/s^2", "long_name": "gravity"})
+    data["air_density"] = (rho, {"units": "kg/m^3", "long_name": "air density"})
+    data["speed_of_sound"] = (a, {"units": "m/s", "long_name": "speed of sound"})
+    data["gravity"] = (g, {"units": "m/s^2", "long_name": "gravity"})
     for loop, parts in pk.cascade.split(Z[:, pk.nx:]).items():
         for key in (k for k in parts if k not in ("x_hat", "x_filter")):
             arr = np.asarray(parts[key])
             cols = [arr] if arr.ndim == 1 else [arr[:, i] for i in range(arr.shape[1])]
             for i, col in enumerate(cols):
                 name = f"{loop}_{key}" if len(cols) == 1 else f"{loop}_{key}{i + 1}"
-                data[name] = ("time", col, {"units": "1", "long_name": f"{loop} loop {key}"})
+                data[name] = (col, {"units": "1", "long_name": f"{loop} loop {key}"})
     sf = pk.cascade.sensor_filter
     a0 = pk.nx + pk.cascade.filter_slice[0]
     for i, (name, unit) in enumerate(zip(sf.state_names(), sf.state_units(), strict=True)):
-        data[f"filter_{name}"] = ("time", Z[:, a0 + i], {
+        data[f"filter_{name}"] = (Z[:, a0 + i], {
             "units": unit, "long_name": f"structural filter state {name}"})
-    data.update(extra or {})
-    return xr.Dataset(data, coords={"time": ("time", t, {"units": "s", "long_name": "time"})})
+    return data

@@ -461,15 +461,15 @@ def _fill(row: dict, r, sc, dt: float) -> None:
     row["t_fail_s"] = math.nan if r.t_fail_s is None else float(r.t_fail_s)
     row["loop_s"] = float(r.wall_time_s)
     try:                           # a run too short for its step has no metrics: NaN
-        m = scenario_metrics(r.dataset, sc)
+        m = scenario_metrics(r, sc)         # from the log: no dataset built
     except L1HSVError as exc:
         m = {}
         row["message"] += f"; no metrics: {exc}"
     for k in METRICS:
         v = m.get(k)
         row[k] = float(v) if isinstance(v, (int, float)) and v is not None else math.nan
-    row["trajectory"], row["command"] = _sampled(r.dataset, sc, r.t_fail_s)
-    row[HF_METRIC] = control_hf_rms(r.dataset) if r.ok else math.nan
+    row["trajectory"], row["command"] = _sampled(r.log, sc, r.t_fail_s)
+    row[HF_METRIC] = control_hf_rms(r) if r.ok else math.nan
 
 
 def run_many(campaign: Campaign, keys: Iterable[tuple[int, str, str]]) -> list[dict]:
@@ -530,17 +530,17 @@ def run_one(campaign: Campaign, i: int, controller: str, scenario: str) -> dict:
     return run_many(campaign, [(i, controller, scenario)])[0]
 
 
-def _sampled(ds, sc, t_fail) -> tuple[list, list]:
+def _sampled(log, sc, t_fail) -> tuple[list, list]:
     """The primary response and its command every :data:`TRAJECTORY_DT_S` from 0 to the
-    run's end (NaN from a divergence on)."""
+    run's end (NaN from a divergence on), from the run's :class:`~l1hsv.sim.simulate.Log`."""
     from l1hsv.metrics import CHANNEL_VARS
 
     y_name, r_name = CHANNEL_VARS[sc.primary]
-    t = ds.variables["time"].values
-    grid = np.arange(0.0, float(ds.attrs["t_final_s"]) + 1e-9, TRAJECTORY_DT_S)
+    t = log.time
+    grid = np.arange(0.0, float(log.attrs["t_final_s"]) + 1e-9, TRAJECTORY_DT_S)
     out = []
     for name in (y_name, r_name):
-        v = np.interp(grid, t, ds.variables[name].values)
+        v = np.interp(grid, t, log[name])
         if t_fail is not None:
             v[grid > t_fail] = math.nan
         out.append(v.tolist())

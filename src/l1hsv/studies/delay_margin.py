@@ -52,6 +52,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from l1hsv._signal import as_log
 from l1hsv.errors import ParameterError
 
 #: Cut-off of the control signal's high-frequency part [Hz]: chosen above the pitch loop's
@@ -142,11 +143,12 @@ def _highpass(wn: float):
 def control_hf_rms(ds, name: str = "delta_e_cmd", cutoff_hz: float = HF_CUTOFF_HZ) -> float:
     """RMS of the part of the logged signal ``name`` above ``cutoff_hz`` (4th-order
     Butterworth high-pass, forward and backward: no phase), in the signal's unit; NaN if the
-    log is too short or too coarse (Nyquist at or below the cut-off)."""
+    log is too short or too coarse (Nyquist at or below the cut-off). ``ds``: a result, its log
+    or its dataset."""
     from scipy.signal import sosfiltfilt
 
-    t = ds["time"].values
-    v = ds[name].values
+    ds = as_log(ds)
+    t, v = ds.time, ds[name]
     if t.size < 32 or not np.all(np.isfinite(v)):
         return math.nan
     dt = float(np.median(np.diff(t)))
@@ -164,8 +166,8 @@ def settled_error(ds, scenario, final_fraction: float = 0.1) -> tuple[float, flo
     from l1hsv.metrics import CHANNEL_VARS
 
     y_name, r_name = CHANNEL_VARS[scenario.primary]
-    t = ds["time"].values
-    y, r = ds[y_name].values, ds[r_name].values
+    ds = as_log(ds)
+    t, y, r = ds.time, ds[y_name], ds[r_name]
     step = float(np.max(np.abs(r - r[0])))
     if step == 0 or not np.all(np.isfinite(y)):
         return math.nan, math.nan
@@ -187,9 +189,9 @@ def grows(ds, scenario, final_fraction: float = 0.1, name: str = "q") -> bool:
     after the command step (largest deviation from the window's mean): a stable loop's
     transient has decayed by then, an unstable one has grown, however slowly, from what the
     step excited, and a limit cycle has stayed. Raises when the windows overlap (the run ends
-    too soon after the step to tell)."""
-    t = ds["time"].values
-    x = ds[name].values
+    too soon after the step to tell). ``ds``: a result, its log or its dataset."""
+    ds = as_log(ds)
+    t, x = ds.time, ds[name]
     if not np.all(np.isfinite(x)):
         return True
     w = final_fraction * (t[-1] - t[0])
@@ -364,9 +366,9 @@ def search_point(spec: DelayMarginSpec, controller: str, gamma: float | None) ->
             return False
         stiff[0] += r.status.value == "stiff"
         if tau == 0:
-            hf[0] = control_hf_rms(r.dataset)
-            undelayed[0] = settled_error(r.dataset, sc, spec.final_fraction)[1]
-        return passes_at(r.dataset, sc, spec.track_tol_pct, spec.final_fraction, undelayed[0])
+            hf[0] = control_hf_rms(r)
+            undelayed[0] = settled_error(r, sc, spec.final_fraction)[1]
+        return passes_at(r, sc, spec.track_tol_pct, spec.final_fraction, undelayed[0])
 
     b = bisect_delay(passes, max_delay_s=spec.max_delay_s, resolution_s=spec.resolution_s,
                      min_delay_s=spec.dt_s)
