@@ -75,7 +75,7 @@ def _time(log) -> np.ndarray:
 def _var(log, name: str) -> np.ndarray:
     if name not in log:
         raise ParameterError(f"ds.{name}", f"the result has no variable {name!r}")
-    return np.asarray(log[name], dtype=float)
+    return np.ascontiguousarray(log[name], dtype=float)
 
 
 def _first_crossing(t: np.ndarray, y: np.ndarray, level: float) -> float:
@@ -131,7 +131,8 @@ def step_metrics(ds: Result, channel: str, t_step_s: float, *, band: float = 0.0
            "settled": False, "reaches_command": False, "reason": None}
     out.update(_nan_metrics(channel))
 
-    after = t >= t_step
+    # t increases: the samples at or after a time are a tail of the arrays, taken as a slice
+    after = slice(int(np.searchsorted(t, t_step, side="left")), None)
     out.update(_effort(ds, after))      # effort and structure need no settling
     if out["status"] == "diverged":
         out["reason"] = f"run {out['status']}: {ds.attrs.get('message', '')}".strip()
@@ -150,7 +151,8 @@ def step_metrics(ds: Result, channel: str, t_step_s: float, *, band: float = 0.0
     else:               # a change at the first sample: the log holds only the value after it
         r0 = float(r[0] if command_before is None else command_before)
     r_f = float(r[-1])
-    final = t >= t[-1] - final_fraction * (t[-1] - t[0])
+    final = slice(int(np.searchsorted(t, t[-1] - final_fraction * (t[-1] - t[0]),
+                                      side="left")), None)
     y_f = float(np.mean(y[final]))
     step = r_f - r0
     out.update({f"initial_value_{u}": y0, f"final_value_{u}": y_f, f"command_final_{u}": r_f,
@@ -199,7 +201,7 @@ def step_metrics(ds: Result, channel: str, t_step_s: float, *, band: float = 0.0
     if f_flex is None:
         f_flex = float(ds.attrs.get("flex_frequency_hz", DEFAULT_FLEX_FREQUENCY_HZ))
     if "gamma" in ds:
-        keep = t >= t_settle
+        keep = slice(int(np.searchsorted(t, t_settle, side="left")), None)
         tc, res = moving_average_residual(t[keep], _var(ds, "gamma")[keep], 1.0 / f_flex)
         if res.size:
             out["gamma_flex_rms_rad"] = float(np.sqrt(np.mean(res ** 2)))

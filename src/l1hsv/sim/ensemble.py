@@ -26,6 +26,7 @@ median 0.96x.
 from __future__ import annotations
 
 import contextlib
+import functools
 import inspect
 import math
 import os
@@ -296,13 +297,21 @@ _blas_holders = 0
 _blas_limit = None
 
 
-def limit_blas():
-    """BLAS one thread per call from now on (scipy's own BLAS loaded first, so that it is
-    limited too); returns threadpoolctl's limiter, whose ``restore_original_limits`` undoes it."""
+@functools.cache
+def _blas_controller():
+    """threadpoolctl's view of the BLAS libraries loaded in this process (scipy's own loaded
+    first, so that it is limited too): found once per process (finding them walks the loaded
+    libraries, about 1.8 ms; a campaign's worker limits them once per task)."""
     import scipy.linalg  # noqa: F401
-    from threadpoolctl import threadpool_limits
+    from threadpoolctl import ThreadpoolController
 
-    return threadpool_limits(limits=1, user_api="blas")
+    return ThreadpoolController()
+
+
+def limit_blas():
+    """BLAS one thread per call from now on; returns threadpoolctl's limiter, whose
+    ``restore_original_limits`` undoes it."""
+    return _blas_controller().limit(limits=1, user_api="blas")
 
 
 @contextlib.contextmanager
