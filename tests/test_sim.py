@@ -236,6 +236,31 @@ def test_the_log_gives_the_metrics_of_the_dataset_without_building_it(tmp_path):
     assert r.dataset is r.dataset              # built once
 
 
+def test_a_result_written_from_its_log_is_the_file_of_its_dataset(tmp_path):
+    """netCDF and CSV written straight from a result's log (netCDF4, numpy: no dataset built)
+    open to what xarray writes of its dataset: the same variables, values, attributes and
+    encoding; the CSV files are equal byte for byte."""
+    import xarray as xr
+
+    from l1hsv._io import write_csv, write_netcdf
+
+    r = simulate(scenario=BUILTIN["gamma-step"], t_final=30.0)
+    a_nc, a_csv = write_netcdf(r, tmp_path / "a.nc"), write_csv(r, tmp_path / "a.csv")
+    assert "dataset" not in vars(r)
+    b_nc, b_csv = (write_netcdf(r.dataset, tmp_path / "b.nc"),
+                   write_csv(r.dataset, tmp_path / "b.csv"))
+    with xr.open_dataset(a_nc) as a, xr.open_dataset(b_nc) as b:
+        xr.testing.assert_identical(a, b)
+        assert list(a.data_vars) == list(b.data_vars) == list(r.dataset.data_vars)
+        for name in ("time", "V", "gamma_reference"):
+            assert a[name].encoding["dtype"] == b[name].encoding["dtype"]
+            assert np.isnan(a[name].encoding["_FillValue"]) and np.isnan(
+                b[name].encoding["_FillValue"])
+        for name in r.dataset.data_vars:
+            np.testing.assert_array_equal(a[name].values, r.dataset[name].values)
+    assert a_csv.read_bytes() == b_csv.read_bytes()
+
+
 def test_a_saturated_command_does_not_wind_up():
     # with thrust limited to 14 kN the 100 m/s speed step holds the limit for about 120 s;
     # without anti-windup this run diverged at t = 61.6 s (measured before the fix)

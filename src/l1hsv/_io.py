@@ -71,24 +71,62 @@ def _unit_suffix(units: str) -> str:
     return units.replace("/", "_").replace(" ", "_").replace("^", "")
 
 
-def write_netcdf(ds, path: str | Path) -> Path:
-    """``ds`` as netCDF4 (every variable and attribute; booleans and None made storable)."""
-    clean = ds.copy()
-    clean.attrs = {k: (int(v) if isinstance(v, bool) else "" if v is None else v)
-                   for k, v in ds.attrs.items()}
-    return atomic_write(path, lambda p: clean.to_netcdf(p, engine="netcdf4", format="NETCDF4"))
+def _storable(attrs) -> dict:
+    """Attributes netCDF can hold: booleans as 0/1, None as ""."""
+    return {k: (int(v) if isinstance(v, bool) else "" if v is None else v)
+            for k, v in attrs.items()}
 
 
-def write_csv(ds, path: str | Path) -> Path:
-    """The variables of ``ds`` along ``time`` as CSV, one column each named ``<name>_<unit>``
-    (e.g. ``gamma_rad``, ``V_m_s``, ``M_a_N_m``), first column ``time_s``; ten digits."""
+def write_netcdf(data, path: str | Path) -> Path:
+    """``data`` as netCDF4, every variable and attribute (booleans and None made storable):
+    an ``xarray.Dataset`` through xarray, or a :class:`~l1hsv.sim.simulate.SimResult` straight
+    from its log and provenance with netCDF4 (no dataset built, xarray and pandas not imported:
+    0.2-0.5 s of a ``simulate --no-figures`` process). Both files open
+    (``xarray.open_dataset``) to the same dataset: the result's (tested)."""
+    log = getattr(data, "log", None)
+    if log is None:
+        clean = data.copy()
+        clean.attrs = _storable(data.attrs)
+        return atomic_write(path, lambda p: clean.to_netcdf(p, engine="netcdf4",
+                                                            format="NETCDF4"))
+    attrs = _storable({**log.attrs, **(data.provenance() if data.provenance else {})})
+    return atomic_write(path, lambda p: _write_log(p, log, attrs))
+
+
+def _write_log(path: str, log, attrs: dict) -> None:
+    """The log's series along ``time`` as float64 netCDF4 variables, NaN their fill value (as
+    xarray writes them)."""
+    import netCDF4
     import numpy as np
 
-    names = [n for n in ds.data_vars if ds[n].dims == ("time",)]
-    header = ",".join(["time_s", *(f"{n}_{_unit_suffix(ds[n].attrs.get('units', ''))}"
-                                   for n in names)])
-    table = np.column_stack([np.asarray(ds["time"].values, dtype=float),
-                             *(np.asarray(ds[n].values, dtype=float) for n in names)])
+    with netCDF4.Dataset(path, "w", format="NETCDF4") as nc:
+        nc.createDimension("time", log.time.size)
+        series = {"time": (log.time, {"units": "s", "long_name": "time"}), **log.variables}
+        for name, (values, var_attrs) in series.items():
+            v = nc.createVariable(name, "f8", ("time",), fill_value=np.nan)
+            v.setncatts(_storable(var_attrs))
+            v[:] = np.ascontiguousarray(values, dtype=float)
+        nc.setncatts(attrs)
+
+
+def write_csv(data, path: str | Path) -> Path:
+    """The variables of ``data`` (an ``xarray.Dataset`` or a
+    :class:`~l1hsv.sim.simulate.SimResult`, read from its log) along ``time`` as CSV, one
+    column each named ``<name>_<unit>`` (e.g. ``gamma_rad``, ``V_m_s``, ``M_a_N_m``), first
+    column ``time_s``; ten digits."""
+    import numpy as np
+
+    log = getattr(data, "log", None)
+    if log is None:
+        cols = {n: (data[n].values, data[n].attrs) for n in data.data_vars
+                if data[n].dims == ("time",)}
+        t = data["time"].values
+    else:
+        cols, t = log.variables, log.time
+    header = ",".join(["time_s", *(f"{n}_{_unit_suffix(a.get('units', ''))}"
+                                   for n, (_, a) in cols.items())])
+    table = np.column_stack([np.asarray(t, dtype=float),
+                             *(np.asarray(v, dtype=float) for v, _ in cols.values())])
     # numpy's writer: about ten times faster than pandas' formatter
     return atomic_write(path, lambda p: np.savetxt(p, table, fmt="%.10g", delimiter=",",
                                                    header=header, comments=""))

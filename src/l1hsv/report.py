@@ -11,13 +11,15 @@ import os
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-
-import xarray as xr
+from typing import TYPE_CHECKING
 
 from l1hsv._io import atomic_write, write_csv, write_netcdf
 from l1hsv.metrics import scenario_metrics
 from l1hsv.scenarios import BUILTIN, Scenario
 from l1hsv.units import DEG
+
+if TYPE_CHECKING:
+    import xarray as xr
 
 #: The paper's response times, Section V (text: "about 170 s", "about 200 s", "about 200 s").
 PAPER_RESPONSE_TIME_S = {"gamma-step": 170.0, "speed-step": 200.0, "altitude-step": 200.0}
@@ -39,8 +41,10 @@ class ReportEntry:
     title: str | None = None
 
 
-def save_dataset(ds: xr.Dataset, out_dir, stem: str, csv: bool = True) -> tuple[Path, ...]:
-    """Write ``<stem>.nc`` (netCDF4, every variable and attribute) and, with ``csv``,
+def save_dataset(ds, out_dir, stem: str, csv: bool = True) -> tuple[Path, ...]:
+    """Write ``<stem>.nc`` (netCDF4, every variable and attribute) of ``ds``, an
+    ``xarray.Dataset`` or a :class:`~l1hsv.sim.simulate.SimResult` (written from its log,
+    :func:`l1hsv._io.write_netcdf`), and, with ``csv``,
     ``<stem>.csv`` (the variables along ``time`` only, one column each named ``<name>_<unit>``,
     e.g. ``gamma_rad``, ``V_m_s``, ``M_a_N_m``; first column ``time_s``). Returns the paths."""
     out_dir = Path(out_dir)

@@ -81,16 +81,18 @@ def _run_one(scenario, args, autopilot, folder, stem=None, atmosphere=None, labe
             raise
         raise ParameterError(OPTIONS[exc.field], exc.message) from None
     wall = time.perf_counter() - t0
-    ds = result.dataset
-    data_files = save_dataset(ds, folder.stage, stem, csv=args.csv)
+    # the files and the metrics from the result's log; the labelled dataset (xarray, pandas)
+    # is built only for the figures or the report
+    data_files = save_dataset(result, folder.stage, stem, csv=args.csv)
     figure_files = []
     if not args.no_figures:
         from l1hsv.plots import figure_data, render  # matplotlib only inside render
 
-        figure_files = render(figure_data(ds, scenario), folder.stage, stem=stem)
+        figure_files = render(figure_data(result.dataset, scenario), folder.stage, stem=stem)
     data_files = [folder.final(f) for f in data_files]
     figure_files = [folder.final(f) for f in figure_files]
-    metrics = scenario_metrics(ds, scenario) if _has_event(scenario, ds) else {}
+    log = result.log
+    metrics = scenario_metrics(result, scenario) if _has_event(scenario, log) else {}
     # a run that diverged after the step check marked it: is it the step? The same run at
     # dt / 2 up to a little past the failure answers it (it costs a run only when one failed)
     halved = None
@@ -127,9 +129,9 @@ def _run_one(scenario, args, autopilot, folder, stem=None, atmosphere=None, labe
         # the compiled loop's time, as the dataset's attribute and report.md give it; the
         # whole call (checks, trim, design, packing, the loop, the dataset) beside it
         "wall_time_s": result.wall_time_s, "call_time_s": wall,
-        "real_time_factor": (float(ds.attrs["t_simulated_s"]) / result.wall_time_s
+        "real_time_factor": (float(log.attrs["t_simulated_s"]) / result.wall_time_s
                              if result.wall_time_s > 0 else None),
-        "dt_s": dt, "projection_clips": int(ds.attrs["projection_clips"]),
+        "dt_s": dt, "projection_clips": int(log.attrs["projection_clips"]),
         "survives_at_half_dt": halved,
     }
     return result, metrics, data_files, figure_files, row
@@ -141,9 +143,9 @@ def _fmt_rtf(rtf) -> str:
     return f"{rtf:,.0f}x" if rtf >= 100 else f"{rtf:.3g}x"
 
 
-def _has_event(scenario, ds) -> bool:
+def _has_event(scenario, log) -> bool:
     t = scenario.event_time_s()
-    return math.isfinite(t) and float(ds.time[0]) <= t < float(ds.time[-1])
+    return math.isfinite(t) and float(log.time[0]) <= t < float(log.time[-1])
 
 
 def _num(v):

@@ -180,16 +180,17 @@ class SimResult:
         return t / self.wall_time_s if self.wall_time_s > 0 else float("inf")
 
     def to_netcdf(self, path):
-        """Write the dataset as netCDF4 (atomically); returns the path."""
+        """Write the dataset as netCDF4 (atomically; from the log, no dataset built); returns
+        the path."""
         from l1hsv._io import write_netcdf
 
-        return write_netcdf(self.dataset, path)
+        return write_netcdf(self, path)
 
     def to_csv(self, path):
         """Write the time series as CSV with units in the column names; returns the path."""
         from l1hsv._io import write_csv
 
-        return write_csv(self.dataset, path)
+        return write_csv(self, path)
 
     @classmethod
     def from_netcdf(cls, path) -> SimResult:
