@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 from l1hsv.errors import AtmosphereRangeError, ParameterError, TrimError
+from l1hsv.units import FT
 from l1hsv.vehicle.model import Vehicle
 from l1hsv.vehicle.trim import trim
 
@@ -42,6 +43,13 @@ def test_trim_outside_aero_range_raises_with_diagnostics():
     with pytest.raises(TrimError, match=r"Mach 3\.01, outside") as exc:
         trim(speed_m_s=900.0)
     assert "residuals" in exc.value.diagnostics
+    # the speeds that are allowed at this altitude, in both units (a file may give either)
+    lo, hi = exc.value.diagnostics["speed_range_m_s"]
+    a = Vehicle.paper().air_data(85000 * FT).speed_of_sound_m_s
+    assert (lo, hi) == pytest.approx((6 * a, 10 * a))
+    assert f"[{lo:.5g}, {hi:.5g}] m/s ([{lo / FT:.5g}, {hi / FT:.5g}] ft/s)" in str(exc.value)
+    for speed in (lo * 1.001, hi * 0.999):         # just inside: it trims
+        trim(speed_m_s=speed)
     with pytest.raises(TrimError, match="Mach 334, outside"):
         trim(speed_m_s=1e5)
     # inside the Mach range, but the thin air needs more elevator than it has (50 deg)

@@ -119,11 +119,16 @@ def trim(vehicle: Vehicle | None = None, speed_m_s: float = PAPER_SPEED_M_S,
     p = vehicle.params
     n = p.n_modes
     P, atm = vehicle.packed
-    mach = V / vehicle.air_data(h).speed_of_sound_m_s
+    a = vehicle.air_data(h).speed_of_sound_m_s
+    mach = V / a
     if not p.mach_min <= mach <= p.mach_max:
-        raise TrimError(f"trim at V = {V:g} m/s, h = {h:g} m is at Mach {mach:.3g}, outside the "
-                        f"aero model's range [{p.mach_min:g}, {p.mach_max:g}]",
-                        {"speed_m_s": V, "altitude_m": h, "mach": mach, "residuals": []})
+        lo, hi = p.mach_min * a, p.mach_max * a
+        raise TrimError(f"trim at V = {V:g} m/s ({V / FT:g} ft/s), h = {h:g} m ({h / FT:g} ft) "
+                        f"is at Mach {mach:.3g}, outside the aero model's range "
+                        f"[{p.mach_min:g}, {p.mach_max:g}]: at this altitude the speed must be "
+                        f"in [{lo:.5g}, {hi:.5g}] m/s ([{lo / FT:.5g}, {hi / FT:.5g}] ft/s)",
+                        {"speed_m_s": V, "altitude_m": h, "mach": mach, "residuals": [],
+                         "speed_range_m_s": (lo, hi)})
     scales = np.concatenate([[_ANGLE_SCALE, _ANGLE_SCALE], np.full(n, _XI_SCALE),
                              [_T_SCALE, _MA_SCALE]])
     rscale = np.concatenate([[1.0, V, 1.0, 1.0], np.full(n, 1.0)])
