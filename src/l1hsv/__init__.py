@@ -54,6 +54,7 @@ _LAZY = {
     "AutopilotConfig": "l1hsv.autopilot.config",
     "simulate": "l1hsv.sim.simulate",
     "SimResult": "l1hsv.sim.simulate",
+    "Log": "l1hsv.sim.simulate",
     "Status": "l1hsv.sim.simulate",
     "Cause": "l1hsv.sim.simulate",
     "simulate_many": "l1hsv.sim.ensemble",
