@@ -181,7 +181,8 @@ def test_leaving_the_envelope_stops_the_run_there():
 
 @pytest.mark.parametrize("kw,field", [({"dt": 0.0}, "dt"), ({"dt": 0.5}, "dt"),
                                       ({"t_final": -1.0}, "t_final"),
-                                      ({"initial_offset": {"wing": 1.0}}, "initial_offset")])
+                                      ({"initial_offset": {"wing": 1.0}}, "initial_offset"),
+                                      ({"log_dt": 1e-4}, "log_dt")])
 def test_bad_arguments(kw, field):
     with pytest.raises(ParameterError, match=field):
         simulate(scenario=BUILTIN["speed-step"], **kw)
@@ -484,3 +485,57 @@ def test_a_start_angle_out_of_range_is_named_as_the_file_gives_it(start, field):
     with pytest.raises(ParameterError) as exc:
         scenario_from_dict({"name": "s", "t_final_s": 10.0, "outer": "gamma", "start": start})
     assert exc.value.field == field
+
+
+def test_a_compile_is_announced_and_a_load_is_not(monkeypatch, tmp_path):
+    """The notice of a compile (minutes, once per structure) is given when the cache does not
+    hold the loop, never when it does or when the loop is loaded in the process; numba's
+    cache index is found for a real loop (if numba moved it, ``cached`` says None and this
+    fails)."""
+    from types import SimpleNamespace
+
+    from l1hsv.sim import engine as E
+    from l1hsv.sim import simulate as S
+
+    said = []
+    monkeypatch.setattr(S, "compile_notice", said.append)
+    monkeypatch.setattr(S, "_ANNOUNCED", set())
+
+    def stub(signatures, index):
+        return SimpleNamespace(signatures=signatures, _cache=SimpleNamespace(
+            _cache_file=SimpleNamespace(_index_path=str(index))))
+
+    present = tmp_path / "run.nbi"
+    present.write_text("")
+    absent = tmp_path / "absent.nbi"
+    S.notice_compile(1, [stub([], present), stub([], absent)], "5 modes, the l1 controller")
+    assert len(said) == 1 and "compiling the closed loop for 5 modes" in said[0]
+    S.notice_compile(1, [stub([], absent)], "x")               # said once per structure
+    S.notice_compile(2, [stub([], present)], "x")              # in the cache: loaded
+    S.notice_compile(3, [stub(["sig"], absent)], "x")          # already in the process
+    assert len(said) == 1
+    simulate(scenario=BUILTIN["speed-step"], t_final=1.0)      # loaded (or compiled) here
+    run = E.runner(S.prepare(scenario=BUILTIN["speed-step"], t_final=1.0).pk.code)
+    assert S.cached(run) is True
+
+
+def test_a_flight_beyond_the_aerodynamic_models_mach_range_is_told():
+    """A speed step from near Mach 10 takes the flight past the aerodynamic model's range
+    [6, 10]: the run goes on (the model extrapolated), and the result says from when, with the
+    Mach numbers flown; a run inside the range says nothing."""
+    from l1hsv.scenarios import scenario_from_dict
+
+    sc = scenario_from_dict({"name": "mach10", "t_final_s": 40.0, "primary": "speed",
+                             "start": {"speed_m_s": 2960.0, "altitude_ft": 85000.0},
+                             "commands": {"speed": {"type": "step", "t_s": 5.0,
+                                                    "to_m_s": 3060.0}}})
+    r = simulate(scenario=sc, dt=1e-3)
+    mach = r.log["V"] / r.log["speed_of_sound"]
+    first = float(r.log.time[np.flatnonzero(mach > 10.0)[0]])
+    assert r.t_mach_out_s == first and 5.0 < first < 40.0
+    assert r.log.attrs["t_mach_out_s"] == first
+    assert r.log.attrs["mach_max_flown"] == float(mach.max()) > 10.0
+    assert "outside the aerodynamic model's Mach range [6, 10]" in r.message
+    inside = simulate(scenario=BUILTIN["speed-step"], t_final=20.0)
+    assert inside.t_mach_out_s is None and math.isnan(inside.log.attrs["t_mach_out_s"])
+    assert "Mach range" not in inside.message

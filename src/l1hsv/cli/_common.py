@@ -8,6 +8,20 @@ import math
 ATMOSPHERE_CHOICES = ("us76", "frozen")
 
 
+def announce_compiles() -> None:
+    """Say on stderr when a run's compiled loop is compiled rather than loaded from the cache:
+    minutes of silence otherwise, once per structure and machine (stdout stays the command's:
+    its JSON with ``--json``)."""
+    import sys
+
+    from l1hsv.sim import simulate
+
+    def say(text: str) -> None:
+        print(f"l1hsv: {text}", file=sys.stderr, flush=True)
+
+    simulate.compile_notice = say
+
+
 def add_modes(p) -> None:
     p.add_argument("--modes", type=int, default=1, metavar="N",
                    help="number of cantilever modes (default 1, the paper's)")

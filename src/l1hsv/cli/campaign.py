@@ -49,6 +49,7 @@ def run(args) -> int:
     from l1hsv.errors import ParameterError
     from l1hsv.studies import delay_margin_table, load_campaign, run_campaign, write_report
 
+    _common.announce_compiles()    # before the worker processes start: they inherit it
     camp = load_campaign(args.file)
     if args.runs is not None:
         camp = camp.with_runs(args.runs)

@@ -112,6 +112,7 @@ def _run_one(scenario, args, autopilot, folder, stem=None, atmosphere=None, labe
         "cause": None if result.cause is None else str(result.cause),
         "t_fail_s": result.t_fail_s, "failed_state": result.failed_state,
         "t_stiff_s": result.t_stiff_s, "safe_dt_s": result.safe_dt_s,
+        "t_mach_out_s": result.t_mach_out_s,
         "message": result.message,
         "autopilot": label or args.autopilot, "law": autopilot.controller,
         "atmosphere": vehicle.atmosphere.name,
@@ -199,7 +200,7 @@ def _print_row(row):
           f"  overshoot {_fmt(row['overshoot_pct'], ' %')}"
           f"  steady-state error {_fmt(sse, ' %')}"
           f"  wall {row['wall_time_s']:.3g} s ({_fmt_rtf(row['real_time_factor'])} real time)")
-    if row["status"] != "ok":
+    if row["status"] != "ok" or row.get("t_mach_out_s") is not None:
         print(f"  {row['message']}")
 
 
@@ -226,6 +227,7 @@ def _step_too_long(rows, dt) -> None:
 def run_simulate(args) -> int:
     from l1hsv.scenarios import load_scenario
 
+    _common.announce_compiles()
     scenario = load_scenario(args.scenario)
     check_stem(scenario.name, "name")         # its files are named after it
     autopilot, folder = _setup(args)
@@ -248,6 +250,7 @@ def run_reproduce(args) -> int:
     from l1hsv.report import ReportEntry, write_report
     from l1hsv.scenarios import BUILTIN
 
+    _common.announce_compiles()
     chosen, folder = _setup(args)
     if chosen is None:          # both, side by side, the corrected one first
         plan = [("paper-corrected", load_autopilot("paper-corrected")),

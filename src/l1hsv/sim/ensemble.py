@@ -43,8 +43,10 @@ from l1hsv.sim.simulate import (
     Prepared,
     check_types,
     finish,
+    notice_compile,
     prepare,
     simulate,
+    structure_label,
 )
 
 #: Largest number of lanes in one batch (chosen: the probe of the vector-lane engine found the
@@ -81,6 +83,9 @@ class Case:
                                               f"{type(self.overrides).__name__}")
         for key in self.overrides:
             if key not in OVERRIDES:
+                if key in NAMED:
+                    raise ParameterError(f"overrides.{key}", f"is a field of the Case itself: "
+                                                             f"Case({key}=...), not an override")
                 raise _not_a_keyword(f"overrides.{key}", OVERRIDES)
         check_types(self.scenario, self.vehicle, self.autopilot,
                     self.overrides.get("design_vehicle"))
@@ -107,13 +112,18 @@ def _as_case(c, i: int) -> Case:
 
 
 def run_lanes(code: int, lanes: Sequence[tuple], dt: float, n_steps: int,
-              log_every: int, vector: bool = True) -> tuple[list[tuple], list[float]]:
+              log_every: int, vector: bool = True,
+              label: str | None = None) -> tuple[list[tuple], list[float]]:
     """Run a batch of lanes sharing the structure ``code`` and the step grid (``dt``,
     ``n_steps``, ``log_every``); each lane ``(z0, D, env)`` (:func:`l1hsv.sim.engine.pack_data`),
     each result the tuple of :func:`l1hsv.sim.engine.run_closed_loop`, in order, and each
     lane's loop time [s] (compiling or loading the loop excluded; lanes that advance together
     share their batch's time equally). Lanes are independent: one that diverges stops alone
     and changes no other.
+
+    ``label`` says what the structure is in the notice of a compile of the vector-lane loop
+    (:data:`l1hsv.sim.simulate.compile_notice`; the single loop's is given when a case is
+    prepared).
 
     With ``vector`` (the default), lanes of equal :func:`l1hsv.sim.lanes.lane_key` advance
     together, :data:`l1hsv.sim.lanes.B` at a time, through the vector-lane loop
@@ -134,7 +144,7 @@ def run_lanes(code: int, lanes: Sequence[tuple], dt: float, n_steps: int,
                                int(log_every))
         else:
             r, w = _run_vector(code, [lanes[i] for i in idx], float(dt), int(n_steps),
-                               int(log_every))
+                               int(log_every), label)
         for i, ri, wi in zip(idx, r, w, strict=True):
             raws[i], walls[i] = ri, wi
     return raws, walls
@@ -153,7 +163,7 @@ def _run_single(code, lanes, dt, n_steps, log_every):
     return raws, walls
 
 
-def _run_vector(code, lanes, dt, n_steps, log_every):
+def _run_vector(code, lanes, dt, n_steps, log_every, label=None):
     import numpy as np
 
     from l1hsv.sim import lanes as VL
@@ -174,6 +184,8 @@ def _run_vector(code, lanes, dt, n_steps, log_every):
         ENV = np.array([env for _, _, env in part], dtype=float)
         live = np.array([1] * k + [0] * (VL.B - k), dtype=np.int64)
         if not run.signatures:               # compile or load once, outside the timings
+            notice_compile(("lanes", code), (run,),
+                           f"{label or f'structure {code}'}, in vector lanes")
             run(Z0, Dl, ENV, live, dt, 1, 1)
         t0 = time.perf_counter()
         TL, ZL, AL, NL, OUT = run(Z0, Dl, ENV, live, dt, n_steps, log_every)
@@ -189,7 +201,8 @@ def _run_vector(code, lanes, dt, n_steps, log_every):
 def _run_batch(batch: list[tuple[int, Prepared]], return_exceptions: bool) -> list[tuple]:
     p0 = batch[0][1]
     raws, walls = run_lanes(p0.pk.code, [(p.pk.z0, p.pk.data, p.pk.env) for _, p in batch],
-                            p0.dt, p0.n_steps, p0.log_every)
+                            p0.dt, p0.n_steps, p0.log_every,
+                            label=structure_label(p0.vehicle.n_modes, p0.autopilot))
     out = []
     for (i, p), raw, wall in zip(batch, raws, walls, strict=True):
         try:

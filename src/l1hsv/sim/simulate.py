@@ -146,7 +146,8 @@ class SimResult:
     log on first use), :class:`Status` and what produced it. For a diverged run, ``cause``,
     ``t_fail_s``, ``failed_state`` and ``last_state`` (the plant's state at the failing step,
     SI) say what happened; ``t_stiff_s`` is the first time the step check found the step too
-    long for the adaptive laws (None if never)."""
+    long for the adaptive laws (None if never); ``t_mach_out_s`` the first time the flight
+    left the aerodynamic model's Mach range (None if never)."""
 
     log: Log = field(repr=False)
     status: Status
@@ -157,6 +158,9 @@ class SimResult:
     failed_state: str | None = None
     last_state: dict[str, float] | None = None
     t_stiff_s: float | None = None
+    #: the first logged time the flight is outside the aerodynamic model's Mach range (None if
+    #: never): from then on the aerodynamics are extrapolated
+    t_mach_out_s: float | None = None
     max_rate_dt: float = 0.0
     safe_dt_s: float | None = None
     wall_time_s: float = 0.0
@@ -417,6 +421,43 @@ def _vehicle_in(vehicle: Vehicle, atmosphere, scenario) -> Vehicle:
     return vehicle.with_atmosphere(atmosphere, scenario.start.altitude_m)
 
 
+#: Called with a sentence when a compiled loop is about to be compiled rather than loaded from
+#: the on-disk cache (the first run of a structure on a machine: one to four minutes here); the
+#: command line prints it on stderr. None, the default, says nothing.
+compile_notice: Callable[[str], None] | None = None
+
+
+def cached(dispatcher) -> bool | None:
+    """Whether numba's on-disk cache holds code for ``dispatcher`` (its index file exists;
+    each structure's loop has its own, named after its code); None when numba does
+    not say."""
+    cache = getattr(dispatcher, "_cache", None)
+    index = getattr(getattr(cache, "_cache_file", None), "_index_path", None)
+    return None if index is None else os.path.exists(index)
+
+
+#: What has been announced in this process (each structure once).
+_ANNOUNCED: set = set()
+
+
+def notice_compile(key, dispatchers, what: str) -> None:
+    """Tell :data:`compile_notice`, once per ``key`` and process, that the compiled code for
+    ``what`` is about to be compiled: when one of ``dispatchers`` is neither loaded in the
+    process nor in the on-disk cache."""
+    if compile_notice is None or key in _ANNOUNCED:
+        return
+    if any(not d.signatures and cached(d) is False for d in dispatchers):
+        _ANNOUNCED.add(key)
+        compile_notice(f"compiling the closed loop for {what}: once on this machine (a few "
+                       f"minutes); later runs load it from the cache")
+
+
+def structure_label(n_modes: int, autopilot) -> str:
+    """``"1 mode, the l1 controller"``: what a compiled loop is built for."""
+    return (f"{n_modes} mode{'s' if n_modes != 1 else ''}, the {autopilot.controller} "
+            f"controller")
+
+
 def simulate(vehicle: Vehicle | None = None, autopilot: AutopilotConfig | str | None = None,
              scenario=None, dt: float = DEFAULT_DT, t_final: float | None = None,
              log_dt: float = DEFAULT_LOG_DT, initial_offset: dict[str, float] | None = None,
@@ -557,6 +598,9 @@ def prepare(vehicle: Vehicle | None = None, autopilot: AutopilotConfig | str | N
         offsets[key] = value
     pk = pack(vehicle, autopilot, gains, op, scenario, x_start,
               sensors_block(delays, noise, noise_seed, noise_period_s, t_final))
+    # the step check's derivative and the single-run loop are compiled per structure
+    notice_compile(pk.code, (E._bound_deriv(pk.code), E.runner(pk.code)),
+                   structure_label(vehicle.n_modes, autopilot))
     fastest = _start_check(pk, dt)
     log_every = int(max(1, round(log_dt / dt)))    # the log's spacing: whole steps
     return Prepared(vehicle, autopilot, scenario, design_vehicle, op, lin, gains, pk, fastest,
@@ -606,6 +650,7 @@ def finish(prep: Prepared, raw, wall: float) -> SimResult:
         res.message += (f"; from t = {res.t_stiff_s:.4g} s the adaptive laws reached a rate "
                         f"the step cannot resolve (rate x dt up to {max_rate_dt:.3g} > "
                         f"{E.STIFF_LIMIT:g}): run again with dt <= {res.safe_dt_s:g} s")
+    mach_seen = _mach_range_left(res, vehicle.params)
     flex = [m for m in lin.modes() if m.dominant_state.startswith("xi")]
     log.attrs.update({
         "flex_frequency_hz": float(flex[0].frequency_hz) if flex else float("nan"),
@@ -614,6 +659,8 @@ def finish(prep: Prepared, raw, wall: float) -> SimResult:
         "t_fail_s": float("nan") if res.t_fail_s is None else res.t_fail_s,
         "failed_state": res.failed_state or "",
         "t_stiff_s": float("nan") if res.t_stiff_s is None else res.t_stiff_s,
+        "t_mach_out_s": float("nan") if res.t_mach_out_s is None else res.t_mach_out_s,
+        "mach_min_flown": mach_seen[0], "mach_max_flown": mach_seen[1],
         "max_rate_dt": float(max_rate_dt), "fastest_rate_at_start_rad_s": fastest,
         "safe_dt_s": float("nan") if res.safe_dt_s is None else res.safe_dt_s,
         "dt_s": float(dt), "t_final_s": n_steps * dt, "log_dt_s": float(log_dt),
@@ -627,6 +674,26 @@ def finish(prep: Prepared, raw, wall: float) -> SimResult:
     res.provenance = functools.partial(_provenance_attrs, vehicle, autopilot, scenario, offsets,
                                        design_vehicle)
     return res
+
+
+def _mach_range_left(res: SimResult, params) -> tuple[float, float]:
+    """The least and largest Mach number logged; when the flight left the aerodynamic model's
+    range, ``res.t_mach_out_s`` and a sentence in ``res.message`` say so (the run goes on:
+    the model is extrapolated, not stopped)."""
+    log = res.log
+    mach = log["V"] / log["speed_of_sound"]
+    ok = np.isfinite(mach)
+    if not ok.any():
+        return float("nan"), float("nan")
+    lo, hi = float(np.min(mach[ok])), float(np.max(mach[ok]))
+    out = np.flatnonzero(ok & ((mach < params.mach_min) | (mach > params.mach_max)))
+    if out.size:
+        res.t_mach_out_s = float(log.time[out[0]])
+        res.message += (f"; from t = {res.t_mach_out_s:.4g} s the flight is outside the "
+                        f"aerodynamic model's Mach range [{params.mach_min:g}, "
+                        f"{params.mach_max:g}] (Mach {lo:.3g} to {hi:.3g} flown): its "
+                        f"aerodynamics are extrapolated there")
+    return lo, hi
 
 
 #: primary channel -> (loop, response, command, index of the response in the plant state)
