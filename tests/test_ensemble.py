@@ -95,6 +95,8 @@ def test_bad_cases_are_refused_with_the_key(bad, key):
 def test_bad_arguments_are_refused():
     with pytest.raises(ParameterError, match=r"overrides\.dtt"):
         Case(SC, overrides={"dtt": 1.0})
+    with pytest.raises(ParameterError, match=r"overrides\.dt: is a field of the Case itself"):
+        Case(SC, overrides={"dt": 1e-3})
     with pytest.raises(ParameterError, match="workers"):
         simulate_many([Case(SC)], workers=0)
     with pytest.raises(ParameterError, match="lanes"):

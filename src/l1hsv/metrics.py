@@ -59,6 +59,8 @@ else:
 #: channel -> (response variable, command variable) in a result Dataset.
 CHANNEL_VARS = {"gamma": ("gamma", "gamma_cmd"), "speed": ("V", "V_cmd"),
                 "altitude": ("h", "h_cmd")}
+#: How a unit of the metric names (``m_s``) is written in a sentence.
+_SHOWN_UNIT = {"m_s": "m/s"}
 #: Control-effort variables and the units in their metric names.
 EFFORT_VARS = {"delta_e": "rad", "T": "N", "M_a": "N_m"}
 
@@ -173,29 +175,38 @@ def step_metrics(ds: Result, channel: str, t_step_s: float, *, band: float = 0.0
                                                / abs(step))
 
     ta, ya = t[after], y[after]
-    out.update(_shape(ta, ya, y0, y_f, step, band, scale, y_name, u))
+    shape = _shape(ta, ya, y0, y_f, step, band, scale, y_name, u)
+    _note(out, shape.pop("reason", None))
+    out.update(shape)
     width = band * abs(step)
     t_window = t[final][0]
     t_exit = _band_exit(ta, ya, y_f, width, t_window)
     if math.isnan(t_exit):
         j = int(np.flatnonzero(np.abs(ya - y_f) > width)[-1])
-        out["reason"] = (f"{y_name} does not settle: it is outside +-{100 * band:g} % of the "
-                         f"step around its final value at t = {ta[j]:.6g} s, inside the final "
-                         f"{100 * final_fraction:g} % window")
+        _note(out, f"{y_name} does not settle: it is outside +-{100 * band:g} % of the step "
+                   f"around its final value at t = {ta[j]:.6g} s, inside the final "
+                   f"{100 * final_fraction:g} % window")
         return out
     t_settle = max(t_exit, t_step)
     out["settled"] = True
     out["settling_time_s"] = t_settle - t_step
-    out["reaches_command"] = bool(abs(r_f - y_f) <= width)
     # settling to the command: from when on the response stays within the band around it
     t_cmd = _band_exit(ta, ya, r_f, width, t_window)
+    out["reaches_command"] = not math.isnan(t_cmd)
+    why = None
     if not math.isnan(t_cmd):
         out["settling_time_to_command_s"] = max(t_cmd, t_step) - t_step
-    if abs(r_f - y_f) > width:
+    elif abs(r_f - y_f) > width:
         off = abs(r_f - y_f)
-        shown = f"{off:.4g} rad ({math.degrees(off):.4g} deg)" if u == "rad" else f"{off:.4g} {u}"
+        shown = (f"{off:.4g} rad ({math.degrees(off):.4g} deg)" if u == "rad"
+                 else f"{off:.4g} {_SHOWN_UNIT.get(u, u)}")
         why = f"{y_name} settled {shown} away from the command, more than the {100 * band:g} % band"
-        out["reason"] = why if out["reason"] is None else f"{out['reason']}; {why}"
+    else:
+        j = int(np.flatnonzero(np.abs(ya - r_f) > width)[-1])
+        why = (f"{y_name}'s final mean is within +-{100 * band:g} % of the step around the "
+               f"command, but {y_name} is outside that band at t = {ta[j]:.6g} s, inside the "
+               f"final {100 * final_fraction:g} % window: it does not settle on the command")
+    _note(out, why)
 
     f_flex = flex_frequency_hz
     if f_flex is None:
@@ -206,6 +217,12 @@ def step_metrics(ds: Result, channel: str, t_step_s: float, *, band: float = 0.0
         if res.size:
             out["gamma_flex_rms_rad"] = float(np.sqrt(np.mean(res ** 2)))
     return out
+
+
+def _note(out: dict, why: str | None) -> None:
+    """Add ``why`` to the metrics' ``reason`` (after what is there: the run's status first)."""
+    if why is not None:
+        out["reason"] = why if out["reason"] is None else f"{out['reason']}; {why}"
 
 
 def _effort(ds, after) -> dict:
@@ -230,10 +247,15 @@ def _shape(ta, ya, y0, y_f, step, band, scale, y_name, u) -> dict:
     change = y_f - y0
     peak = float(np.max((ya - y0) * np.sign(step))) * np.sign(step) + y0
     out = {f"peak_value_{u}": peak}
+    shown = _SHOWN_UNIT.get(u, u)
     if abs(change) <= band * abs(step):
         out["reason"] = (f"{y_name} ends within +-{100 * band:g} % of the step of where it "
-                         f"started (peak {peak:.4g} {u}): it does not follow the command, so "
-                         f"rise time and overshoot are not defined")
+                         f"started (peak {peak:.4g} {shown}): it does not follow the command, "
+                         f"so rise time and overshoot are not defined")
+    elif change * step < 0:
+        out["reason"] = (f"{y_name} moves against the command (from {y0:.4g} to {y_f:.4g} "
+                         f"{shown} for a step of {step:+.4g} {shown}): it does not follow it, "
+                         f"so rise time and overshoot are not defined")
     elif abs(change) > 1e-12 * scale:
         z = (ya - y0) / change          # 0 -> 1 in the direction of the response
         t10, t90 = _first_crossing(ta, z, 0.1), _first_crossing(ta, z, 0.9)

@@ -154,3 +154,29 @@ def test_a_response_that_returns_does_not_get_an_overshoot():
     assert m["peak_value_rad"] == pytest.approx(0.3 * G3, rel=1e-4)
     assert "does not follow the command" in m["reason"]
     assert m["steady_state_error_pct"] > 95.0
+
+
+def test_a_response_that_moves_against_the_command_gets_no_rise_time_nor_overshoot():
+    """The command steps up, the response settles 30 % of the step below where it started: no
+    rise time, no overshoot, and the reason says it moves against the command."""
+    g = -0.3 * first_order(T, 50.0, G3, 5.0)
+    m = step_metrics(make_result(T, gamma=g, gamma_cmd=np.where(T >= 50, G3, 0)), "gamma", 50.0)
+    assert math.isnan(m["rise_time_s"]) and math.isnan(m["overshoot_pct"])
+    assert "moves against the command" in m["reason"]
+    assert m["steady_state_error_pct"] == pytest.approx(130.0, rel=1e-3)
+    assert not m["reaches_command"]
+
+
+def test_reaching_the_command_means_settling_on_it():
+    """A response whose final mean lies inside the band around the command but which still
+    swings out of that band in the final window does not reach it: reaches_command is false,
+    its settling time to the command NaN, and the reason says why; the settling time to its
+    own final value stands."""
+    s = np.clip(T - 50.0, 0.0, None)
+    # settles 3 % of the step below the command, with a 2.5 % oscillation that stays
+    g = G3 * (0.97 * (1.0 - np.exp(-s / 5.0)) + 0.025 * np.sin(0.5 * s) * (s > 0))
+    m = step_metrics(make_result(T, gamma=g, gamma_cmd=np.where(T >= 50, G3, 0)), "gamma", 50.0)
+    assert m["settled"] and math.isfinite(m["settling_time_s"])
+    assert abs(m["final_value_rad"] - G3) < 0.05 * G3        # the mean: inside the band
+    assert not m["reaches_command"] and math.isnan(m["settling_time_to_command_s"])
+    assert "does not settle on the command" in m["reason"]
