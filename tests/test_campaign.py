@@ -88,6 +88,24 @@ def _with(**changes):
     (BASE | {"delay_margin": {"controllers": ["mrac"], "scenario": "speed-step",
                               "gammas": [1e3], "dt_s": 1e-3, "max_delay_s": 1e-4}},
      "delay_margin.max_delay_s"),
+    # a distribution of the wrong type, delays longer than the loop keeps, a piecewise law the
+    # step does not divide, runs that end before the command changes: each refused at load
+    (_with(dispersions__EI={"distribution": ["normal"], "sigma": 0.1}),
+     "dispersions.EI.distribution"),
+    (_with(dispersions__delay_thrust_s={"distribution": "fixed", "value": 25.0}),
+     "dispersions.delay_thrust_s.value"),
+    (_with(dispersions__delay_elevator_s={"distribution": "uniform", "low": 0.01,
+                                          "high": 10.0}), "dispersions.delay_elevator_s.high"),
+    (_with(dispersions__delay_elevator_s={"distribution": "normal", "mean": 0.01,
+                                          "sigma": 0.001, "truncate": [0.005, 2.0]}),
+     "dispersions.delay_elevator_s.truncate"),
+    (_with(campaign__controllers=["paper-l1-piecewise"], campaign__dt_s=1.5e-3),
+     "campaign.dt_s"),
+    (_with(campaign__t_final_s=10.0), "campaign.t_final_s"),
+    (BASE | {"delay_margin": {"controllers": ["mrac"], "scenario": "speed-step",
+                              "gammas": [1e3], "t_final_s": 30.0}}, "delay_margin.t_final_s"),
+    (BASE | {"delay_margin": {"controllers": ["mrac"], "scenario": "speed-step",
+                              "gammas": [1e3], "t_final_s": 60.0}}, "delay_margin.t_final_s"),
 ])
 def test_a_bad_campaign_is_refused_with_the_key_named(data, field):
     with pytest.raises(ParameterError) as exc:
@@ -240,6 +258,40 @@ def test_resume_after_sigkill_loses_and_repeats_nothing(tmp_path):
     assert full.equals(ref)
 
 
+def test_resume_refuses_another_campaign_and_takes_more_runs(tmp_path):
+    """--resume (and --only) into a folder refuses a campaign other than the one that made its
+    table (its rows would be mixed: another seed, another dispersion, an edited autopilot
+    file), naming what differs; more runs of the same campaign resume."""
+    d = BASE | {"campaign": BASE["campaign"] | {"controllers": ["paper-printed"], "runs": 2,
+                                                "t_final_s": 55.0}}
+    out = tmp_path / "o"
+    run_campaign(campaign_from_dict(d), out, workers=1)
+    other = BASE | {"campaign": d["campaign"] | {"seed": 12}}
+    with pytest.raises(ParameterError, match=r"differs in seed") as e:
+        run_campaign(campaign_from_dict(other), out, workers=1, resume=True)
+    assert e.value.field == "--out"
+    wider = d | {"dispersions": d["dispersions"] | {"EI": {"distribution": "uniform",
+                                                           "low": 0.5, "high": 1.5}}}
+    with pytest.raises(ParameterError, match=r"differs in dispersions"):
+        run_campaign(campaign_from_dict(wider), out, workers=1, only=[0])
+    # an autopilot file edited between the runs is another campaign
+    ap = tmp_path / "ap.toml"
+    shipped = Path(__file__).parents[1] / "examples" / "autopilots"
+    src = sorted(shipped.glob("*.toml"))[0]
+    ap.write_text(src.read_text())
+    mine = d | {"campaign": d["campaign"] | {"controllers": [str(ap)]}}
+    run_campaign(campaign_from_dict(mine), tmp_path / "f", workers=1)
+    ap.write_text(src.read_text() + "\n# a comment: the same autopilot\n")
+    run_campaign(campaign_from_dict(mine), tmp_path / "f", workers=1, resume=True)
+    assert "zeta = 0.7" in src.read_text()
+    ap.write_text(src.read_text().replace("zeta = 0.7", "zeta = 0.6", 1))
+    with pytest.raises(ParameterError, match=r"differs in controllers"):
+        run_campaign(campaign_from_dict(mine), tmp_path / "f", workers=1, resume=True)
+    assert len(RunTable(tmp_path / "f" / "runs").read()) == 2
+    more = _rows(run_campaign(campaign_from_dict(d).with_runs(3), out, workers=1, resume=True))
+    assert sorted(more["run"]) == [0, 1, 2]
+
+
 def test_a_dask_cluster_gives_the_same_table(tmp_path):
     """--scheduler local: a distributed.LocalCluster of 2 processes, the same rows as 1 worker."""
     d = BASE | {"campaign": BASE["campaign"] | {"controllers": ["paper-printed"], "runs": 3}}
@@ -382,7 +434,7 @@ def test_a_batch_of_mixed_structures_gives_the_rows_of_single_runs(monkeypatch):
     from l1hsv.studies import campaign as cm
 
     d = {"campaign": BASE["campaign"] | {"controllers": ["baseline", "mrac"], "runs": 3,
-                                          "seed": 3, "t_final_s": 8.0},
+                                          "seed": 3, "t_final_s": 52.0},   # past the step
          "dispersions": BASE["dispersions"]
          | {"n_modes": {"distribution": "choice", "values": [1, 2]}}}
     c = campaign_from_dict(d)
@@ -422,3 +474,56 @@ def test_a_batch_of_mixed_structures_gives_the_rows_of_single_runs(monkeypatch):
             assert row["status"] == "error" and "no reference response" in row["message"]
         else:
             assert row == want
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="prctl(PR_SET_PDEATHSIG)")
+def test_a_campaign_killed_leaves_no_worker_behind(tmp_path):
+    """SIGKILL of a campaign with two worker processes: the workers die with it (they would
+    otherwise wait for work forever)."""
+    d = BASE | {"campaign": BASE["campaign"] | {"controllers": ["paper-printed"], "runs": 40}}
+    f = tmp_path / "c.toml"
+    f.write_text(_toml(d))
+    code = ("import sys; from l1hsv.studies import load_campaign, run_campaign; "
+            "run_campaign(load_campaign(sys.argv[1]), sys.argv[2], workers=2)")
+    p = subprocess.Popen([sys.executable, "-c", code, str(f), str(tmp_path / "o")])
+    workers: list[int] = []
+
+    def children():
+        out = []
+        for stat in Path("/proc").glob("[0-9]*/stat"):
+            try:
+                fields = stat.read_text().rsplit(")", 1)[1].split()
+            except OSError:
+                continue
+            if int(fields[1]) == p.pid:
+                out.append(int(stat.parent.name))
+        return out
+
+    try:
+        deadline = time.monotonic() + 120
+        while len(children()) < 2:
+            assert p.poll() is None and time.monotonic() < deadline, "no workers started"
+            time.sleep(0.05)
+        workers = children()
+        time.sleep(0.5)
+        os.kill(p.pid, signal.SIGKILL)
+        p.wait()
+        deadline = time.monotonic() + 20
+        while any(Path(f"/proc/{w}").exists() and "Z" not in _state(w) for w in workers):
+            assert time.monotonic() < deadline, f"workers {workers} outlived their campaign"
+            time.sleep(0.05)
+    finally:
+        if p.poll() is None:
+            p.kill()
+        for w in workers:                       # none left behind by a failure either
+            try:
+                os.kill(w, signal.SIGKILL)
+            except OSError:
+                pass
+
+
+def _state(pid: int) -> str:
+    try:
+        return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
+    except OSError:
+        return "Z"

@@ -36,6 +36,11 @@ from l1hsv.vehicle.trim import OperatingPoint, trim
 
 #: Default integration step [s]: chosen from the dt / dt/2 study (docs/simulation.md).
 DEFAULT_DT = 2e-3
+#: A stiff run's advice "run again with dt <= X" is given when X is at least dt over this
+#: (chosen: a step ten times shorter is a run one can make and a rate it resolves; a rate far
+#: beyond that, seen at 400-1e50 times in runs whose estimates sit on a projection bound, grew
+#: when the step was shortened: 4.95e-6 s at dt 2 ms became 6.0e-7 s at 1 ms).
+FAR_BEYOND = 10.0
 #: Largest |lambda| dt allowed at the start (explicit RK4 is stable to about 2.8 on both axes).
 RK4_STABILITY_MARGIN = E.STIFF_LIMIT
 #: Default logging interval [s] (decimated logging; 20 samples per period of a 2.5 Hz mode).
@@ -649,7 +654,15 @@ def finish(prep: Prepared, raw, wall: float) -> SimResult:
         res.safe_dt_s = float(f"{dt * E.STIFF_LIMIT / max(max_rate_dt, 1e-300):.3g}")
         res.message += (f"; from t = {res.t_stiff_s:.4g} s the adaptive laws reached a rate "
                         f"the step cannot resolve (rate x dt up to {max_rate_dt:.3g} > "
-                        f"{E.STIFF_LIMIT:g}): run again with dt <= {res.safe_dt_s:g} s")
+                        f"{E.STIFF_LIMIT:g})")
+        if res.safe_dt_s >= dt / FAR_BEYOND:
+            res.message += f": run again with dt <= {res.safe_dt_s:g} s"
+        else:       # a step that short is no advice: such a rate need not fall with the step
+            res.message += (f", {max_rate_dt / E.STIFF_LIMIT:.3g} times what it resolves: "
+                            f"such rates come from an estimate held in its projection's "
+                            f"boundary layer, and they need not fall with the step (its "
+                            f"estimate would be dt <= {res.safe_dt_s:.3g} s); whether the step "
+                            f"matters, the run at dt / 2 tells (compare the metrics)")
     mach_seen = _mach_range_left(res, vehicle.params)
     flex = [m for m in lin.modes() if m.dominant_state.startswith("xi")]
     log.attrs.update({
@@ -723,18 +736,25 @@ def _reference(autopilot, gains, op, scenario, AUX, status, log_dt) -> dict:
         "long_name": f"{_LONG.get(y, y)}, the {loop} loop's L1 reference system"})}
 
 
+def scenario_spec(scenario) -> dict:
+    """Everything a scenario flies, JSON-ready: its name, loops, run length, start and every
+    channel's command breakpoints (what :func:`rerun` builds it again from)."""
+    return {"name": scenario.name, "outer": scenario.outer, "primary": scenario.primary,
+            "t_final_s": scenario.t_final_s,
+            "start": {"speed_m_s": scenario.start.speed_m_s,
+                      "altitude_m": scenario.start.altitude_m,
+                      "gamma_rad": scenario.start.gamma_rad},
+            "commands": {ch: [np.asarray(a, dtype=float).tolist()
+                              for a in scenario.breakpoints(ch)] for ch in CHANNELS}}
+
+
 def _provenance_attrs(vehicle, autopilot, scenario, offsets,
                       design_vehicle=None) -> dict[str, str]:
     """The attributes that re-create a run (JSON strings: netCDF attributes are flat)."""
     import l1hsv
 
     atm = vehicle.atmosphere
-    spec = {"name": scenario.name, "outer": scenario.outer, "primary": scenario.primary,
-            "t_final_s": scenario.t_final_s,
-            "start": {"speed_m_s": scenario.start.speed_m_s,
-                      "altitude_m": scenario.start.altitude_m,
-                      "gamma_rad": scenario.start.gamma_rad},
-            "commands": {ch: [a.tolist() for a in scenario.breakpoints(ch)] for ch in CHANNELS}}
+    spec = scenario_spec(scenario)
     return {"l1hsv_version": l1hsv.__version__,
             "vehicle_params_json": _params_json(vehicle),
             "atmosphere_json": json.dumps({"name": atm.name, "frozen_at_m": atm.frozen_at_m,

@@ -125,7 +125,7 @@ class Dispersion:
 
     def __post_init__(self):
         where = f"dispersions.{self.quantity}"
-        if self.distribution not in DISTRIBUTIONS:
+        if not isinstance(self.distribution, str) or self.distribution not in DISTRIBUTIONS:
             raise ParameterError(f"{where}.distribution", f"must be one of "
                                  f"{sorted(DISTRIBUTIONS)}, got {self.distribution!r}")
         p = dict(self.params)
@@ -367,14 +367,42 @@ def campaign_from_dict(data: Mapping, base_dir=".", source: str = "<mapping>") -
         params = tuple((k, v) for k, v in d.items() if k not in ("distribution", "truncate"))
         disp.append(Dispersion(q, d["distribution"], params, tr))
         _check_delay_support(disp[-1], float(dt))
+    _check_flyable(lists, float(dt), None if tf is None else float(tf), base_dir)
     return Campaign(c["name"], lists["controllers"], lists["scenarios"], int(c["runs"]),
                     int(seed), tuple(disp), int(modes), float(dt),
                     None if tf is None else float(tf), atm, per, str(base_dir), dm)
 
 
+def _check_flyable(lists, dt: float, t_final: float | None, base_dir) -> None:
+    """Refuse at load what would make every run of a controller or a scenario an error: a
+    piecewise law whose sample time the step does not divide, a run that ends before (or at)
+    its scenario's command changes (no step to measure)."""
+    from l1hsv.studies import _inputs
+
+    for name in lists["controllers"]:
+        ap = _inputs.autopilot(name, base_dir)
+        if ap.law == "piecewise":
+            ratio = ap.sample_time_s / dt
+            if round(ratio) < 1 or abs(ratio - round(ratio)) > 1e-9 * ratio:
+                raise ParameterError("campaign.dt_s", f"{dt:g} s does not divide the sample "
+                                     f"time {ap.sample_time_s:g} s of the piecewise law of "
+                                     f"{name!r}")
+    for name in lists["scenarios"]:
+        sc = _inputs.scenario(name, base_dir)
+        end = sc.t_final_s if t_final is None else t_final
+        t_event = sc.event_time_s()
+        if math.isfinite(t_event) and end <= t_event:
+            raise ParameterError("campaign.t_final_s", f"the runs end at {end:g} s, before "
+                                 f"{name!r} changes its command at {t_event:g} s: no step to "
+                                 f"measure")
+
+
 def _check_delay_support(d: Dispersion, dt: float) -> None:
-    """An input delay is 0 or at least the step (the loop does not resolve a shorter one):
-    refuse a distribution that can draw one in between, naming its key."""
+    """An input delay is 0 or in [the step, :data:`~l1hsv.sim.simulate.MAX_DELAY_S`] (the loop
+    does not resolve a shorter one, and keeps no longer history): refuse a distribution that
+    can draw one outside, naming its key."""
+    from l1hsv.sim.simulate import MAX_DELAY_S
+
     if d.quantity not in DELAY_QUANTITIES:
         return
     p = dict(d.params)
@@ -383,16 +411,26 @@ def _check_delay_support(d: Dispersion, dt: float) -> None:
         vals = p["values"] if d.distribution == "choice" else (p["value"],)
         key = "values" if d.distribution == "choice" else "value"
         bad = [v for v in vals if 0 < v < dt]
+        long = [v for v in vals if v > MAX_DELAY_S]
+        long_key = key
     elif d.distribution == "uniform":
         key, bad = "low", [p["low"]] if p["low"] < dt else []
+        long_key, long = "high", [p["high"]] if p["high"] > MAX_DELAY_S else []
     else:
         key = "truncate"
         bad = [] if d.truncate is not None and d.truncate[0] >= dt else [p["mean"]]
+        long_key = "truncate"
+        long = [] if d.truncate is not None and d.truncate[1] <= MAX_DELAY_S else [math.inf]
     if bad:
         raise ParameterError(f"{where}.{key}", f"a delay is 0 or at least dt_s = {dt:g} s (a "
                              f"shorter one is not resolved); this distribution can draw "
                              f"{bad[0]:g} s" + (" (truncate it at >= dt_s)"
                                                  if key == "truncate" else ""))
+    if long:
+        raise ParameterError(f"{where}.{long_key}", f"a delay is at most {MAX_DELAY_S:g} s (far "
+                             f"beyond any loop's margin); this distribution can draw "
+                             f"{long[0]:g} s" + (f" (truncate it at <= {MAX_DELAY_S:g} s)"
+                                                  if long_key == "truncate" else ""))
 
 
 def load_campaign(path) -> Campaign:
@@ -612,12 +650,28 @@ def _task(campaign: Campaign, kind: str, key) -> list[dict]:
     return [{"run": key[0], "scenario": spec.scenario, **search_point(spec, controller, gamma)}]
 
 
-def _one_blas_thread() -> None:
-    """A worker process's initializer: BLAS one thread per call for the process's life. The
-    workers already occupy the cores; a BLAS pool's threads would spin on them after every
-    small call (trim, the step check's eigenvalues, the metrics' filters)."""
+def _worker_start(parent: int) -> None:
+    """A worker process's initializer. It dies with the campaign's process ``parent``: on Linux
+    the parent's death sends it SIGKILL (``prctl(PR_SET_PDEATHSIG)``), so a campaign killed
+    with SIGKILL leaves no worker waiting forever for work (measured before: two workers of
+    220 MB each, still there after minutes). And BLAS runs one thread per call for the
+    process's life: the workers already occupy the cores; a BLAS pool's threads would spin on
+    them after every small call (trim, the step check's eigenvalues, the metrics' filters)."""
+    import os
+    import signal
+    import sys
+
     from l1hsv.sim.ensemble import limit_blas
 
+    if sys.platform.startswith("linux"):
+        import ctypes
+
+        try:
+            ctypes.CDLL(None, use_errno=True).prctl(1, signal.SIGKILL)   # PR_SET_PDEATHSIG
+        except (OSError, AttributeError):      # pragma: no cover - no prctl: no such guard
+            pass
+        if os.getppid() != parent:             # the parent died before the guard was set
+            os._exit(1)
     limit_blas()
 
 
@@ -668,6 +722,60 @@ def run_campaign(campaign: Campaign, out_dir, *, workers: int | None = None,
         raise
 
 
+#: The file beside a campaign's tables that records what made them (:func:`fingerprint`).
+FINGERPRINT = "campaign.json"
+
+
+def fingerprint(campaign: Campaign) -> dict:
+    """What a campaign's rows depend on, JSON-ready: every key of the file but the number of
+    runs, with each controller's and scenario's content (a file's, not its name's: an edited
+    autopilot file is another campaign)."""
+    import dataclasses
+
+    from l1hsv.sim.simulate import scenario_spec
+    from l1hsv.studies import _inputs
+
+    def dm_spec(d):
+        spec = {k: v for k, v in dataclasses.asdict(d).items() if k != "base_dir"}
+        spec["controllers"] = {c: _inputs.autopilot(c, d.base_dir).to_dict()
+                               for c in d.controllers}
+        spec["scenario"] = scenario_spec(_inputs.scenario(d.scenario, d.base_dir))
+        return spec
+
+    b = campaign.base_dir
+    return {"name": campaign.name, "seed": campaign.seed,
+            "controllers": {c: _inputs.autopilot(c, b).to_dict() for c in campaign.controllers},
+            "scenarios": {n: scenario_spec(_inputs.scenario(n, b)) for n in campaign.scenarios},
+            "dispersions": [[d.quantity, d.distribution, [list(kv) for kv in d.params],
+                             None if d.truncate is None else list(d.truncate)]
+                            for d in campaign.dispersions],
+            "modes": campaign.modes, "dt_s": campaign.dt_s, "t_final_s": campaign.t_final_s,
+            "atmosphere": campaign.atmosphere, "atmospheres": dict(campaign.atmospheres),
+            "delay_margin": None if campaign.delay_margin is None
+            else dm_spec(campaign.delay_margin)}
+
+
+def _check_fingerprint(campaign: Campaign, out: Path) -> None:
+    """Record the campaign beside its tables, or, when they exist (``--resume``, ``--only``),
+    refuse a campaign that is not the one that made them: its rows would be mixed."""
+    import json
+
+    from l1hsv._io import atomic_write
+
+    path = out / FINGERPRINT
+    mine = json.loads(json.dumps(fingerprint(campaign)))     # as it reads back
+    if path.is_file():
+        theirs = json.loads(path.read_text())
+        changed = [k for k in sorted(set(mine) | set(theirs)) if mine.get(k) != theirs.get(k)]
+        if changed:
+            raise ParameterError("--out", f"the table in {str(out)!r} was made by another "
+                                 f"campaign (it differs in {', '.join(changed)}): its rows "
+                                 f"would be mixed with this one's; use another --out")
+        return
+    out.mkdir(parents=True, exist_ok=True)
+    atomic_write(path, lambda p: Path(p).write_text(json.dumps(mine, indent=1) + "\n"))
+
+
 def _run_campaign(campaign, out, workers, resume, only, progress, flush_every_s, scheduler,
                   pool) -> RunTable:
     import os
@@ -677,6 +785,7 @@ def _run_campaign(campaign, out, workers, resume, only, progress, flush_every_s,
     if (table.parts() or (dm_table and dm_table.parts())) and not resume and only is None:
         raise ParameterError("--out", f"{out} already holds a campaign table; use --resume to "
                                       f"complete it or another folder")
+    _check_fingerprint(campaign, out)
     done = table.done() if resume or only is not None else set()
     mc_keys = [k for k in campaign.keys(only) if k not in done]
     if only is not None and not mc_keys:
@@ -713,7 +822,7 @@ def _run_campaign(campaign, out, workers, resume, only, progress, flush_every_s,
 
     from l1hsv.sim.ensemble import one_blas_thread
 
-    with one_blas_thread():           # in this process; the workers: _one_blas_thread
+    with one_blas_thread():           # in this process; the workers: _worker_start
         try:
             if scheduler is not None:
                 _on_dask(campaign, todo, scheduler, workers, take)
@@ -728,7 +837,8 @@ def _run_campaign(campaign, out, workers, resume, only, progress, flush_every_s,
                 )
 
                 if pool == "processes":
-                    px = ProcessPoolExecutor(max_workers=workers, initializer=_one_blas_thread)
+                    px = ProcessPoolExecutor(max_workers=workers, initializer=_worker_start,
+                                             initargs=(os.getpid(),))
                 else:
                     px = ThreadPoolExecutor(max_workers=workers)
                 with px:

@@ -321,10 +321,23 @@ def delay_margin_from_dict(t: Mapping, base_dir=".") -> DelayMarginSpec:
     # each name loads, before any search runs (as the Monte Carlo part's names)
     _inputs.check_loads(f"{where}.controllers", cs, _inputs.autopilot, base_dir)
     _inputs.check_loads(f"{where}.scenario", [t["scenario"]], _inputs.scenario, base_dir)
+    tf, ff = num("t_final_s", None, 0.0, 1e5), num("final_fraction", 0.1, 0.0, 1.0)
+    sc = _inputs.scenario(t["scenario"], base_dir)
+    end, t_step = (sc.t_final_s if tf is None else tf), sc.event_time_s()
+    # grows() compares a window right after the step with one as long at the end
+    if not (math.isfinite(t_step) and t_step + 2.0 * ff * end < end):
+        raise ParameterError(f"{where}.t_final_s", f"the runs end at {end:g} s: they must last "
+                             f"past the command step at {t_step:g} s by more than twice the "
+                             f"final window ({ff:g} of the run), to tell a decaying oscillation "
+                             f"from a growing one")
+    for c in cs:
+        ap = _inputs.autopilot(c, base_dir)
+        ratio = ap.sample_time_s / dt if ap.law == "piecewise" else 1.0
+        if round(ratio) < 1 or abs(ratio - round(ratio)) > 1e-9 * ratio:
+            raise ParameterError(f"{where}.dt_s", f"{dt:g} s does not divide the sample time "
+                                 f"{ap.sample_time_s:g} s of the piecewise law of {c!r}")
     return DelayMarginSpec(tuple(cs), t["scenario"], tuple(float(g) for g in gs), tuple(ch),
-                           mx, res, dt, num("t_final_s", None, 0.0, 1e5),
-                           num("track_tol_pct", 10.0, 0.0, 100.0),
-                           num("final_fraction", 0.1, 0.0, 1.0),
+                           mx, res, dt, tf, num("track_tol_pct", 10.0, 0.0, 100.0), ff,
                            num("modes", 1, 0, MAX_MODES, int), atm, str(base_dir))
 
 
