@@ -113,6 +113,24 @@ def test_a_bad_campaign_is_refused_with_the_key_named(data, field):
     assert exc.value.field == field
 
 
+def test_the_python_api_takes_numpy_numbers_and_refuses_bad_arguments(tmp_path):
+    """numpy's integers and floats are numbers in a campaign's mapping; run_campaign names a
+    bad worker count and an output path that is a file."""
+    c = campaign_from_dict(_with(campaign__runs=np.int64(2), campaign__seed=np.int64(11),
+                                 campaign__t_final_s=np.float64(60.0)))
+    assert c.runs == 2 and c.seed == 11
+    for bad in (0, -1, "2", 1.5, True):
+        with pytest.raises(ParameterError) as e:
+            run_campaign(c, tmp_path / "o", workers=bad)
+        assert e.value.field == "workers"
+    f = tmp_path / "a-file"
+    f.write_text("x")
+    with pytest.raises(ParameterError, match="is a file") as e:
+        run_campaign(c, f, workers=1)
+    assert e.value.field == "out_dir" and f.read_text() == "x"
+    assert not (tmp_path / "o").exists()
+
+
 def test_each_draw_depends_on_its_index_alone():
     c = campaign_from_dict(BASE)
     big = c.with_runs(1000)
@@ -527,3 +545,18 @@ def _state(pid: int) -> str:
         return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
     except OSError:
         return "Z"
+
+
+def test_the_report_says_how_much_of_a_normal_its_truncation_cuts():
+    """A factor's normal is cut at 0 and a value's at 0 even without a truncate: the report
+    says so, with the share of the normal removed (Phi(-1) = 15.87 % for sigma = 1; half of a
+    value's normal of mean 0)."""
+    from l1hsv.studies.campaign import Dispersion
+    from l1hsv.studies.report import _cut
+
+    assert _cut(Dispersion("EI", "normal", (("sigma", 1.0),))) == \
+        ", truncated to > 0: the cut removes 15.9 % of the normal"
+    assert _cut(Dispersion("EI", "normal", (("sigma", 0.1),))) == ", truncated to > 0"
+    assert _cut(Dispersion("noise_q_rad_s", "normal", (("mean", 0.0), ("sigma", 1e-4)))) == \
+        ", truncated to >= 0: the cut removes 50 % of the normal"
+    assert _cut(Dispersion("EI", "uniform", (("low", 0.9), ("high", 1.1)))) == ""

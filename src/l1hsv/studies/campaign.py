@@ -43,6 +43,7 @@ from __future__ import annotations
 
 import itertools
 import math
+import numbers
 import time
 from collections.abc import Callable, Iterable, Mapping
 from dataclasses import dataclass, field
@@ -100,7 +101,7 @@ STATUSES = ("ok", "stiff", "diverged", "error")
 
 
 def _number(v) -> bool:
-    return not isinstance(v, bool) and isinstance(v, (int, float)) and math.isfinite(v)
+    return not isinstance(v, bool) and isinstance(v, numbers.Real) and math.isfinite(v)
 
 
 @dataclass(frozen=True)
@@ -150,7 +151,8 @@ class Dispersion:
         def check(key, v):
             ok = _number(v) and (v > 0 if self.is_factor or key == "sigma" else v >= 0)
             if modes:
-                ok = isinstance(v, int) and not isinstance(v, bool) and 1 <= v <= MAX_MODES
+                ok = isinstance(v, numbers.Integral) and not isinstance(v, bool) and \
+                    1 <= v <= MAX_MODES
             if not ok:
                 raise ParameterError(f"{where}.{key}", f"must be "
                                      f"{f'a whole number 1..{MAX_MODES}' if modes else what}, "
@@ -266,7 +268,8 @@ class Campaign:
 
 
 def _check_runs(runs, where) -> None:
-    if isinstance(runs, bool) or not isinstance(runs, int) or not 1 <= runs <= 10_000_000:
+    if isinstance(runs, bool) or not isinstance(runs, numbers.Integral) or \
+            not 1 <= runs <= 10_000_000:
         raise ParameterError(where, f"must be a whole number of runs in 1..1e7, got {runs!r}")
 
 
@@ -318,17 +321,18 @@ def campaign_from_dict(data: Mapping, base_dir=".", source: str = "<mapping>") -
     if c["runs"] != 0 or lists["controllers"]:
         _check_runs(c["runs"], "campaign.runs")
     seed = c["seed"]
-    if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
+    if isinstance(seed, bool) or not isinstance(seed, numbers.Integral) or seed < 0:
         raise ParameterError("campaign.seed", f"must be a whole number >= 0, got {seed!r}")
     modes = c.get("modes", 1)
-    if isinstance(modes, bool) or not isinstance(modes, int) or not 1 <= modes <= MAX_MODES:
+    if isinstance(modes, bool) or not isinstance(modes, numbers.Integral) or \
+            not 1 <= modes <= MAX_MODES:
         raise ParameterError("campaign.modes", f"must be a whole number in 1..{MAX_MODES}, got "
                                                f"{modes!r}")
     dt = c.get("dt_s", 2e-3)
-    if isinstance(dt, bool) or not isinstance(dt, (int, float)) or not 0 < dt <= 0.02:
+    if isinstance(dt, bool) or not isinstance(dt, numbers.Real) or not 0 < dt <= 0.02:
         raise ParameterError("campaign.dt_s", f"must be in (0, 0.02] s, got {dt!r}")
     tf = c.get("t_final_s")
-    if tf is not None and (isinstance(tf, bool) or not isinstance(tf, (int, float))
+    if tf is not None and (isinstance(tf, bool) or not isinstance(tf, numbers.Real)
                            or not 0 < tf <= 1e5):
         raise ParameterError("campaign.t_final_s", f"must be in (0, 1e5] s, got {tf!r}")
     atm = c.get("atmosphere", "us76")
@@ -360,7 +364,7 @@ def campaign_from_dict(data: Mapping, base_dir=".", source: str = "<mapping>") -
         tr = d.get("truncate")
         if tr is not None:
             if not (isinstance(tr, list) and len(tr) == 2 and all(
-                    isinstance(x, (int, float)) and not isinstance(x, bool) for x in tr)):
+                    isinstance(x, numbers.Real) and not isinstance(x, bool) for x in tr)):
                 raise ParameterError(f"dispersions.{q}.truncate", f"must be [low, high], got "
                                                                   f"{tr!r}")
             tr = (float(tr[0]), float(tr[1]))
@@ -708,10 +712,16 @@ def run_campaign(campaign: Campaign, out_dir, *, workers: int | None = None,
 
     if pool not in POOLS:
         raise ParameterError("pool", f"must be one of {POOLS}, got {pool!r}")
+    if workers is not None and (isinstance(workers, bool) or not isinstance(
+            workers, numbers.Integral) or workers < 1):
+        raise ParameterError("workers", f"must be a whole number >= 1, or None (the machine's "
+                                        f"cores), got {workers!r}")
     if scheduler is not None:
         _dask_api(scheduler)
 
     out = Path(out_dir)
+    if out.exists() and not out.is_dir():
+        raise ParameterError("out_dir", f"{str(out)!r} is a file, not a folder")
     created = not out.exists()
     try:
         return _run_campaign(campaign, out, workers, resume, only, progress, flush_every_s,
@@ -792,7 +802,7 @@ def _run_campaign(campaign, out, workers, resume, only, progress, flush_every_s,
         raise ParameterError("only", f"draw(s) {', '.join(map(str, sorted(set(only))))} are in "
                                      f"the table of {str(out)!r} already: nothing to fly "
                                      f"(another folder flies them again)")
-    workers = workers or os.cpu_count() or 1
+    workers = int(workers or os.cpu_count() or 1)
     if dm_table is not None and only is None:
         dm_done = dm_table.done() if resume else set()
         spec = campaign.delay_margin

@@ -146,8 +146,7 @@ def _monte_carlo_lines(campaign, df, out: Path, figures: bool) -> list[str]:
         p = ", ".join(f"{k} = " + (f"{v:g}" if isinstance(v, float) else
                                     "[" + ", ".join(f"{x:g}" for x in v) + "]")
                       for k, v in d.params)
-        tr = "" if d.truncate is None else f", truncated to [{d.truncate[0]:g}, {d.truncate[1]:g}]"
-        lines.append(f"- `{d.quantity}`: {d.distribution} ({p}{tr})")
+        lines.append(f"- `{d.quantity}`: {d.distribution} ({p}{_cut(d)})")
     if not campaign.dispersions:
         lines.append("- none (every run flies the nominal vehicle)")
     lines += ["", "## Success rate (completed stable) and spread", "",
@@ -211,3 +210,24 @@ def _monte_carlo_lines(campaign, df, out: Path, figures: bool) -> list[str]:
             lines.append(f"| {r['run']} | {r['controller']} | {r['scenario']} | {r['status']} | "
                          f"{str(r['message'])[:160]} |")
     return lines
+
+
+def _cut(d) -> str:
+    """How a normal dispersion is truncated, and the share of the normal the cut removes (a
+    factor is drawn > 0, a value >= 0, even without a ``truncate``: a wide normal loses a
+    part, and its draws' mean moves)."""
+    if d.distribution != "normal":
+        return ""
+    p = dict(d.params)
+    mean, sigma = p.get("mean", 1.0), p["sigma"]
+    lo, hi = d.truncate or (0.0, math.inf)
+
+    def cdf(x):
+        return 0.5 * math.erfc(-(x - mean) / (sigma * math.sqrt(2.0)))
+
+    share = 1.0 - (cdf(hi) - cdf(lo))
+    bounds = (f"[{lo:g}, {hi:g}]" if d.truncate is not None
+              else "> 0" if d.is_factor else ">= 0")
+    return f", truncated to {bounds}" + (f": the cut removes {100 * share:.3g} % of the normal"
+                                         if share >= 1e-3 else "")
+
