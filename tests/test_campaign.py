@@ -102,6 +102,15 @@ def _with(**changes):
     (_with(campaign__controllers=["paper-l1-piecewise"], campaign__dt_s=1.5e-3),
      "campaign.dt_s"),
     (_with(campaign__t_final_s=10.0), "campaign.t_final_s"),
+    # one autopilot or scenario under two names, a gain twice, a truncated uniform
+    (_with(campaign__controllers=["paper-l1", "paper-printed"]), "campaign.controllers"),
+    (_with(campaign__scenarios=["speed-step", str(Path(__file__).parents[1] / "examples"
+                                                  / "scenarios" / "speed-step.toml")]),
+     "campaign.scenarios"),
+    (BASE | {"delay_margin": {"controllers": ["mrac"], "scenario": "speed-step",
+                              "gammas": [1e3, 1e3]}}, "delay_margin.gammas"),
+    (_with(dispersions__EI={"distribution": "uniform", "low": 0.9, "high": 1.1,
+                            "truncate": [0.95, 1.05]}), "dispersions.EI.truncate"),
     (BASE | {"delay_margin": {"controllers": ["mrac"], "scenario": "speed-step",
                               "gammas": [1e3], "t_final_s": 30.0}}, "delay_margin.t_final_s"),
     (BASE | {"delay_margin": {"controllers": ["mrac"], "scenario": "speed-step",
@@ -560,3 +569,12 @@ def test_the_report_says_how_much_of_a_normal_its_truncation_cuts():
     assert _cut(Dispersion("noise_q_rad_s", "normal", (("mean", 0.0), ("sigma", 1e-4)))) == \
         ", truncated to >= 0: the cut removes 50 % of the normal"
     assert _cut(Dispersion("EI", "uniform", (("low", 0.9), ("high", 1.1)))) == ""
+
+
+@pytest.mark.parametrize("text", ["1,,2", "1,2,", "", "a", "1.5"])
+def test_only_refuses_a_list_with_a_typo(text):
+    from l1hsv.cli.campaign import _only
+
+    with pytest.raises(ParameterError) as e:
+        _only(text)
+    assert e.value.field == "--only"

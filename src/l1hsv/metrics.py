@@ -125,7 +125,8 @@ def step_metrics(ds: Result, channel: str, t_step_s: float, *, band: float = 0.0
     t = _time(ds)
     t_step = float(t_step_s)
     if not math.isfinite(t_step) or not t[0] <= t_step < t[-1]:
-        raise ParameterError("t_step_s", f"must lie in the run [{t[0]}, {t[-1]}) s, got {t_step_s}")
+        raise ParameterError("t_step_s", f"must lie in the run [{t[0]:g}, {t[-1]:g}) s, got "
+                                         f"{t_step:g}")
     y_name, r_name = CHANNEL_VARS[channel]
     y, r = _var(ds, y_name), _var(ds, r_name)
     u = CHANNEL_UNIT[channel]

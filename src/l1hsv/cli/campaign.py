@@ -34,7 +34,7 @@ def _only(text):
     if text is None:
         return None
     try:
-        out = [int(v) for v in text.split(",") if v.strip()]
+        out = [int(v) for v in text.split(",")]      # an empty item is a typo: refused
     except ValueError:
         raise ParameterError("--only", f"must be draw numbers separated by commas, got "
                                        f"{text!r}") from None

@@ -176,6 +176,9 @@ class Dispersion:
         if self.distribution == "uniform" and not p["low"] < p["high"]:
             raise ParameterError(f"{where}.low", f"must be below high ({p['high']!r}), got "
                                  f"{p['low']!r}")
+        if self.truncate is not None and self.distribution != "normal":
+            raise ParameterError(f"{where}.truncate", f"truncates a normal only (a "
+                                 f"{self.distribution} dispersion has its own bounds)")
         if self.truncate is not None:
             lo, hi = self.truncate
             centre = p.get("mean", 1.0 if self.is_factor else 0.0)
@@ -242,6 +245,9 @@ class Campaign:
     def draw(self, i: int) -> dict[str, float]:
         """The numbers of draw ``i`` (factors and values), in the order of
         :attr:`dispersions`."""
+        if not self.runs:
+            raise ParameterError("only", f"campaign {self.name!r} has no Monte Carlo runs "
+                                         f"(only [delay_margin])")
         if not 0 <= i < self.runs:
             raise ParameterError("only", f"run {i} is not in 0..{self.runs - 1}")
         rng = np.random.default_rng(np.random.SeedSequence(self.seed, spawn_key=(i,)))
@@ -318,6 +324,7 @@ def campaign_from_dict(data: Mapping, base_dir=".", source: str = "<mapping>") -
     # each name loads (a shipped autopilot or scenario, or a file beside the campaign's)
     _inputs.check_loads("campaign.controllers", lists["controllers"], _inputs.autopilot, base_dir)
     _inputs.check_loads("campaign.scenarios", lists["scenarios"], _inputs.scenario, base_dir)
+    _check_distinct(lists, base_dir)
     if c["runs"] != 0 or lists["controllers"]:
         _check_runs(c["runs"], "campaign.runs")
     seed = c["seed"]
@@ -375,6 +382,26 @@ def campaign_from_dict(data: Mapping, base_dir=".", source: str = "<mapping>") -
     return Campaign(c["name"], lists["controllers"], lists["scenarios"], int(c["runs"]),
                     int(seed), tuple(disp), int(modes), float(dt),
                     None if tf is None else float(tf), atm, per, str(base_dir), dm)
+
+
+def _check_distinct(lists, base_dir) -> None:
+    """Refuse two names of one controller or scenario (an alias, a file spelled two ways): they
+    would fly the same runs twice under two labels."""
+    import json
+
+    from l1hsv.sim.simulate import scenario_spec
+    from l1hsv.studies import _inputs
+
+    for key, what, spec in (
+            ("controllers", "autopilot", lambda n: _inputs.autopilot(n, base_dir).to_dict()),
+            ("scenarios", "scenario", lambda n: scenario_spec(_inputs.scenario(n, base_dir)))):
+        seen: dict[str, str] = {}
+        for name in lists[key]:
+            k = json.dumps(spec(name), sort_keys=True, default=str)
+            if k in seen:
+                raise ParameterError(f"campaign.{key}", f"{seen[k]!r} and {name!r} are the same "
+                                     f"{what}: its runs would be flown twice")
+            seen[k] = name
 
 
 def _check_flyable(lists, dt: float, t_final: float | None, base_dir) -> None:

@@ -289,6 +289,8 @@ def delay_margin_from_dict(t: Mapping, base_dir=".") -> DelayMarginSpec:
             not isinstance(g, bool) and isinstance(g, (int, float)) and math.isfinite(g)
             and g > 0 for g in gs)):
         raise ParameterError(f"{where}.gammas", f"must be a list of positive gains, got {gs!r}")
+    if len(set(gs)) != len(gs):
+        raise ParameterError(f"{where}.gammas", f"names a gain twice: {gs!r}")
     ch = t.get("channels", list(DELAY_CHANNELS))
     if not (isinstance(ch, list) and ch and all(c in DELAY_CHANNELS for c in ch)):
         raise ParameterError(f"{where}.channels", f"must be a list of {list(DELAY_CHANNELS)}, "

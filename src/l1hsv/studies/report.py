@@ -208,7 +208,7 @@ def _monte_carlo_lines(campaign, df, out: Path, figures: bool) -> list[str]:
                   "message |", "| --- | --- | --- | --- | --- |"]
         for _, r in failed.head(20).iterrows():
             lines.append(f"| {r['run']} | {r['controller']} | {r['scenario']} | {r['status']} | "
-                         f"{str(r['message'])[:160]} |")
+                         f"{_short(str(r['message']))} |")
     return lines
 
 
@@ -230,4 +230,14 @@ def _cut(d) -> str:
               else "> 0" if d.is_factor else ">= 0")
     return f", truncated to {bounds}" + (f": the cut removes {100 * share:.3g} % of the normal"
                                          if share >= 1e-3 else "")
+
+
+def _short(text: str, n: int = 200) -> str:
+    """``text`` cut at a word before ``n`` characters, with an ellipsis, and with the table's
+    separator escaped (the whole message is in the table's ``message`` column)."""
+    text = text.replace("|", "\\|")
+    if len(text) <= n:
+        return text
+    cut = text[:n].rsplit(" ", 1)[0]
+    return cut + " ..."
 
