@@ -57,8 +57,20 @@ def test_key_covers_what_compiled_code_depends_on():
               "l1/layout.py", "l1/projection.py", "sim/engine.py", "autopilot/cascade.py"):
         assert f in rel, f
     # front-end modules do not force a recompile when edited
-    for f in ("cli/__init__.py", "plots.py", "report.py", "cli/simulate.py", "cli/vehicle.py"):
+    for f in ("cli/__init__.py", "plots.py", "report.py", "cli/simulate.py", "cli/vehicle.py",
+              "sim/simulate.py", "sim/ensemble.py", "metrics.py", "studies/campaign.py"):
         assert f not in rel, f
+
+
+def test_a_compiled_module_may_import_the_package_itself():
+    """``import l1hsv`` or ``from l1hsv import x`` in a compiled module names the package's
+    ``__init__.py`` (it used to raise inside the key's computation, breaking every import)."""
+    from l1hsv._numba import _module_file
+
+    assert _module_file("l1hsv") == SRC / "__init__.py"
+    assert _module_file("l1hsv.sim.engine") == SRC / "sim" / "engine.py"
+    assert _module_file("l1hsv.sim") == SRC / "sim" / "__init__.py"
+    assert _module_file("l1hsv.nothing_here") is None
 
 
 def test_old_caches_are_pruned(tmp_path):

@@ -35,6 +35,8 @@ _IMPORT = re.compile(r"^[ \t]*(?:from[ \t]+(l1hsv(?:\.\w+)*)[ \t]+import[ \t]+(\
 
 def _module_file(name: str) -> Path | None:
     rel = Path(*name.split(".")[1:])
+    if not rel.parts:                    # "import l1hsv", "from l1hsv import x": the package
+        return _PACKAGE_DIR / "__init__.py"
     for cand in (_PACKAGE_DIR / rel.with_suffix(".py"), _PACKAGE_DIR / rel / "__init__.py"):
         if cand.is_file():
             return cand

@@ -47,7 +47,8 @@ class TransferFilter:
         if num.size >= den.size:
             raise DesignError(
                 "D",
-                f"D(s) must be strictly proper (deg num {num.size - 1} < deg den {den.size - 1})",
+                f"D(s) must be strictly proper: its numerator's degree ({num.size - 1}) must be "
+                f"below its denominator's ({den.size - 1})",
             )
         poles = np.roots(den)
         for p in poles:
