@@ -257,6 +257,18 @@ NOISE_PERIOD_S = 0.01
 MAX_DELAY_S = 1.0
 
 
+def check_sampling(autopilot, dt: float, key: str = "dt", name: str | None = None) -> None:
+    """A piecewise law samples every ``sample_time_s``: refuse a step ``dt`` that does not
+    divide it, naming ``key`` (and the autopilot's ``name`` if given)."""
+    if autopilot.law != "piecewise":
+        return
+    ratio = autopilot.sample_time_s / dt
+    if round(ratio) < 1 or abs(ratio - round(ratio)) > 1e-9 * ratio:
+        of = "" if name is None else f" of {name!r}"
+        raise ParameterError(key, f"the piecewise law{of} samples every "
+                                  f"{autopilot.sample_time_s:g} s: dt = {dt:g} s must divide it")
+
+
 def check_delays(input_delay_s, dt) -> tuple[float, float]:
     """The input delays per :data:`l1hsv.sim.engine.DELAY_CHANNELS` from ``{"thrust": s,
     "elevator": s}`` (missing: 0); each 0 or in [dt, :data:`MAX_DELAY_S`]."""
@@ -568,12 +580,7 @@ def prepare(vehicle: Vehicle | None = None, autopilot: AutopilotConfig | str | N
                                                f"got {type(initial_offset).__name__}")
     _check_step(dt, t_final)
     _check_commands(scenario, t_final)
-    if autopilot.law == "piecewise":
-        ratio = autopilot.sample_time_s / dt
-        if round(ratio) < 1 or abs(ratio - round(ratio)) > 1e-9 * ratio:
-            raise ParameterError("dt", f"the piecewise law samples every "
-                                       f"{autopilot.sample_time_s:g} s: dt = {dt:g} s must "
-                                       f"divide it")
+    check_sampling(autopilot, dt)
     if not (isinstance(log_dt, (int, float)) and math.isfinite(log_dt) and log_dt >= dt):
         raise ParameterError("log_dt", f"must be >= dt = {dt!r} s, got {log_dt!r}")
     if scenario.outer not in ("gamma", "altitude"):

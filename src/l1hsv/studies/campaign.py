@@ -408,16 +408,11 @@ def _check_flyable(lists, dt: float, t_final: float | None, base_dir) -> None:
     """Refuse at load what would make every run of a controller or a scenario an error: a
     piecewise law whose sample time the step does not divide, a run that ends before (or at)
     its scenario's command changes (no step to measure)."""
+    from l1hsv.sim.simulate import check_sampling
     from l1hsv.studies import _inputs
 
     for name in lists["controllers"]:
-        ap = _inputs.autopilot(name, base_dir)
-        if ap.law == "piecewise":
-            ratio = ap.sample_time_s / dt
-            if round(ratio) < 1 or abs(ratio - round(ratio)) > 1e-9 * ratio:
-                raise ParameterError("campaign.dt_s", f"{dt:g} s does not divide the sample "
-                                     f"time {ap.sample_time_s:g} s of the piecewise law of "
-                                     f"{name!r}")
+        check_sampling(_inputs.autopilot(name, base_dir), dt, "campaign.dt_s", name)
     for name in lists["scenarios"]:
         sc = _inputs.scenario(name, base_dir)
         end = sc.t_final_s if t_final is None else t_final

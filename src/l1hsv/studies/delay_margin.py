@@ -332,12 +332,10 @@ def delay_margin_from_dict(t: Mapping, base_dir=".") -> DelayMarginSpec:
                              f"past the command step at {t_step:g} s by more than twice the "
                              f"final window ({ff:g} of the run), to tell a decaying oscillation "
                              f"from a growing one")
+    from l1hsv.sim.simulate import check_sampling
+
     for c in cs:
-        ap = _inputs.autopilot(c, base_dir)
-        ratio = ap.sample_time_s / dt if ap.law == "piecewise" else 1.0
-        if round(ratio) < 1 or abs(ratio - round(ratio)) > 1e-9 * ratio:
-            raise ParameterError(f"{where}.dt_s", f"{dt:g} s does not divide the sample time "
-                                 f"{ap.sample_time_s:g} s of the piecewise law of {c!r}")
+        check_sampling(_inputs.autopilot(c, base_dir), dt, f"{where}.dt_s", c)
     return DelayMarginSpec(tuple(cs), t["scenario"], tuple(float(g) for g in gs), tuple(ch),
                            mx, res, dt, tf, num("track_tol_pct", 10.0, 0.0, 100.0), ff,
                            num("modes", 1, 0, MAX_MODES, int), atm, str(base_dir))
