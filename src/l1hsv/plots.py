@@ -258,9 +258,10 @@ def _campaign_panels(df, width: float, height: float):
                  for ax, sc in zip(axes, scenarios, strict=True)]
 
 
-def campaign_histograms(df, metric: str, path) -> Path:
-    """Histograms of ``metric`` (a column of a campaign table) per controller, side by side,
-    one panel per scenario, the runs that failed left out; written atomically to ``path``."""
+def campaign_histograms(df, metric: str, path, label: str | None = None) -> Path:
+    """Histograms of ``metric`` (a column of a campaign table; ``label`` its axis label,
+    default the column's name) per controller, side by side, one panel per scenario, the runs
+    that failed left out; written atomically to ``path``."""
     path = Path(path)
     fig, panels = _campaign_panels(df, 5.0, 3.6)
     for ax, sc, sub in panels:
@@ -276,7 +277,7 @@ def campaign_histograms(df, metric: str, path) -> Path:
         else:
             ax.text(0.5, 0.5, "no value", ha="center", va="center", transform=ax.transAxes)
         ax.set_title(sc)
-        ax.set_xlabel(metric)
+        ax.set_xlabel(label or metric)
         ax.set_ylabel("runs")
         if finite:
             ax.legend(fontsize=8)
@@ -285,9 +286,10 @@ def campaign_histograms(df, metric: str, path) -> Path:
     return _savefig_atomic(fig, path)
 
 
-def campaign_bands(df, dt_s: float, path) -> Path:
+def campaign_bands(df, dt_s: float, path, ylabels: dict[str, str] | None = None) -> Path:
     """The primary response's 5/50/95 % percentile band per controller against the command, one
-    panel per scenario, over the runs that completed; written atomically to ``path``."""
+    panel per scenario (``ylabels``: each one's axis label, with its unit), over the runs that
+    completed; written atomically to ``path``."""
     path = Path(path)
     fig, panels = _campaign_panels(df, 5.5, 3.8)
     for ax, sc, sub in panels:
@@ -313,6 +315,8 @@ def campaign_bands(df, dt_s: float, path) -> Path:
                     transform=ax.transAxes)
         ax.set_title(f"{sc}: 5-95 % band")
         ax.set_xlabel("time [s]")
+        if ylabels and sc in ylabels:
+            ax.set_ylabel(ylabels[sc])
     fig.tight_layout()
     path.parent.mkdir(parents=True, exist_ok=True)
     return _savefig_atomic(fig, path)

@@ -118,6 +118,11 @@ def _delay_margin_lines(campaign, dm, out: Path, figures: bool) -> list[str]:
     return lines
 
 
+#: The axis label of a scenario's primary response (SI, as the table holds it).
+_PRIMARY_LABEL = {"gamma": "flight-path angle gamma [rad]", "speed": "speed V [m/s]",
+                  "altitude": "altitude h [m]"}
+
+
 def write_report(campaign, df, out_dir, figures: bool = True, dm=None) -> Path:
     """``report.md`` (and ``settling.png`` with ``figures``) in ``out_dir``; returns the
     report's path."""
@@ -195,10 +200,15 @@ def _monte_carlo_lines(campaign, df, out: Path, figures: bool) -> list[str]:
         from l1hsv.plots import campaign_bands, campaign_histograms
         from l1hsv.studies.campaign import TRAJECTORY_DT_S
 
-        campaign_histograms(df, "settling_time_to_command_s", out / "settling.png")
+        campaign_histograms(df, "settling_time_to_command_s", out / "settling.png",
+                            label="settling time to the command [s]")
         lines += ["", "![settling time per controller](settling.png)"]
         if "trajectory" in df:
-            campaign_bands(df, TRAJECTORY_DT_S, out / "bands.png")
+            from l1hsv.studies import _inputs
+
+            ylabels = {sc: _PRIMARY_LABEL[_inputs.scenario(sc, campaign.base_dir).primary]
+                       for sc in df["scenario"].unique()}
+            campaign_bands(df, TRAJECTORY_DT_S, out / "bands.png", ylabels=ylabels)
             lines += ["", "The primary response of the completed runs, 5-95 % band and median "
                       "per controller, against the command (SI units):", "",
                       "![percentile bands](bands.png)"]
