@@ -26,7 +26,9 @@ def run(args) -> int:
     from l1hsv.autopilot.config import load_autopilot
     from l1hsv.cli.vehicle import point_from_args
     from l1hsv.sim.analysis import analyze
+    from l1hsv.units import FT
 
+    _common.announce_compiles()
     speed, h, gamma = point_from_args(args)
     autopilot = load_autopilot(args.autopilot)
     with held():    # compiled code is never interrupted midway
@@ -38,7 +40,8 @@ def run(args) -> int:
         return 0
     ei = "" if args.ei_scale == 1.0 else f", EI x {args.ei_scale:g}"
     print(f"Closed loop of {args.autopilot} ({a.controller} law) at V = {speed:g} m/s, "
-          f"h = {h:.1f} m, gamma = {math.degrees(gamma):g} deg, {a.n_modes} mode(s){ei}, "
+          f"h = {h:.1f} m ({h / FT:,.0f} ft), gamma = {math.degrees(gamma):g} deg, "
+          f"{a.n_modes} mode(s){ei}, "
           f"{a.atmosphere}, outer loop {a.outer}: {len(a.states)} states, "
           f"{len(a.unstable)} unstable pole(s)")
     print(f"{'eigenvalue':>28s} {'f [Hz]':>9s} {'damping':>9s}  dominant state (loop)")

@@ -22,7 +22,8 @@ from l1hsv.autopilot.config import AutopilotConfig, load_autopilot
 from l1hsv.autopilot.synthesis import synthesize
 from l1hsv.errors import ParameterError
 from l1hsv.scenarios import Scenario, Start
-from l1hsv.sim.simulate import closed_loop_jacobian, pack
+from l1hsv.sim import engine as E
+from l1hsv.sim.simulate import closed_loop_jacobian, notice_compile, pack, structure_label
 from l1hsv.vehicle.linearize import linearize
 from l1hsv.vehicle.model import Vehicle
 from l1hsv.vehicle.trim import trim
@@ -114,6 +115,8 @@ def analyze(vehicle: Vehicle | None = None, autopilot: AutopilotConfig | str | N
     sc = Scenario("analysis", Start(speed, h, gamma_rad), {}, outer=outer,
                   primary="altitude" if outer == "altitude" else "gamma", t_final_s=1.0)
     pk = pack(vehicle, autopilot, gains, op, sc)
+    notice_compile(("derivative", pk.code), (E._bound_deriv(pk.code),),
+                   structure_label(vehicle.n_modes, autopilot) + " (its derivative)")
     J, J_aux = closed_loop_jacobian(pk, with_aux=True)
     order = ["pitch", "gamma", "velocity"] + (["altitude"] if outer == "altitude" else [])
     margins = loop_margins(pk, order, J, J_aux)
@@ -188,7 +191,6 @@ def loop_margins(pk, loops, A, A_aux, systems=None) -> dict[str, LoopMargins]:
     no signal at trim) are left out. ``systems``, a dict, receives each loop's (A, B, C, D)
     of T."""
     from l1hsv.autopilot.cascade import BREAKS, C_AP
-    from l1hsv.sim import engine as E
 
     n = pk.z0.size
     c0 = int(pk.data[E.D_C])
