@@ -132,6 +132,13 @@ def test_a_design_too_stiff_for_the_l1_norm_is_refused_at_once(monkeypatch, caps
     assert err.count("\n") == 1 and "pitch:" in err and "too stiff" in err
 
 
+def test_a_file_of_another_kind_is_named_with_what_is_expected(monkeypatch, capsys):
+    scenario = SRC.parent.parent / "examples" / "scenarios" / "speed-step.toml"
+    assert _main(monkeypatch, ["design-check", "--file", str(scenario)]) == 2
+    err = capsys.readouterr().err
+    assert f"--file {scenario}: " in err and "an L1 design file" in err
+
+
 @pytest.mark.parametrize("old, new, key", [
     ("D_num = [1.0]", "D_num = [1.0, 0.0]", "pitch.D_num/D_den"),       # not strictly proper
     ("omega_l = 0.5", "omega_l = 5.0", "pitch.omega_l/omega_h"),        # omega_l > omega_h
@@ -139,7 +146,7 @@ def test_a_design_too_stiff_for_the_l1_norm_is_refused_at_once(monkeypatch, caps
 def test_a_bad_design_names_the_file_keys(monkeypatch, capsys, tmp_path, old, new, key):
     path = _write(tmp_path, _paper_text().replace(old, new, 1))
     assert _main(monkeypatch, ["design-check", "--file", str(path)]) == 2
-    assert f"error: {key}:" in capsys.readouterr().err
+    assert f"error: --file {path}: {key}:" in capsys.readouterr().err
     assert _main(monkeypatch, ["design-check", "--file", str(tmp_path / "none.toml")]) == 2
     assert "error: --file:" in capsys.readouterr().err
 

@@ -36,9 +36,14 @@ def run(args) -> int:
         designs = load_l1_designs(args.file)
         checks = load_check_assumptions(args.file)
     except DesignError as exc:          # the file itself: the option that names it
-        if exc.field != "path":
+        if exc.field == "path":
+            raise DesignError("--file", exc.message) from None
+        if args.file is None:
             raise
-        raise DesignError("--file", exc.message) from None
+        # a key of the file: say which file, and what it should be
+        raise DesignError(f"--file {args.file}: {exc.field}",
+                          f"{exc.message} (an L1 design file: a table per loop, as "
+                          f"l1hsv's paper_l1.toml)") from None
     names = list(designs) if args.loop == "all" else [args.loop]
     results = []
     for name in names:
