@@ -258,6 +258,12 @@ def _campaign_panels(df, width: float, height: float):
                  for ax, sc in zip(axes, scenarios, strict=True)]
 
 
+def _shown(name: str) -> str:
+    """A campaign's controller or scenario as a figure names it: a file by its stem
+    (``../autopilots/narrow_notch.toml`` -> ``narrow_notch``), a shipped name as it is."""
+    return Path(name).stem if str(name).endswith(".toml") else str(name)
+
+
 def campaign_histograms(df, metric: str, path, label: str | None = None) -> Path:
     """Histograms of ``metric`` (a column of a campaign table; ``label`` its axis label,
     default the column's name) per controller, side by side, one panel per scenario, the runs
@@ -267,7 +273,7 @@ def campaign_histograms(df, metric: str, path, label: str | None = None) -> Path
     for ax, sc, sub in panels:
         data = [sub[sub["controller"] == c][metric].dropna().to_numpy()
                 for c in sorted(df["controller"].unique())]
-        labels = sorted(df["controller"].unique())
+        labels = [_shown(c) for c in sorted(df["controller"].unique())]
         finite = [d for d in data if d.size]
         if finite:
             lo = min(float(d.min()) for d in finite)
@@ -276,7 +282,7 @@ def campaign_histograms(df, metric: str, path, label: str | None = None) -> Path
             ax.hist(data, bins=bins, label=labels, alpha=0.8)
         else:
             ax.text(0.5, 0.5, "no value", ha="center", va="center", transform=ax.transAxes)
-        ax.set_title(sc)
+        ax.set_title(_shown(sc))
         ax.set_xlabel(label or metric)
         ax.set_ylabel("runs")
         if finite:
@@ -303,7 +309,7 @@ def campaign_bands(df, dt_s: float, path, ylabels: dict[str, str] | None = None)
             Y = np.stack([r[:n] for r in rows])
             t = np.arange(n) * dt_s
             lo, mid, hi = np.percentile(Y, [5, 50, 95], axis=0)
-            line = ax.plot(t, mid, label=f"{c} (median, {len(rows)} runs)")[0]
+            line = ax.plot(t, mid, label=f"{_shown(c)} (median, {len(rows)} runs)")[0]
             ax.fill_between(t, lo, hi, color=line.get_color(), alpha=0.25, linewidth=0)
             if cmd is None:
                 cmd = np.asarray(sub[sub["controller"] == c]["command"].iloc[0], dtype=float)[:n]
@@ -313,7 +319,7 @@ def campaign_bands(df, dt_s: float, path, ylabels: dict[str, str] | None = None)
         else:
             ax.text(0.5, 0.5, "no completed run", ha="center", va="center",
                     transform=ax.transAxes)
-        ax.set_title(f"{sc}: 5-95 % band")
+        ax.set_title(f"{_shown(sc)}: 5-95 % band")
         ax.set_xlabel("time [s]")
         if ylabels and sc in ylabels:
             ax.set_ylabel(ylabels[sc])
@@ -345,30 +351,31 @@ def delay_margin_plot(dm, path, hf_cutoff_hz: float) -> Path:
         m_ms = 1e3 * sub["margin_s"].to_numpy()
         hi = 1e3 * sub["bracket_hi_s"].to_numpy()
         if sub["gamma"].isna().all():        # no adaptation: one margin
-            ax_m.hlines(m_ms[0], *span, colors=color, label=f"{c} (no adaptation)")
+            ax_m.hlines(m_ms[0], *span, colors=color, label=f"{_shown(c)} (no adaptation)")
             ax_h.hlines(sub["delta_e_cmd_hf_rms_rad"].iloc[0] / DEG, *span, colors=color,
-                        label=c)
+                        label=_shown(c))
             continue
         g = sub["gamma"].to_numpy()
         err = np.where(np.isfinite(hi), hi - m_ms, 0.0)
         ax_m.errorbar(g, m_ms, yerr=[np.zeros_like(err), err], marker="o", color=color,
-                      capsize=3, label=c)
+                      capsize=3, label=_shown(c))
         bad = sub["fails_undelayed"].to_numpy(dtype=bool)
         if bad.any():
             ax_m.plot(g[bad], m_ms[bad], "x", color="k", ms=9,
                       label=None if marked else "fails without delay")
             marked = True
         ax_h.plot(g, sub["delta_e_cmd_hf_rms_rad"].to_numpy() / DEG, marker="o", color=color,
-                  label=c)
+                  label=_shown(c))
         a = sub["analytic_pitch_margin_s"].dropna()
         if len(a):
             a_ms = 1e3 * float(a.iloc[0])
             if a_ms <= top:
                 ax_m.hlines(a_ms, *span, colors=color, linestyles="--",
-                            label=f"{c}: reference system, pitch (analytic)")
+                            label=f"{_shown(c)}: reference system, pitch (analytic)")
             else:
                 ax_m.plot([], [], ls="--", color=color,
-                          label=f"{c}: reference system, pitch: {a_ms:.3g} ms (off scale)")
+                          label=f"{_shown(c)}: reference system, pitch: {a_ms:.3g} ms (off "
+                                f"scale)")
     ax_m.set_ylim(0.0, top)
     for ax in (ax_m, ax_h):
         ax.set_xscale("log")
