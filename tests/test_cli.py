@@ -58,7 +58,15 @@ def test_readable_tables(capsys):
     out = capsys.readouterr().out
     assert "paper" in out and "theta_deg" in out
     assert main(["linearize"]) == 0
-    assert "Ours beside the paper's" in capsys.readouterr().out
+    out = capsys.readouterr().out
+    assert "Ours beside the paper's" in out
+    # the model's multiple zero, split by the eigensolver into tiny roots, is shown as zero,
+    # without a damping ratio; every other mode keeps its frequency and damping
+    modes = out.split("Modes of the full system")[1].split("Subsystem blocks")[0]
+    tiny = [row for row in modes.splitlines() if "zero within round-off)" in row]
+    assert len(tiny) == 2 and all(" n/a " in row for row in tiny)
+    assert "2 mode(s) below 1e-05 of the largest eigenvalue" in modes
+    assert "2.292" in modes and "0.01031" in modes            # the flexible mode as before
 
 
 @pytest.mark.parametrize("args,needle", [

@@ -10,6 +10,12 @@ import sys
 
 from l1hsv.cli import _common
 
+#: An eigenvalue below this fraction of the largest is shown as zero within round-off (chosen:
+#: at the paper's trim point a triple zero of the 9-state model comes out at 2.5e-6 to 4.1e-6
+#: 1/s, 3e-7 of the largest, 14.4 1/s; the slowest true mode there is at 0.039 1/s, 2.7e-3 of
+#: it, and in the frozen atmosphere the speed's at 1.9e-3 1/s, 1.3e-4 of it).
+ZERO_RELATIVE = 1e-5
+
 
 def add_point_options(p):
     """--speed, --altitude-ft | --altitude-m, --gamma-deg, --modes, --atmosphere, --json."""
@@ -137,10 +143,25 @@ def run_linearize(args) -> int:
           f"gamma = {d['gamma_deg']:g} deg ({len(lm.states)} states: {', '.join(lm.states)})")
     print("\nModes of the full system")
     print(f"{'eigenvalue':>26s} {'f [Hz]':>9s} {'zeta':>9s}  dominant state")
-    for m in lm.modes():
+    modes = lm.modes()
+    # below this, an eigenvalue is zero within round-off: a multiple zero (the altitude's
+    # integrator with the modes it couples to) comes out of eig split into tiny roots whose
+    # damping means nothing
+    zero = ZERO_RELATIVE * max((abs(m.eigenvalue) for m in modes), default=0.0)
+    tiny = 0
+    for m in modes:
         e = m.eigenvalue
-        print(f"{e.real:12.5g} {e.imag:+12.5g}j {m.frequency_hz:9.4g} {m.damping_ratio:9.4g}"
+        if abs(e) < zero:
+            tiny += 1
+            print(f"{e.real:12.5g} {e.imag:+12.5g}j {'n/a':>9s} {'n/a':>9s}  {m.dominant_state} "
+                  f"(zero within round-off)")
+            continue
+        zeta = "n/a" if math.isnan(m.damping_ratio) else f"{m.damping_ratio:.4g}"
+        print(f"{e.real:12.5g} {e.imag:+12.5g}j {m.frequency_hz:9.4g} {zeta:>9s}"
               f"  {m.dominant_state}")
+    if tiny:
+        print(f"  ({tiny} mode(s) below {ZERO_RELATIVE:g} of the largest eigenvalue, {zero:.2g} "
+              f"1/s: zero within round-off, a multiple zero split by the eigensolver)")
     print("\nSubsystem blocks (Section IV-A)")
     for name, blk in lm.subsystems().items():
         if name == "flexible_modes":
