@@ -52,6 +52,19 @@ def scenario(name: str, base_dir: str = "."):
     return _scenario(*_key(name, base_dir))
 
 
+def autopilot_content(name: str, base_dir: str = ".") -> dict:
+    """What the autopilot ``name`` is, JSON-ready (its configuration, not its name): two names
+    of one autopilot, or a file edited since, compare by it."""
+    return autopilot(name, base_dir).to_dict()
+
+
+def scenario_content(name: str, base_dir: str = ".") -> dict:
+    """What the scenario ``name`` flies, JSON-ready (:func:`l1hsv.sim.simulate.scenario_spec`)."""
+    from l1hsv.sim.simulate import scenario_spec
+
+    return scenario_spec(scenario(name, base_dir))
+
+
 def check_loads(key: str, names, load, base_dir: str) -> None:
     """Load each of ``names`` with ``load`` (:func:`autopilot` or :func:`scenario`): a study
     whose every run would fail on one is refused when its file is read, by ``key``."""

@@ -389,15 +389,13 @@ def _check_distinct(lists, base_dir) -> None:
     would fly the same runs twice under two labels."""
     import json
 
-    from l1hsv.sim.simulate import scenario_spec
     from l1hsv.studies import _inputs
 
-    for key, what, spec in (
-            ("controllers", "autopilot", lambda n: _inputs.autopilot(n, base_dir).to_dict()),
-            ("scenarios", "scenario", lambda n: scenario_spec(_inputs.scenario(n, base_dir)))):
+    for key, what, content in (("controllers", "autopilot", _inputs.autopilot_content),
+                               ("scenarios", "scenario", _inputs.scenario_content)):
         seen: dict[str, str] = {}
         for name in lists[key]:
-            k = json.dumps(spec(name), sort_keys=True, default=str)
+            k = json.dumps(content(name, base_dir), sort_keys=True, default=str)
             if k in seen:
                 raise ParameterError(f"campaign.{key}", f"{seen[k]!r} and {name!r} are the same "
                                      f"{what}: its runs would be flown twice")
@@ -764,20 +762,18 @@ def fingerprint(campaign: Campaign) -> dict:
     autopilot file is another campaign)."""
     import dataclasses
 
-    from l1hsv.sim.simulate import scenario_spec
-    from l1hsv.studies import _inputs
+    from l1hsv.studies._inputs import autopilot_content, scenario_content
 
     def dm_spec(d):
         spec = {k: v for k, v in dataclasses.asdict(d).items() if k != "base_dir"}
-        spec["controllers"] = {c: _inputs.autopilot(c, d.base_dir).to_dict()
-                               for c in d.controllers}
-        spec["scenario"] = scenario_spec(_inputs.scenario(d.scenario, d.base_dir))
+        spec["controllers"] = {c: autopilot_content(c, d.base_dir) for c in d.controllers}
+        spec["scenario"] = scenario_content(d.scenario, d.base_dir)
         return spec
 
     b = campaign.base_dir
     return {"name": campaign.name, "seed": campaign.seed,
-            "controllers": {c: _inputs.autopilot(c, b).to_dict() for c in campaign.controllers},
-            "scenarios": {n: scenario_spec(_inputs.scenario(n, b)) for n in campaign.scenarios},
+            "controllers": {c: autopilot_content(c, b) for c in campaign.controllers},
+            "scenarios": {n: scenario_content(n, b) for n in campaign.scenarios},
             "dispersions": [[d.quantity, d.distribution, [list(kv) for kv in d.params],
                              None if d.truncate is None else list(d.truncate)]
                             for d in campaign.dispersions],
