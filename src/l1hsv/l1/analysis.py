@@ -163,10 +163,15 @@ def l1_norm(sys, rtol: float = 1e-6, atol: float = 1e-14, max_refinements: int =
     if wmax > 0:
         h = min(h, np.pi / (8.0 * wmax))
     slow = np.abs(eig.real).min()
-    # steps of the first level: the integral runs until the slowest mode has died out, in
-    # steps set by the fastest; refused when too many (a stiff system: compiled, uninterruptible
-    # work of hours, or an integer overflow), before any is done
-    steps0 = max(2.0 * lam[-1] * (40.0 + np.log(1.0 + 1.0 / rtol)) / h, 60.0 / (slow * h))
+
+    def level_steps(h):
+        """The steps of ``h`` (set by the fastest mode) the integral runs: by the decay of its
+        Lyapunov bound, and until the slowest mode has died out."""
+        return 2.0 * lam[-1] * (40.0 + np.log(1.0 + 1.0 / rtol)) / h, 60.0 / (slow * h)
+
+    # the first level's, refused when too many (a stiff system: compiled, uninterruptible work
+    # of hours, or an integer overflow), before any is done
+    steps0 = max(level_steps(h))
     if not steps0 <= MAX_L1_STEPS:
         raise DesignError("sys", f"too stiff for the L1-norm integration: eigenvalues from "
                                  f"{slow:.3g} to {np.abs(eig).max():.3g} 1/s in magnitude need "
@@ -174,8 +179,8 @@ def l1_norm(sys, rtol: float = 1e-6, atol: float = 1e-14, max_refinements: int =
     prev = None
     err = np.inf
     for level in range(max_refinements + 1):
-        max_steps = int(np.ceil(2.0 * lam[-1] * (40.0 + np.log(1.0 + 1.0 / rtol)) / h)) + 64
-        max_steps = max(max_steps, int(np.ceil(60.0 / (slow * h))))
+        by_bound, by_decay = level_steps(h)
+        max_steps = max(int(np.ceil(by_bound)) + 64, int(np.ceil(by_decay)))
         e_h = scipy.linalg.expm(a * h)
         ladder = np.array([scipy.linalg.expm(a * h / 2.0**j) for j in range(1, _BISECT_LEVELS)])
         vals = np.zeros((c.shape[0], b.shape[1]))

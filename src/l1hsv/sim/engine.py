@@ -186,12 +186,18 @@ def _delayed(t, sn, hist, ud):
 
 
 @njit(inline="always")
-def _record(hist, step, aux):
+def record_outputs(hist, step, thrust, de_cmd):
     """Put the controller's outputs at the start of step ``step`` (time ``(step - 1) dt``)
-    into the delay line."""
-    i = 2 + 2 * ((step - 1) % int(hist[1]))
-    hist[i] = aux[ctrl.AUX_T]
-    hist[i + 1] = aux[ctrl.AUX_DE_CMD]
+    into the delay line; with ``step`` 0, into every sample (the outputs at 0 held before 0).
+    The single-run and the lane loop alike."""
+    if step > 0:
+        i = 2 + 2 * ((step - 1) % int(hist[1]))
+        hist[i] = thrust
+        hist[i + 1] = de_cmd
+        return
+    for i in range(int(hist[1])):
+        hist[2 + 2 * i] = thrust
+        hist[3 + 2 * i] = de_cmd
 
 
 # ---- structure code ----------------------------------------------------------------------------
@@ -414,7 +420,7 @@ def _rk4(z, a, b, h, D, k1, k2, k3, k4, zt, aux, M, ws, hist, record, code, nz, 
         for i in range(N_AUX):
             AUX[row, i] = aux[i]
     if record > 0:
-        _record(hist, record, aux)
+        record_outputs(hist, record, aux[ctrl.AUX_T], aux[ctrl.AUX_DE_CMD])
     for i in range(nz):
         zt[i] = z[i] + h2 * k1[i]
     closed_loop_deriv(a + h2, zt, D, k2, aux, M, ws, hist, code, False, False)
@@ -467,9 +473,7 @@ def _integrate(z, dt, n_steps, log_every, D, env, TL, Z, AUX, work, aux, M, ws, 
     k1, k2, k3, k4, zt = work[0], work[1], work[2], work[3], work[4]
     if hist[0] > 0.0:                    # the delay line holds the outputs at 0 before 0
         closed_loop_deriv(0.0, z, D, k1, aux, M, ws, hist, code, False, True)
-        for i in range(int(hist[1])):
-            hist[2 + 2 * i] = aux[ctrl.AUX_T]
-            hist[3 + 2 * i] = aux[ctrl.AUX_DE_CMD]
+        record_outputs(hist, 0, aux[ctrl.AUX_T], aux[ctrl.AUX_DE_CMD])
     closed_loop_deriv(0.0, z, D, k1, aux, M, ws, hist, code, False, True)
     TL[0] = 0.0
     for i in range(nz):

@@ -66,7 +66,7 @@ def design_size(n, nd):
 #: The row offsets of :func:`offsets`, by name (multiply by :data:`B`).
 Rows = namedtuple("Rows", ["z", "k1", "zt", "z0", "m", "r", "trig", "air", "cmd", "y", "ud",
                            "flags", "ub", "aux", "xm", "sig", "p", "c", "ap", "designs", "pf",
-                           "dz", "bad", "clips", "out", "badz", "env"])
+                           "dz", "clips", "out", "badz", "env"])
 
 
 @njit(inline="always")
@@ -97,8 +97,7 @@ def offsets(code):
     oxm = oaux + E.N_AUX
     osig = oxm + 2
     odz = osig + ctrl.N_SIG
-    obad = odz + nz
-    ocl = obad + 1             # clips of the step, per lane
+    ocl = odz + nz             # clips of the step, per lane
     oout = ocl + 1             # first state outside the envelope (-1: none)
     obz = oout + 1             # first non-finite state (-1: none)
     oenv = obz + 1             # the envelope (8)
@@ -111,7 +110,7 @@ def offsets(code):
     opa = opv + design_size(sv[0], sv[1])
     opf = opa + design_size(sa[0], sa[1])
     return Rows(oz, ok1, ozt, oz0, om, orr, otr, oair, orc, oy, oud, ofl, oub, oaux, oxm, osig,
-                op, oc, oap, (opp, opg, opv, opa), opf, odz, obad, ocl, oout, obz, oenv)
+                op, oc, oap, (opp, opg, opv, opa), opf, odz, ocl, oout, obz, oenv)
 
 
 
@@ -140,54 +139,62 @@ def lane_key(code: int, D: np.ndarray):
 
 # ---- scalar parts, lane by lane ------------------------------------------------------------------
 @kernel
-def _prepass(W, Dl, HIST, UDl, t, code, left, blocks, same_cmd):
+def _prepass(W, Dl, HIST, UDl, t, code, left, blocks, same):
     """What the vector loops read, at the states of the rows of zt: per lane the commands, the
-    measurement, the delayed outputs and the air; then the sines and cosines in lanes. With
-    ``same_cmd`` (every lane has the same command tables) the commands are looked up once."""
+    measurement, the delayed outputs and the air; then the sines and cosines in lanes. ``same``:
+    bit 0 set when every lane has the same command tables (the commands are looked up once),
+    bit 1 when no lane has sensor noise or an input delay (the measurement is the state, copied
+    in lanes; no delay flags; only the air lane by lane)."""
     numba.literally(code)
     (oz_, ok1, ozt, oz0, om, orr, otr, oair, orc, oy, oud, ofl, oub, oaux, oxm, osig,
-     op, oc, oap, odes, opf, odz, obad, ocl, oout, obz, oenv) = offsets(code)
+     op, oc, oap, odes, opf, odz, ocl, oout, obz, oenv) = offsets(code)
     oz = ozt
     bct, bcv, bco, bsn, batm = blocks
-    if same_cmd:
+    if same & 1:
         D = Dl[0]
         ct, cv, co = D[bct[0]:bct[1]], D[bcv[0]:bcv[1]], D[bco[0]:bco[1]]
         for k in range(3):
             v = E.interp_command(t, ct, cv, int(co[k]), int(co[k + 1]), left)
             for lane in range(B):
                 W[(orc + k) * B + lane] = v
-    for lane in range(B):
-        D = Dl[lane]
-        sn, atm = D[bsn[0]:bsn[1]], D[batm[0]:batm[1]]
-        if not same_cmd:
+    else:
+        for lane in range(B):
+            D = Dl[lane]
             ct, cv, co = D[bct[0]:bct[1]], D[bcv[0]:bcv[1]], D[bco[0]:bco[1]]
             for k in range(3):
-                W[(orc + k) * B + lane] = E.interp_command(t, ct, cv, int(co[k]),
-                                                           int(co[k + 1]), left)
-        nnoise = int(sn[E.SN_N])
-        jn = -1
-        if nnoise > 0:
-            x = t / sn[E.SN_PERIOD]
-            j = int(np.ceil(x - 1e-9)) - 1 if left else int(np.floor(x + 1e-9))
-            jn = E.SN_HEADER + E.N_MEASURED * min(max(j, 0), nnoise - 1)
+                W[(orc + k) * B + lane] = E.interp_command(t, ct, cv, int(co[k]), int(co[k + 1]),
+                                                           left)
+    if same & 2:
         for k in range(E.N_MEASURED):
-            v = W[(oz + k) * B + lane]
-            if jn >= 0:
-                v += sn[jn + k]
-            W[(oy + k) * B + lane] = v
-        hist = HIST[lane]
-        flags = E._delay_flags(sn, hist)
-        W[ofl * B + lane] = flags
-        if flags:
-            ud = UDl[lane]
-            E._delayed(t, sn, hist, ud)
-            W[oud * B + lane] = ud[0]
-            W[(oud + 1) * B + lane] = ud[1]
-        h = W[(oz + VK.H) * B + lane]
-        rho, _ = density_and_sound_speed(h, atm)
-        W[oair * B + lane] = rho
-        W[(oair + 1) * B + lane] = table_gravity(h, atm, W[(op + VK.P_G0) * B + lane],
-                                                 W[(op + VK.P_RE) * B + lane])
+            for lane in range(B):
+                W[(oy + k) * B + lane] = W[(oz + k) * B + lane]
+        for lane in range(B):
+            W[ofl * B + lane] = 0.0
+            _air(W, Dl[lane, batm[0]:batm[1]], oz, oair, op, lane)
+    else:
+        for lane in range(B):
+            D = Dl[lane]
+            sn, atm = D[bsn[0]:bsn[1]], D[batm[0]:batm[1]]
+            nnoise = int(sn[E.SN_N])
+            jn = -1
+            if nnoise > 0:
+                x = t / sn[E.SN_PERIOD]
+                j = int(np.ceil(x - 1e-9)) - 1 if left else int(np.floor(x + 1e-9))
+                jn = E.SN_HEADER + E.N_MEASURED * min(max(j, 0), nnoise - 1)
+            for k in range(E.N_MEASURED):
+                v = W[(oz + k) * B + lane]
+                if jn >= 0:
+                    v += sn[jn + k]
+                W[(oy + k) * B + lane] = v
+            hist = HIST[lane]
+            flags = E._delay_flags(sn, hist)
+            W[ofl * B + lane] = flags
+            if flags:
+                ud = UDl[lane]
+                E._delayed(t, sn, hist, ud)
+                W[oud * B + lane] = ud[0]
+                W[(oud + 1) * B + lane] = ud[1]
+            _air(W, atm, oz, oair, op, lane)
     # the sines and cosines of theta, gamma, delta_e (vehicle.trig.sin_cos): the polynomials in
     # every lane (packed), the C library's only in a lane with an angle beyond them
     far = (_trig_row(W, oz + VK.THETA, otr) + _trig_row(W, oz + VK.GAMMA, otr + 2)
@@ -199,6 +206,16 @@ def _prepass(W, Dl, HIST, UDl, t, code, left, blocks, same_cmd):
                 if not abs(x) <= SMALL_ANGLE:
                     W[(otr + 2 * k) * B + lane] = np.sin(x)
                     W[(otr + 2 * k + 1) * B + lane] = np.cos(x)
+
+
+@njit(inline="always")
+def _air(W, atm, oz, oair, op, lane):
+    """Lane ``lane``'s density and gravity at its altitude (atmosphere table ``atm``)."""
+    h = W[(oz + VK.H) * B + lane]
+    rho, _ = density_and_sound_speed(h, atm)
+    W[oair * B + lane] = rho
+    W[(oair + 1) * B + lane] = table_gravity(h, atm, W[(op + VK.P_G0) * B + lane],
+                                             W[(op + VK.P_RE) * B + lane])
 
 
 @njit(inline="always")
@@ -332,27 +349,31 @@ def _plant(W, code):
                 + sig * q * q * k1xi_i - mt * W[(ophl + i) * B + l] * t2)
 
     # the solve of M z = R as the engine's (solve_schur): the Schur complement of the constant
-    # modal block, an LDL^T solve of it (solve_spd), the modal rows; the lanes innermost (LLVM
-    # keeps the loops over the rows and columns; a lane loop inside them is what it vectorises)
-    obad = offs.bad
+    # modal block, an LDL^T solve of it (solve_spd, N = 4), the modal rows, then the state
+    # derivative. One lane loop with the 4 x 4 factorisation written out (every index a
+    # constant, the entries in locals): the same IEEE operations in the same order as
+    # solve_spd's loops, straight-line code that LLVM vectorises over the lanes (with the
+    # factorisation's loops over j, i, k left as loops it kept the lane loops inside them
+    # scalar: their offsets depend on the loop counters).
     ou2, oup = ou1 + n, ou1 + 2 * n
     for l in range(B):
-        W[obad * B + l] = 0.0
         cd = W[(otr + 5) * B + l]
         lx = W[(op + VK.P_A) * B + l] + W[(op + VK.P_L) * B + l] + W[(op + VK.P_D) * B + l] * cd
         e = W[(op + VK.P_D) * B + l] * cd
         s1p = W[(osc + VK.S1P) * B + l]
         s2p = W[(osc + VK.S2P) * B + l]
         spp = W[(osc + VK.SPP) * B + l]
-        W[(om + N + 1) * B + l] = W[(om + N + 1) * B + l] - W[(osc + VK.S11) * B + l]
-        W[(om + 2 * N + 1) * B + l] = (W[(om + 2 * N + 1) * B + l]
-                                       - (W[(osc + VK.S12) * B + l] + lx * s1p))
-        W[(om + 3 * N + 1) * B + l] = W[(om + 3 * N + 1) * B + l] - e * s1p
-        W[(om + 2 * N + 2) * B + l] = (W[(om + 2 * N + 2) * B + l]
-                                       - (W[(osc + VK.S22) * B + l]
-                                          + lx * (2.0 * s2p + lx * spp)))
-        W[(om + 3 * N + 2) * B + l] = W[(om + 3 * N + 2) * B + l] - e * (s2p + lx * spp)
-        W[(om + 3 * N + 3) * B + l] = W[(om + 3 * N + 3) * B + l] - e * e * spp
+        m00 = W[om * B + l]
+        m10 = W[(om + N) * B + l]
+        m20 = W[(om + 2 * N) * B + l]
+        m30 = W[(om + 3 * N) * B + l]
+        m11 = W[(om + N + 1) * B + l] - W[(osc + VK.S11) * B + l]
+        m21 = W[(om + 2 * N + 1) * B + l] - (W[(osc + VK.S12) * B + l] + lx * s1p)
+        m31 = W[(om + 3 * N + 1) * B + l] - e * s1p
+        m22 = (W[(om + 2 * N + 2) * B + l]
+               - (W[(osc + VK.S22) * B + l] + lx * (2.0 * s2p + lx * spp)))
+        m32 = W[(om + 3 * N + 2) * B + l] - e * (s2p + lx * spp)
+        m33 = W[(om + 3 * N + 3) * B + l] - e * e * spp
         a1 = 0.0
         a2 = 0.0
         ap = 0.0
@@ -364,75 +385,63 @@ def _plant(W, code):
             s = 0.0
             for j in range(n):
                 s += W[(oFi + i * n + j) * B + l] * W[(orr + 4 + j) * B + l]
-            W[(om + (4 + i) * N) * B + l] = s
-        W[(orr + 1) * B + l] = W[(orr + 1) * B + l] - a1
-        W[(orr + 2) * B + l] = W[(orr + 2) * B + l] - (a2 + lx * ap)
-        W[(orr + 3) * B + l] = W[(orr + 3) * B + l] - e * ap
-    for j in range(4):
-        ojj = om + j * N + j
-        for k in range(j):
-            ojk, okk = om + j * N + k, om + k * N + k
-            for l in range(B):
-                mjk = W[ojk * B + l]
-                W[ojj * B + l] = W[ojj * B + l] - mjk * mjk * W[okk * B + l]
-        for l in range(B):
-            s = W[ojj * B + l]
-            W[obad * B + l] = 1.0 if s <= 0.0 else W[obad * B + l]
-            if j > 0:
-                W[(om + j) * B + l] = 1.0 / s
-        for i in range(j + 1, 4):
-            oij = om + i * N + j
-            for k in range(j):
-                oik, ojk, okk = om + i * N + k, om + j * N + k, om + k * N + k
-                for l in range(B):
-                    W[oij * B + l] = (W[oij * B + l]
-                                      - W[oik * B + l] * W[ojk * B + l] * W[okk * B + l])
-            for l in range(B):
-                W[oij * B + l] = W[oij * B + l] * (1.0 / W[ojj * B + l])
-    for i in range(4):
-        for k in range(i):
-            oik = om + i * N + k
-            for l in range(B):
-                W[(orr + i) * B + l] = W[(orr + i) * B + l] - W[oik * B + l] * W[(orr + k) * B + l]
-    for l in range(B):
-        W[orr * B + l] = W[orr * B + l] / W[om * B + l]
-    for i in range(1, 4):
-        for l in range(B):
-            W[(orr + i) * B + l] = W[(orr + i) * B + l] * W[(om + i) * B + l]
-    for i in range(3, -1, -1):
-        for k in range(i + 1, 4):
-            oki = om + k * N + i
-            for l in range(B):
-                W[(orr + i) * B + l] = W[(orr + i) * B + l] - W[oki * B + l] * W[(orr + k) * B + l]
-    for l in range(B):
-        cd = W[(otr + 5) * B + l]
-        lx = W[(op + VK.P_A) * B + l] + W[(op + VK.P_L) * B + l] + W[(op + VK.P_D) * B + l] * cd
-        e = W[(op + VK.P_D) * B + l] * cd
-        y1, y2 = W[(orr + 1) * B + l], W[(orr + 2) * B + l]
-        c3 = y2 * lx + W[(orr + 3) * B + l] * e
-        for i in range(n):
-            W[(orr + 4 + i) * B + l] = (W[(om + (4 + i) * N) * B + l] - y1 * W[(ou1 + i) * B + l]
-                                        - y2 * W[(ou2 + i) * B + l] - c3 * W[(oup + i) * B + l])
-    for i in range(N):
-        for l in range(B):
-            W[(orr + i) * B + l] = np.nan if W[obad * B + l] != 0.0 else W[(orr + i) * B + l]
-
-    for l in range(B):
+            W[(om + (4 + i) * N) * B + l] = s          # F^-1 z_f
+        r0 = W[orr * B + l]
+        r1 = W[(orr + 1) * B + l] - a1
+        r2 = W[(orr + 2) * B + l] - (a2 + lx * ap)
+        r3 = W[(orr + 3) * B + l] - e * ap
+        # LDL^T: d_j the pivots, l_ij the multipliers (solve_spd's M[j, j], M[i, j])
+        d0 = m00
+        inv0 = 1.0 / d0
+        l10 = m10 * inv0
+        l20 = m20 * inv0
+        l30 = m30 * inv0
+        d1 = m11 - l10 * l10 * d0
+        inv1 = 1.0 / d1
+        l21 = (m21 - l20 * l10 * d0) * inv1
+        l31 = (m31 - l30 * l10 * d0) * inv1
+        d2 = m22 - l20 * l20 * d0 - l21 * l21 * d1
+        inv2 = 1.0 / d2
+        l32 = (m32 - l30 * l20 * d0 - l31 * l21 * d1) * inv2
+        d3 = m33 - l30 * l30 * d0 - l31 * l31 * d1 - l32 * l32 * d2
+        inv3 = 1.0 / d3
+        bad = (d0 <= 0.0) | (d1 <= 0.0) | (d2 <= 0.0) | (d3 <= 0.0)
+        # L y = b, D z = y, L^T x = z
+        y0 = r0
+        y1 = r1 - l10 * y0
+        y2 = r2 - l20 * y0 - l21 * y1
+        y3 = r3 - l30 * y0 - l31 * y1 - l32 * y2
+        y0 = y0 / d0
+        y1 = y1 * inv1
+        y2 = y2 * inv2
+        y3 = y3 * inv3
+        x3 = y3
+        x2 = y2 - l32 * x3
+        x1 = y1 - l21 * x2 - l31 * x3
+        x0 = y0 - l10 * x1 - l20 * x2 - l30 * x3
+        # a non-positive pivot: NaN (solve_spd's)
+        x0 = np.nan if bad else x0
+        x1 = np.nan if bad else x1
+        x2 = np.nan if bad else x2
+        x3 = np.nan if bad else x3
+        c3 = x2 * lx + x3 * e
+        # the state derivative (vehicle_rhs_sized)
         Vt = W[(oz + VK.V) * B + l]
         sth, cth = W[otr * B + l], W[(otr + 1) * B + l]
         sg, cg = W[(otr + 2) * B + l], W[(otr + 3) * B + l]
         sa, ca = sth * cg - cth * sg, cth * cg + sth * sg
-        z0, z1 = W[orr * B + l], W[(orr + 1) * B + l]
         W[(odz + VK.H) * B + l] = Vt * sg
-        W[(odz + VK.V) * B + l] = -z0 * ca + z1 * sa
-        W[(odz + VK.GAMMA) * B + l] = (-z0 * sa - z1 * ca) / Vt
+        W[(odz + VK.V) * B + l] = -x0 * ca + x1 * sa
+        W[(odz + VK.GAMMA) * B + l] = (-x0 * sa - x1 * ca) / Vt
         W[(odz + VK.THETA) * B + l] = W[(oz + VK.Q) * B + l]
-        W[(odz + VK.Q) * B + l] = W[(orr + 2) * B + l]
+        W[(odz + VK.Q) * B + l] = x2
         W[(odz + VK.DE) * B + l] = W[(oz + VK.DDE) * B + l]
-        W[(odz + VK.DDE) * B + l] = W[(orr + 3) * B + l]
+        W[(odz + VK.DDE) * B + l] = x3
         for i in range(n):
+            yf = (W[(om + (4 + i) * N) * B + l] - x1 * W[(ou1 + i) * B + l]
+                  - x2 * W[(ou2 + i) * B + l] - c3 * W[(oup + i) * B + l])
             W[(odz + VK.XI0 + i) * B + l] = W[(oz + VK.XI0 + n + i) * B + l]
-            W[(odz + VK.XI0 + n + i) * B + l] = W[(orr + 4 + i) * B + l]
+            W[(odz + VK.XI0 + n + i) * B + l] = np.nan if bad else yf
 
 
 # ---- the controller, in lanes ------------------------------------------------------------
@@ -632,19 +641,19 @@ def _cascade(W, code, monitor):
 
 
 @kernel
-def _deriv(W, Dl, HIST, UDl, t, code, left, monitor, blocks, same_cmd):
+def _deriv(W, Dl, HIST, UDl, t, code, left, monitor, blocks, same):
     """dz/dt of every lane's closed loop at ``t``: states at the rows of zt, derivative to
     the rows of dz (fixed rows: every offset a constant; the integrator copies in and out).
     The scalar pre-pass, the controller, the plant."""
     numba.literally(code)
     numba.literally(monitor)
-    _prepass(W, Dl, HIST, UDl, t, code, left, blocks, same_cmd)
+    _prepass(W, Dl, HIST, UDl, t, code, left, blocks, same)
     _cascade(W, code, monitor)
     _plant(W, code)
 
 
 @kernel
-def _eval(W, Dl, HIST, UDl, t, code, left, monitor, blocks, same_cmd):
+def _eval(W, Dl, HIST, UDl, t, code, left, monitor, blocks, same):
     """:func:`_deriv` on the states at rows z (copied into its fixed rows zt)."""
     numba.literally(code)
     numba.literally(monitor)
@@ -652,7 +661,7 @@ def _eval(W, Dl, HIST, UDl, t, code, left, monitor, blocks, same_cmd):
     nz = E._layout(code)[2]
     for i in range(nz * B):
         W[offs.zt * B + i] = W[offs.z * B + i]
-    _deriv(W, Dl, HIST, UDl, t, code, left, monitor, blocks, same_cmd)
+    _deriv(W, Dl, HIST, UDl, t, code, left, monitor, blocks, same)
 
 
 # ---- the integrator, in lanes ------------------------------------------------------------
@@ -668,16 +677,9 @@ def _stage(W, oz, ozt, oacc, odz, h, w, nz):
         W[ozt * B + i] = W[oz * B + i] + h * d
 
 
-@njit(inline="always")
-def _record_lane(hist, step, W, oaux, lane):
-    i = 2 + 2 * ((step - 1) % int(hist[1]))
-    hist[i] = W[(oaux + ctrl.AUX_T) * B + lane]
-    hist[i + 1] = W[(oaux + ctrl.AUX_DE_CMD) * B + lane]
-
-
 @kernel
 def _integrate(W, Dl, HIST, UDl, dt, n_steps, log_every, TL, ZL, AL, NL, OUT, live,
-               pending, blocks, same_cmd, tb, code):
+               pending, blocks, same, tb, code):
     """The stepping of :func:`run_lanes_compiled` on preallocated arrays: the loop of
     :func:`l1hsv.sim.engine._integrate` for every lane, ``live[lane]`` 1 while a lane runs.
     Fills the logs ``TL[lane]``, ``ZL[lane]``, ``AL[lane]``, the rows logged ``NL[lane]`` and
@@ -685,7 +687,7 @@ def _integrate(W, Dl, HIST, UDl, dt, n_steps, log_every, TL, ZL, AL, NL, OUT, li
     numba.literally(code)
     n_modes, nx, nz, ccode = E._layout(code)
     (oz, ok1, ozt, oz0, om, orr, otr, oair, orc, oy, oud, ofl, oub, oaux, oxm, osig,
-     op, oc, oap, odes, opf, odz, obad, ocl, oout, obz, oenv) = offsets(code)
+     op, oc, oap, odes, opf, odz, ocl, oout, obz, oenv) = offsets(code)
     end, (op_, og, ov, oa_, of), sp, sg, sv, sa = ctrl.layout(ccode, nx)
     n_log_rows = TL.shape[1]
     delays = False
@@ -693,14 +695,13 @@ def _integrate(W, Dl, HIST, UDl, dt, n_steps, log_every, TL, ZL, AL, NL, OUT, li
         if HIST[lane, 0] > 0.0:
             delays = True
     if delays:                           # the delay lines hold the outputs at 0 before 0
-        _eval(W, Dl, HIST, UDl, 0.0, code, False, True, blocks, same_cmd)
+        _eval(W, Dl, HIST, UDl, 0.0, code, False, True, blocks, same)
         for lane in range(B):
             hist = HIST[lane]
             if hist[0] > 0.0:
-                for i in range(int(hist[1])):
-                    hist[2 + 2 * i] = W[(oaux + ctrl.AUX_T) * B + lane]
-                    hist[3 + 2 * i] = W[(oaux + ctrl.AUX_DE_CMD) * B + lane]
-    _eval(W, Dl, HIST, UDl, 0.0, code, False, True, blocks, same_cmd)
+                E.record_outputs(hist, 0, W[(oaux + ctrl.AUX_T) * B + lane],
+                                 W[(oaux + ctrl.AUX_DE_CMD) * B + lane])
+    _eval(W, Dl, HIST, UDl, 0.0, code, False, True, blocks, same)
     n_live = 0
     for lane in range(B):
         TL[lane, 0] = 0.0
@@ -731,7 +732,7 @@ def _integrate(W, Dl, HIST, UDl, dt, n_steps, log_every, TL, ZL, AL, NL, OUT, li
         while True:                      # split the step at breakpoints strictly inside it
             b, h_, ib = E.split_step(tb, ib, a, t0, t1, dt)
             h2 = 0.5 * h_
-            _eval(W, Dl, HIST, UDl, a, code, False, True, blocks, same_cmd)
+            _eval(W, Dl, HIST, UDl, a, code, False, True, blocks, same)
             for lane in range(B):
                 if not live[lane]:
                     continue
@@ -742,18 +743,19 @@ def _integrate(W, Dl, HIST, UDl, dt, n_steps, log_every, TL, ZL, AL, NL, OUT, li
                         for i in range(E.N_AUX):
                             AL[lane, row, i] = W[(oaux + i) * B + lane]
                     if HIST[lane, 0] > 0.0:
-                        _record_lane(HIST[lane], step, W, oaux, lane)
+                        E.record_outputs(HIST[lane], step, W[(oaux + ctrl.AUX_T) * B + lane],
+                                         W[(oaux + ctrl.AUX_DE_CMD) * B + lane])
                 if rdt > OUT[lane, 5]:
                     OUT[lane, 5] = rdt
                 if rdt > E.STIFF_LIMIT and OUT[lane, 4] < 0:
                     OUT[lane, 4] = step
             # the stages' sum in rows ok1, the stage state in rows ozt: no copies in or out
             _stage(W, oz, ozt, ok1, odz, h2, 0.0, nz)
-            _deriv(W, Dl, HIST, UDl, a + h2, code, False, False, blocks, same_cmd)
+            _deriv(W, Dl, HIST, UDl, a + h2, code, False, False, blocks, same)
             _stage(W, oz, ozt, ok1, odz, h2, 2.0, nz)
-            _deriv(W, Dl, HIST, UDl, a + h2, code, False, False, blocks, same_cmd)
+            _deriv(W, Dl, HIST, UDl, a + h2, code, False, False, blocks, same)
             _stage(W, oz, ozt, ok1, odz, h_, 2.0, nz)
-            _deriv(W, Dl, HIST, UDl, b, code, True, False, blocks, same_cmd)
+            _deriv(W, Dl, HIST, UDl, b, code, True, False, blocks, same)
             h6 = h_ / 6.0
             for i in range(nz * B):
                 W[oz * B + i] = W[oz * B + i] + h6 * (W[ok1 * B + i] + W[odz * B + i])
@@ -803,7 +805,7 @@ def _integrate(W, Dl, HIST, UDl, dt, n_steps, log_every, TL, ZL, AL, NL, OUT, li
                 OUT[lane, 1] = step
                 OUT[lane, 2] = outside
         if explicit:                     # no next step for these lanes: evaluate them here
-            _eval(W, Dl, HIST, UDl, t1, code, False, True, blocks, same_cmd)
+            _eval(W, Dl, HIST, UDl, t1, code, False, True, blocks, same)
             for lane in range(B):
                 if pending[lane] <= -2:
                     row = -2 - pending[lane]
@@ -950,6 +952,11 @@ def run_lanes_compiled(Z0, Dl, ENV, live, dt, n_steps, log_every, code):
     for lane in range(B):
         hist = E.new_history(Dl[lane, blocks[3][0]:blocks[3][1]], dt)
         HIST[lane, :hist.size] = hist
+    quiet = True
+    for lane in range(B):
+        if HIST[lane, 0] > 0.0 or int(Dl[lane, blocks[3][0] + E.SN_N]) > 0:
+            quiet = False
+    same = (1 if same_cmd else 0) | (2 if quiet else 0)
     UDl = np.zeros((B, 2))
     n_log = n_steps // log_every + 1
     TL = np.empty((B, n_log + 1))
@@ -959,7 +966,7 @@ def run_lanes_compiled(Z0, Dl, ENV, live, dt, n_steps, log_every, code):
     OUT = np.zeros((B, 6))
     lv = live.copy()
     _integrate(W, Dl, HIST, UDl, dt, n_steps, log_every, TL, ZL, AL, NL, OUT, lv,
-               np.zeros(B, dtype=np.int64), blocks, same_cmd, tb, code)
+               np.zeros(B, dtype=np.int64), blocks, same, tb, code)
     return TL, ZL, AL, NL, OUT
 
 

@@ -145,15 +145,22 @@ def aero_forces(h, V, alpha, delta, P, atm):
     return qs * cl, qs * cd, qs * P[P_CBAR] * cm
 
 
+@njit(inline="always")
+def angles(x):
+    """The sines and cosines of theta, gamma, delta_e and alpha = theta - gamma (from theirs)
+    at the state ``x``: (sin theta, cos theta, sin gamma, cos gamma, sin delta_e, cos delta_e,
+    sin alpha, cos alpha)."""
+    sth, cth = sin_cos(x[THETA])
+    sg, cg = sin_cos(x[GAMMA])
+    sd, cd = sin_cos(x[DE])
+    return sth, cth, sg, cg, sd, cd, sth * cg - cth * sg, cth * cg + sth * sg
+
+
 @njit
 def assemble(x, u, P, atm, M, rhs):
     """Fill the mass matrix ``M`` and ``rhs = Q - h`` of ``M zdd = rhs`` (see module doc)."""
-    th, gam, de = x[THETA], x[GAMMA], x[DE]
-    sth, cth = sin_cos(th)
-    sg, cg = sin_cos(gam)
-    sd, cd = sin_cos(de)
-    assemble_trig(x, u, P, atm, M, rhs, sd, cd, sth, cth,
-                  sth * cg - cth * sg, cth * cg + sth * sg, int(P[P_N]), True)
+    sth, cth, _, _, sd, cd, sa, ca = angles(x)
+    assemble_trig(x, u, P, atm, M, rhs, sd, cd, sth, cth, sa, ca, int(P[P_N]), True)
 
 
 @njit(inline="always")
@@ -349,11 +356,8 @@ def vehicle_rhs_sized(x, u, P, atm, dx, M, z, n):
     """:func:`vehicle_rhs_ws` with the number of modes ``n`` (= ``P[P_N]``) given, inlined: the
     compiled simulator passes a compile-time constant, and the loops over the modes and the
     mass matrix get constant lengths (measured: 121 -> 91 ns per evaluation with one mode)."""
-    Vt, gam, th, de = x[V], x[GAMMA], x[THETA], x[DE]
-    sth, cth = sin_cos(th)
-    sg, cg = sin_cos(gam)
-    sd, cd = sin_cos(de)
-    sa, ca = sth * cg - cth * sg, cth * cg + sth * sg     # alpha = theta - gamma
+    Vt = x[V]
+    sth, cth, sg, cg, sd, cd, sa, ca = angles(x)
     assemble_trig(x, u, P, atm, M, z, sd, cd, sth, cth, sa, ca, n, False)
     solve_schur(M, z, P, n, cd)
     dx[H] = Vt * sg
