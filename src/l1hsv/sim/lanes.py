@@ -139,62 +139,54 @@ def lane_key(code: int, D: np.ndarray):
 
 # ---- scalar parts, lane by lane ------------------------------------------------------------------
 @kernel
-def _prepass(W, Dl, HIST, UDl, t, code, left, blocks, same):
+def _prepass(W, Dl, HIST, UDl, t, code, left, blocks, same_cmd):
     """What the vector loops read, at the states of the rows of zt: per lane the commands, the
-    measurement, the delayed outputs and the air; then the sines and cosines in lanes. ``same``:
-    bit 0 set when every lane has the same command tables (the commands are looked up once),
-    bit 1 when no lane has sensor noise or an input delay (the measurement is the state, copied
-    in lanes; no delay flags; only the air lane by lane)."""
+    measurement, the delayed outputs and the air; then the sines and cosines in lanes. With
+    ``same_cmd`` (every lane has the same command tables) the commands are looked up once."""
     numba.literally(code)
     (oz_, ok1, ozt, oz0, om, orr, otr, oair, orc, oy, oud, ofl, oub, oaux, oxm, osig,
      op, oc, oap, odes, opf, odz, ocl, oout, obz, oenv) = offsets(code)
     oz = ozt
     bct, bcv, bco, bsn, batm = blocks
-    if same & 1:
+    if same_cmd:
         D = Dl[0]
         ct, cv, co = D[bct[0]:bct[1]], D[bcv[0]:bcv[1]], D[bco[0]:bco[1]]
         for k in range(3):
             v = E.interp_command(t, ct, cv, int(co[k]), int(co[k + 1]), left)
             for lane in range(B):
                 W[(orc + k) * B + lane] = v
-    else:
-        for lane in range(B):
-            D = Dl[lane]
+    for lane in range(B):
+        D = Dl[lane]
+        sn, atm = D[bsn[0]:bsn[1]], D[batm[0]:batm[1]]
+        if not same_cmd:
             ct, cv, co = D[bct[0]:bct[1]], D[bcv[0]:bcv[1]], D[bco[0]:bco[1]]
             for k in range(3):
-                W[(orc + k) * B + lane] = E.interp_command(t, ct, cv, int(co[k]), int(co[k + 1]),
-                                                           left)
-    if same & 2:
+                W[(orc + k) * B + lane] = E.interp_command(t, ct, cv, int(co[k]),
+                                                           int(co[k + 1]), left)
+        nnoise = int(sn[E.SN_N])
+        jn = -1
+        if nnoise > 0:
+            x = t / sn[E.SN_PERIOD]
+            j = int(np.ceil(x - 1e-9)) - 1 if left else int(np.floor(x + 1e-9))
+            jn = E.SN_HEADER + E.N_MEASURED * min(max(j, 0), nnoise - 1)
         for k in range(E.N_MEASURED):
-            for lane in range(B):
-                W[(oy + k) * B + lane] = W[(oz + k) * B + lane]
-        for lane in range(B):
-            W[ofl * B + lane] = 0.0
-            _air(W, Dl[lane, batm[0]:batm[1]], oz, oair, op, lane)
-    else:
-        for lane in range(B):
-            D = Dl[lane]
-            sn, atm = D[bsn[0]:bsn[1]], D[batm[0]:batm[1]]
-            nnoise = int(sn[E.SN_N])
-            jn = -1
-            if nnoise > 0:
-                x = t / sn[E.SN_PERIOD]
-                j = int(np.ceil(x - 1e-9)) - 1 if left else int(np.floor(x + 1e-9))
-                jn = E.SN_HEADER + E.N_MEASURED * min(max(j, 0), nnoise - 1)
-            for k in range(E.N_MEASURED):
-                v = W[(oz + k) * B + lane]
-                if jn >= 0:
-                    v += sn[jn + k]
-                W[(oy + k) * B + lane] = v
-            hist = HIST[lane]
-            flags = E._delay_flags(sn, hist)
-            W[ofl * B + lane] = flags
-            if flags:
-                ud = UDl[lane]
-                E._delayed(t, sn, hist, ud)
-                W[oud * B + lane] = ud[0]
-                W[(oud + 1) * B + lane] = ud[1]
-            _air(W, atm, oz, oair, op, lane)
+            v = W[(oz + k) * B + lane]
+            if jn >= 0:
+                v += sn[jn + k]
+            W[(oy + k) * B + lane] = v
+        hist = HIST[lane]
+        flags = E._delay_flags(sn, hist)
+        W[ofl * B + lane] = flags
+        if flags:
+            ud = UDl[lane]
+            E._delayed(t, sn, hist, ud)
+            W[oud * B + lane] = ud[0]
+            W[(oud + 1) * B + lane] = ud[1]
+        h = W[(oz + VK.H) * B + lane]
+        rho, _ = density_and_sound_speed(h, atm)
+        W[oair * B + lane] = rho
+        W[(oair + 1) * B + lane] = table_gravity(h, atm, W[(op + VK.P_G0) * B + lane],
+                                                 W[(op + VK.P_RE) * B + lane])
     # the sines and cosines of theta, gamma, delta_e (vehicle.trig.sin_cos): the polynomials in
     # every lane (packed), the C library's only in a lane with an angle beyond them
     far = (_trig_row(W, oz + VK.THETA, otr) + _trig_row(W, oz + VK.GAMMA, otr + 2)
@@ -206,16 +198,6 @@ def _prepass(W, Dl, HIST, UDl, t, code, left, blocks, same):
                 if not abs(x) <= SMALL_ANGLE:
                     W[(otr + 2 * k) * B + lane] = np.sin(x)
                     W[(otr + 2 * k + 1) * B + lane] = np.cos(x)
-
-
-@njit(inline="always")
-def _air(W, atm, oz, oair, op, lane):
-    """Lane ``lane``'s density and gravity at its altitude (atmosphere table ``atm``)."""
-    h = W[(oz + VK.H) * B + lane]
-    rho, _ = density_and_sound_speed(h, atm)
-    W[oair * B + lane] = rho
-    W[(oair + 1) * B + lane] = table_gravity(h, atm, W[(op + VK.P_G0) * B + lane],
-                                             W[(op + VK.P_RE) * B + lane])
 
 
 @njit(inline="always")
@@ -641,19 +623,19 @@ def _cascade(W, code, monitor):
 
 
 @kernel
-def _deriv(W, Dl, HIST, UDl, t, code, left, monitor, blocks, same):
+def _deriv(W, Dl, HIST, UDl, t, code, left, monitor, blocks, same_cmd):
     """dz/dt of every lane's closed loop at ``t``: states at the rows of zt, derivative to
     the rows of dz (fixed rows: every offset a constant; the integrator copies in and out).
     The scalar pre-pass, the controller, the plant."""
     numba.literally(code)
     numba.literally(monitor)
-    _prepass(W, Dl, HIST, UDl, t, code, left, blocks, same)
+    _prepass(W, Dl, HIST, UDl, t, code, left, blocks, same_cmd)
     _cascade(W, code, monitor)
     _plant(W, code)
 
 
 @kernel
-def _eval(W, Dl, HIST, UDl, t, code, left, monitor, blocks, same):
+def _eval(W, Dl, HIST, UDl, t, code, left, monitor, blocks, same_cmd):
     """:func:`_deriv` on the states at rows z (copied into its fixed rows zt)."""
     numba.literally(code)
     numba.literally(monitor)
@@ -661,7 +643,7 @@ def _eval(W, Dl, HIST, UDl, t, code, left, monitor, blocks, same):
     nz = E._layout(code)[2]
     for i in range(nz * B):
         W[offs.zt * B + i] = W[offs.z * B + i]
-    _deriv(W, Dl, HIST, UDl, t, code, left, monitor, blocks, same)
+    _deriv(W, Dl, HIST, UDl, t, code, left, monitor, blocks, same_cmd)
 
 
 # ---- the integrator, in lanes ------------------------------------------------------------
@@ -679,7 +661,7 @@ def _stage(W, oz, ozt, oacc, odz, h, w, nz):
 
 @kernel
 def _integrate(W, Dl, HIST, UDl, dt, n_steps, log_every, TL, ZL, AL, NL, OUT, live,
-               pending, blocks, same, tb, code):
+               pending, blocks, same_cmd, tb, code):
     """The stepping of :func:`run_lanes_compiled` on preallocated arrays: the loop of
     :func:`l1hsv.sim.engine._integrate` for every lane, ``live[lane]`` 1 while a lane runs.
     Fills the logs ``TL[lane]``, ``ZL[lane]``, ``AL[lane]``, the rows logged ``NL[lane]`` and
@@ -695,13 +677,13 @@ def _integrate(W, Dl, HIST, UDl, dt, n_steps, log_every, TL, ZL, AL, NL, OUT, li
         if HIST[lane, 0] > 0.0:
             delays = True
     if delays:                           # the delay lines hold the outputs at 0 before 0
-        _eval(W, Dl, HIST, UDl, 0.0, code, False, True, blocks, same)
+        _eval(W, Dl, HIST, UDl, 0.0, code, False, True, blocks, same_cmd)
         for lane in range(B):
             hist = HIST[lane]
             if hist[0] > 0.0:
                 E.record_outputs(hist, 0, W[(oaux + ctrl.AUX_T) * B + lane],
                                  W[(oaux + ctrl.AUX_DE_CMD) * B + lane])
-    _eval(W, Dl, HIST, UDl, 0.0, code, False, True, blocks, same)
+    _eval(W, Dl, HIST, UDl, 0.0, code, False, True, blocks, same_cmd)
     n_live = 0
     for lane in range(B):
         TL[lane, 0] = 0.0
@@ -732,7 +714,7 @@ def _integrate(W, Dl, HIST, UDl, dt, n_steps, log_every, TL, ZL, AL, NL, OUT, li
         while True:                      # split the step at breakpoints strictly inside it
             b, h_, ib = E.split_step(tb, ib, a, t0, t1, dt)
             h2 = 0.5 * h_
-            _eval(W, Dl, HIST, UDl, a, code, False, True, blocks, same)
+            _eval(W, Dl, HIST, UDl, a, code, False, True, blocks, same_cmd)
             for lane in range(B):
                 if not live[lane]:
                     continue
@@ -751,11 +733,11 @@ def _integrate(W, Dl, HIST, UDl, dt, n_steps, log_every, TL, ZL, AL, NL, OUT, li
                     OUT[lane, 4] = step
             # the stages' sum in rows ok1, the stage state in rows ozt: no copies in or out
             _stage(W, oz, ozt, ok1, odz, h2, 0.0, nz)
-            _deriv(W, Dl, HIST, UDl, a + h2, code, False, False, blocks, same)
+            _deriv(W, Dl, HIST, UDl, a + h2, code, False, False, blocks, same_cmd)
             _stage(W, oz, ozt, ok1, odz, h2, 2.0, nz)
-            _deriv(W, Dl, HIST, UDl, a + h2, code, False, False, blocks, same)
+            _deriv(W, Dl, HIST, UDl, a + h2, code, False, False, blocks, same_cmd)
             _stage(W, oz, ozt, ok1, odz, h_, 2.0, nz)
-            _deriv(W, Dl, HIST, UDl, b, code, True, False, blocks, same)
+            _deriv(W, Dl, HIST, UDl, b, code, True, False, blocks, same_cmd)
             h6 = h_ / 6.0
             for i in range(nz * B):
                 W[oz * B + i] = W[oz * B + i] + h6 * (W[ok1 * B + i] + W[odz * B + i])
@@ -805,7 +787,7 @@ def _integrate(W, Dl, HIST, UDl, dt, n_steps, log_every, TL, ZL, AL, NL, OUT, li
                 OUT[lane, 1] = step
                 OUT[lane, 2] = outside
         if explicit:                     # no next step for these lanes: evaluate them here
-            _eval(W, Dl, HIST, UDl, t1, code, False, True, blocks, same)
+            _eval(W, Dl, HIST, UDl, t1, code, False, True, blocks, same_cmd)
             for lane in range(B):
                 if pending[lane] <= -2:
                     row = -2 - pending[lane]
@@ -952,11 +934,6 @@ def run_lanes_compiled(Z0, Dl, ENV, live, dt, n_steps, log_every, code):
     for lane in range(B):
         hist = E.new_history(Dl[lane, blocks[3][0]:blocks[3][1]], dt)
         HIST[lane, :hist.size] = hist
-    quiet = True
-    for lane in range(B):
-        if HIST[lane, 0] > 0.0 or int(Dl[lane, blocks[3][0] + E.SN_N]) > 0:
-            quiet = False
-    same = (1 if same_cmd else 0) | (2 if quiet else 0)
     UDl = np.zeros((B, 2))
     n_log = n_steps // log_every + 1
     TL = np.empty((B, n_log + 1))
@@ -966,7 +943,7 @@ def run_lanes_compiled(Z0, Dl, ENV, live, dt, n_steps, log_every, code):
     OUT = np.zeros((B, 6))
     lv = live.copy()
     _integrate(W, Dl, HIST, UDl, dt, n_steps, log_every, TL, ZL, AL, NL, OUT, lv,
-               np.zeros(B, dtype=np.int64), blocks, same, tb, code)
+               np.zeros(B, dtype=np.int64), blocks, same_cmd, tb, code)
     return TL, ZL, AL, NL, OUT
 
 
