@@ -112,3 +112,23 @@ def test_lanes_with_other_commands_share_and_other_layouts_run_alone():
     assert not np.array_equal(vec[3][2][:, 3], vec[0][2][:, 3])    # its own speed command
     piecewise = _prepared(1, autopilot="paper-l1-piecewise", t_final=2.0)[0]
     assert VL.lane_key(piecewise.pk.code, piecewise.pk.data) is None
+
+
+def test_a_last_step_off_the_log_grid_is_logged_alone_and_in_lanes():
+    """A run whose step count the log's spacing does not divide (1007 steps, a sample every
+    10) logs its last step too, off the grid: the state there is the one a log of every step
+    ends with, in lanes as alone; the regular samples are those of the log of every step."""
+    preps = _prepared(3, t_final=2.014)
+    p0 = preps[0]
+    assert p0.n_steps == 1007 and p0.log_every == 10
+    vec, one = _both(preps)
+    _assert_equal(vec, one)
+    lanes = [(p.pk.z0, p.pk.data, p.pk.env) for p in preps]
+    every = EN.run_lanes(p0.pk.code, lanes, p0.dt, p0.n_steps, 1, vector=False)[0]
+    for r, e in zip(one, every, strict=True):
+        n, m = r[3], e[3]
+        assert r[4] == 0 and n == 1007 // 10 + 2 and m == 1008
+        assert r[0][n - 1] == e[0][m - 1] == 1007 * p0.dt
+        assert np.array_equal(r[1][n - 1], e[1][m - 1])
+        assert np.array_equal(r[1][:n - 1], e[1][:m - 1:10])
+        assert r[1][:, 0].flags.c_contiguous and r[2][:, 0].flags.c_contiguous   # per series

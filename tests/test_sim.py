@@ -429,13 +429,18 @@ def test_a_flight_path_command_beyond_the_envelope_is_flown_saturated():
     assert r.dataset["gamma_cmd"].values.min() == pytest.approx(math.radians(-10.0))
 
 
-def test_the_logged_spacing_is_the_one_reported():
+def test_the_logged_spacing_is_the_one_reported_and_the_last_step_is_logged():
     """log_dt is rounded to whole steps: the dataset says the spacing it has (0.02 s at
-    dt = 3 ms is 7 steps, 0.021 s), not the one asked for."""
+    dt = 3 ms is 7 steps, 0.021 s), not the one asked for. The run's 333 steps are not a
+    multiple of 7: its last step is logged as well, off the grid, at t_final_s (the reference
+    system, computed on the grid, is NaN there)."""
     r = simulate(Vehicle.paper(), "baseline", "gamma-step", dt=3e-3, t_final=1.0)
     t = r.dataset["time"].values
     assert r.dataset.attrs["log_dt_s"] == pytest.approx(0.021, rel=1e-12)
-    assert np.allclose(np.diff(t), r.dataset.attrs["log_dt_s"], rtol=1e-9)
+    assert np.allclose(np.diff(t[:-1]), r.dataset.attrs["log_dt_s"], rtol=1e-9)
+    assert t.size == 333 // 7 + 2 and t[-1] == r.dataset.attrs["t_final_s"] == 333 * 3e-3
+    ref = r.dataset["gamma_reference"].values
+    assert np.all(np.isfinite(ref[:-1])) and np.isnan(ref[-1])
 
 
 @pytest.mark.parametrize("kwargs, field", [

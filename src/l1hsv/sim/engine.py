@@ -187,14 +187,17 @@ def _delayed(t, sn, hist, ud):
 
 @njit(inline="always")
 def record_outputs(hist, step, thrust, de_cmd):
-    """Put the controller's outputs at the start of step ``step`` (time ``(step - 1) dt``)
-    into the delay line; with ``step`` 0, into every sample (the outputs at 0 held before 0).
+    """Put the controller's outputs at the start of step ``step`` >= 1 (time ``(step - 1) dt``)
+    into the delay line. The single-run and the lane loop alike."""
+    i = 2 + 2 * ((step - 1) % int(hist[1]))
+    hist[i] = thrust
+    hist[i + 1] = de_cmd
+
+
+@njit(inline="always")
+def fill_outputs(hist, thrust, de_cmd):
+    """Put the controller's outputs at 0 into every sample of the delay line (held before 0).
     The single-run and the lane loop alike."""
-    if step > 0:
-        i = 2 + 2 * ((step - 1) % int(hist[1]))
-        hist[i] = thrust
-        hist[i + 1] = de_cmd
-        return
     for i in range(int(hist[1])):
         hist[2 + 2 * i] = thrust
         hist[3 + 2 * i] = de_cmd
@@ -385,16 +388,22 @@ def run_closed_loop(z0, dt, n_steps, log_every, D, env, code):
     """Fixed-step RK4 from t = 0 (``D`` from :func:`pack_data`, ``code`` from
     :func:`structure_code`). Returns (TL, Z, AUX, n_logged, status, fail_step, fail_index,
     clip_count, stiff_step, max_rate_dt): times, states and aux outputs logged every
-    ``log_every`` steps (row 0 is t = 0) and at the step where a run leaves its envelope; the
+    ``log_every`` steps (row 0 is t = 0), at the last step (off that grid when ``log_every``
+    does not divide ``n_steps``) and at the step where a run leaves its envelope; the
     first step where the adaptation rate times the step exceeded :data:`STIFF_LIMIT` (-1:
-    never) and the largest rate times step met."""
+    never) and the largest rate times step met. ``Z`` and ``AUX`` are (rows, variables), each
+    variable contiguous (Fortran order)."""
     numba.literally(code)
     nz = z0.size
     n_modes = code & 15
     n_log = n_steps // log_every + 1
     TL = np.empty(n_log + 1)
-    Z = np.empty((n_log + 1, nz))
-    AUX = np.empty((n_log + 1, N_AUX))
+    # the logs variable-major: the loop writes each variable's row one sample on (its cache
+    # line stays in L1 for eight samples), and the series read afterwards (metrics, dataset,
+    # files) are contiguous; sample-major, every read of one series was a strided gather
+    # (docs/simulation.md, "The compiled loop")
+    Z = np.empty((nz, n_log + 1))
+    AUX = np.empty((N_AUX, n_log + 1))
     z = z0.copy()
     work = np.empty((5, nz))
     out = np.zeros(6)
@@ -402,7 +411,7 @@ def run_closed_loop(z0, dt, n_steps, log_every, D, env, code):
     n_logged = _integrate(z, dt, n_steps, log_every, D, env, TL, Z, AUX, work, np.zeros(N_AUX),
                           np.empty((4 + n_modes, 4 + n_modes)), np.empty(scratch_size(n_modes)),
                           hist, out, code)
-    return (TL, Z, AUX, n_logged, int(out[0]), int(out[1]), int(out[2]), int(out[3]),
+    return (TL, Z.T, AUX.T, n_logged, int(out[0]), int(out[1]), int(out[2]), int(out[3]),
             int(out[4]), out[5])
 
 
@@ -411,14 +420,14 @@ def _rk4(z, a, b, h, D, k1, k2, k3, k4, zt, aux, M, ws, hist, record, code, nz, 
     """One RK4 step of length ``h`` from time ``a`` to ``b`` (commands from inside the step:
     the last stage reads them at ``b`` from the left); with ``record`` > 0 (a step number) the
     controller's outputs at its start go into the delay line; with ``row`` >= 0 the logged
-    signals at its start (its first stage's) go into ``AUX[row]``. Returns the index of the
+    signals at its start (its first stage's) go into ``AUX[:, row]``. Returns the index of the
     first non-finite state or -1, and the adaptation rate at its start."""
     h2 = 0.5 * h
     closed_loop_deriv(a, z, D, k1, aux, M, ws, hist, code, False, True)
     rate = aux[N_AUX - 1]
     if row >= 0:
         for i in range(N_AUX):
-            AUX[row, i] = aux[i]
+            AUX[i, row] = aux[i]
     if record > 0:
         record_outputs(hist, record, aux[ctrl.AUX_T], aux[ctrl.AUX_DE_CMD])
     for i in range(nz):
@@ -463,7 +472,8 @@ def split_step(tb, ib, a, t0, t1, dt):
 def _integrate(z, dt, n_steps, log_every, D, env, TL, Z, AUX, work, aux, M, ws, hist, out,
                code):
     """The stepping of :func:`run_closed_loop` on preallocated arrays (a kernel: no reference
-    counting in the loop). Advances ``z`` in place, fills the logs; returns n_logged and writes
+    counting in the loop). Advances ``z`` in place, fills the logs (``Z[variable, row]``,
+    ``AUX[signal, row]``); returns n_logged and writes
     ``out = [status, fail_step, fail_index, clip_count, stiff_step, max_rate_dt]``."""
     numba.literally(code)
     n_modes, nx, nz, ccode = _layout(code)
@@ -473,13 +483,13 @@ def _integrate(z, dt, n_steps, log_every, D, env, TL, Z, AUX, work, aux, M, ws, 
     k1, k2, k3, k4, zt = work[0], work[1], work[2], work[3], work[4]
     if hist[0] > 0.0:                    # the delay line holds the outputs at 0 before 0
         closed_loop_deriv(0.0, z, D, k1, aux, M, ws, hist, code, False, True)
-        record_outputs(hist, 0, aux[ctrl.AUX_T], aux[ctrl.AUX_DE_CMD])
+        fill_outputs(hist, aux[ctrl.AUX_T], aux[ctrl.AUX_DE_CMD])
     closed_loop_deriv(0.0, z, D, k1, aux, M, ws, hist, code, False, True)
     TL[0] = 0.0
     for i in range(nz):
-        Z[0, i] = z[i]
+        Z[i, 0] = z[i]
     for i in range(N_AUX):
-        AUX[0, i] = aux[i]
+        AUX[i, 0] = aux[i]
     n_logged = 1
     clips = 0
     ib = 0
@@ -519,14 +529,15 @@ def _integrate(z, dt, n_steps, log_every, D, env, TL, Z, AUX, work, aux, M, ws, 
                                         ws[4 + n_modes:6 + n_modes])
         pending = -1
         outside = _outside(z, env, n_modes)
-        if (step % log_every == 0 or outside >= 0) and n_logged < n_log_rows:
+        if (step % log_every == 0 or step == n_steps or outside >= 0) \
+                and n_logged < n_log_rows:
             TL[n_logged] = t1
             for i in range(nz):
-                Z[n_logged, i] = z[i]
+                Z[i, n_logged] = z[i]
             if outside >= 0 or step == n_steps:      # no next step: evaluate them here
                 closed_loop_deriv(t1, z, D, zt, aux, M, ws, hist, code, False, True)
                 for i in range(N_AUX):
-                    AUX[n_logged, i] = aux[i]
+                    AUX[i, n_logged] = aux[i]
             else:          # the signals at (t1, z): the next step's first stage computes them
                 pending = n_logged
             n_logged += 1

@@ -192,7 +192,7 @@ def _run_vector(code, lanes, dt, n_steps, log_every, label=None):
         wall = (time.perf_counter() - t0) / k
         for j in range(k):
             o = OUT[j]
-            raws.append((TL[j], ZL[j], AL[j], int(NL[j]), int(o[0]), int(o[1]), int(o[2]),
+            raws.append((TL[j], ZL[j].T, AL[j].T, int(NL[j]), int(o[0]), int(o[1]), int(o[2]),
                          int(o[3]), int(o[4]), float(o[5])))
             walls.append(wall)
     return raws, walls

@@ -664,7 +664,8 @@ def _integrate(W, Dl, HIST, UDl, dt, n_steps, log_every, TL, ZL, AL, NL, OUT, li
                pending, blocks, same_cmd, tb, code):
     """The stepping of :func:`run_lanes_compiled` on preallocated arrays: the loop of
     :func:`l1hsv.sim.engine._integrate` for every lane, ``live[lane]`` 1 while a lane runs.
-    Fills the logs ``TL[lane]``, ``ZL[lane]``, ``AL[lane]``, the rows logged ``NL[lane]`` and
+    Fills the logs ``TL[lane]``, ``ZL[lane]``, ``AL[lane]`` (variable-major: ``ZL[lane, i,
+    row]``, as the single loop's), the rows logged ``NL[lane]`` and
     ``OUT[lane] = [status, fail_step, fail_index, clip_count, stiff_step, max_rate_dt]``."""
     numba.literally(code)
     n_modes, nx, nz, ccode = E._layout(code)
@@ -681,16 +682,16 @@ def _integrate(W, Dl, HIST, UDl, dt, n_steps, log_every, TL, ZL, AL, NL, OUT, li
         for lane in range(B):
             hist = HIST[lane]
             if hist[0] > 0.0:
-                E.record_outputs(hist, 0, W[(oaux + ctrl.AUX_T) * B + lane],
-                                 W[(oaux + ctrl.AUX_DE_CMD) * B + lane])
+                E.fill_outputs(hist, W[(oaux + ctrl.AUX_T) * B + lane],
+                               W[(oaux + ctrl.AUX_DE_CMD) * B + lane])
     _eval(W, Dl, HIST, UDl, 0.0, code, False, True, blocks, same_cmd)
     n_live = 0
     for lane in range(B):
         TL[lane, 0] = 0.0
         for i in range(nz):
-            ZL[lane, 0, i] = W[(oz + i) * B + lane]
+            ZL[lane, i, 0] = W[(oz + i) * B + lane]
         for i in range(E.N_AUX):
-            AL[lane, 0, i] = W[(oaux + i) * B + lane]
+            AL[lane, i, 0] = W[(oaux + i) * B + lane]
         NL[lane] = 1
         OUT[lane, 0] = E.STATUS_OK
         OUT[lane, 1] = n_steps
@@ -723,7 +724,7 @@ def _integrate(W, Dl, HIST, UDl, dt, n_steps, log_every, TL, ZL, AL, NL, OUT, li
                     row = pending[lane]
                     if row >= 0:
                         for i in range(E.N_AUX):
-                            AL[lane, row, i] = W[(oaux + i) * B + lane]
+                            AL[lane, i, row] = W[(oaux + i) * B + lane]
                     if HIST[lane, 0] > 0.0:
                         E.record_outputs(HIST[lane], step, W[(oaux + ctrl.AUX_T) * B + lane],
                                          W[(oaux + ctrl.AUX_DE_CMD) * B + lane])
@@ -771,11 +772,12 @@ def _integrate(W, Dl, HIST, UDl, dt, n_steps, log_every, TL, ZL, AL, NL, OUT, li
             OUT[lane, 3] += W[ocl * B + lane]
             pending[lane] = -1
             outside = int(W[oout * B + lane])
-            if (step % log_every == 0 or outside >= 0) and NL[lane] < n_log_rows:
+            if (step % log_every == 0 or step == n_steps or outside >= 0) \
+                    and NL[lane] < n_log_rows:
                 row = NL[lane]
                 TL[lane, row] = t1
                 for i in range(nz):
-                    ZL[lane, row, i] = W[(oz + i) * B + lane]
+                    ZL[lane, i, row] = W[(oz + i) * B + lane]
                 if outside >= 0 or step == n_steps:
                     explicit = True
                     pending[lane] = -2 - row     # filled below
@@ -792,7 +794,7 @@ def _integrate(W, Dl, HIST, UDl, dt, n_steps, log_every, TL, ZL, AL, NL, OUT, li
                 if pending[lane] <= -2:
                     row = -2 - pending[lane]
                     for i in range(E.N_AUX):
-                        AL[lane, row, i] = W[(oaux + i) * B + lane]
+                        AL[lane, i, row] = W[(oaux + i) * B + lane]
                     pending[lane] = -1
         for lane in range(B):
             if live[lane] and OUT[lane, 0] != E.STATUS_OK:
@@ -896,7 +898,8 @@ def run_lanes_compiled(Z0, Dl, ENV, live, dt, n_steps, log_every, code):
     """:func:`l1hsv.sim.engine.run_closed_loop` for :data:`B` lanes at once: ``Z0`` (B x nz),
     ``Dl`` (B x len(D), one data vector per lane, of equal :func:`lane_key`),
     ``ENV`` (B x 8), ``live`` (B, 1 for the lanes to run and log). Returns (TL, ZL, AL, NL,
-    OUT): per lane the times, states and aux outputs logged, the rows logged and
+    OUT): per lane the times, states and aux outputs logged (``ZL[lane].T`` and ``AL[lane].T``
+    are the single loop's ``Z`` and ``AUX``), the rows logged and
     ``[status, fail_step, fail_index, clip_count, stiff_step, max_rate_dt]``."""
     numba.literally(code)
     n_modes, nx, nz, ccode = E._layout(code)
@@ -937,8 +940,8 @@ def run_lanes_compiled(Z0, Dl, ENV, live, dt, n_steps, log_every, code):
     UDl = np.zeros((B, 2))
     n_log = n_steps // log_every + 1
     TL = np.empty((B, n_log + 1))
-    ZL = np.empty((B, n_log + 1, nz))
-    AL = np.empty((B, n_log + 1, E.N_AUX))
+    ZL = np.empty((B, nz, n_log + 1))
+    AL = np.empty((B, E.N_AUX, n_log + 1))
     NL = np.zeros(B, dtype=np.int64)
     OUT = np.zeros((B, 6))
     lv = live.copy()

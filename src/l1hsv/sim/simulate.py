@@ -634,7 +634,10 @@ def finish(prep: Prepared, raw, wall: float) -> SimResult:
     noise_seed, noise_period_s = prep.noise_seed, prep.noise_period_s
     design_vehicle = prep.design_vehicle
     variables = _variables(vehicle, pk, Z[:n_logged], AUX[:n_logged])
-    variables.update(_reference(autopilot, gains, op, scenario, AUX[:n_logged], status,
+    # the samples on the log's regular grid: all but a diverged run's last and a last step off
+    # the grid (log_every not dividing n_steps)
+    regular = n_logged - (status != E.STATUS_OK or n_steps % log_every != 0)
+    variables.update(_reference(autopilot, gains, op, scenario, AUX[:n_logged], regular,
                                 log_every * dt))
     log = Log(np.asarray(TL[:n_logged]), variables, {})
     res = SimResult(log, Status.OK, f"completed {n_steps * dt:g} s", gains, wall_time_s=wall,
@@ -722,18 +725,18 @@ _REFERENCE = {"gamma": ("gamma", "gamma", "gamma_cmd", 2),
               "altitude": ("altitude", "h", "h_cmd", 0)}
 
 
-def _reference(autopilot, gains, op, scenario, AUX, status, log_dt) -> dict:
+def _reference(autopilot, gains, op, scenario, AUX, regular, log_dt) -> dict:
     """``<response>_reference``: the primary loop's L1 reference system (its design's A_m,
     C(s) and k_g: the ideal closed loop) answering the same command, beside the response
-    (:func:`l1hsv.l1.analysis.reference_response`). Over the regularly logged samples (a
-    diverged run's last, off-grid sample gets NaN)."""
+    (:func:`l1hsv.l1.analysis.reference_response`). Over the first ``regular`` samples, those
+    ``log_dt`` apart (a diverged run's last sample and a last step off the grid get NaN)."""
     from l1hsv.l1.analysis import reference_response
 
     loop, y, cmd, i = _REFERENCE[scenario.primary]
     s_x = gains.loops[loop].state_unit
     y0 = float(op.x[i])
     r = AUX[:, E.AUX_NAMES.index(cmd)]
-    n = r.size if status == E.STATUS_OK else max(r.size - 1, 0)
+    n = max(min(regular, r.size), 0)
     ref = np.full(r.size, np.nan)
     if n:
         ref[:n] = y0 + reference_response(autopilot.designs[loop], s_x * (r[:n] - y0),
