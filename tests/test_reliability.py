@@ -51,6 +51,24 @@ def test_an_interrupt_at_any_moment_exits_cleanly(tmp_path, sig, code):
     assert exits.count(code) >= 4, exits        # most signals arrived while it ran
 
 
+@pytest.mark.parametrize("sig,code", [(signal.SIGINT, 130), (signal.SIGTERM, 143)])
+def test_an_interrupt_while_the_parser_imports_the_commands_is_one_line(monkeypatch, capsys,
+                                                                        sig, code):
+    """A signal that lands while the parser is built (it imports every command's module: the
+    first 0.1-0.3 s of a run on a loaded machine) exits like one that lands later: one line,
+    the signal's code, no traceback (it escaped ``main`` before, seen on a loaded host)."""
+    import l1hsv.cli as cli
+    from l1hsv._signals import Interrupted
+
+    def interrupted():
+        raise Interrupted(sig)
+
+    monkeypatch.setattr(cli, "build_parser", interrupted)
+    assert cli.main(["trim"]) == code
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "interrupted" in err[0], err
+
+
 def test_a_run_writes_a_manifest_and_removes_the_files_of_the_run_before(tmp_path, capsys):
     out = tmp_path / "out"
     assert main(["simulate", "speed-step", "--t-final", "60", "--dt", "0.004", "--csv",

@@ -51,12 +51,13 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = build_parser()
-    args = parser.parse_args(argv)
-    try:
+    command = None
+    try:        # the parser too: a signal may land while it imports the commands' modules
+        args = build_parser().parse_args(argv)
+        command = args.command
         return int(args.run(args) or 0)
     except L1HSVError as exc:
-        sys.stderr.write(f"l1hsv {args.command}: error: {exc}\n")
+        sys.stderr.write(f"l1hsv{'' if command is None else ' ' + command}: error: {exc}\n")
         return 2
     except BrokenPipeError:  # output piped into e.g. `head`: not an error of ours
         sys.stderr.close()

@@ -405,18 +405,22 @@ def closed_loop_jacobian(pk: Packed, t: float = 0.0, z=None, with_aux: bool = Fa
     f = E.closed_loop_rhs(pk.data, pk.code, aux, ignore_delays=True)
     z = pk.z0 if z is None else np.asarray(z, dtype=float)
     n = z.size
-    J = np.empty((n, n))
-    Ja = np.empty((E.N_AUX, n))
-    for j in range(n):
-        h = 1e-7 * max(1.0, abs(z[j]))
-        zp, zm = z.copy(), z.copy()
-        zp[j] += h
-        zm[j] -= h
-        fp = f(t, zp)
-        ap = aux.copy()
-        J[:, j] = (fp - f(t, zm)) / (2 * h)
-        Ja[:, j] = (ap - aux) / (2 * h)
-    return (J, Ja) if with_aux else J
+    h = 1e-7 * np.maximum(1.0, np.abs(z))
+    # one evaluation per perturbed state (rows: +h then -h), the differences in one pass
+    F = np.empty((2, n, n))
+    A = np.empty((2, n, E.N_AUX)) if with_aux else None
+    zp = z.copy()
+    for side, sign in enumerate((1.0, -1.0)):
+        for j in range(n):
+            zp[j] = z[j] + sign * h[j]
+            F[side, j] = f(t, zp)
+            if with_aux:
+                A[side, j] = aux
+            zp[j] = z[j]
+    J = np.ascontiguousarray(((F[0] - F[1]) / (2 * h)[:, None]).T)
+    if not with_aux:
+        return J
+    return J, np.ascontiguousarray(((A[0] - A[1]) / (2 * h)[:, None]).T)
 
 
 def _start_check(pk: Packed, dt: float) -> float:
