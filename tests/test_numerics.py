@@ -71,6 +71,26 @@ def test_step_too_long_for_the_closed_loop_is_refused_with_the_safe_step():
                  scenario=BUILTIN["gamma-step"], t_final=10.0)
 
 
+def test_the_step_the_start_check_advises_is_accepted():
+    """The advice is rounded down: 2.5 / 216.3 rad/s = 0.011558 s was shown as 0.0116 s, which
+    the same check then refused."""
+    import re
+
+    with pytest.raises(ParameterError) as info:
+        simulate(scenario=BUILTIN["gamma-step"], dt=0.015, t_final=1.0)
+    advised = float(re.search(r"use dt <= ([0-9.e-]+) s", str(info.value)).group(1))
+    assert 0.011 < advised < 0.015, advised             # measured: 216.3 rad/s, 0.0115 s
+    assert simulate(scenario=BUILTIN["gamma-step"], dt=advised, t_final=1.0).ok
+
+
+@pytest.mark.parametrize("limit,shown", [(0.011558, 0.0115), (0.0116, 0.0116), (0.3, 0.3),
+                                         (0.00999999, 0.00999), (4.95e-6, 4.95e-6)])
+def test_an_advised_step_is_rounded_down_to_three_digits(limit, shown):
+    from l1hsv.sim.simulate import step_below
+
+    assert step_below(limit) == shown and step_below(limit) <= limit
+
+
 def _integrating_gamma_loop():
     ap = paper_autopilot()
     d = dict(ap.designs)

@@ -143,15 +143,19 @@ def test_a_run_too_costly_is_refused_up_front_with_the_figures(tmp_path, args, n
     assert not (tmp_path / "o").exists()
 
 
-def test_a_step_the_adaptive_laws_outrun_is_one_error_with_the_way_out(tmp_path):
+@pytest.mark.parametrize("dt", ["0.008", "0.0115"])
+def test_a_step_the_adaptive_laws_outrun_is_one_error_with_the_way_out(tmp_path, dt):
     """--dt 0.008 is inside the accepted range; the run used to diverge at 58.6 s with no word
     on why. Now the step check marks it (from 50.75 s) before it diverges (54.16 s), and the
-    command ends with one line that names the step, exit 2."""
-    code, lines = _cli_line("simulate", "gamma-step", "--no-figures", "--dt", "0.008",
+    command ends with one line that names the step, exit 2. At 0.0115 s (just inside the start
+    check's limit) the run at half the step diverges too, and the one at 2 ms does not: the
+    error advises the step flown again (it said "the closed loop itself" before)."""
+    code, lines = _cli_line("simulate", "gamma-step", "--no-figures", "--dt", dt,
                             "--out", str(tmp_path / "o"))
     errors = [ln for ln in lines if "error" in ln]
     assert code == 2 and len(errors) == 1, lines
-    assert "--dt" in errors[0] and "too long" in errors[0] and "--dt 0.004" in errors[0]
+    assert "--dt" in errors[0] and "too long" in errors[0] and "--dt 0.002 it does not" in \
+        errors[0], errors
     assert (tmp_path / "o" / "gamma-step.nc").exists()       # what happened is kept
 
 

@@ -93,20 +93,22 @@ def _run_one(scenario, args, autopilot, folder, stem=None, atmosphere=None, labe
     figure_files = [folder.final(f) for f in figure_files]
     log = result.log
     metrics = scenario_metrics(result, scenario) if _has_event(scenario, log) else {}
-    # a run that diverged after the step check marked it: is it the step? The same run at
-    # dt / 2 up to a little past the failure answers it (it costs a run only when one failed)
-    halved = None
+    # a run that diverged after the step check marked it: is it the step? The same run at a
+    # shorter step (half of it, and no longer than the default) up to a little past the failure
+    # answers it (it costs a run only when one failed)
+    halved, dt_check = None, min(dt / 2, DEFAULT_DT)
     if (result.t_fail_s is not None and result.t_stiff_s is not None
             and result.t_stiff_s <= result.t_fail_s):
         with held():
-            again = simulate(vehicle, autopilot, scenario, dt=dt / 2,
+            again = simulate(vehicle, autopilot, scenario, dt=dt_check,
                              t_final=min(scenario.t_final_s if args.t_final is None
                                          else args.t_final, 1.2 * result.t_fail_s + 10.0),
                              **limit)
         halved = again.t_fail_s is None or again.t_fail_s > 1.1 * result.t_fail_s
         if not halved:
-            result.message += (f"; at dt = {dt / 2:g} s it diverges as well: the closed loop "
-                               f"itself, not the step")
+            result.message += (f"; at dt = {dt_check:g} s it diverges as well: most likely the "
+                               f"closed loop itself, not the step (a run at a shorter step "
+                               f"still tells)")
     row = {
         "name": scenario.name, "stem": stem, "status": str(result.status),
         "cause": None if result.cause is None else str(result.cause),
@@ -133,7 +135,8 @@ def _run_one(scenario, args, autopilot, folder, stem=None, atmosphere=None, labe
         "real_time_factor": (float(log.attrs["t_simulated_s"]) / result.wall_time_s
                              if result.wall_time_s > 0 else None),
         "dt_s": dt, "projection_clips": int(log.attrs["projection_clips"]),
-        "survives_at_half_dt": halved,
+        "survives_at_dt_checked": halved,
+        "dt_checked_s": None if halved is None else dt_check,
     }
     return result, metrics, data_files, figure_files, row
 
@@ -210,18 +213,20 @@ def _fmt(v, unit=""):
 
 
 def _step_too_long(rows, dt) -> None:
-    """A run that diverged after the step check marked it, and that does not diverge at half the
-    step, died of its step: say so as the one error of the command (its files are written: they
-    show what happened). One that diverges at dt / 2 too is the loop's own (exit 1)."""
+    """A run that diverged after the step check marked it, and that does not diverge at the
+    shorter step it was flown again at (``dt_checked_s``), died of its step: say so as the one
+    error of the command, advising that step (its files are written: they show what happened).
+    One that diverges there too is reported as the loop's own (exit 1)."""
     from l1hsv.errors import ParameterError
 
     for row in rows:
-        if row["status"] == "diverged" and row.get("survives_at_half_dt"):
+        if row["status"] == "diverged" and row.get("survives_at_dt_checked"):
             raise ParameterError("--dt", f"{dt:g} s is too long for this closed loop: from "
                                          f"t = {row['t_stiff_s']:.4g} s its adaptive laws "
                                          f"outran the step, and {row['name']} diverged at "
-                                         f"t = {row['t_fail_s']:.4g} s; run again with a "
-                                         f"shorter step (e.g. --dt {dt / 2:g})")
+                                         f"t = {row['t_fail_s']:.4g} s; at --dt "
+                                         f"{row['dt_checked_s']:g} it does not: run again with "
+                                         f"that step")
 
 
 def run_simulate(args) -> int:

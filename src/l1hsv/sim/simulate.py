@@ -423,6 +423,17 @@ def closed_loop_jacobian(pk: Packed, t: float = 0.0, z=None, with_aux: bool = Fa
     return J, np.ascontiguousarray(((A[0] - A[1]) / (2 * h)[:, None]).T)
 
 
+def step_below(limit: float, digits: int = 3) -> float:
+    """``limit`` rounded down to ``digits`` significant digits: a step to advise that is itself
+    within the limit (``limit`` rounded to nearest, 0.011558 to 0.0116, was refused when used)."""
+    if not (math.isfinite(limit) and limit > 0):
+        return limit
+    scale = 10.0 ** (math.floor(math.log10(limit)) - digits + 1)
+    q = math.floor(limit / scale * (1 + 1e-12))     # 0.0116 / 1e-4 is 115.99999...
+    shown = float(f"{q * scale:.{digits}g}")
+    return shown if shown <= limit else float(f"{(q - 1) * scale:.{digits}g}")
+
+
 def _start_check(pk: Packed, dt: float) -> float:
     """The fastest closed-loop rate at the start [1/s]; raises when dt is too long for it."""
     fastest = float(np.max(np.abs(np.linalg.eigvals(closed_loop_jacobian(pk)))))
@@ -431,7 +442,7 @@ def _start_check(pk: Packed, dt: float) -> float:
         raise ParameterError(
             "dt", f"{dt:g} s is too long for the fastest mode of this closed loop ({fastest:.4g} "
                   f"rad/s: RK4 needs |lambda| dt < {RK4_STABILITY_MARGIN:g}); use dt <= "
-                  f"{limit:.3g} s")
+                  f"{step_below(limit):g} s")
     return fastest
 
 
@@ -665,7 +676,7 @@ def finish(prep: Prepared, raw, wall: float) -> SimResult:
                         f"may be what diverged; a run at a shorter step tells")
     elif res.t_stiff_s is not None:
         res.status = Status.STIFF
-        res.safe_dt_s = float(f"{dt * E.STIFF_LIMIT / max(max_rate_dt, 1e-300):.3g}")
+        res.safe_dt_s = step_below(dt * E.STIFF_LIMIT / max(max_rate_dt, 1e-300))
         res.message += (f"; from t = {res.t_stiff_s:.4g} s the adaptive laws reached a rate "
                         f"the step cannot resolve (rate x dt up to {max_rate_dt:.3g} > "
                         f"{E.STIFF_LIMIT:g})")
