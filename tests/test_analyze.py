@@ -47,6 +47,16 @@ def test_an_integrating_altitude_filter_is_reported_unstable():
     assert 0.0 < p.eigenvalue.real < 0.1 and 0.1 < p.eigenvalue.imag < 0.2
 
 
+def test_the_piecewise_law_is_analysed_with_its_estimates_held_and_says_so():
+    """Its update is sampled, outside the continuous derivative: the poles are the baseline's
+    (a probe found them equal with no word), and a warning says what was analysed."""
+    pw, base = analyze(autopilot="paper-l1-piecewise"), analyze(autopilot="baseline")
+    assert sorted(abs(p.eigenvalue) for p in pw.poles) == pytest.approx(
+        sorted(abs(p.eigenvalue) for p in base.poles), rel=1e-9)
+    assert any("piecewise" in w and "hold the estimates" in w for w in pw.warnings)
+    assert not any("piecewise" in w for w in base.warnings + analyze().warnings)
+
+
 def test_analyze_json(capsys):
     assert main(["analyze", "--modes", "3", "--json"]) == 0
     d = json.loads(capsys.readouterr().out)

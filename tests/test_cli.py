@@ -65,8 +65,20 @@ def test_readable_tables(capsys):
     modes = out.split("Modes of the full system")[1].split("Subsystem blocks")[0]
     tiny = [row for row in modes.splitlines() if "zero within round-off)" in row]
     assert len(tiny) == 2 and all(" n/a " in row for row in tiny)
-    assert "2 mode(s) below 1e-05 of the largest eigenvalue" in modes
+    assert "2 row(s) below" in modes and "1e-05 of the largest rigid-body eigenvalue" in modes
     assert "2.292" in modes and "0.01031" in modes            # the flexible mode as before
+
+
+@pytest.mark.parametrize("modes", [1, 3, 8])
+def test_a_slow_pole_stays_a_pole_whatever_the_mode_count(capsys, modes):
+    """-0.00173 1/s at 2200 m/s, 75,000 ft, gamma -10 deg: shown as a pole with 1 mode, hidden
+    as "zero within round-off" with 3 and 8 (the cut-off was relative to the largest eigenvalue,
+    which each bending mode raises)."""
+    assert main(["linearize", "--speed", "2200", "--altitude-ft", "75000", "--gamma-deg", "-10",
+                 "--modes", str(modes)]) == 0
+    table = capsys.readouterr().out.split("Modes of the full system")[1].split("Subsystem")[0]
+    row = next(r for r in table.splitlines() if "-0.0017283" in r)
+    assert "round-off" not in row and row.split()[-1] == "V", row
 
 
 @pytest.mark.parametrize("args,needle", [

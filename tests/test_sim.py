@@ -182,6 +182,9 @@ def test_leaving_the_envelope_stops_the_run_there():
 @pytest.mark.parametrize("kw,field", [({"dt": 0.0}, "dt"), ({"dt": 0.5}, "dt"),
                                       ({"t_final": -1.0}, "t_final"),
                                       ({"initial_offset": {"wing": 1.0}}, "initial_offset"),
+                                      # outside the envelope at the start: named, not "dt"
+                                      ({"initial_offset": {"theta": 2.0}},
+                                       r"initial_offset\.theta.*\[-1\.2, 1\.2\] rad"),
                                       ({"log_dt": 1e-4}, "log_dt")])
 def test_bad_arguments(kw, field):
     with pytest.raises(ParameterError, match=field):

@@ -1,6 +1,7 @@
 """Trim at the paper's point (its published numbers) and at the manoeuvres' start points."""
 
 import math
+import re
 
 import numpy as np
 import pytest
@@ -47,9 +48,17 @@ def test_trim_outside_aero_range_raises_with_diagnostics():
     lo, hi = exc.value.diagnostics["speed_range_m_s"]
     a = Vehicle.paper().air_data(85000 * FT).speed_of_sound_m_s
     assert (lo, hi) == pytest.approx((6 * a, 10 * a))
-    assert f"[{lo:.5g}, {hi:.5g}] m/s ([{lo / FT:.5g}, {hi / FT:.5g}] ft/s)" in str(exc.value)
-    for speed in (lo * 1.001, hi * 0.999):         # just inside: it trims
+    # shown rounded inwards to 0.1: the bounds shown trim (2990 m/s was shown as the upper
+    # bound of the range it was refused from, 2989.96 m/s)
+    shown = re.search(r"must be in \[([0-9.]+), ([0-9.]+)\] m/s \(\[([0-9.]+), ([0-9.]+)\] "
+                      r"ft/s\)", str(exc.value))
+    s_lo, s_hi, f_lo, f_hi = (float(v) for v in shown.groups())
+    assert lo <= s_lo < lo + 0.1 and hi - 0.1 < s_hi <= hi
+    assert lo / FT <= f_lo < lo / FT + 0.1 and hi / FT - 0.1 < f_hi <= hi / FT
+    for speed in (s_lo, s_hi, lo * 1.001, hi * 0.999):         # inside: it trims
         trim(speed_m_s=speed)
+    with pytest.raises(TrimError, match=r"Mach 10\.000[0-9]*, outside"):
+        trim(speed_m_s=hi + 0.05)                   # rounds to 10 with three digits
     with pytest.raises(TrimError, match="Mach 334, outside"):
         trim(speed_m_s=1e5)
     # inside the Mach range, but the thin air needs more elevator than it has (50 deg)

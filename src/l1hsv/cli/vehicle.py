@@ -10,10 +10,13 @@ import sys
 
 from l1hsv.cli import _common
 
-#: An eigenvalue below this fraction of the largest is shown as zero within round-off (chosen:
-#: at the paper's trim point a triple zero of the 9-state model comes out at 2.5e-6 to 4.1e-6
-#: 1/s, 3e-7 of the largest, 14.4 1/s; the slowest true mode there is at 0.039 1/s, 2.7e-3 of
-#: it, and in the frozen atmosphere the speed's at 1.9e-3 1/s, 1.3e-4 of it).
+#: An eigenvalue below this fraction of the largest rigid-body one (a mode not dominated by a
+#: bending state) is shown as zero within round-off (chosen: at the paper's trim point a triple
+#: zero of the 9-state model comes out at 2.5e-6 to 4.1e-6 1/s, 6e-7 of the largest rigid-body
+#: eigenvalue, 6.9 1/s; the slowest true mode there is at 0.039 1/s, 5.7e-3 of it, and in the
+#: frozen atmosphere the speed's at 1.9e-3 1/s, 2.8e-4 of it). Not the largest of all: each
+#: added bending mode raises that one (tens to thousands of 1/s), and a true slow pole of
+#: 1.7e-3 1/s was hidden with 3 modes.
 ZERO_RELATIVE = 1e-5
 
 
@@ -142,12 +145,14 @@ def run_linearize(args) -> int:
     print(f"Linear model at V = {d['speed_m_s']:g} m/s, h = {d['altitude_ft']:.0f} ft, "
           f"gamma = {d['gamma_deg']:g} deg ({len(lm.states)} states: {', '.join(lm.states)})")
     print("\nModes of the full system")
-    print(f"{'eigenvalue':>26s} {'f [Hz]':>9s} {'zeta':>9s}  dominant state")
+    print(f"{'eigenvalue [1/s]':>26s} {'f [Hz]':>9s} {'zeta':>9s}  dominant state")
     modes = lm.modes()
     # below this, an eigenvalue is zero within round-off: a multiple zero (the altitude's
     # integrator with the modes it couples to) comes out of eig split into tiny roots whose
     # damping means nothing
-    zero = ZERO_RELATIVE * max((abs(m.eigenvalue) for m in modes), default=0.0)
+    rigid = max((abs(m.eigenvalue) for m in modes if not m.dominant_state.startswith("xi")),
+                default=0.0)
+    zero = ZERO_RELATIVE * rigid
     tiny = 0
     for m in modes:
         e = m.eigenvalue
@@ -160,8 +165,9 @@ def run_linearize(args) -> int:
         print(f"{e.real:12.5g} {e.imag:+12.5g}j {m.frequency_hz:9.4g} {zeta:>9s}"
               f"  {m.dominant_state}")
     if tiny:
-        print(f"  ({tiny} mode(s) below {ZERO_RELATIVE:g} of the largest eigenvalue, {zero:.2g} "
-              f"1/s: zero within round-off, a multiple zero split by the eigensolver)")
+        print(f"  ({tiny} row(s) below {zero:.2g} 1/s, {ZERO_RELATIVE:g} of the largest "
+              f"rigid-body eigenvalue ({rigid:.3g} 1/s): zero within round-off, a multiple zero "
+              f"split by the eigensolver)")
     print("\nSubsystem blocks (Section IV-A)")
     for name, blk in lm.subsystems().items():
         if name == "flexible_modes":

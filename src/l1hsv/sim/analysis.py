@@ -142,6 +142,11 @@ def analyze(vehicle: Vehicle | None = None, autopilot: AutopilotConfig | str | N
     warnings = [f"unstable: {p.eigenvalue.real:+.4g} {p.eigenvalue.imag:+.4g}j "
                 f"({p.frequency_hz:.4g} Hz), dominated by {p.dominant_state} ({p.loop} loop)"
                 for p in poles if p.eigenvalue.real > UNSTABLE_ABOVE]
+    if autopilot.law == "piecewise":
+        warnings.append(f"the piecewise-constant law updates its estimates every "
+                        f"{autopilot.sample_time_s:g} s, outside the continuous derivative "
+                        f"linearised here: these poles and margins hold the estimates (the loops "
+                        f"as the baseline's, without adaptation), not the law's sampled dynamics")
     inner = {"gamma": "pitch", "altitude": "gamma"}      # the loop each outer loop commands
     for loop, below in inner.items():
         if loop in margins and below in margins:

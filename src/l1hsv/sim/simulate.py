@@ -60,6 +60,21 @@ STEP_COST_S = 0.7e-6
 ENVELOPE = {"V_min": 500.0, "V_max": 6000.0, "h_min": H_MIN_M, "h_max": H_MAX_M,
             "angle_max": 1.2, "q_max": 10.0, "delta_e_max": 1.5, "xi_max": 10.0}
 
+
+
+def _envelope_range(state: str) -> tuple[float, float]:
+    """The range of a plant state inside :data:`ENVELOPE` (a state it does not bound: all)."""
+    e = ENVELOPE
+    half = {"gamma": e["angle_max"], "theta": e["angle_max"], "q": e["q_max"],
+            "delta_e": e["delta_e_max"]}.get(state)
+    if state.startswith("xi") and not state.endswith("_dot"):
+        half = e["xi_max"]
+    if half is not None:
+        return -half, half
+    return {"V": (e["V_min"], e["V_max"]), "h": (e["h_min"], e["h_max"])}.get(
+        state, (-math.inf, math.inf))
+
+
 CHANNELS = ("gamma", "speed", "altitude")
 #: The range of the speed and altitude commands (SI, and the foot unit for the message): the
 #: envelope's. (A flight-path command has none: the cascade holds it within the autopilot's
@@ -511,7 +526,9 @@ def simulate(vehicle: Vehicle | None = None, autopilot: AutopilotConfig | str | 
     default: the vehicle's own. ``log_dt`` [s] is rounded to a whole number of steps (the
     result's ``log_dt_s`` is the spacing used: 0.021 s for 0.02 s at dt = 3 ms).
     ``initial_offset`` adds deviations (SI, rad) to named plant states of the trim state at t =
-    0, e.g. ``{"theta": 0.01}``: a disturbance the loops must reject. A run of more than
+    0, e.g. ``{"theta": 0.001}``: a disturbance the loops must reject (measured, 100 s of each
+    built-in manoeuvre: ``paper-l1`` rejects 0.001 rad and diverges within 10-24 s from 0.01
+    rad, which ``paper-corrected`` rejects, marked stiff). A run of more than
     ``max_steps`` steps or whose log would take more than ``max_log_bytes`` is refused up front
     (:data:`MAX_STEPS`, :data:`MAX_LOG_BYTES`). ``design_vehicle``: the vehicle the autopilot is
     designed on (its trim, linearisation and gains), when it is not the one flown (default: the
@@ -623,6 +640,12 @@ def prepare(vehicle: Vehicle | None = None, autopilot: AutopilotConfig | str | N
             raise ParameterError(f"initial_offset.{key}", f"must be finite, got {value!r}")
         x_start[names.index(key)] += value
         offsets[key] = value
+        lo, hi = _envelope_range(key)
+        if not lo <= x_start[names.index(key)] <= hi:
+            unit = vehicle.state_units[names.index(key)]
+            raise ParameterError(f"initial_offset.{key}", f"{value:g} {unit} puts {key} at "
+                                 f"{x_start[names.index(key)]:.6g} {unit}, outside the envelope "
+                                 f"a run is stopped at, [{lo:g}, {hi:g}] {unit}")
     pk = pack(vehicle, autopilot, gains, op, scenario, x_start,
               sensors_block(delays, noise, noise_seed, noise_period_s, t_final))
     # the step check's derivative and the single-run loop are compiled per structure

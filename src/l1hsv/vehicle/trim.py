@@ -33,7 +33,12 @@ _T_SCALE, _MA_SCALE, _XI_SCALE, _ANGLE_SCALE = 1e4, 1e3, 0.1, 0.1
 
 @dataclass(frozen=True)
 class OperatingPoint:
-    """A trimmed flight condition: state ``x``, input ``u``, residuals and the solver's result."""
+    """A trimmed flight condition: state ``x`` (SI, in the order and units of
+    ``vehicle.state_names`` / ``vehicle.state_units``: h [m], V [m/s], gamma, theta [rad],
+    q [rad/s], delta_e [rad], delta_e_dot [rad/s], the modal amplitudes xi [m], their rates
+    [m/s]), input ``u`` (thrust T
+    [N], actuator moment M_a [N m]), the residuals of the trim equations and the solver's
+    result. :meth:`to_dict` gives it labelled, with the units in the keys."""
 
     vehicle: Vehicle
     x: np.ndarray
@@ -43,14 +48,17 @@ class OperatingPoint:
 
     @property
     def residual_norm(self) -> float:
+        """Euclidean norm of the (scaled) trim residuals."""
         return float(np.linalg.norm(self.residuals))
 
     @property
     def alpha(self) -> float:
+        """Angle of attack theta - gamma [rad]."""
         return float(self.x[kernel.THETA] - self.x[kernel.GAMMA])
 
     @property
     def xi(self) -> np.ndarray:
+        """The modal amplitudes of the beam, one per mode [m] (a copy)."""
         n = self.vehicle.n_modes
         return self.x[kernel.XI0 : kernel.XI0 + n].copy()
 
@@ -123,10 +131,18 @@ def trim(vehicle: Vehicle | None = None, speed_m_s: float = PAPER_SPEED_M_S,
     mach = V / a
     if not p.mach_min <= mach <= p.mach_max:
         lo, hi = p.mach_min * a, p.mach_max * a
+        # the bounds shown rounded inwards (to 0.1), so that a speed shown inside is accepted;
+        # the Mach number with the digits that put it outside (10.0002, not 10)
+        m_shown = f"{mach:.3g}"
+        if p.mach_min <= float(m_shown) <= p.mach_max:
+            m_shown = f"{mach:.6g}"
+        shown = (f"[{math.ceil(lo * 10) / 10:.1f}, {math.floor(hi * 10) / 10:.1f}] m/s "
+                 f"([{math.ceil(lo / FT * 10) / 10:.1f}, {math.floor(hi / FT * 10) / 10:.1f}] "
+                 f"ft/s)")
         raise TrimError(f"trim at V = {V:g} m/s ({V / FT:g} ft/s), h = {h:g} m ({h / FT:g} ft) "
-                        f"is at Mach {mach:.3g}, outside the aero model's range "
+                        f"is at Mach {m_shown}, outside the aero model's range "
                         f"[{p.mach_min:g}, {p.mach_max:g}]: at this altitude the speed must be "
-                        f"in [{lo:.5g}, {hi:.5g}] m/s ([{lo / FT:.5g}, {hi / FT:.5g}] ft/s)",
+                        f"in {shown}",
                         {"speed_m_s": V, "altitude_m": h, "mach": mach, "residuals": [],
                          "speed_range_m_s": (lo, hi)})
     scales = np.concatenate([[_ANGLE_SCALE, _ANGLE_SCALE], np.full(n, _XI_SCALE),
