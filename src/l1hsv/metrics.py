@@ -13,8 +13,11 @@ Definitions (``t_s`` the step time, ``y`` the response, ``r`` the command, run `
   first time it reaches 90 %, crossings linearly interpolated between samples.
 - **settling time** (5 %), measured from ``t_s``: the last time ``|y - y_f|`` leaves the band
   ``band * |S|`` (default 5 % of the step size), interpolated. The response counts as settled only
-  if it is inside the band for the whole final window; otherwise the settling time is NaN with a
-  reason (and so is every metric that needs it).
+  if it is inside the band for the whole final window and steady there (its least-squares
+  trend over the window moves it by at most ``STEADY_DRIFT`` = 2/3 of the band's half-width:
+  beyond that it would leave the band within one more window, and its mean is no final value);
+  otherwise the settling time is NaN with a reason (and so is every metric that needs it: rise
+  time and overshoot too when the response is still moving).
 - **overshoot** [%]: ``100 max(0, (peak - y_f) / (y_f - y0))``, with ``peak`` the extreme of ``y``
   after ``t_s`` in the direction of the step.
 - **control effort**: for ``delta_e`` [rad], ``T`` [N] and ``M_a`` [N m], the peak and the RMS of
@@ -176,12 +179,22 @@ def step_metrics(ds: Result, channel: str, t_step_s: float, *, band: float = 0.0
                                                / abs(step))
 
     ta, ya = t[after], y[after]
-    shape = _shape(ta, ya, y0, y_f, step, band, scale, y_name, u)
-    _note(out, shape.pop("reason", None))
-    out.update(shape)
     width = band * abs(step)
     t_window = t[final][0]
     t_exit = _band_exit(ta, ya, y_f, width, t_window)
+    drift = _drift(t[final], y[final])
+    if not math.isnan(t_exit) and abs(drift) > STEADY_DRIFT * width:
+        out[f"peak_value_{u}"] = float(np.max((ya - y0) * np.sign(step))) * np.sign(step) + y0
+        shown = _SHOWN_UNIT.get(u, u)
+        _note(out, f"{y_name} is still moving at the run's end: it drifts {drift:+.4g} {shown} "
+                   f"over the final {100 * final_fraction:g} % window, a trend that would leave "
+                   f"the +-{100 * band:g} % band around its mean within one more such window: "
+                   f"no final value to settle on (a longer run tells)")
+        out[f"steady_state_error_{u}"] = out["steady_state_error_pct"] = math.nan
+        return out
+    shape = _shape(ta, ya, y0, y_f, step, band, scale, y_name, u)
+    _note(out, shape.pop("reason", None))
+    out.update(shape)
     if math.isnan(t_exit):
         j = int(np.flatnonzero(np.abs(ya - y_f) > width)[-1])
         _note(out, f"{y_name} does not settle: it is outside +-{100 * band:g} % of the step "
@@ -218,6 +231,24 @@ def step_metrics(ds: Result, channel: str, t_step_s: float, *, band: float = 0.0
         if res.size:
             out["gamma_flex_rms_rad"] = float(np.sqrt(np.mean(res ** 2)))
     return out
+
+
+#: A response is steady in the final window when its linear trend there moves it by at most this
+#: fraction of the band's half-width (``band |S|``) over the window (chosen: with a drift ``D``
+#: per window, the response leaves the band around the window's mean ``(band |S| / D - 1/2)``
+#: windows after the run's end; past this fraction it would leave within one more window, so
+#: the window's mean is no final value. The paper's manoeuvres drift at most 0.17 of it, the
+#: speed step cut to 55-100 s 0.77-1.02).
+STEADY_DRIFT = 2.0 / 3.0
+
+
+def _drift(t: np.ndarray, y: np.ndarray) -> float:
+    """The change of ``y`` over ``[t[0], t[-1]]`` along its least-squares line (0 for fewer than
+    two samples): an oscillation that spans the window adds little, a trend all of itself."""
+    if t.size < 2:
+        return 0.0
+    tc = t - np.mean(t)
+    return float(np.dot(tc, y - np.mean(y)) / np.dot(tc, tc) * (t[-1] - t[0]))
 
 
 def _note(out: dict, why: str | None) -> None:

@@ -159,3 +159,13 @@ def test_l1_imports_nothing_from_vehicle():
             "print(any(m.startswith('l1hsv.vehicle') for m in sys.modules))")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.strip() == "False"
+
+
+def test_cli_strict_exits_1_when_a_loop_fails_its_condition(monkeypatch, capsys, tmp_path):
+    """The pitch loop's theta bound raised from 1 to 50: ||G||_L1 L = 17 >= 1, reported either
+    way; only --strict makes it the exit code (a script or CI can then act on it)."""
+    path = _write(tmp_path, _paper_text().replace("theta_bound = 1.0", "theta_bound = 50.0", 1))
+    assert _main(monkeypatch, ["design-check", "--file", str(path)]) == 0
+    assert _main(monkeypatch, ["design-check", "--file", str(path), "--strict"]) == 1
+    assert _main(monkeypatch, ["design-check", "--file", str(path), "--strict", "--json"]) == 1
+    assert _main(monkeypatch, ["design-check", "--strict"]) == 0       # the paper's: all hold

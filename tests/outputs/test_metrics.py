@@ -180,3 +180,38 @@ def test_reaching_the_command_means_settling_on_it():
     assert abs(m["final_value_rad"] - G3) < 0.05 * G3        # the mean: inside the band
     assert not m["reaches_command"] and math.isnan(m["settling_time_to_command_s"])
     assert "does not settle on the command" in m["reason"]
+
+
+@pytest.mark.parametrize("t_end,steady", [(80.0, False), (95.0, False), (400.0, True)])
+def test_a_response_still_moving_at_the_end_has_no_settling_time(t_end, steady):
+    """A first-order response (tau 30 s) cut 30 or 45 s after the step is still inside the band
+    around its final-window mean, and was reported settled (with an overshoot: the last sample
+    is above that mean); its trend over the final window says it is still moving (its drift
+    there, in closed form below, is above 2/3 of the band's half-width)."""
+    from l1hsv.metrics import STEADY_DRIFT
+
+    t = T[T <= t_end]
+    tau = 30.0
+    g = first_order(t, 50.0, G3, tau)
+    m = step_metrics(make_result(t, gamma=g, gamma_cmd=np.where(t >= 50, G3, 0)), "gamma", 50.0)
+    w = 0.05 * t_end                                   # the final window
+    drift = G3 * math.exp(-(t_end - w - 50.0) / tau) * (1 - math.exp(-w / tau))
+    assert (drift > STEADY_DRIFT * 0.05 * G3) is not steady      # the case is what it says
+    assert m["settled"] is steady
+    if steady:
+        assert m["reason"] is None and m["settling_time_s"] == pytest.approx(
+            tau * math.log(20.0), rel=2e-3)
+    else:
+        assert "still moving" in m["reason"]
+        for k in ("settling_time_s", "rise_time_s", "overshoot_pct", "steady_state_error_pct",
+                  "settling_time_to_command_s"):
+            assert math.isnan(m[k]), k
+        assert m["peak_value_rad"] == pytest.approx(g[-1])
+
+
+def test_an_oscillation_across_the_final_window_is_steady():
+    """The flexible mode's ripple (2.5 Hz, 80 % of the band) about a settled response: no trend,
+    so settled, as before."""
+    g = first_order(T, 50.0, G3, 5.0) + 0.8 * 0.05 * G3 * np.sin(2 * np.pi * 2.5 * T) * (T > 300)
+    m = step_metrics(make_result(T, gamma=g, gamma_cmd=np.where(T >= 50, G3, 0)), "gamma", 50.0)
+    assert m["settled"] and m["reason"] is None

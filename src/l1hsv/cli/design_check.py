@@ -20,6 +20,9 @@ def add_parser(subparsers) -> None:
     _common.add_json(parser, "JSON: an object for one loop, an array of them for several")
     parser.add_argument("--file", default=None,
                         help="an L1 design TOML file instead of the packaged paper designs")
+    parser.add_argument("--strict", action="store_true",
+                        help="exit 1 when a loop fails its L1 stability condition (for scripts "
+                             "and CI; the report is printed either way)")
     parser.set_defaults(run=run)
 
 
@@ -58,9 +61,12 @@ def run(args) -> int:
         # the fields as they are (inf a float, printed as null by --json and "inf" in the
         # table), not to_dict's strings
         results.append(dataclasses.asdict(res))
+    # --strict: the L1 stability condition ||G||_L1 L < 1 is what the design must meet
+    code = 1 if args.strict and not all(r["lambda_condition"]["satisfied"] for r in results) \
+        else 0
     if args.json:
         _common.print_json(results if len(results) > 1 else results[0], indent=2)
-        return 0
+        return code
     header = (f"{'loop':9s} {'k_g':>10s} {'C(0)':>8s} {'||G||_L1':>10s} {'L1':>8s} "
               f"{'lambda':>8s} {'TDM nom [s]':>12s} {'TDM worst [s]':>14s} {'rho_r':>10s}")
     print(header)
@@ -75,4 +81,4 @@ def run(args) -> int:
     for r in results:
         for w in r["warnings"]:
             print(f"warning [{r['name']}]: {w}")
-    return 0
+    return code

@@ -195,6 +195,8 @@ def _print_row(row):
         settle = "no command change inside the run"
     elif row.get("reaches_command"):
         settle = f"settling {_fmt(row['settling_time_s'], ' s'):>8}"
+    elif own is None and row["status"] != "diverged" and row["metrics"].get("reason"):
+        settle = "no settling time (why below)"
     elif own is None:
         settle = "does not reach the command (nor settle)"
     else:
@@ -205,6 +207,9 @@ def _print_row(row):
           f"  wall {row['wall_time_s']:.3g} s ({_fmt_rtf(row['real_time_factor'])} real time)")
     if row["status"] != "ok" or row.get("t_mach_out_s") is not None:
         print(f"  {row['message']}")
+    why = row["metrics"].get("reason")
+    if row["metrics"] and own is None and row["status"] != "diverged" and why:
+        print(f"  {why}")      # why there is no settling time (a doublet, a run too short)
 
 
 def _fmt(v, unit=""):

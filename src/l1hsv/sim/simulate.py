@@ -524,7 +524,9 @@ def simulate(vehicle: Vehicle | None = None, autopilot: AutopilotConfig | str | 
     "speed" [m/s], "altitude" [m] (see :mod:`l1hsv.scenarios`). ``atmosphere``: "us76", "frozen"
     (held at the scenario's start altitude) or an :class:`~l1hsv.vehicle.atmosphere.Atmosphere`;
     default: the vehicle's own. ``log_dt`` [s] is rounded to a whole number of steps (the
-    result's ``log_dt_s`` is the spacing used: 0.021 s for 0.02 s at dt = 3 ms).
+    result's ``log_dt_s`` is the spacing used: 0.021 s for 0.02 s at dt = 3 ms); the run takes
+    ``round(t_final / dt)`` steps and ends at the step nearest ``t_final`` (its ``t_final_s``:
+    20.001 s for 20 s at dt = 3 ms).
     ``initial_offset`` adds deviations (SI, rad) to named plant states of the trim state at t =
     0, e.g. ``{"theta": 0.001}``: a disturbance the loops must reject (measured, 100 s of each
     built-in manoeuvre: ``paper-l1`` rejects 0.001 rad and diverges within 10-24 s from 0.01
