@@ -16,7 +16,7 @@ import pytest
 from l1hsv.cli import main
 from l1hsv.errors import ParameterError
 from l1hsv.studies import RunTable, campaign_from_dict, run_campaign, wilson_interval
-from l1hsv.studies.campaign import STIFF_RETRIES
+from l1hsv.studies.campaign import HF_METRIC, METRICS, STIFF_RETRIES
 
 BASE = {"campaign": {"name": "t", "controllers": ["paper-printed", "mrac"],
                      "scenarios": ["speed-step"], "runs": 3, "seed": 11, "t_final_s": 60.0},
@@ -210,7 +210,11 @@ def test_the_cli_prints_one_json_object(tmp_path, capsys):
     again = json.loads(capsys.readouterr().out)
     a, b = RunTable(Path(d["table"])).read(), RunTable(Path(again["table"])).read()
     assert b["run"].tolist() == [1]
-    assert b["settling_time_s"].iloc[0] == a.loc[a["run"] == 1, "settling_time_s"].iloc[0]
+    # the row's metrics again, the same (NaN where the 60 s run's speed is still moving)
+    cols = [*METRICS, HF_METRIC]
+    row_a = a.loc[a["run"] == 1, cols].to_numpy(float)[0]
+    row_b = b[cols].to_numpy(float)[0]
+    assert np.array_equal(row_a, row_b, equal_nan=True) and np.isfinite(row_a).sum() >= 5
     assert main(["campaign", str(f), "--out", "", "--runs", "1"]) == 2
     assert "--out: must name a folder" in capsys.readouterr().err
 

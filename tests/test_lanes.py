@@ -74,7 +74,7 @@ def test_each_lane_equals_its_single_run(autopilot, modes):
 def test_delays_noise_and_diverging_lanes():
     """Lanes with their own input delays (some none) and sensor noise (their own seeds), two
     of them pushed off at the start (q + 0.5 rad/s: non-finite within a second), one that
-    starts below the envelope (h - 40 km: out after its first step) and one whose 8 ms
+    starts above its envelope's ceiling (out after its first step) and one whose 8 ms
     elevator delay destabilises its pitch loop (non-finite after about a second): the failing
     lanes report what their single runs report, the others are unchanged, in a batch of 7 (one
     lane unused)."""
@@ -82,10 +82,12 @@ def test_delays_noise_and_diverging_lanes():
         return {"elevator": 0.004 * (i % 3), "thrust": 0.01 if i % 2 else 0.0}
 
     def offset(i):
-        return {1: {"q": 0.5}, 4: {"q": 0.5}, 5: {"h": -40000.0}}.get(i, {"theta": 1e-3 * i})
+        return {1: {"q": 0.5}, 4: {"q": 0.5}}.get(i, {"theta": 1e-3 * i})
 
     preps = _prepared(VL.B - 1, t_final=12.0, input_delay_s=delay, initial_offset=offset,
                       sensor_noise={"q": 1e-4, "h": 0.5}, noise_seed=lambda i: 10 + i)
+    # run 5's envelope ends 1 m below its start (a start outside it is refused by simulate)
+    preps[5].pk.env[3] = preps[5].pk.z0[0] - 1.0
     assert _one_batch(preps)
     vec, one = _both(preps)
     _assert_equal(vec, one)
