@@ -61,7 +61,6 @@ ENVELOPE = {"V_min": 500.0, "V_max": 6000.0, "h_min": H_MIN_M, "h_max": H_MAX_M,
             "angle_max": 1.2, "q_max": 10.0, "delta_e_max": 1.5, "xi_max": 10.0}
 
 
-
 def _envelope_range(state: str) -> tuple[float, float]:
     """The range of a plant state inside :data:`ENVELOPE` (a state it does not bound: all)."""
     e = ENVELOPE
