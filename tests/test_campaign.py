@@ -115,11 +115,43 @@ def _with(**changes):
                               "gammas": [1e3], "t_final_s": 30.0}}, "delay_margin.t_final_s"),
     (BASE | {"delay_margin": {"controllers": ["mrac"], "scenario": "speed-step",
                               "gammas": [1e3], "t_final_s": 60.0}}, "delay_margin.t_final_s"),
+    # a density scale the atmosphere does not take ([0.2, 5]): every run would be an error
+    (_with(dispersions__density_scale={"distribution": "uniform", "low": 0.05, "high": 0.15}),
+     "dispersions.density_scale.low"),
+    (_with(dispersions__density_scale={"distribution": "uniform", "low": 0.5, "high": 6.0}),
+     "dispersions.density_scale.high"),
+    (_with(dispersions__density_scale={"distribution": "normal", "sigma": 0.03,
+                                       "truncate": [0.1, 1.5]}),
+     "dispersions.density_scale.truncate"),
+    (_with(dispersions__density_scale={"distribution": "choice", "values": [0.9, 0.1]}),
+     "dispersions.density_scale.values"),
 ])
 def test_a_bad_campaign_is_refused_with_the_key_named(data, field):
     with pytest.raises(ParameterError) as exc:
         campaign_from_dict(data)
     assert exc.value.field == field
+
+
+def test_an_untruncated_normal_density_scale_is_cut_at_the_atmospheres_range():
+    c = campaign_from_dict(_with(dispersions__density_scale={"distribution": "normal",
+                                                             "sigma": 2.0}))
+    d = next(x for x in c.dispersions if x.quantity == "density_scale")
+    assert d.bounds == (0.2, 5.0)
+    v = [d.sample(np.random.default_rng(i)) for i in range(400)]
+    assert 0.2 < min(v) and max(v) < 5.0 and min(v) < 0.5 and max(v) > 3.0
+
+
+def test_a_refused_delay_names_the_value_that_is_too_short():
+    """A truncated normal whose lower bound is below the step: the bound is the value quoted
+    (the mean was, 0.004 s, which is allowed)."""
+    d = _with(dispersions__delay_elevator_s={"distribution": "normal", "mean": 0.004,
+                                             "sigma": 0.001, "truncate": [0.001, 0.006]})
+    with pytest.raises(ParameterError, match=r"can draw 0\.001 s") as exc:
+        campaign_from_dict(d)
+    assert exc.value.field == "dispersions.delay_elevator_s.truncate"
+    with pytest.raises(ParameterError, match="known: sigma, mean, truncate"):
+        campaign_from_dict(_with(dispersions__EI={"distribution": "normal", "sigma": 0.1,
+                                                 "spread": 2.0}))
 
 
 def test_the_python_api_takes_numpy_numbers_and_refuses_bad_arguments(tmp_path):
@@ -368,6 +400,27 @@ def test_a_robustness_run_is_designed_on_the_nominal_vehicle(tmp_path):
     r.dataset.to_netcdf(f)
     again = SimResult.from_netcdf(f)
     np.testing.assert_array_equal(again.dataset["V"].values, r.dataset["V"].values)
+
+
+def test_a_run_in_other_air_than_its_design_re_runs_from_its_file(tmp_path):
+    """Flown in 5 % thinner air, designed in the standard one: the file records both, and the
+    run from it is the same, bit for bit (the design was re-created in the flown air before:
+    1220 N apart in thrust, measured by a probe)."""
+    from l1hsv.scenarios import BUILTIN
+    from l1hsv.sim.simulate import SimResult, simulate
+    from l1hsv.vehicle.atmosphere import Atmosphere
+    from l1hsv.vehicle.model import Vehicle
+
+    nominal = Vehicle.paper()
+    flown = Vehicle(nominal.params.replace(EI=nominal.params.EI * 0.9),
+                    Atmosphere("us76", density_scale=0.95))
+    r = simulate(flown, "paper-printed", BUILTIN["speed-step"], t_final=80.0,
+                 design_vehicle=nominal)
+    f = tmp_path / "r.nc"
+    r.to_netcdf(f)
+    again = SimResult.from_netcdf(f)
+    for name in r.log.variables:
+        assert np.array_equal(r.log[name], again.log[name], equal_nan=True), name
 
 
 def test_a_density_scale_disperses_the_air_the_vehicle_flies_in(tmp_path):

@@ -218,7 +218,8 @@ class SimResult:
     @classmethod
     def from_netcdf(cls, path) -> SimResult:
         """Re-create the run a netCDF file of :meth:`to_netcdf` records and run it again (same
-        vehicle, autopilot, scenario, step, atmosphere and initial offset): the same numbers."""
+        vehicle, autopilot, scenario, step, atmosphere, initial offset, input delays, sensor
+        noise, and the design vehicle with its atmosphere): the same numbers."""
         import xarray as xr
 
         with xr.open_dataset(path) as ds:
@@ -802,17 +803,23 @@ def _provenance_attrs(vehicle, autopilot, scenario, offsets,
     """The attributes that re-create a run (JSON strings: netCDF attributes are flat)."""
     import l1hsv
 
-    atm = vehicle.atmosphere
     spec = scenario_spec(scenario)
     return {"l1hsv_version": l1hsv.__version__,
             "vehicle_params_json": _params_json(vehicle),
-            "atmosphere_json": json.dumps({"name": atm.name, "frozen_at_m": atm.frozen_at_m,
-                                           "density_scale": atm.density_scale}),
+            "atmosphere_json": _atmosphere_json(vehicle.atmosphere),
             "autopilot_json": json.dumps(autopilot.to_dict()),
             "scenario_json": json.dumps(spec),
             "initial_offset_json": json.dumps(offsets),
             **({} if design_vehicle is None
-               else {"design_vehicle_params_json": _params_json(design_vehicle)})}
+               else {"design_vehicle_params_json": _params_json(design_vehicle),
+                     # its own air (a robustness run designs in the standard one, flies in a
+                     # denser or thinner one)
+                     "design_atmosphere_json": _atmosphere_json(design_vehicle.atmosphere)})}
+
+
+def _atmosphere_json(atm) -> str:
+    return json.dumps({"name": atm.name, "frozen_at_m": atm.frozen_at_m,
+                       "density_scale": atm.density_scale})
 
 
 def _params_json(vehicle) -> str:
@@ -836,7 +843,10 @@ def rerun(attrs: dict) -> SimResult:
         spec = json.loads(attrs["scenario_json"])
         offsets = json.loads(attrs["initial_offset_json"])
         design = attrs.get("design_vehicle_params_json")
-        design = None if design is None else Vehicle(VehicleParams(**json.loads(design)), atm)
+        # a file without the design's air (before it was recorded): the flown one
+        d_atm = attrs.get("design_atmosphere_json")
+        d_atm = atm if d_atm is None else Atm(**json.loads(d_atm))
+        design = None if design is None else Vehicle(VehicleParams(**json.loads(design)), d_atm)
         delays = json.loads(attrs.get("input_delay_json", "{}"))
         noise = json.loads(attrs.get("sensor_noise_json", "{}"))
     except (KeyError, TypeError, ValueError) as exc:

@@ -65,6 +65,10 @@ from l1hsv.studies.delay_margin import (
 #: nominal values.
 AUTOPILOT_QUANTITIES = ("servo_omega_rad_s", "servo_zeta")
 ENVIRONMENT_QUANTITIES = ("density_scale",)
+#: Factors with a bounded range, as the model takes them: the atmosphere's density scale
+#: (:class:`~l1hsv.vehicle.atmosphere.Atmosphere`: [0.2, 5]); a normal on one is cut there
+#: unless its ``truncate`` says otherwise, and a distribution that can draw outside is refused.
+FACTOR_RANGE = {"density_scale": (0.2, 5.0)}
 #: Quantities whose nominal value is zero, drawn as values (SI, with the unit in the name): the
 #: input time delays on the control channels, the sensor noise's standard deviation on each
 #: measured state (quantity -> the simulator's name of the channel or state).
@@ -120,6 +124,12 @@ class Dispersion:
         return self.quantity not in VALUE_QUANTITIES
 
     @property
+    def bounds(self) -> tuple[float, float]:
+        """Where a normal or uniform draw is cut: its ``truncate``, else the quantity's range
+        (:data:`FACTOR_RANGE`), else above 0 (a factor) or at or above 0 (a value)."""
+        return self.truncate or FACTOR_RANGE.get(self.quantity, (0.0, math.inf))
+
+    @property
     def column(self) -> str:
         """The table's column of the drawn number: ``factor_<q>`` or ``value_<q>``."""
         return f"{'factor' if self.is_factor else 'value'}_{self.quantity}"
@@ -133,8 +143,9 @@ class Dispersion:
         allowed = DISTRIBUTIONS[self.distribution] + _OPTIONAL_PARAMS.get(self.distribution, ())
         for key in p:
             if key not in allowed:
+                known = allowed + (("truncate",) if self.distribution == "normal" else ())
                 raise ParameterError(f"{where}.{key}", f"unknown for a {self.distribution} "
-                                     f"dispersion; known: {', '.join(allowed)}")
+                                     f"dispersion; known: {', '.join(known)}")
         for key in DISTRIBUTIONS[self.distribution]:
             if key not in p:
                 raise ParameterError(f"{where}.{key}", f"a {self.distribution} dispersion "
@@ -208,7 +219,7 @@ class Dispersion:
             w = p.get("weights")
             k = rng.choice(len(p["values"]), p=None if w is None else np.array(w) / sum(w))
             return float(p["values"][int(k)])
-        lo, hi = self.truncate or (0.0, math.inf)
+        lo, hi = self.bounds
         for _ in range(10_000):
             v = (rng.normal(p.get("mean", 1.0), p["sigma"]) if self.distribution == "normal"
                  else rng.uniform(p["low"], p["high"]))
@@ -378,6 +389,7 @@ def campaign_from_dict(data: Mapping, base_dir=".", source: str = "<mapping>") -
         params = tuple((k, v) for k, v in d.items() if k not in ("distribution", "truncate"))
         disp.append(Dispersion(q, d["distribution"], params, tr))
         _check_delay_support(disp[-1], float(dt))
+        _check_factor_range(disp[-1])
     _check_flyable(lists, float(dt), None if tf is None else float(tf), base_dir)
     return Campaign(c["name"], lists["controllers"], lists["scenarios"], int(c["runs"]),
                     int(seed), tuple(disp), int(modes), float(dt),
@@ -421,6 +433,33 @@ def _check_flyable(lists, dt: float, t_final: float | None, base_dir) -> None:
                                  f"measure")
 
 
+def _support(d: Dispersion) -> tuple[str, float, float]:
+    """The key of ``d`` that sets its range and the least and largest value it can draw."""
+    p = dict(d.params)
+    if d.distribution in ("fixed", "choice"):
+        vals = p["values"] if d.distribution == "choice" else (p["value"],)
+        return ("values" if d.distribution == "choice" else "value"), min(vals), max(vals)
+    if d.distribution == "uniform":
+        return "low", p["low"], p["high"]
+    return ("truncate", *d.bounds)
+
+
+def _check_factor_range(d: Dispersion) -> None:
+    """Refuse a factor whose distribution can draw outside the range the model takes (every
+    such run would be an error), naming its key."""
+    if d.quantity not in FACTOR_RANGE:
+        return
+    lo, hi = FACTOR_RANGE[d.quantity]
+    key, d_lo, d_hi = _support(d)
+    if d_lo < lo or d_hi > hi:
+        if key == "low" and d_lo >= lo:
+            key = "high"
+        raise ParameterError(f"dispersions.{d.quantity}.{key}", f"{d.quantity} must be a "
+                             f"factor in [{lo:g}, {hi:g}]; this distribution draws in "
+                             f"[{d_lo:g}, {d_hi:g}]" + (" (truncate it inside)"
+                                                        if key == "truncate" else ""))
+
+
 def _check_delay_support(d: Dispersion, dt: float) -> None:
     """An input delay is 0 or in [the step, :data:`~l1hsv.sim.simulate.MAX_DELAY_S`] (the loop
     does not resolve a shorter one, and keeps no longer history): refuse a distribution that
@@ -441,8 +480,9 @@ def _check_delay_support(d: Dispersion, dt: float) -> None:
         key, bad = "low", [p["low"]] if p["low"] < dt else []
         long_key, long = "high", [p["high"]] if p["high"] > MAX_DELAY_S else []
     else:
-        key = "truncate"
-        bad = [] if d.truncate is not None and d.truncate[0] >= dt else [p["mean"]]
+        key = "truncate"     # untruncated, a normal draws any value: its lower tail at -inf
+        low = -math.inf if d.truncate is None else d.truncate[0]
+        bad = [] if low >= dt else [low]
         long_key = "truncate"
         long = [] if d.truncate is not None and d.truncate[1] <= MAX_DELAY_S else [math.inf]
     if bad:

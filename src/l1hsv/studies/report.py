@@ -230,13 +230,13 @@ def _cut(d) -> str:
         return ""
     p = dict(d.params)
     mean, sigma = p.get("mean", 1.0), p["sigma"]
-    lo, hi = d.truncate or (0.0, math.inf)
+    lo, hi = d.bounds
 
     def cdf(x):
         return 0.5 * math.erfc(-(x - mean) / (sigma * math.sqrt(2.0)))
 
     share = 1.0 - (cdf(hi) - cdf(lo))
-    bounds = (f"[{lo:g}, {hi:g}]" if d.truncate is not None
+    bounds = (f"[{lo:g}, {hi:g}]" if math.isfinite(hi)
               else "> 0" if d.is_factor else ">= 0")
     return f", truncated to {bounds}" + (f": the cut removes {100 * share:.3g} % of the normal"
                                          if share >= 1e-3 else "")
