@@ -16,7 +16,7 @@ import pytest
 from l1hsv.cli import main
 from l1hsv.errors import ParameterError
 from l1hsv.studies import RunTable, campaign_from_dict, run_campaign, wilson_interval
-from l1hsv.studies.campaign import HF_METRIC, METRICS, STIFF_RETRIES
+from l1hsv.studies.campaign import HF_METRIC, METRICS, STIFF_RETRIES, run_many
 
 BASE = {"campaign": {"name": "t", "controllers": ["paper-printed", "mrac"],
                      "scenarios": ["speed-step"], "runs": 3, "seed": 11, "t_final_s": 60.0},
@@ -400,6 +400,35 @@ def test_a_robustness_run_is_designed_on_the_nominal_vehicle(tmp_path):
     r.dataset.to_netcdf(f)
     again = SimResult.from_netcdf(f)
     np.testing.assert_array_equal(again.dataset["V"].values, r.dataset["V"].values)
+
+
+def test_a_controller_wound_up_beyond_any_meaning_is_a_failure_flown_again():
+    """A draw (2 modes, density, servo, elevator mass, a thrust delay) whose speed loop winds
+    up against the thrust limit: at 2 ms its adaptation rate overflows (u_velocity 5.6e255, the
+    speed 530 m/s off its command), at 1 ms it reaches 3.5e150 x dt; every state stays finite.
+    Both were 'stiff' runs, counted successes, not flown again. Now they have diverged (cause
+    controller-overflow), and the campaign flies the draw again at 0.5 ms, where it holds."""
+    from l1hsv.sim.simulate import OVERFLOW_RATE_DT, Cause, Status, simulate
+    from l1hsv.studies.campaign import _case
+
+    c = campaign_from_dict({
+        "campaign": {"name": "wound", "controllers": ["paper-corrected"],
+                     "scenarios": ["altitude-step"], "runs": 4, "seed": 0, "modes": 2,
+                     "t_final_s": 100.0},
+        "dispersions": {
+            "density_scale": {"distribution": "normal", "sigma": 0.05},
+            "servo_omega_rad_s": {"distribution": "uniform", "low": 0.8, "high": 1.2},
+            "mt": {"distribution": "choice", "values": [0.9, 1.0, 1.1]},
+            "delay_thrust_s": {"distribution": "normal", "mean": 0.004, "sigma": 0.001,
+                               "truncate": [0.002, 0.006]}}})
+    case = _case(c, c.draw(2), 2, "paper-corrected", "altitude-step")
+    for dt in (2e-3, 1e-3):
+        r = simulate(case.vehicle, case.autopilot, case.scenario, dt=dt, **case.overrides)
+        assert r.status is Status.DIVERGED and r.cause is Cause.CONTROLLER_OVERFLOW, r.message
+        assert not r.max_rate_dt <= OVERFLOW_RATE_DT and np.isfinite(r.log["V"]).all()
+        assert r.t_stiff_s < r.t_fail_s <= 100.0
+    row = run_many(c, [(2, "paper-corrected", "altitude-step")])[0]
+    assert row["status"] == "stiff" and row["dt_used_s"] == 5e-4, row["message"]
 
 
 def test_a_run_in_other_air_than_its_design_re_runs_from_its_file(tmp_path):

@@ -39,7 +39,8 @@ DEFAULT_DT = 2e-3
 #: A stiff run's advice "run again with dt <= X" is given when X is at least dt over this
 #: (chosen: a step ten times shorter is a run one can make and a rate it resolves; a rate far
 #: beyond that, seen at 400-1e50 times in runs whose estimates sit on a projection bound, grew
-#: when the step was shortened: 4.95e-6 s at dt 2 ms became 6.0e-7 s at 1 ms).
+#: when the step was shortened: 4.95e-6 s at dt 2 ms became 6.0e-7 s at 1 ms; beyond
+#: :data:`OVERFLOW_RATE_DT` the run is no longer stiff but failed: a control signal wound up).
 FAR_BEYOND = 10.0
 #: Largest |lambda| dt allowed at the start (explicit RK4 is stable to about 2.8 on both axes).
 RK4_STABILITY_MARGIN = E.STIFF_LIMIT
@@ -127,6 +128,19 @@ class Cause(StrEnum):
 
     NON_FINITE = "non-finite"
     LEFT_ENVELOPE = "left-envelope"
+    #: every state finite, but the adaptive laws' rate non-finite or beyond
+    #: :data:`OVERFLOW_RATE_DT` of the step: a control signal wound up beyond any meaning
+    CONTROLLER_OVERFLOW = "controller-overflow"
+
+
+#: A run whose adaptive laws' rate times the step exceeds this (or is non-finite) has failed
+#: though every state is finite (chosen: 1 / machine epsilon, 4.5e15: a rate the laws' step
+#: misses by that much comes from a control signal or estimate that many times beyond its
+#: scale, where adding it to a physical quantity absorbs the quantity entirely. Measured: the
+#: largest of 250 stiff runs of the robustness campaign's sample, 5.9e3; a speed loop's
+#: integrator wound up against the thrust limit, 3.5e150 and inf, its speed 200-500 m/s off
+#: its command).
+OVERFLOW_RATE_DT = 1.0 / np.finfo(float).eps
 
 
 @dataclass(frozen=True, eq=False)
@@ -694,6 +708,22 @@ def finish(prep: Prepared, raw, wall: float) -> SimResult:
                                   strict=True))
         kind = "non-finite" if res.cause is Cause.NON_FINITE else "outside the envelope"
         res.message = f"diverged at t = {res.t_fail_s:.4g} s: {res.failed_state} {kind}"
+    elif not max_rate_dt <= OVERFLOW_RATE_DT:          # non-finite included
+        # every state finite, but the adaptive laws' rate beyond any the step could mean: a
+        # control signal wound up (1.9e258 seen in a campaign's speed loop, its speed 500 m/s
+        # off the command): a failure, not a run to read metrics from. Its time: the first
+        # logged sample beyond it
+        rate = variables["adaptation_rate"][0]
+        bad = np.flatnonzero(~(rate * dt <= OVERFLOW_RATE_DT))
+        i = int(bad[0]) if bad.size else n_logged - 1
+        res.status, res.cause = Status.DIVERGED, Cause.CONTROLLER_OVERFLOW
+        res.t_fail_s, res.failed_state = float(TL[i]), "adaptation_rate"
+        res.last_state = dict(zip(names, (float(v) for v in Z[n_logged - 1, :len(names)]),
+                                  strict=True))
+        res.message = (f"diverged at t = {res.t_fail_s:.4g} s: the adaptive laws' rate x dt "
+                       f"reached {max_rate_dt:.3g}, beyond {OVERFLOW_RATE_DT:.2g} (a control "
+                       f"signal or estimate wound up beyond any meaning; the plant's states "
+                       f"still finite)")
     if res.t_stiff_s is not None and res.status is Status.DIVERGED:
         # the largest rate met includes the blow-up itself: it says nothing of a safe step
         res.message += (f"; from t = {res.t_stiff_s:.4g} s the adaptive laws reached a rate "
