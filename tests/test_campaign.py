@@ -664,3 +664,25 @@ def test_only_refuses_a_list_with_a_typo(text):
     with pytest.raises(ParameterError) as e:
         _only(text)
     assert e.value.field == "--only"
+
+
+def test_a_report_without_figures_leaves_none_of_an_earlier_ones(tmp_path, capsys):
+    """The report's figures are drawn and shown; resumed with --no-figures, the report shows
+    none and none of the earlier ones is left beside it (they were, stale)."""
+    d = BASE | {"campaign": BASE["campaign"] | {"controllers": ["baseline"],
+                                                "scenarios": ["gamma-step"], "runs": 2,
+                                                "t_final_s": 100.0}}
+    f = tmp_path / "c.toml"
+    f.write_text(_toml(d))
+    out = tmp_path / "o"
+    assert main(["campaign", str(f), "--out", str(out), "--workers", "1", "--json"]) == 0
+    text = (out / "report.md").read_text()
+    drawn = [n for n in ("settling.png", "bands.png") if (out / n).exists()]
+    assert drawn == ["settling.png", "bands.png"] and all(f"({n})" in text for n in drawn)
+    assert main(["campaign", str(f), "--out", str(out), "--resume", "--no-figures",
+                 "--json"]) == 0
+    text = (out / "report.md").read_text()
+    assert ".png" not in text and not any((out / n).exists() for n in drawn)
+    with pytest.raises(ParameterError, match="campaign's folder"):   # not its table: said
+        RunTable(out).read()
+    assert len(RunTable(tmp_path / "empty").read()) == 0         # a table not yet written

@@ -56,3 +56,18 @@ def test_the_engine_composes_and_the_autopilot_owns_its_layout():
         rel = str(p.relative_to(SRC))
         if rel != "autopilot/cascade.py":
             assert not re.search(r"\bA_(?:KP_TH|OUTER_ALT|SXH)\b", p.read_text()), rel
+
+
+def test_the_flat_namespace_reaches_every_subpackage_lazily():
+    """``l1hsv.studies`` and the like work after ``import l1hsv`` alone (they raised
+    AttributeError), and ``import l1hsv`` itself still loads neither numba nor matplotlib."""
+    import subprocess
+    import sys
+
+    code = ("import sys, l1hsv; heavy = [m for m in ('numba', 'matplotlib') if m in sys.modules]; "
+            "names = [n for n in ('vehicle', 'l1', 'autopilot', 'sim', 'scenarios', 'metrics', "
+            "'plots', 'report', 'studies', 'units') if n in dir(l1hsv) and "
+            "getattr(l1hsv, n).__name__ == 'l1hsv.' + n]; print(heavy, len(names))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         check=True).stdout.strip()
+    assert out == "[] 10", out

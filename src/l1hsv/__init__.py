@@ -80,7 +80,14 @@ __all__ = [
 ]
 
 
+#: the subpackages and modules ``l1hsv.<name>`` reaches without an import of its own
+_SUBMODULES = ("vehicle", "l1", "autopilot", "sim", "scenarios", "metrics", "plots", "report",
+               "studies", "units")
+
+
 def __getattr__(name: str):
+    if name in _SUBMODULES:
+        return importlib.import_module(f"l1hsv.{name}")    # sets the attribute itself
     module = _LAZY.get(name)
     if module is None:
         raise AttributeError(f"module 'l1hsv' has no attribute {name!r}")
@@ -90,4 +97,4 @@ def __getattr__(name: str):
 
 
 def __dir__():
-    return sorted(__all__)
+    return sorted([*__all__, *_SUBMODULES])

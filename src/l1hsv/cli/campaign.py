@@ -96,7 +96,11 @@ def run(args) -> int:
                                       {"controller": r["controller"],
                                        "gamma": None if r["gamma"] != r["gamma"]
                                        else float(r["gamma"]),
-                                       "margin_s": float(r["margin_s"])}
+                                       "margin_s": float(r["margin_s"]),
+                                       # [passes, fails]: fails null when even the largest
+                                       # delay searched passed (the margin is at least that)
+                                       "bracket_s": [float(r["bracket_lo_s"]),
+                                                     float(r["bracket_hi_s"])]}
                                       for _, r in dm.sort_values(["controller", "gamma"])
                                       .iterrows()]}
     if args.json:

@@ -669,6 +669,11 @@ class RunTable:
         import pyarrow.parquet as pq
 
         parts = self.parts()
+        if not parts and any(next((self.folder / sub).glob("part-*.parquet"), None)
+                             for sub in ("runs", "delay_margin")):
+            raise ParameterError("folder", f"{str(self.folder)!r} is a campaign's folder: its "
+                                 f"tables are its 'runs' and 'delay_margin' folders (e.g. "
+                                 f"RunTable({str(self.folder / 'runs')!r}))")
         if not parts:
             return pd.DataFrame(columns=["run", "controller", "scenario", "status"])
         df = pd.concat([pq.read_table(p).to_pandas() for p in parts], ignore_index=True)

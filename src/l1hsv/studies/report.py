@@ -123,9 +123,14 @@ _PRIMARY_LABEL = {"gamma": "flight-path angle gamma [rad]", "speed": "speed V [m
                   "altitude": "altitude h [m]"}
 
 
+#: The figures a report may draw (removed when a report is written without them, so that none
+#: of an earlier report's is left beside one that does not show it).
+FIGURES = ("settling.png", "bands.png", "delay_margin.png")
+
+
 def write_report(campaign, df, out_dir, figures: bool = True, dm=None) -> Path:
-    """``report.md`` (and ``settling.png`` with ``figures``) in ``out_dir``; returns the
-    report's path."""
+    """``report.md`` (and its figures, :data:`FIGURES`, with ``figures``) in ``out_dir``;
+    returns the report's path."""
     from l1hsv._io import atomic_write
 
     out = Path(out_dir)
@@ -135,7 +140,11 @@ def write_report(campaign, df, out_dir, figures: bool = True, dm=None) -> Path:
     if dm is not None and campaign.delay_margin is not None:
         lines += _delay_margin_lines(campaign, dm, out, figures)
     text = "\n".join(lines) + "\n"
-    return atomic_write(out / "report.md", lambda tmp: Path(tmp).write_text(text))
+    path = atomic_write(out / "report.md", lambda tmp: Path(tmp).write_text(text))
+    for name in FIGURES:        # an earlier report's figure this one does not show
+        if f"({name})" not in text:
+            (out / name).unlink(missing_ok=True)
+    return path
 
 
 def _monte_carlo_lines(campaign, df, out: Path, figures: bool) -> list[str]:
