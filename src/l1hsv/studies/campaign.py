@@ -508,6 +508,12 @@ def load_campaign(path) -> Campaign:
 
 # ---- one run -----------------------------------------------------------------------------------
 
+def _one_line(exc) -> str:
+    """An error's message as one line (a solver's may hold line breaks: a table's cell, the
+    report's list)."""
+    return " ".join(str(exc).split())
+
+
 def _blank_row(campaign: Campaign, drawn: dict, i: int, controller: str, scenario: str) -> dict:
     return {"run": i, "controller": controller, "scenario": scenario, "status": "error",
             "message": "", **{d.column: drawn[d.quantity] for d in campaign.dispersions},
@@ -566,7 +572,7 @@ def _fill(row: dict, r, sc, dt: float) -> None:
         m = scenario_metrics(r, sc)         # from the log: no dataset built
     except L1HSVError as exc:
         m = {}
-        row["message"] += f"; no metrics: {exc}"
+        row["message"] += f"; no metrics: {_one_line(exc)}"
     for k in METRICS:
         v = m.get(k)
         row[k] = float(v) if isinstance(v, (int, float)) and v is not None else math.nan
@@ -596,7 +602,7 @@ def run_many(campaign: Campaign, keys: Iterable[tuple[int, str, str]]) -> list[d
             cases.append(_case(campaign, drawn[n], *k))
             where.append(n)
         except L1HSVError as exc:
-            rows[n]["message"] = str(exc)
+            rows[n]["message"] = _one_line(exc)
     extra = [0.0] * len(keys)
     first_loop = [0.0] * len(keys)
     for j, r in simulate_iter(cases, workers=1, return_exceptions=True):
@@ -615,7 +621,7 @@ def run_many(campaign: Campaign, keys: Iterable[tuple[int, str, str]]) -> list[d
         except L1HSVError as exc:
             r = exc
         if isinstance(r, L1HSVError):
-            rows[n]["status"], rows[n]["message"] = "error", str(r)
+            rows[n]["status"], rows[n]["message"] = "error", _one_line(r)
         else:
             _fill(rows[n], r, c.scenario, dt)
         extra[n] = time.perf_counter() - t1
