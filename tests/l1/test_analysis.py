@@ -70,6 +70,23 @@ def test_l1_norm_mimo_is_max_row_sum():
     assert res.value == pytest.approx(1.25, rel=RTOL)
 
 
+def test_l1_norm_takes_1d_b_and_c_as_column_and_row():
+    """exp(-t) - exp(-2t) + 2 exp(-5t) >= 0: its L1 norm is its integral, 1 - 1/2 + 2/5 = 0.9.
+    With 1-D b and c (as L1Design takes them) the norm was 4.0: b taken as a row, the kernel
+    reading past the arrays. Shapes that do not fit are a typed error, naming sys."""
+    a = np.diag([-1.0, -2.0, -5.0])
+    b, c = np.array([1.0, -1.0, 2.0]), np.ones(3)
+    for sys in ((a, b, c, 0.0), (a, b[:, None], c[None, :], np.zeros((1, 1))),
+                (a, b, c[None, :], 0.0)):
+        assert l1_norm(sys).value == pytest.approx(0.9, rel=RTOL)
+    from l1hsv.errors import DesignError
+
+    for bad in ((a, np.ones(2), c, 0.0), (a, b, np.ones(4), 0.0), (a, b, c, np.zeros((2, 2))),
+                (a, b, c)):
+        with pytest.raises(DesignError, match="sys"):
+            l1_norm(bad)
+
+
 def test_l1_norm_unstable_is_typed_error():
     with pytest.raises(ValueError, match="sys"):
         l1_norm(_first_order(-1.0))
@@ -160,3 +177,8 @@ def test_performance_bounds_formula():
     assert pb.r0_linf >= 0.2  # sup of ||e^{A t} x0||_inf includes t = 0
     assert pb.rho_u == pytest.approx(pb.rho_ur + 0.1)
     assert pb.sigma_bound_required == pytest.approx(0.5)  # omega centre 1, F = 1
+    # F as a static gain, as the docstring allows (it raised a TypeError), equals F as a tf
+    static = performance_bounds(d, L2=0.5, r_max=1.0, x0=[0.2, 0.0], F=0.8)
+    as_tf = performance_bounds(d, L2=0.5, r_max=1.0, x0=[0.2, 0.0], F=control.tf([0.8], [1.0]))
+    assert static.filter_l1_norm == pytest.approx(as_tf.filter_l1_norm, rel=1e-12)
+    assert static.sigma_bound_required == pytest.approx(as_tf.sigma_bound_required, rel=1e-12)

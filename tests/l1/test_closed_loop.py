@@ -1,5 +1,6 @@
 """Closed loop on the textbook plant: Gamma trend, reference system, piecewise law, determinism."""
 
+import math
 from itertools import pairwise
 
 import control
@@ -131,3 +132,38 @@ def test_piecewise_needs_multiple_of_dt():
 
     with pytest.raises(DesignError, match="dt"):
         simulate(PiecewiseConstantLaw(textbook_design(), Ts=1.5e-3), plant, 1.0, 1e-3, [0, 0])
+
+
+def test_the_piecewise_law_names_its_own_state():
+    """x' = x + 0.6 u + 0.5 under the piecewise law: its matched estimate is ``sigma_hat`` (it
+    came out as the unmatched slot, 0, with the estimate inside ``x_filter``), close to the
+    true matched uncertainty 3 x + 0.5 - 0.4 u at the end (measured: 4.5065 against 4.5155)."""
+    from numba import njit
+
+    from l1hsv.l1 import L1Design
+
+    @njit(cache=False)
+    def scalar_plant(t, x, u):
+        dx = np.empty(1)
+        dx[0] = x[0] + 0.6 * u + 0.5
+        return dx
+
+    d = L1Design(Am=-2.0, b=1.0, c=1.0, Q=1.0, gamma_theta=1e3, gamma_sigma=1e3,
+                 gamma_omega=1e3, D=([1.0], [1.0, 0.0]), k=20.0, theta_bound=5.0,
+                 sigma_bound=20.0, omega_bounds=(0.3, 1.5), omega0=1.0)
+    res = simulate(PiecewiseConstantLaw(d, Ts=1e-3), scalar_plant, 3.0, 1e-3, [0.0], r=1.0)
+    parts = res.controller
+    assert set(parts) == {"x_hat", "sigma_um_hat", "sigma_hat", "omega_hat", "x_filter"}
+    assert parts["x_filter"].shape == (res.t.size, 1)           # D(s) = 1/s: one state
+    true = 3 * res.x[-1, 0] + 0.5 - 0.4 * res.u[-1]
+    assert parts["sigma_hat"][-1] == pytest.approx(true, rel=0.01)
+    assert np.all(parts["sigma_um_hat"] == 0.0)                 # n = 1: no unmatched direction
+
+
+@pytest.mark.parametrize("dt,t_final", [(0.0, 1.0), (1e-3, math.inf), ("x", 1.0)])
+def test_a_bad_step_or_horizon_is_a_design_error(dt, t_final):
+    from l1hsv.errors import DesignError
+
+    for ctrl in (textbook_design(), PiecewiseConstantLaw(textbook_design(), Ts=1e-3)):
+        with pytest.raises(DesignError, match="dt and t_final"):
+            simulate(ctrl, plant, t_final, dt, [0.0, 0.0])

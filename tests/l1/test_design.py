@@ -79,3 +79,17 @@ def test_paper_form_scalar_regressor():
                  gamma_omega=10, D=([1.0], [1.0, 0.0]), k=10, theta_bound=1.0, sigma_bound=1.0,
                  omega_bounds=(0.5, 2.0))
     assert d.n_theta == 1 and d.omega0 == 1.25
+
+
+def test_a_design_round_trips_through_json():
+    """to_dict writes D(s) as {num, den}: the constructor takes it back (it raised a
+    ValueError), the same design."""
+    import json
+
+    from l1hsv.l1.design import L1Design
+
+    from .plants import textbook_design
+
+    d = textbook_design()
+    again = L1Design(**json.loads(json.dumps(d.to_dict())))
+    assert again.to_dict() == d.to_dict()

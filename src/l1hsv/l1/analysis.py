@@ -120,8 +120,22 @@ class L1NormResult:
 
 
 def _as_abcd(sys):
+    """``(A, B, C, D)`` as 2-D arrays of consistent shapes: a 1-D ``B`` is a column (one input,
+    as :class:`L1Design` takes its ``b``), a 1-D ``C`` a row (one output), a scalar ``D`` fills
+    (outputs x inputs). Raises :class:`~l1hsv.errors.DesignError` (field ``sys``) otherwise
+    (the kernels read the arrays unchecked: a 1-D ``b`` taken as a row gave 4.0 for a norm of
+    0.9)."""
     if isinstance(sys, tuple):
-        a, b, c, d = (np.atleast_2d(np.asarray(m, dtype=float)) for m in sys)
+        if len(sys) != 4:
+            raise DesignError("sys", f"an (A, B, C, D) tuple has 4 entries, got {len(sys)}")
+        try:
+            a, b, c, d = (np.asarray(m, dtype=float) for m in sys)
+        except (TypeError, ValueError) as exc:
+            raise DesignError("sys", f"A, B, C, D must be real arrays ({exc})") from None
+        a = np.atleast_2d(a)
+        b = b[:, None] if b.ndim == 1 else np.atleast_2d(b)
+        c = c[None, :] if c.ndim == 1 else np.atleast_2d(c)
+        d = np.full((c.shape[0], b.shape[1]), float(d)) if d.ndim == 0 else np.atleast_2d(d)
     else:
         import control
 
@@ -129,6 +143,11 @@ def _as_abcd(sys):
         a, b, c, d = (np.atleast_2d(np.asarray(m, dtype=float)) for m in (ss.A, ss.B, ss.C, ss.D))
     if a.size == 0:
         a = np.zeros((0, 0))
+    n = a.shape[0]
+    if a.shape != (n, n) or b.shape[0] != n or c.shape[1] != n or \
+            d.shape != (c.shape[0], b.shape[1]):
+        raise DesignError("sys", f"inconsistent shapes: A {a.shape}, B {b.shape}, C {c.shape}, "
+                                 f"D {d.shape} (A n x n, B n x m, C p x n, D p x m)")
     return a, b, c, d
 
 
@@ -274,7 +293,10 @@ class PerformanceBounds:
 
 def performance_bounds(design: L1Design, L2: float, r_max: float, x0=None,
                        gamma_margin: float = 0.1, F=None) -> PerformanceBounds:
-    """Bounds of (7), with F(s) = 1 unless given (``F`` as control LTI or static gain).
+    """Bounds of (7), with F(s) = 1 unless given (``F`` as control LTI or static gain). ``F``
+    enters the filter's norm ``||k D/(1 + k D F)||_L1`` and the sigma requirement; the L1
+    condition, ``G`` and ``H C k_g`` are taken at F = 1 (for a static input gain omega, see
+    :func:`stability_condition` with ``omega``).
 
     rho_r  = (||G||_L1 L2 + ||H C k_g||_L1 ||r||_Linf + ||r0||_Linf) / (1 - ||G||_L1 L1)
     rho_ur = ||k D/(1 + k D F)||_L1 (L1 rho_r + L2 + |k_g| ||r||_Linf)
@@ -286,6 +308,10 @@ def performance_bounds(design: L1Design, L2: float, r_max: float, x0=None,
         raise DesignError("theta_bound", f"L1 condition fails (lambda = {cond.value:.4g} >= 1)")
     if gamma_margin <= 0:
         raise DesignError("gamma_margin", "must be > 0")
+    if isinstance(F, (int, float, np.number)) and not isinstance(F, bool):   # a static gain
+        import control
+
+        F = control.tf([float(F)], [1.0])
     x0 = np.zeros(design.n) if x0 is None else x0
     r0 = r0_linf(design, x0)
     hck = l1_norm(design.HCkg_ss()).value

@@ -63,9 +63,15 @@ class TransferFilter:
 
     @classmethod
     def from_any(cls, value) -> TransferFilter:
-        """Accept a TransferFilter, a ``(num, den)`` pair, or a SISO ``control`` LTI system."""
+        """Accept a TransferFilter, a ``(num, den)`` pair, a ``{"num": ..., "den": ...}``
+        mapping (as :meth:`L1Design.to_dict` writes it), or a SISO ``control`` LTI system."""
         if isinstance(value, TransferFilter):
             return value
+        if isinstance(value, dict):
+            if set(value) != {"num", "den"}:
+                raise DesignError("D", f"a mapping needs exactly 'num' and 'den', got "
+                                       f"{sorted(value)}")
+            value = (value["num"], value["den"])
         if hasattr(value, "num") and hasattr(value, "den") and not isinstance(value, tuple):
             # control.TransferFunction (SISO)
             return cls(tuple(np.ravel(value.num[0][0])), tuple(np.ravel(value.den[0][0])))

@@ -10,6 +10,7 @@ and the piecewise-constant law samples every ``round(Ts/dt)`` steps.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -144,6 +145,14 @@ def simulate(controller, plant, t_final: float, dt: float, x0, r=0.0, measure=No
     measure : (n x nx) matrix selecting the measured state of an ``rhs`` plant (default: the
         first n states).
     """
+    given = (dt, t_final)
+    try:
+        dt, t_final = float(dt), float(t_final)
+    except (TypeError, ValueError):
+        dt = t_final = math.nan
+    if not (math.isfinite(dt) and math.isfinite(t_final) and dt > 0 and t_final > 0):
+        raise DesignError("dt", f"dt and t_final must be finite numbers > 0, got dt = "
+                                f"{given[0]!r}, t_final = {given[1]!r}")
     if isinstance(controller, PiecewiseConstantLaw):
         design = controller.design
         p = controller.pack()
@@ -158,8 +167,6 @@ def simulate(controller, plant, t_final: float, dt: float, x0, r=0.0, measure=No
         cderiv, cpost, post_arg = l1_deriv_into, _post_projection, 1
     else:
         raise DesignError("controller", "expected an L1Design or a PiecewiseConstantLaw")
-    if not (dt > 0 and t_final > 0):
-        raise DesignError("dt", "dt and t_final must be > 0")
     n = design.n
     x0 = np.atleast_1d(np.asarray(x0, dtype=float)).ravel()
     if hasattr(plant, "A") and hasattr(plant, "B"):
@@ -189,10 +196,9 @@ def simulate(controller, plant, t_final: float, dt: float, x0, r=0.0, measure=No
     m = xp.shape[0]
     t = dt * np.arange(m)
     xm = xp @ cm.T
-    if isinstance(controller, PiecewiseConstantLaw):
-        names = {"x_hat": xc[:, :n], "sigma_hat": xc[:, n:2 * n], "x_filter": xc[:, 2 * n:]}
-    else:
-        names = design.split_state(xc)
+    # each law names its own state (the piecewise law's: x_hat, sigma_um_hat, sigma_hat,
+    # omega_hat, x_filter; slicing it as the projection law's mislabelled sigma_um as sigma)
+    names = (controller if isinstance(controller, PiecewiseConstantLaw) else design).split_state(xc)
     return SimResult(t, xp, xm, u, rs[: 2 * m - 1: 2], names, int(clips),
                      "ok" if ok else "diverged")
 
