@@ -6,6 +6,7 @@ give the paper's response (the flight-path step), the test pins the faithful beh
 documented explanation (docs/autopilot.md) instead of the paper's number.
 """
 
+import json
 import math
 
 import numpy as np
@@ -547,3 +548,25 @@ def test_a_flight_beyond_the_aerodynamic_models_mach_range_is_told():
     inside = simulate(scenario=BUILTIN["speed-step"], t_final=20.0)
     assert inside.t_mach_out_s is None and math.isnan(inside.log.attrs["t_mach_out_s"])
     assert "Mach range" not in inside.message
+
+
+def test_a_run_longer_than_its_scenario_flies_the_commands_on(tmp_path):
+    """A scenario of 40 s (a ramp over 10-70 s, a speed step at 55 s) run for 80 s: the commands
+    follow the file's definition past 40 s (they were held at their 40 s values: the ramp frozen
+    at 1.5 deg, the speed step lost), and the run records the scenario it flew."""
+    from l1hsv.scenarios import load_scenario
+
+    f = tmp_path / "ramp.toml"
+    f.write_text('name = "ramp-long"\nt_final_s = 40\n[start]\nspeed_m_s = 2380\n'
+                 'altitude_ft = 85000\n[commands.gamma]\ntype = "ramp"\nt_start_s = 10\n'
+                 't_end_s = 70\nto_deg = 3\n[commands.speed]\ntype = "step"\nt_s = 55\n'
+                 'to_m_s = 2400\n')
+    sc = load_scenario(f)
+    r = simulate(scenario=sc, t_final=80.0, log_dt=0.1)
+    t = r.log.time
+    at = {x: int(np.searchsorted(t, x)) for x in (30.0, 50.0, 60.0, 75.0)}
+    assert np.degrees(r.log["gamma_cmd"][at[30.0]]) == pytest.approx(1.0)
+    assert np.degrees(r.log["gamma_cmd"][at[50.0]]) == pytest.approx(2.0)
+    assert np.degrees(r.log["gamma_cmd"][at[75.0]]) == pytest.approx(3.0)
+    assert r.log["V_cmd"][at[50.0]] == 2380.0 and r.log["V_cmd"][at[60.0]] == 2400.0
+    assert json.loads(r.dataset.attrs["scenario_json"])["t_final_s"] == 80.0

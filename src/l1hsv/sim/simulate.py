@@ -11,6 +11,7 @@ and in the dataset's attributes everything needed to run it again
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import json
 import math
@@ -627,6 +628,15 @@ def prepare(vehicle: Vehicle | None = None, autopilot: AutopilotConfig | str | N
         raise ParameterError("initial_offset", f"must be a dict of state names to deviations, "
                                                f"got {type(initial_offset).__name__}")
     _check_step(dt, t_final)
+    if t_final > scenario.t_final_s:
+        # a run longer than its scenario: the commands go on as the scenario defines them (its
+        # breakpoints stop at its own t_final_s: they were held from there, a ramp frozen
+        # midway); a scenario of one's own that cannot be extended is refused
+        if not dataclasses.is_dataclass(scenario):
+            raise ParameterError("t_final", f"{t_final:g} s is longer than the scenario's "
+                                            f"t_final_s = {scenario.t_final_s:g} s, and this "
+                                            f"scenario object cannot be extended to it")
+        scenario = dataclasses.replace(scenario, t_final_s=t_final)
     _check_commands(scenario, t_final)
     check_sampling(autopilot, dt)
     if not (isinstance(log_dt, (int, float)) and math.isfinite(log_dt) and log_dt >= dt):

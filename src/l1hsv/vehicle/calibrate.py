@@ -130,10 +130,12 @@ class CalibrationResult:
     message: str = ""
 
     def table(self) -> str:
+        # relative error (model - paper) / paper, as docs/calibration.md gives it; "-" for a
+        # target of 0 (the residual itself is the model column)
         lines = [f"{'target':28s} {'paper':>12s} {'model':>12s} {'rel.err':>9s}  source"]
         for t in self.targets + [Target(**r) for r in self.report]:
-            rel = (t.model - t.paper) / abs(t.paper) if t.paper else float("nan")
-            lines.append(f"{t.name:28s} {t.paper:12.5g} {t.model:12.5g} {rel:9.2%}  {t.source}")
+            rel = f"{(t.model - t.paper) / t.paper:9.2%}" if t.paper else f"{'-':>9s}"
+            lines.append(f"{t.name:28s} {t.paper:12.5g} {t.model:12.5g} {rel}  {t.source}")
         return "\n".join(lines)
 
 
