@@ -253,9 +253,10 @@ MAX_INPUT_BYTES = 16 * 1024 * 1024
 
 
 def read_text_file(path, what: str, field: str = "path", error=None) -> str:
-    """The text of the user's file ``path`` (UTF-8), or a one-line typed error (``error``,
-    default :class:`~l1hsv.errors.ParameterError`, with ``field``) that says what is wrong:
-    missing, a directory, not a regular file, too large, not text (NUL bytes, not UTF-8)."""
+    """The text of the user's file ``path`` (UTF-8, a leading byte-order mark dropped), or a
+    one-line typed error (``error``, default :class:`~l1hsv.errors.ParameterError`, with
+    ``field``) that says what is wrong: missing, a directory, not a regular file, too large,
+    not text (NUL bytes, not UTF-8)."""
     from l1hsv.errors import ParameterError
 
     error = error or ParameterError
@@ -281,7 +282,7 @@ def read_text_file(path, what: str, field: str = "path", error=None) -> str:
     if b"\x00" in data:
         raise error(field, f"{name} is not a text file (it holds NUL bytes)")
     try:
-        return data.decode("utf-8")
+        return data.decode("utf-8-sig")       # a byte-order mark (an Excel export) dropped
     except UnicodeDecodeError as exc:
         raise error(field, f"{name} is not UTF-8 text (byte {exc.start})") from None
 

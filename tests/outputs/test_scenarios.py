@@ -220,3 +220,12 @@ def test_csv_series_deg_to_rad(tmp_path):
     p.write_text("# a comment\ntime_s,gamma_deg\n0,0\n100,3\n")
     s = Series.from_csv(p, "gamma")
     assert s.value == (0.0, pytest.approx(math.radians(3)))
+
+
+def test_a_csv_series_with_a_byte_order_mark_loads(tmp_path):
+    """Excel's "CSV UTF-8" starts with a byte-order mark: the header read '\\ufefftime_s' and
+    the file was refused for lacking a time_s column."""
+    p = tmp_path / "g.csv"
+    p.write_bytes("time_s,gamma_deg\n0,0\n100,3\n".encode("utf-8-sig"))
+    s = Series.from_csv(p, "gamma")
+    assert s.value == (0.0, pytest.approx(math.radians(3)))
