@@ -184,7 +184,7 @@ def step_metrics(ds: Result, channel: str, t_step_s: float, *, band: float = 0.0
     t_exit = _band_exit(ta, ya, y_f, width, t_window)
     drift = _drift(t[final], y[final])
     if not math.isnan(t_exit) and abs(drift) > STEADY_DRIFT * width:
-        out[f"peak_value_{u}"] = float(np.max((ya - y0) * np.sign(step))) * np.sign(step) + y0
+        out[f"peak_value_{u}"] = _peak(ya, y0, step)
         shown = _SHOWN_UNIT.get(u, u)
         _note(out, f"{y_name} is still moving at the run's end: it drifts {drift:+.4g} {shown} "
                    f"over the final {100 * final_fraction:g} % window, a trend that would leave "
@@ -277,7 +277,7 @@ def _effort(ds, after) -> dict:
 def _shape(ta, ya, y0, y_f, step, band, scale, y_name, u) -> dict:
     """Peak, and the 10-90 % rise time and overshoot when the response follows the step."""
     change = y_f - y0
-    peak = float(np.max((ya - y0) * np.sign(step))) * np.sign(step) + y0
+    peak = _peak(ya, y0, step)
     out = {f"peak_value_{u}": peak}
     shown = _SHOWN_UNIT.get(u, u)
     if abs(change) <= band * abs(step):
@@ -294,6 +294,11 @@ def _shape(ta, ya, y0, y_f, step, band, scale, y_name, u) -> dict:
         out["rise_time_s"] = t90 - t10
         out["overshoot_pct"] = 100.0 * max(0.0, float(np.max(z)) - 1.0)
     return out
+
+
+def _peak(ya, y0, step) -> float:
+    """The extreme of ``ya`` in the direction of the step."""
+    return float(np.max((ya - y0) * np.sign(step))) * np.sign(step) + y0
 
 
 def _band_exit(ta, ya, target, width, t_window) -> float:

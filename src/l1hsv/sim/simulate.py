@@ -714,8 +714,6 @@ def finish(prep: Prepared, raw, wall: float) -> SimResult:
         res.t_fail_s = fail_step * dt
         res.failed_state = (names[fail_index] if fail_index < len(names)
                             else _l1_state_name(pk, fail_index))
-        res.last_state = dict(zip(names, (float(v) for v in Z[n_logged - 1, :len(names)]),
-                                  strict=True))
         kind = "non-finite" if res.cause is Cause.NON_FINITE else "outside the envelope"
         res.message = f"diverged at t = {res.t_fail_s:.4g} s: {res.failed_state} {kind}"
     elif not max_rate_dt <= OVERFLOW_RATE_DT:          # non-finite included
@@ -728,12 +726,13 @@ def finish(prep: Prepared, raw, wall: float) -> SimResult:
         i = int(bad[0]) if bad.size else n_logged - 1
         res.status, res.cause = Status.DIVERGED, Cause.CONTROLLER_OVERFLOW
         res.t_fail_s, res.failed_state = float(TL[i]), "adaptation_rate"
-        res.last_state = dict(zip(names, (float(v) for v in Z[n_logged - 1, :len(names)]),
-                                  strict=True))
         res.message = (f"diverged at t = {res.t_fail_s:.4g} s: the adaptive laws' rate x dt "
                        f"reached {max_rate_dt:.3g}, beyond {OVERFLOW_RATE_DT:.2g} (a control "
                        f"signal or estimate wound up beyond any meaning; the plant's states "
                        f"still finite)")
+    if res.status is Status.DIVERGED:
+        res.last_state = dict(zip(names, (float(v) for v in Z[n_logged - 1, :len(names)]),
+                                  strict=True))
     if res.t_stiff_s is not None and res.status is Status.DIVERGED:
         # the largest rate met includes the blow-up itself: it says nothing of a safe step
         res.message += (f"; from t = {res.t_stiff_s:.4g} s the adaptive laws reached a rate "
