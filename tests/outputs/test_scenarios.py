@@ -215,6 +215,18 @@ def test_csv_series_validation(tmp_path, body, match):
     assert err.value.field == "path"
 
 
+def test_a_csv_error_names_the_line_of_the_file(tmp_path):
+    """Comment and blank lines count: the bad value below is on line 5 of the file (it was
+    reported as line 3, the third row read)."""
+    p = tmp_path / "g.csv"
+    p.write_text("# gamma command\n\ntime_s,gamma_deg\n0,0\n10,x\n")
+    with pytest.raises(ParameterError, match=r"line 5: not a number"):
+        Series.from_csv(p, "gamma")
+    p.write_text("# gamma command\ntime_s,gamma_deg\n0,0\n# a note\n10\n")
+    with pytest.raises(ParameterError, match=r"line 5: expected 2 fields"):
+        Series.from_csv(p, "gamma")
+
+
 def test_csv_series_deg_to_rad(tmp_path):
     p = tmp_path / "g.csv"
     p.write_text("# a comment\ntime_s,gamma_deg\n0,0\n100,3\n")

@@ -203,14 +203,15 @@ class Series:
 
         path = Path(path)
         text = read_text_file(path, "CSV series")
-        try:
-            rows = [r for r in csv.reader(text.splitlines())
+        try:        # each row with its line in the file (comments and blank lines counted)
+            reader = csv.reader(text.splitlines())
+            rows = [(reader.line_num, r) for r in reader
                     if r and not r[0].lstrip().startswith("#")]
         except csv.Error as exc:
             raise ParameterError("path", f"{path}: not a CSV table ({exc})") from None
         if not rows:
             raise ParameterError("path", f"{path}: empty CSV")
-        header = [h.strip() for h in rows[0]]
+        header = [h.strip() for h in rows[0][1]]
         allowed = [f"{channel}_{u}" for u in UNITS[channel]]
         if "time_s" not in header:
             raise ParameterError("path", f"{path}: no 'time_s' column (header {header})")
@@ -222,7 +223,7 @@ class Series:
         factor = UNITS[channel][col[len(channel) + 1:]]
         it, iv = header.index("time_s"), header.index(col)
         t, v = [], []
-        for n, row in enumerate(rows[1:], start=2):
+        for n, row in rows[1:]:
             if len(row) != len(header):
                 raise ParameterError("path", f"{path} line {n}: expected {len(header)} fields")
             try:
