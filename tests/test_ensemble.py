@@ -103,10 +103,21 @@ def test_bad_arguments_are_refused():
         simulate_many([Case(SC)], lanes=0)
 
 
-def test_blas_runs_one_thread_while_the_runs_go_and_is_restored_after():
+def _blas_threads_from_the_environment_unset(monkeypatch):
+    """As a Python user's process: no variable asked BLAS for one thread when it loaded (the
+    command line sets them, and then there is nothing to limit)."""
+    from l1hsv._blas import THREAD_VARIABLES
+
+    for var in THREAD_VARIABLES:
+        monkeypatch.delenv(var, raising=False)
+
+
+def test_blas_runs_one_thread_while_the_runs_go_and_is_restored_after(monkeypatch):
     """The ensemble limits BLAS to one thread per call while it iterates (its pool threads
     would spin on the workers' cores) and gives the setting back when the iteration ends."""
     from threadpoolctl import threadpool_info, threadpool_limits
+
+    _blas_threads_from_the_environment_unset(monkeypatch)
 
     def blas_threads():
         return [i["num_threads"] for i in threadpool_info() if i["user_api"] == "blas"]
@@ -121,10 +132,12 @@ def test_blas_runs_one_thread_while_the_runs_go_and_is_restored_after():
         assert set(blas_threads()) == {2}
 
 
-def test_blas_limits_that_overlap_without_nesting_leave_no_limit_behind():
+def test_blas_limits_that_overlap_without_nesting_leave_no_limit_behind(monkeypatch):
     """Two iterations, the first finished while the second runs: BLAS stays at one thread
     until the last one ends, then the setting found before either is back."""
     from threadpoolctl import threadpool_info, threadpool_limits
+
+    _blas_threads_from_the_environment_unset(monkeypatch)
 
     def blas_threads():
         return {i["num_threads"] for i in threadpool_info() if i["user_api"] == "blas"}
@@ -139,3 +152,20 @@ def test_blas_limits_that_overlap_without_nesting_leave_no_limit_behind():
         assert blas_threads() == {1}          # b still runs
         assert len(list(b)) == 1
         assert blas_threads() == {2}
+
+
+def test_blas_started_with_one_thread_by_the_environment_is_left_alone(monkeypatch):
+    """The command line starts BLAS with one thread (the environment, before numpy loads):
+    holding one_blas_thread then changes no setting (threadpoolctl's search for the libraries
+    cost 10-45 ms of a command)."""
+    from threadpoolctl import threadpool_info, threadpool_limits
+
+    from l1hsv import _blas
+
+    for var in _blas.THREAD_VARIABLES:
+        monkeypatch.setenv(var, "1")
+    with threadpool_limits(limits=2, user_api="blas"):
+        with _blas.one_blas_thread():
+            assert {i["num_threads"] for i in threadpool_info()
+                    if i["user_api"] == "blas"} == {2}
+            assert _blas._holders == 0

@@ -44,3 +44,40 @@ def test_tip_slope_matches_finite_difference():
 def test_bad_mode_count_is_rejected(bad):
     with pytest.raises(ParameterError, match="n_modes"):
         mode_integrals(10.0, bad)
+
+
+def test_the_quadrature_nodes_are_found_with_one_blas_thread_and_the_setting_restored(
+        monkeypatch):
+    """numpy's leggauss(256) is a dense 256 x 256 eigenproblem: with OpenBLAS's default threads
+    it took 0.5-1.0 s on a loaded 2-core machine (18-50 ms with one), paid by every process
+    that builds a vehicle. It runs with one BLAS thread, the caller's setting given back, and
+    the nodes and weights are leggauss's own."""
+    from threadpoolctl import threadpool_info, threadpool_limits
+
+    from l1hsv._blas import THREAD_VARIABLES
+    from l1hsv.vehicle import modes
+
+    for var in THREAD_VARIABLES:         # as a Python user's process (the CLI sets them to 1)
+        monkeypatch.delenv(var, raising=False)
+
+    def blas_threads():
+        return {i["num_threads"] for i in threadpool_info() if i["user_api"] == "blas"}
+
+    seen = []
+    plain = np.polynomial.legendre.leggauss
+
+    def recording(n):
+        seen.append(blas_threads())
+        return plain(n)
+
+    monkeypatch.setattr(np.polynomial.legendre, "leggauss", recording)
+    modes._gauss_legendre.cache_clear()
+    try:
+        with threadpool_limits(limits=2, user_api="blas"):
+            nodes, weights = modes._gauss_legendre()
+            assert blas_threads() == {2}
+    finally:
+        modes._gauss_legendre.cache_clear()
+    assert seen == [{1}]
+    x, w = plain(modes._QUAD_POINTS)
+    assert np.array_equal(nodes, x) and np.array_equal(weights, w)

@@ -92,7 +92,9 @@ def run() -> None:  # pragma: no cover - exercised by the CLI tests in subproces
     # nodes, 4 x 4 Lyapunov equations, a 30 x 30 eigenproblem), where a pool of threads costs
     # more than it gives: numpy's leggauss(256) took 0.04-0.14 s with two threads, 0.01 s with
     # one (measured). Set before numpy is imported; a value the user set wins.
-    for var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+    from l1hsv._blas import THREAD_VARIABLES
+
+    for var in THREAD_VARIABLES:
         os.environ.setdefault(var, "1")
     code = main()
     try:

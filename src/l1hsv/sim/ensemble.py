@@ -13,29 +13,27 @@ controller, 1 and 3 modes, and a batch in which some runs diverge). Runs that ca
 advance together in vector lanes (:mod:`l1hsv.sim.lanes`), the others one after the other
 through the single-run loop.
 
-While the runs go, BLAS runs one thread per call, process-wide (:func:`one_blas_thread`;
-restored when the last iteration or campaign running in the process ends). The preparation's
-linear algebra is small (trim, a 30 x 30 eigenproblem, 4 x 4 Lyapunov equations), and after
-each call OpenBLAS's pool threads spin, waiting for more work, on the cores the workers run
-on: in a one-worker ensemble on this 2-core machine they took 15 % of the samples while the
-loop ran (``perf``). With two workers and 100 runs (four paired rounds on a loaded host) the
-time per run beyond the compiled loop went from 14-23 ms to 14-18 ms and the wall time by a
-median 0.96x.
+While the runs go, BLAS runs one thread per call, process-wide
+(:func:`l1hsv._blas.one_blas_thread`; restored when the last iteration or campaign running in
+the process ends). The preparation's linear algebra is small (trim, a 30 x 30 eigenproblem,
+4 x 4 Lyapunov equations), and after each call OpenBLAS's pool threads spin, waiting for more
+work, on the cores the workers run on: in a one-worker ensemble on this 2-core machine they
+took 15 % of the samples while the loop ran (``perf``). With two workers and 100 runs (four
+paired rounds on a loaded host) the time per run beyond the compiled loop went from 14-23 ms
+to 14-18 ms and the wall time by a median 0.96x.
 """
 
 from __future__ import annotations
 
-import contextlib
-import functools
 import inspect
 import math
 import os
-import threading
 import time
 from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
 from dataclasses import dataclass, field, replace
 from typing import Any
 
+from l1hsv._blas import one_blas_thread
 from l1hsv.errors import L1HSVError, ParameterError
 from l1hsv.sim import engine as E
 from l1hsv.sim.simulate import (
@@ -303,49 +301,6 @@ def _iterate(cases: list[Case], workers: int, lanes: int, return_exceptions: boo
                 yield from drain(block=True)
         finally:
             pool.shutdown(wait=True, cancel_futures=True)
-
-
-_blas_lock = threading.Lock()
-_blas_holders = 0
-_blas_limit = None
-
-
-@functools.cache
-def _blas_controller():
-    """threadpoolctl's view of the BLAS libraries loaded in this process (scipy's own loaded
-    first, so that it is limited too): found once per process (finding them walks the loaded
-    libraries, about 1.8 ms; a campaign's worker limits them once per task)."""
-    import scipy.linalg  # noqa: F401
-    from threadpoolctl import ThreadpoolController
-
-    return ThreadpoolController()
-
-
-def limit_blas():
-    """BLAS one thread per call from now on; returns threadpoolctl's limiter, whose
-    ``restore_original_limits`` undoes it."""
-    return _blas_controller().limit(limits=1, user_api="blas")
-
-
-@contextlib.contextmanager
-def one_blas_thread():
-    """BLAS (numpy's and scipy's OpenBLAS, or whichever is loaded) one thread per call while
-    any holder runs, in any thread: the first in sets it, the last out gives back the setting
-    it found (so iterations that overlap without nesting, or run in several threads, leave no
-    limit behind and lift none early)."""
-    global _blas_holders, _blas_limit
-    with _blas_lock:
-        if _blas_holders == 0:
-            _blas_limit = limit_blas()
-        _blas_holders += 1
-    try:
-        yield
-    finally:
-        with _blas_lock:
-            _blas_holders -= 1
-            if _blas_holders == 0:
-                _blas_limit.restore_original_limits()
-                _blas_limit = None
 
 
 def simulate_many(cases: Iterable, workers: int | None = 1, *, lanes: int = LANES,

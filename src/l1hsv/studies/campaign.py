@@ -736,7 +736,7 @@ def _worker_start(parent: int) -> None:
     import signal
     import sys
 
-    from l1hsv.sim.ensemble import limit_blas
+    from l1hsv._blas import limit_blas
 
     if sys.platform.startswith("linux"):
         import ctypes
@@ -899,7 +899,7 @@ def _run_campaign(campaign, out, workers, resume, only, progress, flush_every_s,
                 dm_table.flush()
             last = time.monotonic()
 
-    from l1hsv.sim.ensemble import one_blas_thread
+    from l1hsv._blas import one_blas_thread
 
     with one_blas_thread():           # in this process; the workers: _worker_start
         try:

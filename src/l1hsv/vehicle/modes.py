@@ -23,6 +23,7 @@ from functools import cache, lru_cache
 import numpy as np
 from scipy.optimize import brentq
 
+from l1hsv._blas import one_blas_thread
 from l1hsv.errors import ParameterError
 
 MAX_MODES = 8
@@ -109,9 +110,18 @@ def mode_integrals(length: float, n: int) -> ModeIntegrals:
     return _mode_integrals(float(length), n)
 
 
+@cache
+def _gauss_legendre() -> tuple[np.ndarray, np.ndarray]:
+    """The quadrature's nodes and weights on [-1, 1] (numpy's ``leggauss``: a dense 256 x 256
+    symmetric eigenproblem), with BLAS one thread: 0.5-1.0 s with its default threads on a
+    loaded 2-core machine, 18-50 ms with one, the same numbers bit for bit (l1hsv._blas)."""
+    with one_blas_thread():
+        return np.polynomial.legendre.leggauss(_QUAD_POINTS)
+
+
 @lru_cache(maxsize=64)
 def _mode_integrals(length: float, n: int) -> ModeIntegrals:
-    nodes, weights = np.polynomial.legendre.leggauss(_QUAD_POINTS)
+    nodes, weights = _gauss_legendre()
     x = 0.5 * length * (nodes + 1.0)
     w = 0.5 * length * weights
     p = phi(x, length, n)
