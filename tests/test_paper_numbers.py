@@ -64,3 +64,17 @@ def test_comparison_table_covers_notes_section_2(lm8):
                 "mid-fuselage mass", "EI", "beta_1 l"):
         assert key in rows
     assert math.isclose(rows["beta_1 l"]["ours"], 1.8751, rel_tol=1e-4)
+    assert len(rows["full 8-state A eigenvalues"]["ours"]) == 8
+
+
+def test_comparison_with_more_modes_does_not_call_its_eigenvalues_8_state():
+    """With 3 modes the full A has 12 eigenvalues beside the paper's 8: the row says so (it was
+    named "full 8-state A eigenvalues")."""
+    from l1hsv.vehicle.model import Vehicle
+    from l1hsv.vehicle.trim import trim
+
+    op = trim(Vehicle.paper(3))
+    rows = {r["name"]: r for r in paper_comparison(op, linearize(op))}
+    row = rows["full A eigenvalues (12 states; the paper's A has 8)"]
+    assert len(row["ours"]) == 12 and len(row["paper"]) == 8
+    assert "full 8-state A eigenvalues" not in rows

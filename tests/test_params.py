@@ -115,6 +115,24 @@ def test_the_shipped_vehicle_refuses_what_is_not_a_number_of_modes(n):
         paper_params(n)
 
 
+def test_numpy_numbers_are_numbers_kept_as_python_ones():
+    """np.int64(2) modes (a loop over np.arange) and an np.float32 EI were refused as not an
+    integer / not a real number; they are held as int and float."""
+    import numpy as np
+
+    p = paper_params(np.int64(2))
+    assert p.n_modes == 2 and type(p.n_modes) is int
+    q = p.replace(EI=np.float32(2e7), n_modes=np.int32(3))
+    assert q.EI == 2e7 and type(q.EI) is float and type(q.n_modes) is int
+    assert q == p.replace(EI=2e7, n_modes=3)
+
+
+def test_an_integer_beyond_any_float_is_refused_by_name():
+    with pytest.raises(ParameterError, match="401 digits") as exc:
+        paper_params().replace(EI=10**400)
+    assert exc.value.field == "EI"
+
+
 def test_the_cli_names_its_own_option_for_a_bad_number_of_modes(capsys):
     from l1hsv.cli import main
 

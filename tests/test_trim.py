@@ -81,3 +81,53 @@ def test_operating_point_is_read_only():
     with pytest.raises(ValueError):
         op.x[0] = 0.0
     assert np.all(np.isfinite(op.x))
+
+
+@pytest.mark.parametrize("speed, alt_ft, gamma_deg", [
+    (1770.4169610561996, 55000.0, -3.0),
+    (1917.951707807047, 55000.0, -10.0),
+    (2684.501315866034, 74507.87428231393, -4.602731766440415)])
+def test_a_point_solved_to_round_off_is_a_trim_whatever_the_solver_says(speed, alt_ft,
+                                                                         gamma_deg):
+    """MINPACK's hybr ends these with "not making good progress" (its step tolerance finer than
+    it can reach) at residual norms of 1e-14: they were refused as not converged, 6 of 1500
+    random points in the envelope. The residual decides."""
+    op = trim(speed_m_s=speed, altitude_ft=alt_ft, gamma_rad=math.radians(gamma_deg))
+    assert not op.solver_result.success            # the case: hybr's own flag is down
+    assert op.residual_norm <= 1e-9
+
+
+def test_a_refused_trim_says_why_on_one_line(monkeypatch):
+    """The solver's message (scipy's carries a line break) is joined into the one line."""
+    from scipy.optimize import OptimizeResult
+
+    import l1hsv.vehicle.trim as T
+
+    def failing(fun, x0, **kw):
+        return OptimizeResult(x=x0, success=False, status=5, nfev=1,
+                              message="The iteration is not making good progress, as measured "
+                                      "by the \n  improvement from the last ten iterations.")
+    monkeypatch.setattr(T, "root", failing)
+    with pytest.raises(TrimError, match="did not converge") as exc:
+        trim()
+    assert "\n" not in str(exc.value) and "by the improvement" in str(exc.value)
+
+
+@pytest.mark.parametrize("kw, field, match", [
+    ({"speed_m_s": None}, "speed_m_s", "must be a number"),
+    ({"gamma_rad": None}, "gamma_rad", "must be a number"),
+    ({"speed_m_s": 10**400}, "speed_m_s", "401 digits"),
+    ({"altitude_ft": 10**400}, "altitude_ft", "401 digits"),
+    ({"altitude_m": "85000"}, "altitude_m", "must be a number"),
+    ({"guess": "abc"}, "guess", "OperatingPoint"),
+    ({"altitude_ft": 300000.0}, "altitude_ft", r"300000\.0 ft is outside .*265748\] ft")])
+def test_bad_arguments_are_named_in_their_own_units(kw, field, match):
+    with pytest.raises(ParameterError, match=match) as exc:
+        trim(**kw)
+    assert exc.value.field == field
+
+
+def test_a_guess_of_another_mode_count_is_refused():
+    with pytest.raises(ParameterError, match="2 mode") as exc:
+        trim(Vehicle.paper(), guess=trim(Vehicle.paper(2)))
+    assert exc.value.field == "guess"

@@ -58,13 +58,17 @@ def point_from_args(args):
     from l1hsv.units import FT
     from l1hsv.vehicle.atmosphere import check_altitude
     from l1hsv.vehicle.reference import PAPER_ALTITUDE_FT, PAPER_SPEED_M_S
+    from l1hsv.vehicle.trim import GAMMA_LIMIT_RAD
 
     speed = PAPER_SPEED_M_S if args.speed is None else args.speed
     if not math.isfinite(speed) or speed <= 0:
         raise ParameterError("--speed", f"must be a positive speed in m/s, got {speed:g}")
-    if not (math.isfinite(args.gamma_deg) and abs(args.gamma_deg) < 30.0):
+    # the trim's own test, on the angle it will get (29.999999999999996 deg passed a test in
+    # degrees and was refused by trim, named gamma_rad and shown as 30 deg)
+    if not (math.isfinite(args.gamma_deg) and abs(math.radians(args.gamma_deg)) <
+            GAMMA_LIMIT_RAD):
         raise ParameterError("--gamma-deg", f"must be finite and strictly between -30 and "
-                                            f"+30 deg, got {args.gamma_deg:g}")
+                                            f"+30 deg, got {args.gamma_deg!r}")
     if args.altitude_m is not None:
         h = check_altitude(args.altitude_m, "--altitude-m")
     else:

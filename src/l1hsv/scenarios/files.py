@@ -102,8 +102,10 @@ def _start(table) -> Start:
             raise ParameterError(f"start.{key}", f"unknown key; allowed {sorted(known)}")
     gamma = 0.0
     if any(k.startswith("gamma_") for k in table):
+        from l1hsv.vehicle.trim import GAMMA_LIMIT_RAD
+
         gamma = _quantity(table, "gamma", "gamma", "start")
-        if not abs(gamma) < math.radians(30.0):          # the trim's range, named as given
+        if not abs(gamma) < GAMMA_LIMIT_RAD:              # the trim's range, named as given
             key = next(k for k in table if k.startswith("gamma_"))
             raise ParameterError(f"start.{key}", f"must be strictly between -30 and +30 deg, "
                                                  f"got {table[key]!r} ({math.degrees(gamma):g} "

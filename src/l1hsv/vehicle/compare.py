@@ -107,7 +107,10 @@ def paper_comparison(op: OperatingPoint, lm: LinearModel) -> list[dict[str, Any]
     ]
     full = lm8.eigenvalues
     paper_full = np.linalg.eigvals(A_PAPER)
-    rows.append(_row("full 8-state A eigenvalues", [[float(e.real), float(e.imag)] for e in full],
+    n = len(lm8.states)               # 8 with the paper's one mode, 2 more per further mode
+    rows.append(_row("full 8-state A eigenvalues" if n == 8 else
+                     f"full A eigenvalues ({n} states; the paper's A has 8)",
+                     [[float(e.real), float(e.imag)] for e in full],
                      [[float(e.real), float(e.imag)] for e in paper_full], "1/s",
                      "appendix A (computed from the printed matrix)"))
     return rows

@@ -82,16 +82,25 @@ class VehicleParams:
                 continue
             value = getattr(self, f.name)
             sign = f.metadata["sign"]
+            # numpy's scalars are numbers too (np.int64(2) modes, an np.float32 EI): kept as
+            # Python's own int and float
             if sign == "modes":
-                if isinstance(value, bool) or not isinstance(value, int):
+                if isinstance(value, bool) or not isinstance(value, numbers.Integral):
                     raise ParameterError(f.name,
                                          f"must be an integer 1..{MAX_MODES}, got {value!r}")
                 if not 1 <= value <= MAX_MODES:
                     raise ParameterError(f.name, f"must be from 1 to {MAX_MODES}, got {value}")
+                object.__setattr__(self, f.name, int(value))
                 continue
-            if isinstance(value, bool) or not isinstance(value, (int, float)):
+            if isinstance(value, bool) or not isinstance(value, numbers.Real):
                 raise ParameterError(f.name, f"must be a real number [{f.metadata['unit']}], "
                                              f"got {value!r}")
+            if type(value) not in (int, float):
+                value = float(value)
+                object.__setattr__(self, f.name, value)
+            if isinstance(value, int) and not -1e308 < value < 1e308:   # beyond any float
+                raise ParameterError(f.name, f"must be finite, got an integer of "
+                                             f"{len(str(abs(value)))} digits")
             if not math.isfinite(value):
                 raise ParameterError(f.name, f"must be finite, got {value!r}")
             if sign == "positive" and not value > 0:

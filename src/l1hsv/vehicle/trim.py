@@ -17,15 +17,18 @@ from typing import Any
 import numpy as np
 from scipy.optimize import OptimizeResult, root
 
-from l1hsv.errors import ParameterError, TrimError
+from l1hsv.errors import AtmosphereRangeError, ParameterError, TrimError
 from l1hsv.units import FT
 from l1hsv.vehicle import kernel
-from l1hsv.vehicle.atmosphere import check_altitude
+from l1hsv.vehicle.atmosphere import H_MAX_M, H_MIN_M, check_altitude
 from l1hsv.vehicle.model import INPUT_NAMES, Vehicle
 from l1hsv.vehicle.reference import PAPER_ALTITUDE_FT, PAPER_SPEED_M_S
 
 #: Residual norm above which a converged-looking solution is still rejected.
 TRIM_TOLERANCE = 1e-9
+#: |gamma| below which a point can be trimmed (chosen: the climbs and dives of the paper's
+#: manoeuvres are a few degrees; the aero model is fitted near level flight)
+GAMMA_LIMIT_RAD = math.radians(30.0)
 #: Scales of the unknowns [theta rad, delta rad, xi m..., T N, M_a N m] for the solver.
 _T_SCALE, _MA_SCALE, _XI_SCALE, _ANGLE_SCALE = 1e4, 1e3, 0.1, 0.1
 
@@ -93,6 +96,19 @@ def _residual_scale(V: float) -> np.ndarray:
     return np.array([1.0, V])  # V' [m/s^2], V gamma' [m/s^2]
 
 
+def _real(value, key: str) -> float:
+    """``value`` as a float, or :class:`ParameterError` naming ``key`` (None, a bool, a string
+    or a number too large for a float)."""
+    if isinstance(value, bool) or not isinstance(value, Real):
+        raise ParameterError(key, f"must be a number, got {type(value).__name__} {value!r}")
+    try:
+        return float(value)
+    except OverflowError:                        # an integer beyond 1.8e308
+        digits = len(str(abs(value)))
+        raise ParameterError(key, f"must be a number a float can hold (|x| < 1.8e308), got "
+                                  f"an integer of {digits} digits") from None
+
+
 def trim(vehicle: Vehicle | None = None, speed_m_s: float = PAPER_SPEED_M_S,
          altitude_m: float | None = None, gamma_rad: float = 0.0, *,
          altitude_ft: float | None = None, guess: OperatingPoint | None = None) -> OperatingPoint:
@@ -105,21 +121,31 @@ def trim(vehicle: Vehicle | None = None, speed_m_s: float = PAPER_SPEED_M_S,
     if vehicle is not None and not isinstance(vehicle, Vehicle):
         raise ParameterError("vehicle", f"must be a Vehicle (e.g. Vehicle.paper()) or None, got "
                                         f"{type(vehicle).__name__}")
-    for key, value in (("speed_m_s", speed_m_s), ("altitude_m", altitude_m),
-                       ("gamma_rad", gamma_rad), ("altitude_ft", altitude_ft)):
-        if value is not None and (isinstance(value, bool) or not isinstance(value, Real)):
-            raise ParameterError(key, f"must be a number, got {type(value).__name__} {value!r}")
-    vehicle = vehicle or Vehicle.paper()
+    V = _real(speed_m_s, "speed_m_s")
+    gam = _real(gamma_rad, "gamma_rad")
     if altitude_m is not None and altitude_ft is not None:
         raise ParameterError("altitude", "give altitude_m or altitude_ft, not both")
-    if altitude_m is None:
-        altitude_m = (PAPER_ALTITUDE_FT if altitude_ft is None else float(altitude_ft)) * FT
-    h = check_altitude(altitude_m, "altitude_m" if altitude_ft is None else "altitude_ft")
-    V = float(speed_m_s)
+    if altitude_ft is not None:
+        h_ft = _real(altitude_ft, "altitude_ft")
+        try:
+            h = check_altitude(h_ft * FT, "altitude_ft")
+        except AtmosphereRangeError:             # named and shown in the unit it was given in
+            raise AtmosphereRangeError(
+                "altitude_ft", f"{h_ft!r} ft is outside the atmosphere table "
+                               f"[{H_MIN_M / FT:.0f}, {H_MAX_M / FT:.0f}] ft") from None
+    else:
+        h = check_altitude(PAPER_ALTITUDE_FT * FT if altitude_m is None
+                           else _real(altitude_m, "altitude_m"), "altitude_m")
+    if guess is not None and not isinstance(guess, OperatingPoint):
+        raise ParameterError("guess", f"must be an OperatingPoint (a trim's result) or None, "
+                                      f"got {type(guess).__name__}")
+    vehicle = vehicle or Vehicle.paper()
+    if guess is not None and guess.vehicle.n_modes != vehicle.n_modes:
+        raise ParameterError("guess", f"is a trim of a vehicle with {guess.vehicle.n_modes} "
+                                      f"mode(s); this vehicle has {vehicle.n_modes}")
     if not (math.isfinite(V) and V > 0):
         raise ParameterError("speed_m_s", f"must be a positive finite speed, got {speed_m_s!r}")
-    gam = float(gamma_rad)
-    if not (math.isfinite(gam) and abs(gam) < math.radians(30)):
+    if not (math.isfinite(gam) and abs(gam) < GAMMA_LIMIT_RAD):
         shown = f"{gam:g} rad ({math.degrees(gam):g} deg)" if math.isfinite(gam) else repr(gam)
         raise ParameterError("gamma_rad", f"must be finite and strictly between -30 and +30 deg "
                                           f"(+-0.5236 rad), got {shown}")
@@ -183,8 +209,10 @@ def trim(vehicle: Vehicle | None = None, speed_m_s: float = PAPER_SPEED_M_S,
             "thrust_N": float(u[0]), "actuator_moment_Nm": float(u[1]),
             "residuals": res.tolist(), "solver_message": str(sol.message), "nfev": int(sol.nfev)}
     at = f"at V = {V:g} m/s, h = {h:g} m, gamma = {math.degrees(gam):g} deg"
-    if not sol.success or not np.all(np.isfinite(res)) or np.linalg.norm(res) > TRIM_TOLERANCE:
-        raise TrimError(f"trim did not converge {at}: {sol.message} "
+    # the residual decides: MINPACK's hybr also reports "not making good progress" when its step
+    # tolerance is finer than it can reach at a solution (residual norms 4.6e-15 seen)
+    if not np.all(np.isfinite(res)) or np.linalg.norm(res) > TRIM_TOLERANCE:
+        raise TrimError(f"trim did not converge {at}: {' '.join(str(sol.message).split())} "
                         f"(residual norm {np.linalg.norm(res):.3g})", diag)
     alpha = x[kernel.THETA] - gam
     if not p.alpha_min <= alpha <= p.alpha_max:
