@@ -138,3 +138,17 @@ def test_the_cli_names_its_own_option_for_a_bad_number_of_modes(capsys):
 
     assert main(["trim", "--modes", "0"]) == 2
     assert "--modes" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("call, field", [
+    (lambda v: v.state(V="x"), "V"),
+    (lambda v: v.state(h=None), "h"),
+    (lambda v: v.rhs(["a"] * 9, [0.0, 0.0]), "x"),
+    (lambda v: v.rhs(v.state(V=2380.0), "ab"), "u")])
+def test_the_vehicles_state_and_rhs_name_what_is_not_a_number(call, field):
+    """They raised numpy's ValueError / TypeError from float()."""
+    from l1hsv.vehicle.model import Vehicle
+
+    with pytest.raises(ParameterError) as exc:
+        call(Vehicle.paper())
+    assert exc.value.field == field

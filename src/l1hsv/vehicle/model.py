@@ -8,6 +8,7 @@ state layout with names and units, the right-hand side, the energy and air data.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from numbers import Real
 
 import numpy as np
 
@@ -29,6 +30,14 @@ def state_names(n_modes: int) -> tuple[str, ...]:
 def state_units(n_modes: int) -> tuple[str, ...]:
     return ("m", "m/s", "rad", "rad", "rad/s", "rad", "rad/s",
             *("m",) * n_modes, *("m/s",) * n_modes)
+
+
+def _floats(value, key: str) -> np.ndarray:
+    """``value`` as a contiguous float array, or :class:`ParameterError` naming ``key``."""
+    try:
+        return np.ascontiguousarray(value, dtype=float)
+    except (TypeError, ValueError):
+        raise ParameterError(key, f"must be an array of numbers, got {value!r:.60}") from None
 
 
 @dataclass(frozen=True)
@@ -114,14 +123,17 @@ class Vehicle:
                 start = kernel.XI0 + (0 if key == "xi" else self.n_modes)
                 x[start : start + self.n_modes] = arr
             elif key in names:
-                x[names.index(key)] = float(val)
+                i = names.index(key)
+                if isinstance(val, bool) or not isinstance(val, Real):
+                    raise ParameterError(key, f"must be a number [{self.state_units[i]}], got "
+                                              f"{type(val).__name__} {val!r}")
+                x[i] = float(val)
             else:
                 raise ParameterError(key, "unknown state; known: " + ", ".join(names))
         return x
 
     def _check(self, x, u):
-        x = np.ascontiguousarray(x, dtype=float)
-        u = np.ascontiguousarray(u, dtype=float)
+        x, u = _floats(x, "x"), _floats(u, "u")
         if x.shape != (self.n_states,):
             raise ParameterError("x", f"must have shape ({self.n_states},), got {x.shape}")
         if u.shape != (2,):
