@@ -44,3 +44,15 @@ def test_implausible_inertia_is_stated_where_it_is_used():
     assert 16.0 < k < 18.0                # "17 m" in its provenance and docs/calibration.md
     assert "radius of gyration 17 m" in p.provenance["I0"]
     assert "near its bound" in p.provenance["mt"] and p.mt > 90.0
+
+
+def test_calibrate_json_gives_the_fitted_parameters_with_their_units(capsys):
+    import json
+
+    from l1hsv.cli import main
+    from l1hsv.vehicle.calibrate import FREE
+
+    assert main(["calibrate", "--json"]) == 0
+    d = json.loads(capsys.readouterr().out)
+    assert set(d["fitted"]) == set(FREE) == set(d["fitted_units"])
+    assert d["fitted_units"]["EI"] == "N m^2" and d["fitted_units"]["I0"] == "kg m^2"

@@ -197,6 +197,7 @@ def run_linearize(args) -> int:
 def run_calibrate(args) -> int:
     from l1hsv.errors import ParameterError
     from l1hsv.vehicle.calibrate import FREE, calibrate, write_params
+    from l1hsv.vehicle.params import parameter_units
 
     if args.write is not None and not args.write.strip():
         raise ParameterError("--write", f"must name a file, got {args.write!r}")
@@ -205,6 +206,7 @@ def run_calibrate(args) -> int:
     if args.json:
         _common.print_json({
             "fitted": {k: getattr(result.params, k) for k in FREE},
+            "fitted_units": {k: parameter_units()[k] for k in FREE},
             "targets": [{"name": t.name, "paper": t.paper, "model": t.model,
                          "weight": t.weight, "source": t.source} for t in result.targets],
             "report": result.report, "cost": result.cost, "nfev": result.nfev,
