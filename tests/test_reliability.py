@@ -51,6 +51,30 @@ def test_an_interrupt_at_any_moment_exits_cleanly(tmp_path, sig, code):
     assert exits.count(code) >= 4, exits        # most signals arrived while it ran
 
 
+def test_an_interrupt_during_a_long_compiled_loop_stops_it_at_once(tmp_path):
+    """The loop of 300 s at dt = 1e-5 s takes 20 s or more (3e7 steps); a signal 8 s after the
+    start lands in it (or, on a slow machine, while the run is prepared). The command waited
+    for the loop before: 23 s after a Ctrl-C, a second one included (a signal's Python handler
+    runs only when the main thread runs Python; the loop now runs in a thread it waits for)."""
+    out = tmp_path / "out"
+    p = subprocess.Popen([sys.executable, "-m", "l1hsv.cli", "simulate", "gamma-step", "--dt",
+                          "1e-5", "--t-final", "300", "--no-figures", "--out", str(out)],
+                         stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    time.sleep(8.0)
+    assert p.poll() is None, "the run ended before the signal: not the case tested"
+    t0 = time.perf_counter()
+    p.send_signal(signal.SIGINT)
+    try:
+        _, err = p.communicate(timeout=10)
+    except subprocess.TimeoutExpired:
+        p.kill()
+        pytest.fail("still running 10 s after the signal: it waits for the compiled loop")
+    assert p.returncode == 130, err
+    assert time.perf_counter() - t0 < 10
+    assert "interrupted" in err and "Traceback" not in err, err
+    assert not out.exists() or not any(out.iterdir())
+
+
 @pytest.mark.parametrize("sig,code", [(signal.SIGINT, 130), (signal.SIGTERM, 143)])
 def test_an_interrupt_while_the_parser_imports_the_commands_is_one_line(monkeypatch, capsys,
                                                                         sig, code):

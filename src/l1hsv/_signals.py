@@ -1,10 +1,14 @@
 """Interrupts (SIGINT, SIGTERM) that stop a run cleanly at any moment.
 
 The command line installs :func:`install`: a signal then raises :class:`Interrupted` (a
-``KeyboardInterrupt``) in the main thread, except while compiled code is loaded, compiled or
-run, or a file is written (:func:`held`): there it is recorded and raised when the section
-ends; a second signal while one waits (Ctrl-C twice during a long first compile) undoes what
-the run started (:func:`on_abort`) and exits at once. A signal that lands in llvmlite's
+``KeyboardInterrupt``) in the main thread, except while compiled code is loaded or compiled, or
+a file is written (:func:`held`): there it is recorded and raised when the section ends; a
+second signal while one waits (Ctrl-C twice during a long first compile) undoes what the run
+started (:func:`on_abort`) and exits at once. The compiled loop itself runs in a thread the
+main thread waits for (:func:`run_abandonable`): a signal stops the wait at once and the loop's
+result is abandoned, nothing of it written (it waited for the loop before: 23 s after Ctrl-C
+for a run at dt = 1e-5 s, a second Ctrl-C included, since a signal's Python handler runs only
+when the main thread runs Python). A signal that lands in llvmlite's
 code outside those sections (its C callbacks, where an exception is printed and dropped), or in
 importlib's module-lock callback (the same), is delivered again 10 ms later. Raising inside those
 sections is what broke runs before (measured on ``l1hsv reproduce``: a ``SystemError`` from
@@ -32,7 +36,7 @@ class Interrupted(KeyboardInterrupt):
         return 128 + self.signum
 
 
-_state = {"installed": False, "held": 0, "pending": None}
+_state = {"installed": False, "held": 0, "pending": None, "waiting": 0}
 #: What to undo before an immediate exit (a second signal while one waits): callables.
 _cleanups: list = []
 
@@ -54,6 +58,10 @@ def _in_llvm(frame) -> bool:
 
 
 def _handler(signum, frame):
+    if _state["waiting"]:
+        # the main thread waits for a loop in another thread (run_abandonable): a safe place
+        # to raise, held or not; the loop is abandoned
+        raise Interrupted(signum)
     if not _state["held"] and _in_llvm(frame):
         # cannot raise here: deliver the signal again a moment later, outside the callback
         import os
@@ -128,3 +136,37 @@ def interrupted_by(exc: BaseException) -> Interrupted | KeyboardInterrupt | None
         exc = exc.__cause__ or exc.__context__
         seen += 1
     return None
+
+
+def run_abandonable(fn, *args):
+    """``fn(*args)``: compiled code that releases the GIL and touches no file (the closed loop).
+    With the handlers installed (the command line) it runs in a thread, the main thread waiting
+    for it: a signal, one already waiting included, raises :class:`Interrupted` at once, held or
+    not, and the loop's result is abandoned (the command line leaves without the interpreter's
+    teardown, the thread with it). Without them (the Python API) it is a plain call."""
+    if not _state["installed"]:
+        return fn(*args)
+    import threading
+
+    if _state["pending"] is not None:          # arrived while the run was prepared
+        signum, _state["pending"] = _state["pending"], None
+        raise Interrupted(signum)
+    out = {}
+
+    def target():
+        try:
+            out["value"] = fn(*args)
+        except BaseException as exc:           # raised again in the caller's thread
+            out["error"] = exc
+
+    worker = threading.Thread(target=target, name="l1hsv-loop", daemon=True)
+    _state["waiting"] += 1
+    try:
+        worker.start()
+        while worker.is_alive():
+            worker.join(0.5)                   # a signal's handler runs in this wait
+    finally:
+        _state["waiting"] -= 1
+    if "error" in out:
+        raise out["error"]
+    return out["value"]

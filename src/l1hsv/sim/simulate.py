@@ -24,7 +24,7 @@ from typing import Any
 
 import numpy as np
 
-from l1hsv._signals import held
+from l1hsv._signals import run_abandonable
 from l1hsv.autopilot.cascade import AUX_UNITS, pack_cascade
 from l1hsv.autopilot.config import AutopilotConfig, load_autopilot
 from l1hsv.autopilot.synthesis import AutopilotGains, synthesize
@@ -569,8 +569,8 @@ def simulate(vehicle: Vehicle | None = None, autopilot: AutopilotConfig | str | 
     if not run.signatures:      # compile (or load) outside the held section: interruptible
         run(pk.z0, prep.dt, 1, 1, pk.data, pk.env)
     t0 = time.perf_counter()
-    with held():                # an interrupt waits for the compiled loop to return
-        raw = run(pk.z0, prep.dt, prep.n_steps, prep.log_every, pk.data, pk.env)
+    # the command line waits for the loop in a thread: an interrupt stops the wait at once
+    raw = run_abandonable(run, pk.z0, prep.dt, prep.n_steps, prep.log_every, pk.data, pk.env)
     return finish(prep, raw, time.perf_counter() - t0)
 
 
