@@ -152,7 +152,8 @@ def test_a_scenario_name_with_spaces_and_letters_beyond_ascii_names_its_files(tm
 @pytest.mark.parametrize("args, option", [
     (["--t-final", "1e-3"], "--t-final"),          # simulate's t_final check, named as the option
     (["--max-steps", "-5"], "--max-steps"),
-    (["--max-steps", "10"], "--t-final"),          # the run's cost: too long for the limit
+    (["--max-steps", "10"], "gamma-step: t_final_s"),   # too long for the limit: its length
+    (["--max-steps", "10", "--t-final", "100"], "--t-final"),   # the length the option gave
 ])
 def test_a_refused_option_is_named_as_the_option(tmp_path, capsys, args, option):
     out = tmp_path / "out"
@@ -160,3 +161,14 @@ def test_a_refused_option_is_named_as_the_option(tmp_path, capsys, args, option)
     err = capsys.readouterr().err
     assert f"error: {option}:" in err and err.count("\n") == 1
     assert not out.exists()
+
+
+def test_a_scenario_files_own_length_refused_is_named_as_its_key(tmp_path, capsys):
+    """t_final_s = 1e6 in the file was blamed on --t-final, an option never given."""
+    text = (EXAMPLES / "gamma-step.toml").read_text()
+    assert "t_final_s = 400\n" in text
+    path = tmp_path / "long.toml"
+    path.write_text(text.replace("t_final_s = 400\n", "t_final_s = 1e6\n"))
+    assert main(["simulate", str(path), "--no-figures", "--out", str(tmp_path / "o")]) == 2
+    err = capsys.readouterr().err
+    assert "error: gamma-step: t_final_s:" in err and "--t-final" not in err, err

@@ -79,6 +79,8 @@ def _run_one(scenario, args, autopilot, folder, stem=None, atmosphere=None, labe
     except ParameterError as exc:       # the option's name, not the keyword's
         if exc.field not in OPTIONS:
             raise
+        if exc.field == "t_final" and args.t_final is None:   # the scenario's own length
+            raise ParameterError(f"{scenario.name}: t_final_s", exc.message) from None
         raise ParameterError(OPTIONS[exc.field], exc.message) from None
     wall = time.perf_counter() - t0
     # the files and the metrics from the result's log; the labelled dataset (xarray, pandas)
