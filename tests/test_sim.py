@@ -570,3 +570,40 @@ def test_a_run_longer_than_its_scenario_flies_the_commands_on(tmp_path):
     assert np.degrees(r.log["gamma_cmd"][at[75.0]]) == pytest.approx(3.0)
     assert r.log["V_cmd"][at[50.0]] == 2380.0 and r.log["V_cmd"][at[60.0]] == 2400.0
     assert json.loads(r.dataset.attrs["scenario_json"])["t_final_s"] == 80.0
+
+
+@pytest.mark.parametrize("kwargs, field", [
+    ({"input_delay_s": [1, 2]}, "input_delay_s"),
+    ({"sensor_noise": "q"}, "sensor_noise")])
+def test_delays_and_noise_that_are_not_mappings_are_named(kwargs, field):
+    """dict() of them raised TypeError / ValueError."""
+    from l1hsv.errors import ParameterError
+    from l1hsv.sim.simulate import simulate
+
+    with pytest.raises(ParameterError, match="must be a mapping") as exc:
+        simulate(scenario="speed-step", t_final=5.0, **kwargs)
+    assert exc.value.field == field
+
+
+def test_a_file_that_is_not_a_runs_netcdf_is_named(tmp_path):
+    """xarray's ValueError (no engine for a text file), a folder, a missing attribute
+    (KeyError 'dt_s') or scenario key (KeyError 'outer') escaped untyped."""
+    import json
+
+    from l1hsv.errors import ParameterError
+    from l1hsv.sim.simulate import SimResult, rerun, simulate
+
+    text = tmp_path / "notes.nc"
+    text.write_text("not netCDF")
+    for path in (text, tmp_path, tmp_path / "missing.nc"):
+        with pytest.raises(ParameterError) as exc:
+            SimResult.from_netcdf(path)
+        assert exc.value.field == "path" and "\n" not in str(exc.value)
+    attrs = dict(simulate(scenario="speed-step", t_final=5.0).dataset.attrs)
+    no_dt = {k: v for k, v in attrs.items() if k != "dt_s"}
+    spec = json.loads(attrs["scenario_json"])
+    del spec["outer"]
+    for broken in (no_dt, {**attrs, "scenario_json": json.dumps(spec)}):
+        with pytest.raises(ParameterError, match="does not record a run") as exc:
+            rerun(broken)
+        assert exc.value.field == "netcdf"

@@ -17,7 +17,7 @@ import json
 import math
 import os
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from enum import StrEnum
 from typing import Any
@@ -237,8 +237,16 @@ class SimResult:
         noise, and the design vehicle with its atmosphere): the same numbers."""
         import xarray as xr
 
-        with xr.open_dataset(path) as ds:
-            attrs = dict(ds.attrs)
+        if not os.path.isfile(path):
+            raise ParameterError("path", f"{os.fspath(path)!r} is not a file (a folder, or "
+                                         f"missing)")
+        try:
+            with xr.open_dataset(path) as ds:
+                attrs = dict(ds.attrs)
+        except (OSError, ValueError) as exc:     # not netCDF: xarray finds no engine for it
+            first = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+            raise ParameterError("path", f"{os.fspath(path)!r} is not a netCDF file of a run "
+                                         f"({first})") from None
         return rerun(attrs)
 
     def summary(self) -> dict[str, Any]:
@@ -299,10 +307,20 @@ def check_sampling(autopilot, dt: float, key: str = "dt", name: str | None = Non
                                   f"{autopilot.sample_time_s:g} s: dt = {dt:g} s must divide it")
 
 
+def _mapping(value, key: str, form: str) -> dict:
+    """``value`` (None: empty) as a dict, or :class:`ParameterError` naming ``key``."""
+    if value is None:
+        return {}
+    if not isinstance(value, Mapping):
+        raise ParameterError(key, f"must be a mapping {form} or None, got "
+                                  f"{type(value).__name__} {value!r:.60}")
+    return dict(value)
+
+
 def check_delays(input_delay_s, dt) -> tuple[float, float]:
     """The input delays per :data:`l1hsv.sim.engine.DELAY_CHANNELS` from ``{"thrust": s,
     "elevator": s}`` (missing: 0); each 0 or in [dt, :data:`MAX_DELAY_S`]."""
-    d = dict(input_delay_s or {})
+    d = _mapping(input_delay_s, "input_delay_s", '{"thrust": s, "elevator": s}')
     out = []
     for key in d:
         if key not in E.DELAY_CHANNELS:
@@ -321,7 +339,7 @@ def check_delays(input_delay_s, dt) -> tuple[float, float]:
 
 def check_noise(sensor_noise, noise_seed, noise_period_s) -> dict[str, float]:
     """The sensor noise's standard deviations per measured state (SI, rad), checked."""
-    d = dict(sensor_noise or {})
+    d = _mapping(sensor_noise, "sensor_noise", '{"theta": sigma, ...}')
     for key, v in d.items():
         if key not in E.MEASURED:
             raise ParameterError("sensor_noise", f"unknown measured state {key!r}; measured: "
@@ -888,20 +906,21 @@ def rerun(attrs: dict) -> SimResult:
         design = None if design is None else Vehicle(VehicleParams(**json.loads(design)), d_atm)
         delays = json.loads(attrs.get("input_delay_json", "{}"))
         noise = json.loads(attrs.get("sensor_noise_json", "{}"))
-    except (KeyError, TypeError, ValueError) as exc:
+        untracked = "altitude" if spec["outer"] == "gamma" else "gamma"
+        commands = {ch: Hold() if ch == untracked else Series(tuple(t), tuple(v))
+                    for ch, (t, v) in spec["commands"].items()}
+        sc = Scenario(spec["name"], Start(**spec["start"]), commands, outer=spec["outer"],
+                      primary=spec["primary"], t_final_s=spec["t_final_s"])
+        timing = {"dt": float(attrs["dt_s"]), "t_final": float(attrs["t_final_s"]),
+                  "log_dt": float(attrs["log_dt_s"])}
+        sensors = {"sensor_noise": noise.get("sigma") or None,
+                   "noise_seed": int(noise.get("seed", 0)),
+                   "noise_period_s": float(noise.get("period_s", NOISE_PERIOD_S))}
+    except (KeyError, TypeError, ValueError, AttributeError) as exc:   # missing, mistyped
         raise ParameterError("netcdf", f"the file does not record a run of this version "
-                                       f"({exc})") from exc
-    untracked = "altitude" if spec["outer"] == "gamma" else "gamma"
-    commands = {ch: Hold() if ch == untracked else Series(tuple(t), tuple(v))
-                for ch, (t, v) in spec["commands"].items()}
-    sc = Scenario(spec["name"], Start(**spec["start"]), commands, outer=spec["outer"],
-                  primary=spec["primary"], t_final_s=spec["t_final_s"])
-    return simulate(Vehicle(params, atm), ap, sc, dt=float(attrs["dt_s"]),
-                    t_final=float(attrs["t_final_s"]), log_dt=float(attrs["log_dt_s"]),
-                    initial_offset=offsets or None, design_vehicle=design,
-                    input_delay_s=delays or None, sensor_noise=noise.get("sigma") or None,
-                    noise_seed=int(noise.get("seed", 0)),
-                    noise_period_s=float(noise.get("period_s", NOISE_PERIOD_S)))
+                                       f"({type(exc).__name__}: {exc})") from exc
+    return simulate(Vehicle(params, atm), ap, sc, **timing, initial_offset=offsets or None,
+                    design_vehicle=design, input_delay_s=delays or None, **sensors)
 
 
 def _l1_state_name(pk: Packed, i: int) -> str:
