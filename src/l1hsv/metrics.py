@@ -339,6 +339,9 @@ def scenario_metrics(ds: Result, scenario: Scenario, **kwargs) -> dict:
     out.update(step_metrics(ds, scenario.primary, t_step, **kwargs))
     tracked = ("speed", scenario.outer)
     for channel in tracked:
-        if channel != scenario.primary and all(v in ds for v in CHANNEL_VARS[channel]):
+        # a channel commanded to move as well has no deviation from a hold to report (a speed
+        # step beside the altitude step read as a 30.48 m/s "peak deviation": the step itself)
+        if channel != scenario.primary and all(v in ds for v in CHANNEL_VARS[channel]) and \
+                np.ptp(np.asarray(scenario.breakpoints(channel)[1], dtype=float)) == 0.0:
             out[f"{channel}_peak_deviation_{CHANNEL_UNIT[channel]}"] = held_deviation(ds, channel)
     return out

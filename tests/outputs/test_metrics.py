@@ -132,6 +132,24 @@ def test_scenario_metrics_uses_the_event_time_and_held_channels():
     assert m["settling_time_s"] == pytest.approx(30.0 * math.log(20), rel=2e-3)
 
 
+def test_a_channel_commanded_to_move_has_no_held_deviation():
+    """An altitude step with a speed step beside it: the speed's "peak deviation" was its own
+    command step (30.48 m/s)."""
+    from l1hsv.scenarios import Scenario, Step
+
+    base = BUILTIN["altitude-step"]
+    both = Scenario("both", base.start, {"altitude": Step(50.0, 300.0), "speed": Step(60.0, 30.48)},
+                    outer="altitude", primary="altitude", t_final_s=base.t_final_s)
+    ds = make_result(T, h=first_order(T, 50.0, 300.0, 30.0) + base.start.altitude_m,
+                     h_cmd=both.command("altitude", T), V=both.command("speed", T),
+                     V_cmd=both.command("speed", T))
+    assert "speed_peak_deviation_m_s" not in scenario_metrics(ds, both)
+    ds2 = make_result(T, h=first_order(T, 50.0, 300.0, 30.0) + base.start.altitude_m,
+                      h_cmd=base.command("altitude", T), V=np.full(T.size, 2381.0),
+                      V_cmd=base.command("speed", T))
+    assert scenario_metrics(ds2, base)["speed_peak_deviation_m_s"] == pytest.approx(1.0)
+
+
 def test_bad_input_raises():
     ds = make_result(T)
     with pytest.raises(ParameterError, match="channel"):
