@@ -241,3 +241,16 @@ def test_a_csv_series_with_a_byte_order_mark_loads(tmp_path):
     p.write_bytes("time_s,gamma_deg\n0,0\n100,3\n".encode("utf-8-sig"))
     s = Series.from_csv(p, "gamma")
     assert s.value == (0.0, pytest.approx(math.radians(3)))
+
+
+def test_primary_defaults_to_the_outer_loops_channel(tmp_path):
+    """An altitude-hold file without a primary line was refused: "primary: 'gamma' is not
+    tracked with outer = 'altitude'", a key it never wrote."""
+    text = ('name = "h"\nouter = "altitude"\n[start]\nspeed_m_s = 2380\naltitude_ft = 85000\n'
+            '[commands.altitude]\ntype = "step"\nt_s = 50\nto_ft = 86000\n')
+    s = load_scenario(_toml(tmp_path, text))
+    assert s.outer == "altitude" and s.primary == "altitude"
+    s = load_scenario(_toml(tmp_path, text.replace('outer = "altitude"\n', "").replace(
+        "[commands.altitude]\ntype = \"step\"\nt_s = 50\nto_ft = 86000\n",
+        "[commands.gamma]\ntype = \"step\"\nt_s = 50\nto_deg = 1\n")))
+    assert s.outer == "gamma" and s.primary == "gamma"

@@ -138,7 +138,9 @@ def scenario_from_dict(data: Mapping, base_dir=".") -> Scenario:
             raise ParameterError(key, f"must be a string, got {data[key]!r}")
     return Scenario(
         name=data["name"], start=_start(data.get("start")), commands=commands,
-        outer=data.get("outer", "gamma"), primary=data.get("primary", "gamma"),
+        # primary's default: the outer loop's channel ("gamma" under outer = "altitude" was
+        # refused as untracked, a key the file never wrote)
+        outer=data.get("outer", "gamma"), primary=data.get("primary", data.get("outer", "gamma")),
         t_final_s=_finite(data.get("t_final_s", 400.0), "t_final_s"),
         description=data.get("description", ""))
 
