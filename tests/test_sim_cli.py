@@ -172,3 +172,14 @@ def test_a_scenario_files_own_length_refused_is_named_as_its_key(tmp_path, capsy
     assert main(["simulate", str(path), "--no-figures", "--out", str(tmp_path / "o")]) == 2
     err = capsys.readouterr().err
     assert "error: gamma-step: t_final_s:" in err and "--t-final" not in err, err
+
+
+def test_a_start_point_that_cannot_be_trimmed_names_the_scenarios_start(tmp_path, capsys):
+    text = (EXAMPLES / "gamma-step.toml").read_text()
+    assert "speed_m_s = 2380" in text
+    path = tmp_path / "slow.toml"
+    path.write_text(text.replace("speed_m_s = 2380", "speed_m_s = 500"))
+    assert main(["simulate", str(path), "--no-figures", "--out", str(tmp_path / "o")]) == 2
+    err = capsys.readouterr().err
+    assert "error: start of scenario 'gamma-step': trim at V = 500 m/s" in err, err
+    assert "speed must be in [1794.0, 2989.9] m/s" in err and err.count("\n") == 1

@@ -28,7 +28,7 @@ from l1hsv._signals import run_abandonable
 from l1hsv.autopilot.cascade import AUX_UNITS, pack_cascade
 from l1hsv.autopilot.config import AutopilotConfig, load_autopilot
 from l1hsv.autopilot.synthesis import AutopilotGains, synthesize
-from l1hsv.errors import ParameterError
+from l1hsv.errors import ParameterError, TrimError
 from l1hsv.sim import engine as E
 from l1hsv.vehicle.atmosphere import H_MAX_M, H_MIN_M, Atmosphere
 from l1hsv.vehicle.linearize import linearize
@@ -665,7 +665,10 @@ def prepare(vehicle: Vehicle | None = None, autopilot: AutopilotConfig | str | N
     noise = check_noise(sensor_noise, noise_seed, noise_period_s)
     _check_cost(t_final, dt, log_dt, vehicle.n_states + 60, max_steps, max_log_bytes)
     s = scenario.start
-    op = trim(vehicle, speed_m_s=s.speed_m_s, altitude_m=s.altitude_m, gamma_rad=s.gamma_rad)
+    try:
+        op = trim(vehicle, speed_m_s=s.speed_m_s, altitude_m=s.altitude_m, gamma_rad=s.gamma_rad)
+    except TrimError as exc:        # the scenario's [start] named: the point it cannot fly from
+        raise TrimError(f"start of scenario {scenario.name!r}: {exc}", exc.diagnostics) from None
     x_start = op.x.copy()
     if design_vehicle is not None:
         design_vehicle = _vehicle_in(design_vehicle, atmosphere, scenario)
