@@ -183,3 +183,13 @@ def test_a_start_point_that_cannot_be_trimmed_names_the_scenarios_start(tmp_path
     err = capsys.readouterr().err
     assert "error: start of scenario 'gamma-step': trim at V = 500 m/s" in err, err
     assert "speed must be in [1794.0, 2989.9] m/s" in err and err.count("\n") == 1
+
+
+def test_a_run_that_diverged_before_its_command_changed_says_so(tmp_path, capsys):
+    """MRAC diverges at 2.65 s of the gamma step (its step at 50 s): the line said "no command
+    change inside the run"."""
+    assert main(["simulate", "gamma-step", "--autopilot", "mrac", "--t-final", "60",
+                 "--no-figures", "--out", str(tmp_path)]) == 1          # diverged
+    out = capsys.readouterr().out
+    assert "diverged before the command changed at 50 s" in out, out
+    assert "no command change" not in out

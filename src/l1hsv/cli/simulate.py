@@ -117,6 +117,7 @@ def _run_one(scenario, args, autopilot, folder, stem=None, atmosphere=None, labe
         "t_fail_s": result.t_fail_s, "failed_state": result.failed_state,
         "t_stiff_s": result.t_stiff_s, "safe_dt_s": result.safe_dt_s,
         "t_mach_out_s": result.t_mach_out_s,
+        "t_event_s": _num(scenario.event_time_s()),
         "message": result.message,
         "autopilot": label or args.autopilot, "law": autopilot.controller,
         "atmosphere": vehicle.atmosphere.name,
@@ -193,7 +194,10 @@ def _open(folder) -> None:
 def _print_row(row):
     sse = row["steady_state_error_pct"]
     own = row["settling_time_own_final_s"]
-    if not row["metrics"]:
+    if not row["metrics"] and row["status"] == "diverged" and row.get("t_event_s") is not None \
+            and row["t_fail_s"] is not None and row["t_fail_s"] <= row["t_event_s"]:
+        settle = f"diverged before the command changed at {row['t_event_s']:g} s"
+    elif not row["metrics"]:
         settle = "no command change inside the run"
     elif row.get("reaches_command"):
         settle = f"settling {_fmt(row['settling_time_s'], ' s'):>8}"
