@@ -37,7 +37,8 @@ def _common_options(p, reproduce=False):
         _common.add_atmosphere(p)
     p.add_argument("--no-figures", action="store_true", help="skip the figures")
     p.add_argument("--max-steps", type=int, default=None, metavar="N",
-                   help="refuse a run of more steps than this (default 100000000, about a minute)")
+                   help="refuse a run of more steps than this (default 100000000: 70 s of "
+                        "compiled loop at 0.7 us a step, more on a loaded machine)")
     p.add_argument("--csv", action="store_true",
                    help="also write the time series as CSV (formatting 640,000 numbers costs "
                         "about 0.2 s a run; the netCDF file holds everything)")

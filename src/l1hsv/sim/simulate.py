@@ -441,7 +441,8 @@ def _check_cost(t_final, dt, log_dt, width, max_steps, max_log_bytes) -> None:
         raise ParameterError(
             "t_final", f"the log of {t_final:g} s every {log_dt:g} s would take "
                        f"{log_bytes / 1024**3:.3g} GiB, more than max_log_bytes = "
-                       f"{max_log_bytes / 1024**3:.3g} GiB; shorten the run or log less often")
+                       f"{max_log_bytes / 1024**3:.3g} GiB; shorten the run or log less often "
+                       f"(log_dt)")
 
 
 def closed_loop_jacobian(pk: Packed, t: float = 0.0, z=None, with_aux: bool = False):
@@ -562,9 +563,11 @@ def simulate(vehicle: Vehicle | None = None, autopilot: AutopilotConfig | str | 
     20.001 s for 20 s at dt = 3 ms).
     ``initial_offset`` adds deviations (SI, rad) to named plant states of the trim state at t =
     0, e.g. ``{"theta": 0.001}``: a disturbance the loops must reject (measured, 100 s of each
-    built-in manoeuvre: ``paper-l1`` rejects 0.001 rad and diverges within 10-24 s from 0.01
-    rad, which ``paper-corrected`` rejects, marked stiff). A run of more than
-    ``max_steps`` steps or whose log would take more than ``max_log_bytes`` is refused up front
+    built-in manoeuvre: ``paper-l1`` rejects 0.001 rad and diverges from 0.01 rad, at 10.1 s
+    in the altitude step, 12.9 s in the speed step and 28.7 s in the gamma step, which
+    ``paper-corrected`` rejects, marked stiff; its gamma step in the frozen atmosphere). A run
+    of more than ``max_steps`` steps or whose log would take more than ``max_log_bytes`` is
+    refused up front
     (:data:`MAX_STEPS`, :data:`MAX_LOG_BYTES`). ``design_vehicle``: the vehicle the autopilot is
     designed on (its trim, linearisation and gains), when it is not the one flown (default: the
     flown vehicle): a robustness run, the flown vehicle starting at its own trim and the loops
