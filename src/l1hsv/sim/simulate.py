@@ -567,12 +567,11 @@ def simulate(vehicle: Vehicle | None = None, autopilot: AutopilotConfig | str | 
     in the altitude step, 12.9 s in the speed step and 28.7 s in the gamma step, which
     ``paper-corrected`` rejects, marked stiff; its gamma step in the frozen atmosphere). A run
     of more than ``max_steps`` steps or whose log would take more than ``max_log_bytes`` is
-    refused up front
-    (:data:`MAX_STEPS`, :data:`MAX_LOG_BYTES`). ``design_vehicle``: the vehicle the autopilot is
-    designed on (its trim, linearisation and gains), when it is not the one flown (default: the
-    flown vehicle): a robustness run, the flown vehicle starting at its own trim and the loops
-    holding the design's trim point; it may have another number of modes (a design model that
-    knows fewer or more of them than the flown vehicle has).
+    refused up front (:data:`MAX_STEPS`, :data:`MAX_LOG_BYTES`). ``design_vehicle``: the
+    vehicle the autopilot is designed on (its trim, linearisation and gains), when it is not the
+    one flown (default: the flown vehicle): a robustness run, the flown vehicle starting at its
+    own trim and the loops holding the design's trim point; it may have another number of modes
+    (a design model that knows fewer or more of them than the flown vehicle has).
 
     Imperfections of the loop: ``input_delay_s`` holds the controller's outputs back on its
     channels (``{"thrust": s, "elevator": s}``: the thrust, and the elevator command before the
