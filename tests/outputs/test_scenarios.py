@@ -206,6 +206,8 @@ def test_csv_series_converts_units_and_loads_relative_to_toml(tmp_path):
     ("t,gamma_deg\n0,0\n", "time_s"),
     ("time_s,gamma_deg\n0,x\n", "not a number"),
     ("time_s,gamma_deg\n-1,0\n", ">= 0"),
+    ("time_s,gamma_deg\n0,0\n10,5_0\n", "line 3: not a number"),   # float() takes "5_0" as 50
+    ("# a comment\ntime_s,gamma_deg\n", "no data rows"),
 ])
 def test_csv_series_validation(tmp_path, body, match):
     p = tmp_path / "g.csv"

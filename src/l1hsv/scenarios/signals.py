@@ -160,6 +160,14 @@ class Doublet:
                       initial], t_final_s)
 
 
+def _csv_number(text: str) -> float:
+    """A CSV field as a number: float()'s syntax without its digit separators (it read "5_0"
+    as 50, a typo taken for a value)."""
+    if "_" in text:
+        raise ValueError(text)
+    return float(text)
+
+
 @dataclass(frozen=True)
 class Series:
     """A tabulated signal (SI): ``time_s`` non-decreasing (a time may appear twice, a jump),
@@ -222,13 +230,15 @@ class Series:
         col = value_cols[0]
         factor = UNITS[channel][col[len(channel) + 1:]]
         it, iv = header.index("time_s"), header.index(col)
+        if len(rows) == 1:
+            raise ParameterError("path", f"{path}: a header and no data rows")
         t, v = [], []
         for n, row in rows[1:]:
             if len(row) != len(header):
                 raise ParameterError("path", f"{path} line {n}: expected {len(header)} fields")
             try:
-                t.append(float(row[it]))
-                v.append(float(row[iv]) * factor)
+                t.append(_csv_number(row[it]))
+                v.append(_csv_number(row[iv]) * factor)
             except ValueError as exc:
                 raise ParameterError("path", f"{path} line {n}: not a number: {row}") from exc
         try:
