@@ -80,3 +80,42 @@ def test_bad_design_file_is_named(tmp_path):
     text = _shipped().replace('file = "paper_l1.toml"', 'file = "missing.toml"')
     with pytest.raises(DesignError, match=r"missing\.toml"):
         load_autopilot(_write(tmp_path, text))
+
+
+def test_an_error_in_a_design_file_of_ones_own_names_that_file_and_its_key(tmp_path):
+    """It read 'pitch.k: missing' (which file?) and 'path: ... is a folder' (no designs.file)."""
+    from pathlib import Path
+
+    from l1hsv.autopilot.config import load_autopilot
+
+    root = Path(__file__).resolve().parents[1]
+    text = (root / "examples" / "autopilots" / "narrow_notch.toml").read_text()
+    design = (root / "src" / "l1hsv" / "autopilot" / "data" / "paper_corrected_l1.toml")
+    (tmp_path / "mine.toml").write_text("\n".join(
+        ln for ln in design.read_text().splitlines() if not ln.startswith("k = ")))
+    ap = tmp_path / "ap.toml"
+    ap.write_text(text.replace('file = "package:paper_corrected_l1.toml"', 'file = "mine.toml"'))
+    with pytest.raises(ParameterError, match=r"'mine.toml' \(.*mine.toml\): pitch.k: missing"
+                       ) as exc:
+        load_autopilot(ap)
+    assert exc.value.field == "designs.file"
+    ap.write_text(text.replace('file = "package:paper_corrected_l1.toml"',
+                               f'file = "{tmp_path}"'))
+    with pytest.raises(ParameterError, match="is a folder") as exc:
+        load_autopilot(ap)
+    assert exc.value.field == "designs.file"
+
+
+def test_the_piecewise_law_on_designs_it_cannot_take_is_refused_at_load_naming_the_loop(
+        tmp_path):
+    from pathlib import Path
+
+    from l1hsv.autopilot.config import load_autopilot
+
+    root = Path(__file__).resolve().parents[1]
+    text = (root / "examples" / "autopilots" / "narrow_notch.toml").read_text()
+    ap = tmp_path / "ap.toml"
+    ap.write_text(text + '\n[controller]\nlaw = "l1-piecewise"\nsample_time_s = 0.01\n')
+    with pytest.raises(ParameterError, match="l1-piecewise law on the gamma loop") as exc:
+        load_autopilot(ap)
+    assert exc.value.field == "designs.gamma.predictor_gain"

@@ -132,6 +132,15 @@ class AutopilotConfig:
                                  f"{self.structural_filter!r}")
         if not isinstance(self.provenance, MappingProxyType):
             object.__setattr__(self, "provenance", MappingProxyType(dict(self.provenance)))
+        if self.controller == "l1-piecewise":      # each loop's design takes the law, named
+            from l1hsv.l1.piecewise import PiecewiseConstantLaw
+
+            for loop, d in self.designs.items():
+                try:
+                    PiecewiseConstantLaw(d, self.sample_time_s)
+                except DesignError as exc:
+                    raise ParameterError(f"designs.{loop}.{exc.field}", f"{exc.message} (the "
+                                         f"l1-piecewise law on the {loop} loop)") from None
 
     @property
     def law(self) -> str:
@@ -245,7 +254,13 @@ def load_autopilot(path: str | Path | None = None) -> AutopilotConfig:
         dpath = Path(design_file)
         if not dpath.is_absolute() and base is not None:
             dpath = base / dpath
-        designs = load_l1_designs(dpath)
+        try:
+            designs = load_l1_designs(dpath)
+        except ParameterError as exc:        # the design file named, and its key in it
+            where = "" if exc.field == "path" else f"{exc.field}: "
+            at = "" if str(dpath) == design_file else f" ({dpath})"
+            raise type(exc)("designs.file", f"{design_file!r}{at}: {where}"
+                                            f"{exc.message}") from None
     try:
         return _config(values, designs, controller, ts, sf, prov, prov_filter)
     except ParameterError as exc:         # the file's own key and value, not the field's
