@@ -235,10 +235,17 @@ def draw(data: FigureData) -> Figure:
                   "average)")
     ax.grid(True, alpha=0.3)
     axes[9].axis("off")
-    axes[9].text(0.0, 0.9, f"scenario: {data.scenario}\nstatus: {data.status}\n"
-                 f"{data.message}\nsolid: response, dashed: command, dotted: the "
+    # the message wrapped to the panel (a diverged run's ran off its right edge), at most
+    # eight lines
+    import textwrap
+
+    lines = textwrap.wrap(data.message, width=72)
+    if len(lines) > 8:
+        lines = [*lines[:7], textwrap.shorten(" ".join(lines[7:]), width=72, placeholder=" ...")]
+    axes[9].text(0.0, 0.95, f"scenario: {data.scenario}\nstatus: {data.status}\n"
+                 + "\n".join(lines) + "\nsolid: response, dashed: command, dotted: the "
                  "loop's L1 reference system",
-                 va="top", transform=axes[9].transAxes, fontsize=9)
+                 va="top", transform=axes[9].transAxes, fontsize=8)
     fig.suptitle(data.title)
     return fig
 

@@ -134,3 +134,17 @@ def test_remove_partial_removes_only_the_temporaries_of_that_file(tmp_path):
     remove_partial(tmp_path / "fig.png")
     assert sorted(p.name for p in tmp_path.iterdir()) == sorted(
         ["fig.png", ".fig.pdf.abc.pdf", ".other.png.abc.png", "fig.png.abc.png"])
+
+
+def test_a_long_status_message_is_wrapped_inside_its_panel():
+    """A diverged run's message ran off the figure's right edge in one line."""
+    from l1hsv.plots import draw, figure_data
+
+    message = "diverged at t = 2.65 s: V non-finite; " + "the adaptive laws reached a rate " * 30
+    s, ds = _gamma_run(status="diverged", message=message)
+    fig = draw(figure_data(ds, s))
+    texts = [t.get_text() for ax in fig.axes for t in ax.texts if "status:" in t.get_text()]
+    assert len(texts) == 1
+    lines = texts[0].splitlines()
+    assert max(len(ln) for ln in lines) <= 80 and lines[2].startswith("diverged at t = 2.65 s")
+    assert len(lines) <= 2 + 8 + 1 and lines[-2].endswith("...")
