@@ -332,7 +332,7 @@ def test_resume_refuses_another_campaign_and_takes_more_runs(tmp_path):
     other = BASE | {"campaign": d["campaign"] | {"seed": 12}}
     with pytest.raises(ParameterError, match=r"differs in seed") as e:
         run_campaign(campaign_from_dict(other), out, workers=1, resume=True)
-    assert e.value.field == "--out"
+    assert e.value.field == "out_dir"          # run_campaign's keyword (the CLI: --out)
     wider = d | {"dispersions": d["dispersions"] | {"EI": {"distribution": "uniform",
                                                            "low": 0.5, "high": 1.5}}}
     with pytest.raises(ParameterError, match=r"differs in dispersions"):
@@ -686,3 +686,32 @@ def test_a_report_without_figures_leaves_none_of_an_earlier_ones(tmp_path, capsy
     with pytest.raises(ParameterError, match="campaign's folder"):   # not its table: said
         RunTable(out).read()
     assert len(RunTable(tmp_path / "empty").read()) == 0         # a table not yet written
+
+
+def test_bad_files_refused_at_load_not_at_the_first_draw_or_run(tmp_path):
+    """A truncation holding almost none of the normal's probability loaded and failed at the
+    first draw (named without .truncate); a t_final_s the step rounds onto the command's change
+    (50.001 s at 2 ms: 50 s, the step at 50 s) loaded and gave no metrics in every row."""
+    tight = BASE | {"dispersions": {"EI": {"distribution": "normal", "sigma": 1000.0,
+                                           "truncate": [0.99999, 1.00001]}}}
+    with pytest.raises(ParameterError, match=r"holds .* of the normal's probability") as e:
+        campaign_from_dict(tight)
+    assert e.value.field == "dispersions.EI.truncate"
+    rounded = BASE | {"campaign": BASE["campaign"] | {"scenarios": ["gamma-step"],
+                                                      "t_final_s": 50.001}}
+    with pytest.raises(ParameterError, match=r"end at 50 s") as e:
+        campaign_from_dict(rounded)
+    assert e.value.field == "campaign.t_final_s"
+
+
+def test_the_python_api_names_its_own_keywords_and_the_cli_its_options(tmp_path, capsys):
+    c = campaign_from_dict(BASE | {"campaign": BASE["campaign"] | {
+        "controllers": ["paper-printed"], "runs": 1, "t_final_s": 55.0}})
+    out = tmp_path / "o"
+    run_campaign(c, out, workers=1)
+    with pytest.raises(ParameterError, match="already holds a campaign table") as e:
+        run_campaign(c, out, workers=1)
+    assert e.value.field == "out_dir"
+    with pytest.raises(ParameterError) as e:
+        c.with_runs(0)
+    assert e.value.field == "runs"

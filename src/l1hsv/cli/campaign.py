@@ -4,6 +4,9 @@ from __future__ import annotations
 
 from l1hsv.cli import _common
 
+#: run_campaign's and Campaign's keywords that are options of this command, by option.
+OPTIONS = {"only": "--only", "out_dir": "--out", "runs": "--runs"}
+
 
 def add_parser(sub):
     p = sub.add_parser("campaign", help="a Monte Carlo campaign: many runs with dispersed "
@@ -52,7 +55,10 @@ def run(args) -> int:
     _common.announce_compiles()    # before the worker processes start: they inherit it
     camp = load_campaign(args.file)
     if args.runs is not None:
-        camp = camp.with_runs(args.runs)
+        try:
+            camp = camp.with_runs(args.runs)
+        except ParameterError as exc:
+            raise ParameterError(OPTIONS.get(exc.field, exc.field), exc.message) from None
     if args.workers is not None and not 1 <= args.workers <= 1024:
         raise ParameterError("--workers", f"must be in 1..1024, got {args.workers}")
     only = _only(args.only)
@@ -78,9 +84,9 @@ def run(args) -> int:
         table = run_campaign(camp, out, workers=args.workers, resume=args.resume, only=only,
                              progress=progress, scheduler=args.scheduler)
     except ParameterError as exc:            # the option's name, not the keyword's
-        if exc.field != "only":
+        if exc.field not in OPTIONS:
             raise
-        raise ParameterError("--only", exc.message) from None
+        raise ParameterError(OPTIONS[exc.field], exc.message) from None
     finally:
         if bar is not None:
             bar.close()

@@ -208,6 +208,21 @@ class Dispersion:
             k for k in _OPTIONAL_PARAMS.get(self.distribution, ()) if k in p)
         object.__setattr__(self, "params", tuple(
             (k, tuple(p[k]) if isinstance(p[k], list) else float(p[k])) for k in keys))
+        if self.distribution == "normal":
+            # refused here, not at the first draw (rejection sampling: 10,000 tries a draw)
+            lo, hi = self.bounds
+            m, sd = p.get("mean", 1.0 if self.is_factor else 0.0), p["sigma"]
+
+            def cdf(x):
+                return 0.5 * math.erfc(-(x - m) / (sd * math.sqrt(2.0)))
+
+            mass = cdf(hi) - cdf(max(lo, 0.0))
+            if not mass >= MIN_DRAWN_MASS:
+                key = "truncate" if self.truncate is not None else "sigma"
+                raise ParameterError(f"{where}.{key}", f"the draws' range [{max(lo, 0.0):g}, "
+                                     f"{hi:g}] holds {mass:.2g} of the normal's probability, "
+                                     f"less than {MIN_DRAWN_MASS:g}: a draw would seldom fall "
+                                     f"inside")
 
     def sample(self, rng: np.random.Generator) -> float:
         """One number (rejection sampling inside the truncation; a factor above 0, a value at
@@ -226,8 +241,13 @@ class Dispersion:
             if (lo < v if self.is_factor else lo <= v) and v < hi and v >= 0 and \
                     (v > 0 or not self.is_factor):
                 return float(v)
-        raise ParameterError(f"dispersions.{self.quantity}",
+        raise ParameterError(f"dispersions.{self.quantity}.truncate",
                              "the truncation leaves almost no probability")
+
+
+#: Least probability a normal's draws may have inside their range (chosen: rejection sampling
+#: tries 10,000 times a draw; at 2e-3 a draw fails once in e^20 = 5e8)
+MIN_DRAWN_MASS = 2e-3
 
 
 @dataclass(frozen=True)
@@ -278,9 +298,9 @@ class Campaign:
         import dataclasses
 
         if not self.runs:
-            raise ParameterError("--runs", f"campaign {self.name!r} has no Monte Carlo part "
+            raise ParameterError("runs", f"campaign {self.name!r} has no Monte Carlo part "
                                            f"(only [delay_margin])")
-        _check_runs(runs, "--runs")
+        _check_runs(runs, "runs")
         return dataclasses.replace(self, runs=int(runs))
 
 
@@ -426,9 +446,11 @@ def _check_flyable(lists, dt: float, t_final: float | None, base_dir) -> None:
     for name in lists["scenarios"]:
         sc = _inputs.scenario(name, base_dir)
         end = sc.t_final_s if t_final is None else t_final
+        end = round(end / dt) * dt          # a run ends at the step nearest its length
         t_event = sc.event_time_s()
         if math.isfinite(t_event) and end <= t_event:
-            raise ParameterError("campaign.t_final_s", f"the runs end at {end:g} s, before "
+            raise ParameterError("campaign.t_final_s", f"the runs end at {end:g} s (the step "
+                                 f"of {dt:g} s nearest their length), before or as "
                                  f"{name!r} changes its command at {t_event:g} s: no step to "
                                  f"measure")
 
@@ -847,9 +869,9 @@ def _check_fingerprint(campaign: Campaign, out: Path) -> None:
         theirs = json.loads(path.read_text())
         changed = [k for k in sorted(set(mine) | set(theirs)) if mine.get(k) != theirs.get(k)]
         if changed:
-            raise ParameterError("--out", f"the table in {str(out)!r} was made by another "
+            raise ParameterError("out_dir", f"the table in {str(out)!r} was made by another "
                                  f"campaign (it differs in {', '.join(changed)}): its rows "
-                                 f"would be mixed with this one's; use another --out")
+                                 f"would be mixed with this one's; use another folder")
         return
     out.mkdir(parents=True, exist_ok=True)
     atomic_write(path, lambda p: Path(p).write_text(json.dumps(mine, indent=1) + "\n"))
@@ -862,8 +884,8 @@ def _run_campaign(campaign, out, workers, resume, only, progress, flush_every_s,
     table = RunTable(out / "runs")
     dm_table = RunTable(out / "delay_margin") if campaign.delay_margin is not None else None
     if (table.parts() or (dm_table and dm_table.parts())) and not resume and only is None:
-        raise ParameterError("--out", f"{out} already holds a campaign table; use --resume to "
-                                      f"complete it or another folder")
+        raise ParameterError("out_dir", f"{out} already holds a campaign table; resume it "
+                                        f"(resume=True, --resume) or use another folder")
     _check_fingerprint(campaign, out)
     done = table.done() if resume or only is not None else set()
     mc_keys = [k for k in campaign.keys(only) if k not in done]
