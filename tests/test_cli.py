@@ -133,3 +133,12 @@ def test_an_empty_scenario_path_is_named_as_such():
 
     with pytest.raises(ParameterError, match="scenario: must be a name"):
         load_scenario("")
+
+
+def test_a_negative_value_in_scientific_notation_or_inf_is_the_options_value(capsys):
+    """argparse took "-1e3" and "-inf" for options: "argument --altitude-m: expected one
+    argument"."""
+    assert main(["trim", "--altitude-m", "-1e3", "--json"]) == 0
+    assert json.loads(capsys.readouterr().out)["altitude_m"] == -1000.0
+    assert main(["trim", "--altitude-ft", "-inf"]) == 2
+    assert "--altitude-ft: must be finite" in capsys.readouterr().err

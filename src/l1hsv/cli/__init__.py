@@ -50,8 +50,34 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def _negative_values_joined(argv: list[str]) -> list[str]:
+    """``--option -1e3`` as ``--option=-1e3``: argparse takes a value that starts with ``-`` and
+    is not a plain negative decimal (``-1e3``, ``-inf``) for another option and refused it
+    ("argument --altitude-m: expected one argument")."""
+    out, i = [], 0
+    while i < len(argv):
+        a = argv[i]
+        if a.startswith("--") and a != "--" and "=" not in a and i + 1 < len(argv) and \
+                argv[i + 1].startswith("-") and _is_number(argv[i + 1]):
+            out.append(f"{a}={argv[i + 1]}")
+            i += 2
+        else:
+            out.append(a)
+            i += 1
+    return out
+
+
+def _is_number(text: str) -> bool:
+    try:
+        float(text)
+    except ValueError:
+        return False
+    return True
+
+
 def main(argv: list[str] | None = None) -> int:
     command = None
+    argv = _negative_values_joined(sys.argv[1:] if argv is None else list(argv))
     try:        # the parser too: a signal may land while it imports the commands' modules
         args = build_parser().parse_args(argv)
         command = args.command
