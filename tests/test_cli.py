@@ -40,6 +40,8 @@ def test_linearize_json(capsys):
     n = len(d["states"])
     assert len(d["A"]) == n and len(d["B"][0]) == 2 and len(d["eigenvalues"]) == n
     assert {"eigenvalue", "frequency_hz", "damping_ratio", "dominant_state"} <= set(d["modes"][0])
+    assert d["eigenvalue_units"] == d["modes"][0]["eigenvalue_units"] == "1/s, [real, imaginary]"
+    assert d["subsystems"]["rigid"]["eigenvalue_units"] == "1/s, [real, imaginary]"
     subs = d["subsystems"]
     assert subs["rigid"]["states"] == ["V", "gamma", "theta", "q"]
     assert subs["actuator"]["states"] == ["delta_e", "delta_e_dot"]

@@ -48,7 +48,12 @@ class Subsystem:
 
     def to_dict(self) -> dict[str, Any]:
         return {"states": list(self.states), "A": self.A.tolist(),
-                "eigenvalues": [[float(e.real), float(e.imag)] for e in self.eigenvalues]}
+                "eigenvalues": [[float(e.real), float(e.imag)] for e in self.eigenvalues],
+                "eigenvalue_units": EIGENVALUE_UNITS}
+
+
+#: How an eigenvalue is written in the dictionaries (JSON): its unit and form.
+EIGENVALUE_UNITS = "1/s, [real, imaginary]"
 
 
 def _sorted_eigs(e: np.ndarray) -> np.ndarray:
@@ -68,7 +73,7 @@ class ModeInfo:
 
     def to_dict(self) -> dict[str, Any]:
         return {"eigenvalue": [float(self.eigenvalue.real), float(self.eigenvalue.imag)],
-                "frequency_hz": self.frequency_hz,
+                "eigenvalue_units": EIGENVALUE_UNITS, "frequency_hz": self.frequency_hz,
                 "damped_frequency_hz": self.damped_frequency_hz,
                 "damping_ratio": self.damping_ratio, "dominant_state": self.dominant_state,
                 "participation": self.participation}
@@ -158,6 +163,7 @@ class LinearModel:
             "inputs": list(self.inputs), "input_units": list(self.input_units),
             "A": self.A.tolist(), "B": self.B.tolist(),
             "eigenvalues": [[float(e.real), float(e.imag)] for e in self.eigenvalues],
+            "eigenvalue_units": EIGENVALUE_UNITS,
             "modes": [m.to_dict() for m in self.modes()],
             "subsystems": {"rigid": subs["rigid"].to_dict(),
                            "actuator": subs["actuator"].to_dict(),
