@@ -152,3 +152,17 @@ def test_the_vehicles_state_and_rhs_name_what_is_not_a_number(call, field):
     with pytest.raises(ParameterError) as exc:
         call(Vehicle.paper())
     assert exc.value.field == field
+
+
+@pytest.mark.parametrize("length", [1e-300, 1e300])
+def test_parameters_valid_alone_but_beyond_a_float_together_are_named(length):
+    """A beam of 1e-300 m has modes of beta = 1.9e300 1/m: OverflowError from the mode shapes."""
+    import warnings
+
+    from l1hsv.vehicle.model import Vehicle
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)
+        with pytest.raises(ParameterError, match="beyond a float") as exc:
+            Vehicle(paper_params().replace(length=length))
+    assert exc.value.field == "params"

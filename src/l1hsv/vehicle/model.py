@@ -54,7 +54,14 @@ class Vehicle:
         if not isinstance(self.atmosphere, Atmosphere):
             raise ParameterError("atmosphere", f"must be an Atmosphere (US76() or Frozen(h)), "
                                                f"got {self.atmosphere!r}")
-        object.__setattr__(self, "_P", kernel.pack_params(self.params))
+        try:
+            object.__setattr__(self, "_P", kernel.pack_params(self.params))
+        except (OverflowError, FloatingPointError, ZeroDivisionError) as exc:
+            # each number valid alone, together beyond a float (a beam of 1e-300 m: its
+            # modes' beta = 1.9e300 1/m)
+            raise ParameterError("params", f"the parameters give numbers beyond a float "
+                                           f"(length {self.params.length!r} m, EI "
+                                           f"{self.params.EI!r} N m^2): {exc}") from None
         object.__setattr__(self, "_atm", self.atmosphere.table(self.params.g0,
                                                                 self.params.earth_radius))
 
@@ -66,8 +73,9 @@ class Vehicle:
     def with_atmosphere(self, atmosphere: Atmosphere | str, altitude_m: float | None = None
                         ) -> Vehicle:
         """The same vehicle in another atmosphere: an :class:`Atmosphere`, or its name
-        ("us76"; "frozen" with the ``altitude_m`` it is frozen at; a name keeps this vehicle's
-        density scale)."""
+        ("us76"; "frozen" with the ``altitude_m`` it is frozen at, which "us76" ignores, so
+        that a caller may pass the run's altitude whatever the name; a name keeps this
+        vehicle's density scale)."""
         if isinstance(atmosphere, str):
             if atmosphere == "frozen":
                 if altitude_m is None:
