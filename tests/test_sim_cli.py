@@ -163,26 +163,23 @@ def test_a_refused_option_is_named_as_the_option(tmp_path, capsys, args, option)
     assert not out.exists()
 
 
-def test_a_scenario_files_own_length_refused_is_named_as_its_key(tmp_path, capsys):
-    """t_final_s = 1e6 in the file was blamed on --t-final, an option never given."""
+@pytest.mark.parametrize("line, edited, needles", [
+    # t_final_s = 1e6 in the file was blamed on --t-final, an option never given
+    ("t_final_s = 400\n", "t_final_s = 1e6\n", ["error: gamma-step: t_final_s:"]),
+    # a start the trim refuses had no key in the message
+    ("speed_m_s = 2380\n", "speed_m_s = 500\n",
+     ["error: start of scenario 'gamma-step': trim at V = 500 m/s",
+      "speed must be in [1794.0, 2989.9] m/s"])])
+def test_a_scenario_files_refused_value_is_named_as_its_key(tmp_path, capsys, line, edited,
+                                                              needles):
     text = (EXAMPLES / "gamma-step.toml").read_text()
-    assert "t_final_s = 400\n" in text
-    path = tmp_path / "long.toml"
-    path.write_text(text.replace("t_final_s = 400\n", "t_final_s = 1e6\n"))
+    assert line in text
+    path = tmp_path / "edited.toml"
+    path.write_text(text.replace(line, edited))
     assert main(["simulate", str(path), "--no-figures", "--out", str(tmp_path / "o")]) == 2
     err = capsys.readouterr().err
-    assert "error: gamma-step: t_final_s:" in err and "--t-final" not in err, err
-
-
-def test_a_start_point_that_cannot_be_trimmed_names_the_scenarios_start(tmp_path, capsys):
-    text = (EXAMPLES / "gamma-step.toml").read_text()
-    assert "speed_m_s = 2380" in text
-    path = tmp_path / "slow.toml"
-    path.write_text(text.replace("speed_m_s = 2380", "speed_m_s = 500"))
-    assert main(["simulate", str(path), "--no-figures", "--out", str(tmp_path / "o")]) == 2
-    err = capsys.readouterr().err
-    assert "error: start of scenario 'gamma-step': trim at V = 500 m/s" in err, err
-    assert "speed must be in [1794.0, 2989.9] m/s" in err and err.count("\n") == 1
+    assert all(n in err for n in needles) and "--t-final" not in err, err
+    assert err.count("\n") == 1 and not (tmp_path / "o").exists()
 
 
 def test_a_run_that_diverged_before_its_command_changed_says_so(tmp_path, capsys):
