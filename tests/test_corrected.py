@@ -132,3 +132,18 @@ def test_the_l1_promise_is_measured_beside_each_response(runs):
         assert lo <= m["reference_error_pct"] <= hi, (name, m["reference_error_pct"])
         y = {"gamma-step": "gamma", "speed-step": "V", "altitude-step": "h"}[name]
         assert ds[f"{y}_reference"].attrs["units"] == ds[y].attrs["units"]
+
+
+def test_every_corrected_loop_meets_its_l1_condition_over_its_omega_set():
+    """The altitude loop's slower filter (0.003/s) raised ||G||_L1 to 0.67: with the printed
+    theta bound 3 the condition failed (lambda 2.01 at omega = 1, 2.79 at 0.5); with 1 it
+    holds at omega_l, 1 and omega_h."""
+    from l1hsv.autopilot.config import load_autopilot
+    from l1hsv.l1.analysis import stability_condition
+
+    for loop, d in load_autopilot("paper-corrected").designs.items():
+        for w in (d.omega_bounds[0], 1.0, d.omega_bounds[1]):
+            cond = stability_condition(d, w)
+            assert cond.satisfied, (loop, w, cond.value)
+    alt = load_autopilot("paper-corrected").designs["altitude"]
+    assert stability_condition(alt, 0.5).value == pytest.approx(0.93, abs=0.01)
