@@ -63,3 +63,36 @@ def test_frozen_trim_and_linearisation_agree_with_us76_at_the_trim_point():
     np.testing.assert_allclose(lf.A[:, 1:], la.A[:, 1:], rtol=1e-12, atol=1e-12)
     np.testing.assert_allclose(lf.B, la.B, rtol=1e-12, atol=1e-15)
     assert np.all(lf.A[:, 0] == 0.0) and np.abs(la.A[:, 0]).max() > 0   # the altitude column
+
+
+def _frozen(h):
+    from l1hsv.vehicle.atmosphere import Frozen
+
+    return Frozen(h)
+
+
+def _paper():
+    from l1hsv.vehicle.model import Vehicle
+
+    return Vehicle.paper()
+
+
+@pytest.mark.parametrize("call, field", [
+    (lambda: _frozen("abc"), "frozen_at_m"),
+    (lambda: _frozen(None), "atmosphere"),        # none given: "needs the altitude"
+    (lambda: _paper().with_atmosphere("frozen", "abc"), "frozen_at_m"),
+    (lambda: _paper().air_data("x"), "altitude_m"),
+    (lambda: _paper().air_data(10**400), "altitude_m")])
+def test_an_altitude_that_is_not_a_number_is_named(call, field):
+    """float() raised ValueError / TypeError / OverflowError from inside the check."""
+    with pytest.raises(AtmosphereRangeError) as exc:
+        call()
+    assert exc.value.field == field
+
+
+def test_a_numpy_density_scale_is_a_number():
+    import numpy as np
+
+    from l1hsv.vehicle.atmosphere import Atmosphere
+
+    assert Atmosphere(density_scale=np.float32(1.5)).density_scale == 1.5

@@ -129,7 +129,10 @@ def _as_abcd(sys):
         if len(sys) != 4:
             raise DesignError("sys", f"an (A, B, C, D) tuple has 4 entries, got {len(sys)}")
         try:
-            a, b, c, d = (np.asarray(m, dtype=float) for m in sys)
+            raw = [np.asarray(m) for m in sys]
+            if any(np.iscomplexobj(m) for m in raw):     # float() would drop the imaginary part
+                raise TypeError("complex entries")
+            a, b, c, d = (m.astype(float) for m in raw)
         except (TypeError, ValueError) as exc:
             raise DesignError("sys", f"A, B, C, D must be real arrays ({exc})") from None
         a = np.atleast_2d(a)
@@ -148,6 +151,8 @@ def _as_abcd(sys):
             d.shape != (c.shape[0], b.shape[1]):
         raise DesignError("sys", f"inconsistent shapes: A {a.shape}, B {b.shape}, C {c.shape}, "
                                  f"D {d.shape} (A n x n, B n x m, C p x n, D p x m)")
+    if not all(np.all(np.isfinite(m)) for m in (a, b, c, d)):
+        raise DesignError("sys", "A, B, C, D must be finite")
     return a, b, c, d
 
 
@@ -173,6 +178,11 @@ def l1_norm(sys, rtol: float = 1e-6, atol: float = 1e-14, max_refinements: int =
     eig = np.linalg.eigvals(a)
     if np.any(eig.real >= 0.0):
         raise DesignError("sys", f"L1 norm needs a stable system; eigenvalues {np.round(eig, 6)}")
+    # the norm is the same in any state basis, the step budget (through the Lyapunov bound) is
+    # not: balanced first (a third-order filter's canonical form had lambda_max(P) = 4e8 and
+    # was refused as too stiff; balanced, 0.93)
+    a, (scale, _) = scipy.linalg.matrix_balance(a, permute=False, separate=True)
+    b, c = b / scale[:, None], c * scale[None, :]
     p_lyap = scipy.linalg.solve_continuous_lyapunov(a.T, -np.eye(n))
     p_lyap = 0.5 * (p_lyap + p_lyap.T)
     lam = np.linalg.eigvalsh(p_lyap)
@@ -223,6 +233,31 @@ def l1_norm(sys, rtol: float = 1e-6, atol: float = 1e-14, max_refinements: int =
 
 
 # --------------------------------------------------------------------------- design checks
+def _number(value, name: str, lowest: float = -math.inf, strict: bool = False) -> float:
+    """A finite real number above ``lowest`` (or at it, unless ``strict``), or
+    :class:`DesignError` naming ``name``."""
+    ok = not isinstance(value, bool | str | bytes)
+    try:
+        v = float(value) if ok else math.nan
+    except (TypeError, ValueError, OverflowError):
+        v, ok = math.nan, False
+    if not (ok and math.isfinite(v) and (v > lowest if strict else v >= lowest)):
+        need = "finite" if lowest == -math.inf else f"finite and {'>' if strict else '>='} " \
+                                                   f"{lowest:g}"
+        raise DesignError(name, f"must be a number, {need}, got {value!r:.60}")
+    return v
+
+
+def _omega(design: L1Design, omega) -> float:
+    """An input gain at which C(s), and so G(s), is stable (it was refused as an unstable
+    ``sys``, an argument the caller never gave)."""
+    w = _number(omega, "omega")
+    if np.any(np.linalg.eigvals(design.C_ss(w)[0]).real >= 0.0):
+        raise DesignError("omega", f"C(s) = k w D/(1 + k w D) is not stable at w = {w:g} (the "
+                                   f"design's set is omega_bounds {design.omega_bounds})")
+    return w
+
+
 @dataclass(frozen=True)
 class StabilityCondition:
     """The L1 condition ||G||_L1 L < 1 (L = theta bound in the L1 sense)."""
@@ -239,15 +274,29 @@ class StabilityCondition:
 
 def stability_condition(design: L1Design, omega: float = 1.0) -> StabilityCondition:
     """lambda = ||G||_L1 L with G(s) = H(s)(1 - C(s)), C(s) for input gain ``omega`` (F = omega)."""
+    omega = _omega(design, omega)
     g = l1_norm(design.G_ss(omega)).value
     lb = design.theta_l1_bound
     lam = g * lb
     return StabilityCondition(g, lb, lam, lam < 1.0, omega)
 
 
+def _state(value, name: str, n: int) -> np.ndarray:
+    """``n`` finite real numbers (a vector of the design's size), or :class:`DesignError`."""
+    try:
+        raw = np.asarray(value)
+        arr = None if np.iscomplexobj(raw) else raw.astype(float).ravel()
+    except (TypeError, ValueError):
+        arr = None
+    if arr is None or arr.size != n or not np.all(np.isfinite(arr)):
+        raise DesignError(name, f"must be {n} finite real number(s) (the design's state size), "
+                                f"got {value!r:.60}")
+    return arr
+
+
 def r0_linf(design: L1Design, x0) -> float:
     """||r_0||_L_inf = sup_t ||e^{A_m t} x0||_inf, sampled finely (exact propagation)."""
-    x0 = np.asarray(x0, dtype=float).ravel()
+    x0 = _state(x0, "x0", design.n)
     if not np.any(x0):
         return 0.0
     eig = np.linalg.eigvals(design.Am)
@@ -303,16 +352,20 @@ def performance_bounds(design: L1Design, L2: float, r_max: float, x0=None,
     rho_u  = rho_ur + gamma,  sigma_b > L2 + ||F - (omega_l + omega_h)/2||_L1 rho_u
     (|k_g| is used: the paper writes k_g, which is negative for the pitch loop.)
     """
+    L2, r_max = _number(L2, "L2", 0.0), _number(r_max, "r_max", 0.0)
+    gamma_margin = _number(gamma_margin, "gamma_margin", 0.0, strict=True)
+    if isinstance(F, bool) or (F is not None and not isinstance(F, int | float | np.number)
+                               and not hasattr(F, "ninputs")):
+        raise DesignError("F", f"must be None, a static gain or a control LTI system, got "
+                               f"{F!r:.60}")
+    x0 = np.zeros(design.n) if x0 is None else _state(x0, "x0", design.n)
     cond = stability_condition(design)
     if not cond.satisfied:
         raise DesignError("theta_bound", f"L1 condition fails (lambda = {cond.value:.4g} >= 1)")
-    if gamma_margin <= 0:
-        raise DesignError("gamma_margin", "must be > 0")
-    if isinstance(F, (int, float, np.number)) and not isinstance(F, bool):   # a static gain
+    if F is not None and not hasattr(F, "ninputs"):                      # a static gain
         import control
 
-        F = control.tf([float(F)], [1.0])
-    x0 = np.zeros(design.n) if x0 is None else x0
+        F = control.tf([_number(F, "F")], [1.0])
     r0 = r0_linf(design, x0)
     hck = l1_norm(design.HCkg_ss()).value
     rho_r = (cond.G_l1_norm * L2 + hck * r_max + r0) / (1.0 - cond.value)
@@ -357,7 +410,8 @@ def loop_transfer(design: L1Design, theta=None, omega: float = 1.0):
     """
     import control
 
-    theta = np.zeros(design.n) if theta is None else np.asarray(theta, dtype=float).ravel()
+    theta = np.zeros(design.n) if theta is None else _state(theta, "theta", design.n)
+    omega = _number(omega, "omega")
     nd = np.asarray(design.D.num)
     dd = np.asarray(design.D.den)
     if np.any(theta):
@@ -457,16 +511,10 @@ class DesignCheck:
     warnings: list[str]
 
     def to_dict(self) -> dict:
-        def clean(v):
-            if isinstance(v, float) and not math.isfinite(v):
-                return str(v)
-            if isinstance(v, dict):
-                return {k: clean(x) for k, x in v.items()}
-            if isinstance(v, list | tuple):
-                return [clean(x) for x in v]
-            return v
-
-        return clean(asdict(self))
+        """The fields as plain Python values, numbers as floats (an unbounded margin is
+        ``inf``, as in every other result's ``to_dict``; the command line's ``--json`` writes
+        it as null, strict JSON; it was the string "inf" here alone)."""
+        return asdict(self)
 
 
 def design_check(design: L1Design, L2: float | None = None, r_max: float | None = None,

@@ -36,8 +36,20 @@ def _frozen(arr: np.ndarray) -> np.ndarray:
     return arr
 
 
+def _floats(value, name: str, what: str) -> np.ndarray:
+    """``value`` as a float array, or :class:`DesignError` naming ``name`` (strings, ragged
+    rows, complex numbers: float() would drop an imaginary part with a mere warning)."""
+    try:
+        raw = np.asarray(value)
+        if np.iscomplexobj(raw):
+            raise TypeError
+        return raw.astype(float)
+    except (TypeError, ValueError):
+        raise DesignError(name, f"must be {what}, got {value!r:.80}") from None
+
+
 def _matrix(value, name: str) -> np.ndarray:
-    arr = np.atleast_2d(np.asarray(value, dtype=float))
+    arr = np.atleast_2d(_floats(value, name, "a square matrix of real numbers"))
     if arr.ndim != 2 or arr.shape[0] != arr.shape[1]:
         raise DesignError(name, f"must be a square matrix, got shape {arr.shape}")
     if not np.all(np.isfinite(arr)):
@@ -46,7 +58,7 @@ def _matrix(value, name: str) -> np.ndarray:
 
 
 def _vector(value, name: str, n: int) -> np.ndarray:
-    arr = np.atleast_1d(np.asarray(value, dtype=float)).ravel()
+    arr = np.atleast_1d(_floats(value, name, f"a vector of {n} real numbers")).ravel()
     if arr.size != n:
         raise DesignError(name, f"must have {n} entries (the size of A_m), got {arr.size}")
     if not np.all(np.isfinite(arr)):
@@ -54,11 +66,18 @@ def _vector(value, name: str, n: int) -> np.ndarray:
     return arr
 
 
-def _positive(value, name: str) -> float:
+def _real(value, name: str) -> float:
+    """A real number (not a bool, not a string of digits) as a float, or :class:`DesignError`."""
+    if isinstance(value, bool | str | bytes):
+        raise DesignError(name, f"must be a number, got {value!r}")
     try:
-        v = float(value)
-    except (TypeError, ValueError) as exc:
-        raise DesignError(name, f"must be a number, got {value!r}") from exc
+        return float(value)
+    except (TypeError, ValueError, OverflowError) as exc:
+        raise DesignError(name, f"must be a number, got {value!r:.80}") from exc
+
+
+def _positive(value, name: str) -> float:
+    v = _real(value, name)
     if not np.isfinite(v) or v <= 0.0:
         raise DesignError(name, f"must be finite and > 0, got {v}")
     return v
@@ -137,18 +156,14 @@ class L1Design:
         for name in ("gamma_theta", "gamma_sigma", "gamma_omega", "k", "theta_bound",
                      "sigma_bound", "projection_eps"):
             set_(self, name, _positive(getattr(self, name), name))
-        try:
-            ksp = float(self.predictor_gain)
-        except (TypeError, ValueError) as exc:
-            raise DesignError("predictor_gain", f"must be a number, got "
-                                                f"{self.predictor_gain!r}") from exc
+        ksp = _real(self.predictor_gain, "predictor_gain")
         if not np.isfinite(ksp) or ksp < 0.0:
             raise DesignError("predictor_gain", f"must be finite and >= 0, got {ksp}")
         set_(self, "predictor_gain", ksp)
         if self.regressor not in REGRESSORS:
             raise DesignError("regressor", f"must be one of {REGRESSORS}, got {self.regressor!r}")
         try:
-            lo, hi = (float(v) for v in self.omega_bounds)
+            lo, hi = (_real(v, "omega_bounds") for v in self.omega_bounds)
         except (TypeError, ValueError) as exc:
             raise DesignError("omega_bounds", "must be a pair (omega_l, omega_h)") from exc
         if not (np.isfinite(lo) and np.isfinite(hi)) or lo == 0.0 or hi == 0.0 or lo * hi < 0.0:
@@ -164,21 +179,29 @@ class L1Design:
         set_(self, "Q", _frozen(q))
         set_(self, "D", filt)
         set_(self, "omega_bounds", (lo, hi))
-        # closed filter C(s) must be stable for every input gain in [omega_l, omega_h] is not
-        # required by the paper (F = 1); check the nominal w = 1 and the bounds' ends.
+        # the closed filter C(s) stable for the nominal w = 1 (F = 1, the paper's) and for every
+        # input gain in [omega_l, omega_h]: stable at the ends, and no pole crossing the
+        # imaginary axis in between (a filter stable at 0.5 and 1.5 was unstable at 0.6-0.9)
         for w in (1.0, lo, hi):
             a_c = closed_filter(filt, self.k, w)[0]
             if np.any(np.linalg.eigvals(a_c).real >= 0.0):
                 raise DesignError(
                     "D", f"C(s) = k w D/(1 + k w D) is unstable for w = {w} (k = {self.k})"
                 )
+        for w, y in filt.closed_crossings(self.k):
+            if lo <= w <= hi:
+                raise DesignError(
+                    "D", f"C(s) = k w D/(1 + k w D) has a pole on the imaginary axis (s = "
+                         f"{y:.6g}j) at w = {w:.6g}, inside omega_bounds [{lo}, {hi}] (k = "
+                         f"{self.k}): it is not stable over the whole set")
         # k_g needs c^T A_m^-1 b != 0
         dc = float(c @ np.linalg.solve(am, b))
         if dc == 0.0:
             raise DesignError("c", "c^T A_m^-1 b = 0: k_g = -1/(c^T A_m^-1 b) is undefined")
         # initial estimates
         nth = 1 if self.regressor == "inf_norm" else n
-        th0 = np.atleast_1d(np.asarray(self.theta0, dtype=float)).ravel()
+        th0 = _floats(self.theta0, "theta0", "a real number or a vector of them")
+        th0 = np.atleast_1d(th0).ravel()
         if th0.size == 1 and nth > 1:
             th0 = np.full(nth, th0[0])
         if th0.size != nth or not np.all(np.isfinite(th0)):
@@ -186,15 +209,23 @@ class L1Design:
         if np.linalg.norm(th0) > self.theta_bound:
             raise DesignError("theta0", f"|theta0| = {np.linalg.norm(th0)} > theta_bound")
         set_(self, "theta0", _frozen(th0))
-        s0 = float(self.sigma0)
+        s0 = _real(self.sigma0, "sigma0")
         if not np.isfinite(s0) or abs(s0) > self.sigma_bound:
             raise DesignError("sigma0", f"must satisfy |sigma0| <= sigma_bound, got {s0}")
         set_(self, "sigma0", s0)
-        w0 = 0.5 * (lo + hi) if self.omega0 is None else float(self.omega0)
+        w0 = 0.5 * (lo + hi) if self.omega0 is None else _real(self.omega0, "omega0")
         if not (lo <= w0 <= hi):
             raise DesignError("omega0", f"must lie in [{lo}, {hi}], got {w0}")
         set_(self, "omega0", w0)
+        if not isinstance(self.provenance, Mapping):
+            raise DesignError("provenance", f"must be a mapping of field names to where their "
+                                            f"values come from, got {self.provenance!r:.80}")
         set_(self, "provenance", MappingProxyType(dict(self.provenance)))
+
+    def __reduce__(self):
+        """Pickled (and deep-copied) through :meth:`to_dict`: the read-only provenance mapping
+        cannot be pickled itself (worker processes take designs this way)."""
+        return _from_dict, (self.to_dict(),)
 
     def __eq__(self, other) -> bool:
         """Equal designs: every field equal (arrays element-wise); provenance is not compared."""
@@ -356,6 +387,10 @@ class L1Design:
         import dataclasses
 
         return dataclasses.replace(self, **changes)
+
+
+def _from_dict(d: dict) -> L1Design:
+    return L1Design(**d)
 
 
 def series(first, second):

@@ -19,7 +19,13 @@ POLE_TOL = 1e-12
 
 
 def _trim(coeffs, field: str) -> np.ndarray:
-    arr = np.atleast_1d(np.asarray(coeffs, dtype=float))
+    raw = np.asarray(coeffs)
+    if np.iscomplexobj(raw):     # float() would drop the imaginary parts with a mere warning
+        raise DesignError(field, f"coefficients must be real, got {coeffs!r}")
+    try:
+        arr = np.atleast_1d(raw.astype(float))
+    except (TypeError, ValueError):
+        raise DesignError(field, f"coefficients must be numbers, got {coeffs!r}") from None
     if arr.ndim != 1 or arr.size == 0:
         raise DesignError(field, "coefficients must be a non-empty 1-D sequence")
     if not np.all(np.isfinite(arr)):
@@ -72,6 +78,10 @@ class TransferFilter:
                 raise DesignError("D", f"a mapping needs exactly 'num' and 'den', got "
                                        f"{sorted(value)}")
             value = (value["num"], value["den"])
+        if hasattr(value, "ninputs") and hasattr(value, "noutputs") and \
+                (value.ninputs, value.noutputs) != (1, 1):
+            raise DesignError("D", f"D(s) is one filter (1 input, 1 output), got a system of "
+                                   f"{value.ninputs} input(s) and {value.noutputs} output(s)")
         if hasattr(value, "num") and hasattr(value, "den") and not isinstance(value, tuple):
             # control.TransferFunction (SISO)
             return cls(tuple(np.ravel(value.num[0][0])), tuple(np.ravel(value.den[0][0])))
@@ -118,6 +128,33 @@ class TransferFilter:
 
     def __call__(self, s):
         return np.polyval(self.num, s) / np.polyval(self.den, s)
+
+    def closed_crossings(self, k: float) -> list[tuple[float, float]]:
+        """Every ``(w, y)`` with y >= 0 at which C(s) = k w D(s)/(1 + k w D(s)) has a pole on
+        the imaginary axis, s = jy, for a real input gain w: den(jy) + w k num(jy) = 0. The
+        poles move continuously with w, so C(s) is stable over an interval of w when it is
+        stable at one end and no crossing lies inside (exact polynomial roots: Im(den(jy)
+        conj(num(jy))) = 0, and w = -Re(den conj(num)) / (k |num|^2) there)."""
+        def on_axis(c):       # p(jy) as a polynomial in y: its real and imaginary parts
+            powers = np.array([1, 1j, -1, -1j])[np.arange(len(c) - 1, -1, -1) % 4]
+            c = np.asarray(c, dtype=float) * powers
+            return c.real, c.imag
+        nr, ni = on_axis(self.num)
+        dr, di = on_axis(self.den)
+        im = np.trim_zeros(np.polysub(np.polymul(di, nr), np.polymul(dr, ni)), "f")
+        if im.size == 0:                     # real for every y: no crossing is isolated
+            return []
+        ys = np.roots(im) if im.size > 1 else np.array([])
+        out = []
+        for y in ys:
+            if y.real < 0 or abs(y.imag) > 1e-9 * max(1.0, abs(y)):
+                continue
+            y = float(y.real)
+            nv, dv = np.polyval(self.num, 1j * y), np.polyval(self.den, 1j * y)
+            if abs(nv) == 0.0:
+                continue
+            out.append((float(-(dv * np.conj(nv)).real / (k * abs(nv) ** 2)), y))
+        return sorted(out)
 
 
 def closed_filter(filt: TransferFilter, k: float, omega: float = 1.0):

@@ -33,7 +33,7 @@ from l1hsv._numba import njit
 from l1hsv.errors import DesignError
 from l1hsv.l1 import layout as L
 from l1hsv.l1.core import l1_control_at, l1_deriv_into, l1_sizes, law_sample_at
-from l1hsv.l1.design import L1Design
+from l1hsv.l1.design import L1Design, _real
 
 
 def zoh_matrices(am: np.ndarray, ts: float) -> tuple[np.ndarray, np.ndarray]:
@@ -59,7 +59,9 @@ class PiecewiseConstantLaw:
     omega0: float | None = None
 
     def __post_init__(self):
-        ts = float(self.Ts)
+        if not isinstance(self.design, L1Design):
+            raise DesignError("design", f"must be an L1Design, got {type(self.design).__name__}")
+        ts = _real(self.Ts, "Ts")
         if not np.isfinite(ts) or ts <= 0.0:
             raise DesignError("Ts", f"sampling period must be > 0, got {self.Ts}")
         object.__setattr__(self, "Ts", ts)
@@ -67,7 +69,7 @@ class PiecewiseConstantLaw:
             raise DesignError("predictor_gain", f"the piecewise-constant law samples the "
                               f"prediction error of A_m alone; needs 0, got "
                               f"{self.design.predictor_gain}")
-        w0 = self.design.omega0 if self.omega0 is None else float(self.omega0)
+        w0 = self.design.omega0 if self.omega0 is None else _real(self.omega0, "omega0")
         if w0 == 0.0 or not np.isfinite(w0):
             raise DesignError("omega0", "nominal input gain must be finite and nonzero")
         object.__setattr__(self, "omega0", w0)

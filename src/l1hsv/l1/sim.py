@@ -120,11 +120,73 @@ def _lti_rhs(a, b):
     return rhs
 
 
+#: Most bytes a run's stored series may take (chosen: 2 GiB, a laptop's spare memory; a horizon
+#: of 1e6 s at dt = 1e-6 s asked numpy for 14.6 TiB and raised MemoryError)
+MAX_RESULT_BYTES = 2 * 1024**3
+
+
+def _horizon(t_final, dt, width: int) -> tuple[float, float, int]:
+    """``(t_final, dt, n_steps)`` checked: finite and > 0, ``t_final`` a whole number of steps
+    (1 s at dt = 0.3 s ran to 0.9 s without a word), the stored series (``width`` floats a
+    step) within :data:`MAX_RESULT_BYTES`."""
+    given = (dt, t_final)
+    try:
+        dt, t_final = (math.nan if isinstance(v, bool | str) else float(v) for v in given)
+    except (TypeError, ValueError, OverflowError):
+        dt = t_final = math.nan
+    if not (math.isfinite(dt) and math.isfinite(t_final) and dt > 0 and t_final > 0):
+        raise DesignError("dt", f"dt and t_final must be finite numbers > 0, got dt = "
+                                f"{given[0]!r}, t_final = {given[1]!r}")
+    n_steps = round(t_final / dt)
+    if n_steps < 1 or abs(n_steps * dt - t_final) > 1e-9 * t_final:
+        lo, hi = max(math.floor(t_final / dt), 1) * dt, math.ceil(t_final / dt) * dt
+        raise DesignError("t_final", f"{t_final:g} s is not a whole number of steps dt = "
+                                     f"{dt:g} s ({t_final / dt:.6g} steps): give e.g. "
+                                     f"{lo:.6g} s or {hi:.6g} s")
+    need = 8.0 * (n_steps + 1) * width
+    if need > MAX_RESULT_BYTES:
+        raise DesignError("t_final", f"{n_steps + 1:.3g} samples of {width} numbers would take "
+                                     f"{need / 1024**3:.3g} GiB, more than "
+                                     f"{MAX_RESULT_BYTES / 1024**3:g} GiB: a longer dt or a "
+                                     f"shorter t_final")
+    return t_final, dt, n_steps
+
+
+def _state_vector(value, name: str, n: int | None = None) -> np.ndarray:
+    try:
+        raw = np.asarray(value)
+        arr = None if np.iscomplexobj(raw) else np.atleast_1d(raw.astype(float)).ravel()
+    except (TypeError, ValueError):
+        arr = None
+    if arr is None or (n is not None and arr.size != n) or not np.all(np.isfinite(arr)):
+        size = "" if n is None else f"{n} "
+        raise DesignError(name, f"must be {size}finite real number(s), got {value!r:.60}")
+    return arr
+
+
+def _measure(value) -> np.ndarray:
+    try:
+        raw = np.asarray(value)
+        m = None if np.iscomplexobj(raw) else np.atleast_2d(raw.astype(float))
+    except (TypeError, ValueError):
+        m = None
+    if m is None or not np.all(np.isfinite(m)):
+        raise DesignError("measure", f"must be a matrix of finite real numbers, got "
+                                     f"{value!r:.60}")
+    return m
+
+
 def _sample_reference(r, t_half):
-    if callable(r):
-        vals = np.array([float(r(t)) for t in t_half])
-    else:
-        vals = np.full(t_half.shape, float(r))
+    try:
+        if callable(r):
+            vals = np.array([float(r(t)) for t in t_half])
+        elif isinstance(r, bool | str):
+            raise TypeError
+        else:
+            vals = np.full(t_half.shape, float(r))
+    except (TypeError, ValueError):
+        raise DesignError("r", f"must be a number or a function r(t) giving one, got "
+                               f"{r!r:.60}") from None
     if not np.all(np.isfinite(vals)):
         raise DesignError("r", "reference must be finite")
     return vals
@@ -136,23 +198,17 @@ def simulate(controller, plant, t_final: float, dt: float, x0, r=0.0, measure=No
     Parameters
     ----------
     controller : an :class:`L1Design` (projection laws (9)) or a :class:`PiecewiseConstantLaw`.
-    plant : ``control.StateSpace`` with one input (its C picks the n measured states), or
-        ``rhs(t, x, u) -> dx`` (Numba-compiled for speed, or plain Python).
-    t_final, dt : horizon and fixed RK4 step [s]; for the piecewise law Ts must be a multiple
-        of dt.
+    plant : ``control.StateSpace`` with one input and no feedthrough (its C picks the n
+        measured states), or ``rhs(t, x, u) -> dx`` (Numba-compiled for speed, or plain
+        Python).
+    t_final, dt : horizon and fixed RK4 step [s], t_final a whole number of steps; for the
+        piecewise law Ts must be a multiple of dt.
     x0 : plant initial state; the predictor starts at the measured initial state.
     r : reference: a constant or a callable r(t).
     measure : (n x nx) matrix selecting the measured state of an ``rhs`` plant (default: the
         first n states).
     """
-    given = (dt, t_final)
-    try:
-        dt, t_final = float(dt), float(t_final)
-    except (TypeError, ValueError):
-        dt = t_final = math.nan
-    if not (math.isfinite(dt) and math.isfinite(t_final) and dt > 0 and t_final > 0):
-        raise DesignError("dt", f"dt and t_final must be finite numbers > 0, got dt = "
-                                f"{given[0]!r}, t_final = {given[1]!r}")
+    t_final, dt, nsteps = _horizon(t_final, dt, 1)
     if isinstance(controller, PiecewiseConstantLaw):
         design = controller.design
         p = controller.pack()
@@ -168,22 +224,32 @@ def simulate(controller, plant, t_final: float, dt: float, x0, r=0.0, measure=No
     else:
         raise DesignError("controller", "expected an L1Design or a PiecewiseConstantLaw")
     n = design.n
-    x0 = np.atleast_1d(np.asarray(x0, dtype=float)).ravel()
+    x0 = _state_vector(x0, "x0")
     if hasattr(plant, "A") and hasattr(plant, "B"):
-        a, b, c = (np.asarray(m, dtype=float) for m in (plant.A, plant.B, plant.C))
+        a, b, c, d = (np.asarray(m, dtype=float) for m in (plant.A, plant.B, plant.C, plant.D))
         if b.shape[1] != 1 or c.shape[0] != n:
             raise DesignError("plant", f"LTI plant needs 1 input and {n} outputs (measured x)")
+        if np.any(d):          # the measurement is C x: a feedthrough would be dropped unseen
+            raise DesignError("plant", f"the LTI plant's D must be zero (the controller "
+                                       f"measures C x), got {d.tolist()}")
+        if x0.size != a.shape[0]:
+            raise DesignError("x0", f"must have {a.shape[0]} entries (the plant's states), got "
+                                    f"{x0.size}")
         rhs = _lti_rhs(a, b)
         cm = c
+    elif hasattr(plant, "ninputs"):              # a transfer function: a callable, no state
+        raise DesignError("plant", f"an LTI plant must be a control.StateSpace (its state is "
+                                   f"what the controller measures), got "
+                                   f"{type(plant).__name__}: control.ss(plant) gives one")
     elif callable(plant):
         rhs = plant
-        cm = np.eye(n, x0.size) if measure is None else np.asarray(measure, dtype=float)
+        cm = np.eye(n, x0.size) if measure is None else _measure(measure)
     else:
         raise DesignError("plant", "expected a control.StateSpace or rhs(t, x, u)")
     if cm.shape != (n, x0.size):
         raise DesignError("measure", f"must be {n} x {x0.size}, got {cm.shape}")
     cm = np.ascontiguousarray(cm)
-    nsteps = round(t_final / dt)
+    _horizon(t_final, dt, x0.size + design.state_size() + 2)        # the stored series' size
     t_half = 0.5 * dt * np.arange(2 * nsteps + 1)
     rs = _sample_reference(r, t_half)
     xm0 = cm @ x0
@@ -243,13 +309,20 @@ def simulate_reference_system(design: L1Design, f, omega: float, t_final: float,
         x' = A_m x + b (omega u + f(t, x)),  u = -k D(s) (omega u + f(t, x) - k_g r)
 
     (the non-adaptive controller that knows the uncertainty). Returns (t, x, u).
-    ``f(t, x)`` may be Numba-compiled (fast) or plain Python.
+    ``f(t, x)`` may be Numba-compiled (fast) or plain Python; ``t_final`` a whole number of
+    steps ``dt``.
     """
-    nsteps = round(t_final / dt)
+    if not isinstance(design, L1Design):
+        raise DesignError("design", f"must be an L1Design, got {type(design).__name__}")
+    if not callable(f):
+        raise DesignError("f", f"must be a function f(t, x), got {f!r:.60}")
+    x0 = _state_vector(x0, "x0", design.n)
+    omega = _state_vector(omega, "omega", 1)[0]
+    t_final, dt, nsteps = _horizon(t_final, dt, design.n + 2)
     rs = _sample_reference(r, 0.5 * dt * np.arange(2 * nsteps + 1))
     a_d, b_d, c_d = design.D.state_space()
     args = (f, np.array(design.Am), np.array(design.b), float(omega), design.k_g, a_d, b_d,
-            c_d, design.k, np.asarray(x0, dtype=float).ravel(), rs, dt, nsteps)
+            c_d, design.k, x0, rs, dt, nsteps)
     run = _run_reference if isinstance(f, CPUDispatcher) else _run_reference.py_func
     x, u = run(*args)
     return dt * np.arange(nsteps + 1), x, u

@@ -20,8 +20,10 @@ the envelope check and simulation all read the vehicle's atmosphere.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from functools import lru_cache
+from numbers import Real
 
 import numpy as np
 
@@ -99,7 +101,13 @@ def air_series(h, table, g0, radius):
 
 def check_altitude(h_m: float, name: str = "altitude_m") -> float:
     """Raise :class:`AtmosphereRangeError` unless ``h_m`` is finite and inside the table."""
-    h_m = float(h_m)
+    if isinstance(h_m, bool) or not isinstance(h_m, Real):
+        raise AtmosphereRangeError(name, f"must be an altitude in m (a number), got "
+                                         f"{type(h_m).__name__} {h_m!r}")
+    try:
+        h_m = float(h_m)
+    except OverflowError:                        # an integer beyond any float
+        h_m = math.inf if h_m > 0 else -math.inf
     if not np.isfinite(h_m) or not H_MIN_M <= h_m <= H_MAX_M:
         raise AtmosphereRangeError(
             name, f"{h_m!r} m is outside the atmosphere table [{H_MIN_M:g}, {H_MAX_M:g}] m "
@@ -157,7 +165,7 @@ class Atmosphere:
         elif self.frozen_at_m is not None:
             raise AtmosphereRangeError("frozen_at_m", "only a frozen atmosphere has one")
         k = self.density_scale
-        if isinstance(k, bool) or not isinstance(k, (int, float)) or not 0.2 <= k <= 5.0:
+        if isinstance(k, bool) or not isinstance(k, Real) or not 0.2 <= k <= 5.0:
             raise AtmosphereRangeError("density_scale", f"must be a factor in [0.2, 5], got "
                                                         f"{k!r}")
         object.__setattr__(self, "density_scale", float(k))
@@ -197,4 +205,4 @@ def US76() -> Atmosphere:
 
 def Frozen(altitude_m: float) -> Atmosphere:
     """Density, speed of sound and gravity held at their values at ``altitude_m``."""
-    return Atmosphere("frozen", float(altitude_m))
+    return Atmosphere("frozen", altitude_m)              # checked there, named frozen_at_m
