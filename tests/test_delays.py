@@ -279,7 +279,8 @@ def test_a_delay_margin_campaign_runs_from_its_file(tmp_path, capsys):
             "controllers": ["baseline"], "scenario": "gamma-step", "gammas": [1e3],
             "cadence": 3}})
     assert exc.value.field == "delay_margin.cadence"
-    with pytest.raises(ParameterError, match="--runs"):
+    with pytest.raises(ParameterError, match="no Monte Carlo part") as exc:
         campaign_from_dict({"campaign": {"name": "x"}, "delay_margin": {
             "controllers": ["baseline"], "scenario": "gamma-step",
             "gammas": [1e3]}}).with_runs(5)
+    assert exc.value.field == "runs"            # the keyword (the CLI names --runs)
