@@ -172,3 +172,28 @@ def test_every_shipped_autopilot_names_every_state_of_its_closed_loop(name):
     assert len(a.states) == len(set(a.states))
     assert all(p.dominant_state in a.states for p in a.poles)
     assert 2 * len(a.poles) >= len(a.states)      # one per conjugate pair at least
+
+
+def test_the_delay_margin_is_the_least_over_every_gain_crossing():
+    """The printed flight-path loop crosses 0 dB at 0.120 rad/s (15.9 deg: 2.32 s) and again
+    near 12.3 rad/s (54 deg: 0.077 s): its delay margin is the second, the least delay that
+    turns any crossing's phase to -180 deg (it was the smallest-PM crossing's alone, 30 times
+    too long)."""
+    import math
+
+    m = analyze(autopilot="paper-printed").loops["gamma"]
+    assert m.crossover_rad_s == pytest.approx(0.1196, rel=1e-3)
+    assert math.radians(m.phase_margin_deg) / m.crossover_rad_s == pytest.approx(2.317, rel=1e-3)
+    assert m.delay_margin_s == pytest.approx(0.0772, rel=2e-3)
+
+
+def test_analyze_json_says_which_autopilot_where_and_which_stiffness(capsys):
+    """The header's autopilot, trim point and EI factor were missing from --json (paper-l1 and
+    paper-corrected both read controller "l1")."""
+    assert main(["analyze", "--autopilot", "paper-corrected", "--ei-scale", "0.8",
+                 "--speed", "2400", "--json"]) == 0
+    d = json.loads(capsys.readouterr().out)
+    assert d["autopilot"] == "paper-corrected" and d["ei_scale"] == 0.8
+    assert d["operating_point"]["speed_m_s"] == 2400.0
+    assert d["operating_point"]["altitude_ft"] == pytest.approx(85000.0)
+    assert len(d["eigenvalues"]) < d["n_states"]          # one of each complex pair

@@ -237,11 +237,13 @@ def _margins(loop, A, B, C, D) -> LoopMargins:
     mag = np.abs(L)
     ph = np.unwrap(np.angle(L))
     pm, wc = math.inf, math.nan
+    crossings = []
     for i in np.flatnonzero(np.diff(np.sign(np.log(mag))) != 0):
         f = math.log(mag[i]) / (math.log(mag[i]) - math.log(mag[i + 1]))
         w = _W[i] * (_W[i + 1] / _W[i]) ** f
         p = ph[i] + f * (ph[i + 1] - ph[i])
         margin = (math.degrees(p) + 360.0) % 360.0 - 180.0     # 180 deg + phase, in (-180, 180]
+        crossings.append((margin, w))
         if abs(margin) < abs(pm):
             pm, wc = margin, w
     gm = math.inf
@@ -253,6 +255,14 @@ def _margins(loop, A, B, C, D) -> LoopMargins:
         g = -20.0 * math.log10(m)
         if abs(g) < abs(gm):
             gm = g
-    dm = math.radians(pm) / wc if math.isfinite(pm) and pm > 0 and wc > 0 else \
-        (0.0 if math.isfinite(pm) else math.inf)
+    # the delay margin: the least over every gain crossing of the delay that turns its phase to
+    # -180 deg, (PM_i mod 360) / w_i (as l1hsv.l1.analysis.delay_margin_tf); it was the smallest
+    # PM's crossing's alone: 2.317 s for the printed gamma loop, which also crosses at 12.3
+    # rad/s with 54 deg, 0.077 s
+    if not math.isfinite(pm):
+        dm = math.inf
+    elif pm <= 0:
+        dm = 0.0
+    else:
+        dm = min(math.radians(m % 360.0) / w for m, w in crossings)
     return LoopMargins(loop, gm, pm, dm, wc)
