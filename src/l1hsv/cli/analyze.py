@@ -35,8 +35,15 @@ def run(args) -> int:
         a = analyze(_common.vehicle(args), autopilot, speed_m_s=speed, altitude_m=h,
                     gamma_rad=gamma, outer=args.outer,
                     atmosphere=None if args.atmosphere == "us76" else args.atmosphere)
-    if args.json:
-        _common.print_json(a.to_dict())
+    if args.json:      # with what the text's header says: which autopilot, where, which EI
+        out = a.to_dict()
+        out.update({"autopilot": args.autopilot, "ei_scale": args.ei_scale,
+                    "n_states": len(a.states),
+                    "operating_point": {"speed_m_s": speed, "altitude_m": h,
+                                        "altitude_ft": h / FT, "gamma_deg": math.degrees(gamma)},
+                    "eigenvalues_form": "1/s; one of each complex pair (its upper half-plane "
+                                        "member); n_states counts them all"})
+        _common.print_json(out)
         return 0
     ei = "" if args.ei_scale == 1.0 else f", EI x {args.ei_scale:g}"
     print(f"Closed loop of {args.autopilot} ({a.controller} law) at V = {speed:g} m/s, "
@@ -44,7 +51,8 @@ def run(args) -> int:
           f"{a.n_modes} mode(s){ei}, "
           f"{a.atmosphere}, outer loop {a.outer}: {len(a.states)} states, "
           f"{len(a.unstable)} unstable pole(s)")
-    print(f"{'eigenvalue':>28s} {'f [Hz]':>9s} {'damping':>9s}  dominant state (loop)")
+    print(f"{'eigenvalue [1/s]':>28s} {'f [Hz]':>9s} {'damping':>9s}  dominant state (loop); "
+          f"one of each complex pair")
     for p in a.poles:
         e = p.eigenvalue
         zeta = "n/a" if math.isnan(p.damping) else f"{p.damping:.4g}"
