@@ -169,3 +169,16 @@ def test_blas_started_with_one_thread_by_the_environment_is_left_alone(monkeypat
             assert {i["num_threads"] for i in threadpool_info()
                     if i["user_api"] == "blas"} == {2}
             assert _blas._holders == 0
+
+
+def test_a_progress_that_is_not_a_function_is_refused_at_the_call_and_numpy_counts_are_counts():
+    """progress=5 ran every case and then raised TypeError, the results lost; workers given
+    as np.int64(2) were refused."""
+    import numpy as np
+
+    with pytest.raises(ParameterError, match="progress") as exc:
+        simulate_many([Case(SC)], progress=5)
+    assert exc.value.field == "progress"
+    case = Case(SC, overrides={"t_final": 1.0})
+    a = simulate_many([case, case], workers=np.int64(2), lanes=np.int32(2))
+    assert [r.status for r in a] == [r.status for r in simulate_many([case, case])]

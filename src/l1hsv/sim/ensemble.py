@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import inspect
 import math
+import numbers
 import os
 import time
 from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
@@ -217,9 +218,9 @@ def _check_workers(workers) -> int:
         import os
 
         return os.cpu_count() or 1
-    if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
+    if isinstance(workers, bool) or not isinstance(workers, numbers.Integral) or workers < 1:
         raise ParameterError("workers", f"must be a whole number >= 1, got {workers!r}")
-    return workers
+    return int(workers)
 
 
 def simulate_iter(cases: Iterable, workers: int | None = 1, *, lanes: int = LANES,
@@ -235,8 +236,9 @@ def simulate_iter(cases: Iterable, workers: int | None = 1, *, lanes: int = LANE
     caller leaving the loop) cancels the batches not yet started and waits for the running
     ones."""
     workers = _check_workers(workers)
-    if isinstance(lanes, bool) or not isinstance(lanes, int) or lanes < 1:
+    if isinstance(lanes, bool) or not isinstance(lanes, numbers.Integral) or lanes < 1:
         raise ParameterError("lanes", f"must be a whole number >= 1, got {lanes!r}")
+    lanes = int(lanes)
     cases = [_as_case(c, i) for i, c in enumerate(cases)]
     return _iterate(cases, workers, lanes, return_exceptions)
 
@@ -308,6 +310,9 @@ def simulate_many(cases: Iterable, workers: int | None = 1, *, lanes: int = LANE
                   progress: Callable[[int, int], None] | None = None) -> list:
     """One result per case, in the cases' order (see :func:`simulate_iter` for the arguments);
     ``progress(done, total)`` is called as results arrive."""
+    if progress is not None and not callable(progress):       # checked at the call, as the rest
+        raise ParameterError("progress", f"must be a function progress(done, total) or None, "
+                                         f"got {progress!r:.60}")
     cases = list(cases)
     out: list = [None] * len(cases)
     results = simulate_iter(cases, workers, lanes=lanes, return_exceptions=return_exceptions)
