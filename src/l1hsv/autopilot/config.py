@@ -179,8 +179,9 @@ class AutopilotConfig:
 
 
 def load_autopilot(path: str | Path | None = None) -> AutopilotConfig:
-    """Load a shipped autopilot by name (:data:`SHIPPED`: ``paper-l1``, ``mrac``,
-    ``baseline``) or an autopilot TOML file (``None``: ``paper-l1``)."""
+    """Load a shipped autopilot by name (:data:`SHIPPED`: ``paper-l1`` (also
+    ``paper-printed``), ``paper-corrected``, ``mrac``, ``baseline``, ``paper-l1-piecewise``) or
+    an autopilot TOML file (``None``: ``paper-l1``)."""
     law = None
     if path is None or (isinstance(path, str) and path in SHIPPED):
         fname, law = SHIPPED["paper-l1" if path is None else path]

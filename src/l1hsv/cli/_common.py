@@ -38,7 +38,7 @@ def add_ei_scale(p) -> None:
     p.add_argument("--ei-scale", type=float, default=1.0, metavar="FACTOR",
                    help="the beam's bending stiffness EI times FACTOR, which moves every "
                         "bending frequency by sqrt(FACTOR): the structural filters' "
-                        "robustness (default 1)")
+                        "robustness (a factor in [0.2, 5]; default 1)")
 
 
 def add_json(p, what="one JSON object") -> None:

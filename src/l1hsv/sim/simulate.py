@@ -551,7 +551,8 @@ def simulate(vehicle: Vehicle | None = None, autopilot: AutopilotConfig | str | 
     """Simulate ``scenario`` with the closed loop of ``vehicle`` and ``autopilot``.
 
     ``autopilot`` is an :class:`~l1hsv.autopilot.config.AutopilotConfig`, a shipped name
-    ("paper-l1", "mrac", "baseline") or a TOML path (default "paper-l1"). ``scenario`` is a
+    (``load_autopilot``'s: "paper-l1", "paper-corrected", "mrac", "baseline", ...) or a TOML
+    path (default "paper-l1"). ``scenario`` is a
     built-in's name ("gamma-step", ...), a TOML path or an object that provides ``name``,
     ``start`` (``speed_m_s``, ``altitude_m``, ``gamma_rad``), ``outer`` ("gamma" or
     "altitude"), ``t_final_s`` and ``breakpoints(channel)`` for the channels "gamma" [rad],
