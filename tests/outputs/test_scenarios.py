@@ -256,3 +256,9 @@ def test_primary_defaults_to_the_outer_loops_channel(tmp_path):
         "[commands.altitude]\ntype = \"step\"\nt_s = 50\nto_ft = 86000\n",
         "[commands.gamma]\ntype = \"step\"\nt_s = 50\nto_deg = 1\n")))
     assert s.outer == "gamma" and s.primary == "gamma"
+    # the one channel commanded to move (a speed step under the gamma loop read "no command
+    # change inside the run": its primary was gamma)
+    s = load_scenario(_toml(tmp_path, text.replace('outer = "altitude"\n', "").replace(
+        "[commands.altitude]\ntype = \"step\"\nt_s = 50\nto_ft = 86000\n",
+        "[commands.speed]\ntype = \"step\"\nt_s = 50\nto_m_s = 2400\n")))
+    assert s.outer == "gamma" and s.primary == "speed" and s.event_time_s() == 50.0

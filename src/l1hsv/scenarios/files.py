@@ -138,11 +138,17 @@ def scenario_from_dict(data: Mapping, base_dir=".") -> Scenario:
             raise ParameterError(key, f"must be a string, got {data[key]!r}")
     return Scenario(
         name=data["name"], start=_start(data.get("start")), commands=commands,
-        # primary's default: the outer loop's channel ("gamma" under outer = "altitude" was
-        # refused as untracked, a key the file never wrote)
-        outer=data.get("outer", "gamma"), primary=data.get("primary", data.get("outer", "gamma")),
+        outer=data.get("outer", "gamma"), primary=data.get("primary", _primary(data, commands)),
         t_final_s=_finite(data.get("t_final_s", 400.0), "t_final_s"),
         description=data.get("description", ""))
+
+
+def _primary(data, commands) -> str:
+    """``primary``'s default: the one channel the file commands to move, else the outer loop's
+    channel ("gamma" under outer = "altitude" was refused as untracked, a key the file never
+    wrote; a file commanding only a speed step read "no command change inside the run")."""
+    moving = [ch for ch, sig in commands.items() if not isinstance(sig, Hold)]
+    return moving[0] if len(moving) == 1 else data.get("outer", "gamma")
 
 
 def load_scenario(path_or_name) -> Scenario:
