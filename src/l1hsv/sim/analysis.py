@@ -236,16 +236,13 @@ def _margins(loop, A, B, C, D) -> LoopMargins:
     L = -T / (1.0 + T)
     mag = np.abs(L)
     ph = np.unwrap(np.angle(L))
-    pm, wc = math.inf, math.nan
-    crossings = []
+    crossings = []                                  # (phase margin [deg], frequency)
     for i in np.flatnonzero(np.diff(np.sign(np.log(mag))) != 0):
         f = math.log(mag[i]) / (math.log(mag[i]) - math.log(mag[i + 1]))
         w = _W[i] * (_W[i + 1] / _W[i]) ** f
         p = ph[i] + f * (ph[i + 1] - ph[i])
-        margin = (math.degrees(p) + 360.0) % 360.0 - 180.0     # 180 deg + phase, in (-180, 180]
-        crossings.append((margin, w))
-        if abs(margin) < abs(pm):
-            pm, wc = margin, w
+        crossings.append(((math.degrees(p) + 360.0) % 360.0 - 180.0, w))   # in (-180, 180]
+    pm, wc = min(crossings, key=lambda c: abs(c[0]), default=(math.inf, math.nan))
     gm = math.inf
     rel = (ph + math.pi) / (2 * math.pi)            # phase crossings of -180 deg (mod 360)
     for i in np.flatnonzero(np.floor(rel[:-1]) != np.floor(rel[1:])):

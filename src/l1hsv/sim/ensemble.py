@@ -218,9 +218,14 @@ def _check_workers(workers) -> int:
         import os
 
         return os.cpu_count() or 1
-    if isinstance(workers, bool) or not isinstance(workers, numbers.Integral) or workers < 1:
-        raise ParameterError("workers", f"must be a whole number >= 1, got {workers!r}")
-    return int(workers)
+    return _count(workers, "workers")
+
+
+def _count(value, name: str) -> int:
+    """A whole number >= 1 (numpy's integers too) as an int, or :class:`ParameterError`."""
+    if isinstance(value, bool) or not isinstance(value, numbers.Integral) or value < 1:
+        raise ParameterError(name, f"must be a whole number >= 1, got {value!r}")
+    return int(value)
 
 
 def simulate_iter(cases: Iterable, workers: int | None = 1, *, lanes: int = LANES,
@@ -236,9 +241,7 @@ def simulate_iter(cases: Iterable, workers: int | None = 1, *, lanes: int = LANE
     caller leaving the loop) cancels the batches not yet started and waits for the running
     ones."""
     workers = _check_workers(workers)
-    if isinstance(lanes, bool) or not isinstance(lanes, numbers.Integral) or lanes < 1:
-        raise ParameterError("lanes", f"must be a whole number >= 1, got {lanes!r}")
-    lanes = int(lanes)
+    lanes = _count(lanes, "lanes")
     cases = [_as_case(c, i) for i, c in enumerate(cases)]
     return _iterate(cases, workers, lanes, return_exceptions)
 
