@@ -140,6 +140,10 @@ def test_bad_signals():
         Step(10, math.nan)
     with pytest.raises(ParameterError, match="altitude_m"):
         Start(2380, 200000.0)
+    # trim's range of flight-path angles, not only (-pi/2, pi/2): a start it cannot fly from
+    with pytest.raises(ParameterError, match=r"start.gamma_rad.*-30 and \+30 deg.*31 deg"):
+        Start(2380, 25908.0, math.radians(31.0))
+    assert Start(2380, 25908.0, -math.radians(29.9)).gamma_rad == -math.radians(29.9)
 
 
 @pytest.mark.parametrize("extra, field", [

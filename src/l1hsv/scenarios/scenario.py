@@ -44,9 +44,13 @@ class Start:
         object.__setattr__(self, "altitude_m",
                            check_altitude(_finite(self.altitude_m, "start.altitude_m"),
                                           "start.altitude_m"))
+        from l1hsv.vehicle.trim import GAMMA_LIMIT_RAD
+
         gamma = _finite(self.gamma_rad, "start.gamma_rad")
-        if abs(gamma) >= math.pi / 2:
-            raise ParameterError("start.gamma_rad", f"must be inside (-pi/2, pi/2), got {gamma}")
+        if not abs(gamma) < GAMMA_LIMIT_RAD:      # trim's range: a start it can fly from
+            raise ParameterError("start.gamma_rad", f"must be strictly between -30 and +30 deg "
+                                                    f"(+-0.5236 rad), got {gamma:g} rad "
+                                                    f"({math.degrees(gamma):g} deg)")
         object.__setattr__(self, "gamma_rad", gamma)
 
     def value(self, channel: str) -> float:
