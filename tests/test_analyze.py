@@ -1,6 +1,6 @@
-"""``l1hsv analyze``: the closed loop linearised at trim finds the poles a probe of the issue
-tracker measured by other means (the third bending mode made unstable by the printed pitch loop
-with 3 modes; the altitude loop made unstable by an integrating filter)."""
+"""``l1hsv analyze``: the closed loop linearised at trim finds the poles that make the paper's
+loops fail (the third bending mode made unstable by the printed pitch loop with 3 modes; the
+altitude loop made unstable by an integrating filter)."""
 
 import json
 from pathlib import Path
@@ -23,8 +23,7 @@ def test_the_paper_autopilot_with_one_mode_has_no_unstable_pole():
 
 
 def test_three_modes_the_printed_pitch_loop_destabilises_the_third_bending_mode():
-    """Measured by a probe outside the project: +0.071 1/s at 35.5 Hz with the whole loop
-    (3 modes). Here: +0.07102 +- 223.8j, 35.61 Hz, dominated by xi3_dot."""
+    """Measured: +0.07102 +- 223.8j, 35.61 Hz, dominated by xi3_dot (3 modes)."""
     a = analyze(Vehicle.paper(3))
     assert len(a.unstable) == 1
     p = a.unstable[0]
@@ -35,8 +34,8 @@ def test_three_modes_the_printed_pitch_loop_destabilises_the_third_bending_mode(
 
 def test_an_integrating_altitude_filter_is_reported_unstable():
     """D(s) = 0.1/s in the altitude loop (C(0) = 1): a slow pair dominated by h turns unstable
-    (measured here: +0.0257 +- 0.1305j; the probe's linearisation, with other initial
-    estimates, gave +0.053 +- 0.143j); with the printed 0.1/(s + 0.1) it is stable."""
+    (measured: +0.0257 +- 0.1305j; with paper-corrected's other loops +0.0487 +- 0.1335j,
+    docs/autopilot.md); with the printed 0.1/(s + 0.1) it is stable."""
     ap = load_autopilot()
     d = dict(ap.designs)
     d["altitude"] = d["altitude"].replace(D=([0.1], [1.0, 0.0]))
@@ -49,7 +48,7 @@ def test_an_integrating_altitude_filter_is_reported_unstable():
 
 def test_the_piecewise_law_is_analysed_with_its_estimates_held_and_says_so():
     """Its update is sampled, outside the continuous derivative: the poles are the baseline's
-    (a probe found them equal with no word), and a warning says what was analysed."""
+    (they were equal with no word said), and a warning says what was analysed."""
     pw, base = analyze(autopilot="paper-l1-piecewise"), analyze(autopilot="baseline")
     assert sorted(abs(p.eigenvalue) for p in pw.poles) == pytest.approx(
         sorted(abs(p.eigenvalue) for p in base.poles), rel=1e-9)
@@ -126,7 +125,7 @@ def test_a_filter_changed_in_a_file_of_ones_own(capsys):
     """The documented workflow (docs/autopilot.md, "Changing a filter"): the example file is
     paper-corrected with the third notch narrowed (zeta_pole 0.2 -> 0.1). At the nominal
     stiffness it is stable and gives the pitch loop phase back (measured 11.6 against 8.5 deg,
-    5 modes); with EI 20 % low it no longer holds the third mode (measured +0.052 1/s)."""
+    3 modes); with EI 20 % low it no longer holds the third mode (measured +0.027 1/s)."""
     from pathlib import Path
 
     f = str(Path(__file__).parents[1] / "examples" / "autopilots" / "narrow_notch.toml")

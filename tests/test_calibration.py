@@ -15,8 +15,8 @@ def test_shipped_values_are_a_converged_fit():
     # ... and does not move the parameters that the targets determine: each by less than 2 %,
     # CL0 (an offset near zero) by less than 2 % of the lift coefficient it is part of at the
     # trim point. Measured with numpy 2.4.6 and scipy 1.17.1: the refit lowers the cost by
-    # 6e-5 of it and moves CL0 by 2.4 % of itself (8e-5, 0.16 % of the trim lift coefficient
-    # 0.055), the others by at most 0.8 %: the targets barely see CL0 alone.
+    # 5.7e-5 of it and moves CL0 by 1.8 % of itself (6e-5, 0.11 % of the trim lift
+    # coefficient), the others by at most 0.87 % (CD_alpha2): the targets barely see CL0 alone.
     from l1hsv import Vehicle, trim
 
     alpha = trim(Vehicle(shipped)).alpha

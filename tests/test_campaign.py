@@ -434,7 +434,7 @@ def test_a_controller_wound_up_beyond_any_meaning_is_a_failure_flown_again():
 def test_a_run_in_other_air_than_its_design_re_runs_from_its_file(tmp_path):
     """Flown in 5 % thinner air, designed in the standard one: the file records both, and the
     run from it is the same, bit for bit (the design was re-created in the flown air before:
-    1220 N apart in thrust, measured by a probe)."""
+    1220 N apart in thrust, measured)."""
     from l1hsv.scenarios import BUILTIN
     from l1hsv.sim.simulate import SimResult, simulate
     from l1hsv.vehicle.atmosphere import Atmosphere

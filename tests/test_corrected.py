@@ -1,5 +1,6 @@
-"""paper-corrected (docs/autopilot.md): the paper's autopilot with three documented changes flies
-its three manoeuvres with one mode; the numbers are measured, the tolerances beside them."""
+"""paper-corrected (docs/autopilot.md): the paper's autopilot with five documented changes flies
+its three manoeuvres with one to five modes; the numbers are measured, the tolerances beside
+them."""
 
 import numpy as np
 import pytest
@@ -34,26 +35,27 @@ def test_each_manoeuvre_reaches_its_command_and_stays(runs, name, modes):
     m = scenario_metrics(r.dataset, BUILTIN[name])
     assert m["reaches_command"]
     assert m["settling_time_to_command_s"] == pytest.approx(CASES[name][1][modes], abs=0.5)
-    if name != "gamma-step":
-        assert 120.0 <= m["settling_time_to_command_s"] <= 280.0
     assert abs(m["steady_state_error_pct"]) < 0.5    # measured at most 0.24 % (5 modes)
     assert np.all(np.isfinite(r.dataset.to_array().values))
 
 
 @pytest.mark.parametrize("modes", MODES)
 @pytest.mark.parametrize("name", list(CASES))
-def test_settling_at_dt_and_dt_over_2_agree_within_1_percent(runs, name, modes):
+def test_settling_at_dt_and_dt_over_2_agree_to_fourth_order(runs, name, modes):
     a, b = (scenario_metrics(runs[(name, dt, modes)].dataset, BUILTIN[name])
             for dt in (2e-3, 1e-3))
-    # measured: at most 1.7e-9 relative (the flight-path step, 1 mode)
+    # measured: at most 1.8e-9 relative (the flight-path step, 5 modes; 5e-14 to 3e-10 for
+    # the others); 1e-7 leaves a factor 50 and fails at a loss of RK4's order (first order
+    # through the command step, the altitude error at 2 ms was 1.3e-2 m, against 3.0e-9 m at
+    # fourth order: docs/simulation.md)
     assert a["settling_time_to_command_s"] == pytest.approx(b["settling_time_to_command_s"],
-                                                            rel=1e-3)
+                                                            rel=1e-7)
 
 
 def test_the_standard_atmosphere_climb_is_shown_to_fail():
     """The 3 deg climb in the standard atmosphere rises 125 m/s and leaves the atmosphere the
-    loops were designed in: it diverges near 174 s at h of about 34 km (measured at 2 and 1 ms:
-    174.4 and 174.7 s)."""
+    loops were designed in: it diverges near 175 s at h of about 34 km (measured at 2 and 1 ms:
+    174.696 and 174.957 s)."""
     r = simulate(autopilot="paper-corrected", scenario=BUILTIN["gamma-step"])
     assert r.status is Status.DIVERGED and 150.0 < r.t_fail_s < 200.0
 

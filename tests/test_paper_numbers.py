@@ -1,4 +1,4 @@
-"""The paper's published numbers (Section IV-A, appendix), with the issue's tolerances.
+"""The paper's published numbers (Section IV-A, appendix), each test with its tolerance.
 
 The paper quotes eigenvalues of the diagonal blocks of A (Section IV-A), so the blocks are
 compared like with like; the full-system eigenvalues are reported beside them by

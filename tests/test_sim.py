@@ -80,7 +80,7 @@ def test_short_period_is_held_from_t0():
 def test_speed_step(runs):
     ds = runs["speed-step"].dataset
     m = scenario_metrics(ds, BUILTIN["speed-step"])
-    # paper: about 200 s; issue range 120-280 s; measured 149.8 s (to the command)
+    # paper: about 200 s (read off its figure); accepted 120-280 s (+-40 %); measured 149.8 s
     assert m["reaches_command"]
     assert 120.0 <= m["settling_time_to_command_s"] <= 280.0
     assert abs(m["steady_state_error_pct"]) < 1.0             # measured 0.11 %

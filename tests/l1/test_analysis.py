@@ -18,7 +18,7 @@ from l1hsv.l1.design import L1Design
 
 from .plants import textbook_design
 
-RTOL = 1e-4  # the acceptance tolerance
+RTOL = 1e-4  # chosen: 100 times l1_norm's default rtol (1e-6, the tail of its grid)
 
 
 def _first_order(a):

@@ -1,5 +1,5 @@
-"""The L1 library alone, on designs and arguments of a user's own (found by a probe of the
-library as a new user): what it refused that it should take, took that it should refuse, and
+"""The L1 library alone, on designs and arguments of a user's own (found by trying the library
+as a new user would): what it refused that it should take, took that it should refuse, and
 raised untyped."""
 
 import copy

@@ -48,9 +48,8 @@ from l1hsv.sim.simulate import (
     structure_label,
 )
 
-#: Largest number of lanes in one batch (chosen: the probe of the vector-lane engine found the
-#: batch size hardly mattered from 8 to 64; smaller batches share the work among the threads
-#: more evenly).
+#: Largest number of lanes in one batch (chosen: the compiled lane loop's width,
+#: :data:`l1hsv.sim.lanes.B`; smaller batches share the work among the threads more evenly).
 LANES = 8   # = l1hsv.sim.lanes.B
 
 #: The keywords of :func:`simulate` a case names, and those it may override (all the others).
