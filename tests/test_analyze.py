@@ -3,9 +3,11 @@ loops fail (the third bending mode made unstable by the printed pitch loop with 
 altitude loop made unstable by an integrating filter)."""
 
 import json
+import math
 from pathlib import Path
 from types import MappingProxyType
 
+import numpy as np
 import pytest
 
 from l1hsv.autopilot.config import load_autopilot
@@ -119,6 +121,50 @@ def test_loop_margins_agree_with_python_control():
     assert p.phase_margin_deg == pytest.approx(16.7, abs=0.2)
     assert p.crossover_rad_s == pytest.approx(58.5, rel=0.01)
     assert a.loops["velocity"].crossover_rad_s == pytest.approx(3.16, rel=0.01)
+
+
+def test_a_stable_loop_with_a_negative_phase_at_a_resonance_keeps_its_delay_margin():
+    """The printed pitch loop with 2 modes is stable but crosses 0 dB three times: 58.3 rad/s
+    with +16.8 deg, and twice at the second bending mode (81.2 rad/s, -11 and -41 deg). Its
+    delay margin is the least (PM_i mod 360) / w_i, 5.0 ms (it was reported 0 s because the
+    least |PM| is negative), and the loop closed through a delay (6th-order Pade) is stable
+    just below it and unstable just above it."""
+    import control
+
+    from l1hsv.autopilot.synthesis import synthesize
+    from l1hsv.scenarios import BUILTIN
+    from l1hsv.sim.analysis import loop_margins
+    from l1hsv.sim.simulate import closed_loop_jacobian, pack
+    from l1hsv.vehicle.linearize import linearize
+    from l1hsv.vehicle.trim import trim
+
+    sc = BUILTIN["altitude-step"]
+    v, ap = Vehicle.paper(2), load_autopilot()
+    op = trim(v, speed_m_s=sc.start.speed_m_s, altitude_m=sc.start.altitude_m)
+    pk = pack(v, ap, synthesize(ap, op, linearize(op)), op, sc)
+    systems = {}
+    m = loop_margins(pk, ["pitch"], *closed_loop_jacobian(pk, with_aux=True),
+                     systems=systems)["pitch"]
+    assert m.phase_margin_deg < 0 and m.delay_margin_s == pytest.approx(5.0e-3, rel=0.02)
+    L = -control.feedback(control.ss(*systems["pitch"]), 1)
+
+    def worst_pole(tau):
+        delay = control.ss(control.tf(*control.pade(tau, 6)))
+        p = control.poles(control.feedback(L * delay, 1))
+        return max(p[np.abs(p) > 1e-6].real)
+
+    assert worst_pole(0.9 * m.delay_margin_s) < 0 < worst_pole(1.1 * m.delay_margin_s)
+    assert analyze(Vehicle.paper(2)).unstable == ()
+
+
+def test_a_loop_of_infinite_gain_at_low_frequency_is_analysed():
+    """MRAC with 2 modes: its loop gain is so high below 2e-4 rad/s that 1 + T was exactly 0
+    (L infinite, NaN phases, a ValueError from inside the margins); 1 + T is now summed
+    without the 1. The closed loop is unstable: every delay margin 0."""
+    a = analyze(Vehicle.paper(2), "mrac")
+    assert a.unstable and set(a.loops) == {"pitch", "gamma", "velocity", "altitude"}
+    assert all(m.delay_margin_s == 0.0 for m in a.loops.values())
+    assert all(math.isfinite(m.crossover_rad_s) for m in a.loops.values())
 
 
 def test_a_filter_changed_in_a_file_of_ones_own(capsys):

@@ -232,14 +232,22 @@ def _margins(loop, A, B, C, D) -> LoopMargins:
     crossings."""
     n = A.shape[0]
     eye = np.eye(n)
-    T = np.array([complex((C @ np.linalg.solve(1j * w * eye - A, B))[0, 0]) + D for w in _W])
-    L = -T / (1.0 + T)
+    G = np.array([complex((C @ np.linalg.solve(1j * w * eye - A, B))[0, 0]) for w in _W])
+    # 1 + T = G + (D + 1) summed without the 1: where the loop's gain is high, T is -1 to the
+    # last digit and 1.0 + T was exactly 0 (MRAC, 2 modes: L = inf below 2e-4 rad/s, then
+    # NaN phases through the whole unwrapped grid); the frequencies where L is still not
+    # finite are left out
+    S = G + (D + 1.0)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        L = (1.0 - S) / S
+    ok = np.isfinite(L) & (L != 0)
+    W, L = _W[ok], L[ok]
     mag = np.abs(L)
     ph = np.unwrap(np.angle(L))
     crossings = []                                  # (phase margin [deg], frequency)
     for i in np.flatnonzero(np.diff(np.sign(np.log(mag))) != 0):
         f = math.log(mag[i]) / (math.log(mag[i]) - math.log(mag[i + 1]))
-        w = _W[i] * (_W[i + 1] / _W[i]) ** f
+        w = W[i] * (W[i + 1] / W[i]) ** f
         p = ph[i] + f * (ph[i + 1] - ph[i])
         crossings.append(((math.degrees(p) + 360.0) % 360.0 - 180.0, w))   # in (-180, 180]
     pm, wc = min(crossings, key=lambda c: abs(c[0]), default=(math.inf, math.nan))
@@ -252,14 +260,18 @@ def _margins(loop, A, B, C, D) -> LoopMargins:
         g = -20.0 * math.log10(m)
         if abs(g) < abs(gm):
             gm = g
-    # the delay margin: the least over every gain crossing of the delay that turns its phase to
-    # -180 deg, (PM_i mod 360) / w_i (as l1hsv.l1.analysis.delay_margin_tf); it was the smallest
-    # PM's crossing's alone: 2.317 s for the printed gamma loop, which also crosses at 12.3
-    # rad/s with 54 deg, 0.077 s
-    if not math.isfinite(pm):
-        dm = math.inf
-    elif pm <= 0:
+    # the delay margin: 0 if the closed loop is unstable at zero delay, else the least over
+    # every gain crossing of the delay that turns its phase to -180 deg, (PM_i mod 360) / w_i
+    # (as l1hsv.l1.analysis.delay_margin_tf). It was the smallest PM's crossing's alone (2.317 s
+    # for the printed gamma loop, which also crosses at 12.3 rad/s with 54 deg: 0.077 s), and 0
+    # whenever that PM was negative: 0 s for the printed pitch loop with 2 modes, stable, whose
+    # crossings at a bending resonance (81.2 rad/s, -11 and -41 deg) take 69-75 ms and whose
+    # first (58.3 rad/s, 16.8 deg) 5.0 ms
+    stable = bool(np.all(np.linalg.eigvals(A).real <= UNSTABLE_ABOVE)) if n else True
+    if not stable:
         dm = 0.0
+    elif not crossings:
+        dm = math.inf
     else:
         dm = min(math.radians(m % 360.0) / w for m, w in crossings)
     return LoopMargins(loop, gm, pm, dm, wc)
