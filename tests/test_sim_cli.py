@@ -45,6 +45,38 @@ def test_simulate_a_scenario_file(tmp_path, capsys):
     assert d["status"] == "stiff" and d["t_stiff_s"] > 50.0 and d["t_fail_s"] is None
 
 
+LATE_STEP = """name = "late-step"
+t_final_s = 100
+[start]
+speed_m_s = 2380
+altitude_ft = 85000
+[commands.speed]
+type = "step"
+t_s = 120
+to_m_s = 2400
+"""
+
+
+def test_a_run_longer_than_its_file_is_measured_as_flown(tmp_path, capsys):
+    """--t-final beyond the file's t_final_s flies the step at 120 s (the commands go on as
+    the file defines them); its metrics and event time were those of the file's 100 s, which
+    has no step: "no command change inside the run". The Python API the same."""
+    from l1hsv.metrics import scenario_metrics
+    from l1hsv.scenarios import load_scenario
+    from l1hsv.sim.simulate import simulate
+
+    path = tmp_path / "late.toml"
+    path.write_text(LATE_STEP)
+    assert main(["simulate", str(path), "--t-final", "400", "--autopilot", "paper-corrected",
+                 "--no-figures", "--out", str(tmp_path / "out"), "--json"]) == 0
+    d = json.loads(capsys.readouterr().out)
+    assert d["t_event_s"] == 120.0 and d["reaches_command"] is True
+    assert 140.0 < d["settling_time_s"] < 160.0               # measured 150 s after the step
+    sc = load_scenario(path)
+    m = scenario_metrics(simulate(scenario=sc, autopilot="paper-corrected", t_final=400.0), sc)
+    assert m["settling_time_to_command_s"] == pytest.approx(d["settling_time_s"], rel=1e-12)
+
+
 def _figures(d):
     return [Path(f).name for f in d["figure_files"]]
 

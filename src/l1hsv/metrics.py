@@ -41,6 +41,7 @@ Nothing here raises for a run that does not settle or diverged: the numbers are 
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from typing import TYPE_CHECKING, Any
 
@@ -49,6 +50,7 @@ import numpy as np
 from l1hsv._signal import DEFAULT_FLEX_FREQUENCY_HZ, as_log, moving_average_residual
 from l1hsv.errors import ParameterError
 from l1hsv.scenarios import CHANNEL_UNIT, CHANNELS, Scenario
+from l1hsv.scenarios.scenario import lengthened
 
 if TYPE_CHECKING:
     import xarray as xr
@@ -328,8 +330,13 @@ def scenario_metrics(ds: Result, scenario: Scenario, **kwargs) -> dict:
     """:func:`step_metrics` of the scenario's primary channel at its event time, plus
     ``scenario``, ``primary`` and, for each other tracked channel that holds, the peak
     deviation from its command ``<channel>_peak_deviation_<unit>`` over the run (e.g. the speed
-    lost in the gamma step). ``kwargs`` go to :func:`step_metrics`."""
+    lost in the gamma step). ``kwargs`` go to :func:`step_metrics`. A run longer than the
+    scenario (``simulate(..., t_final=...)``) is measured on the scenario lengthened to it, as
+    it was flown (:func:`~l1hsv.scenarios.scenario.lengthened`)."""
     ds = as_log(ds)
+    t = _time(ds)
+    if t.size and dataclasses.is_dataclass(scenario):
+        scenario = lengthened(scenario, float(t[-1]))
     t_step = scenario.event_time_s()
     if math.isnan(t_step):
         raise ParameterError("scenario.primary",

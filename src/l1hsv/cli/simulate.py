@@ -67,10 +67,15 @@ def _run_one(scenario, args, autopilot, folder, stem=None, atmosphere=None, labe
     from l1hsv.errors import ParameterError
     from l1hsv.metrics import scenario_metrics
     from l1hsv.report import save_dataset
+    from l1hsv.scenarios.scenario import lengthened
     from l1hsv.sim.simulate import DEFAULT_DT, simulate
 
     dt = DEFAULT_DT if args.dt is None else args.dt
     stem = stem or scenario.name
+    if args.t_final is not None and math.isfinite(args.t_final):
+        # flown, drawn and measured as lengthened: a step after the file's own t_final_s had
+        # been flown but read "no command change inside the run", no metrics
+        scenario = lengthened(scenario, args.t_final)
     vehicle = _common.vehicle(args, scenario.start.altitude_m, atmosphere)
     t0 = time.perf_counter()
     limit = {} if args.max_steps is None else {"max_steps": args.max_steps}

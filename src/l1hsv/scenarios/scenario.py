@@ -137,6 +137,23 @@ class Scenario:
         return float(tb[i]) if i == 0 or tb[i] == tb[i - 1] else float(tb[i - 1])
 
 
+def lengthened(scenario, t_final_s: float):
+    """``scenario`` run for ``t_final_s`` if that is longer than its own ``t_final_s`` (the
+    commands go on as the scenario defines them: its breakpoints stop at its own length, so a
+    step after it, a ramp through it, are flown and measured only on the longer scenario); the
+    scenario itself otherwise. A scenario object of one's own that is not a dataclass cannot be
+    extended: :class:`ParameterError` naming ``t_final``."""
+    import dataclasses
+
+    if not t_final_s > scenario.t_final_s:
+        return scenario
+    if not dataclasses.is_dataclass(scenario):
+        raise ParameterError("t_final", f"{t_final_s:g} s is longer than the scenario's "
+                                        f"t_final_s = {scenario.t_final_s:g} s, and this "
+                                        f"scenario object cannot be extended to it")
+    return dataclasses.replace(scenario, t_final_s=float(t_final_s))
+
+
 def _paper_start(speed_m_s: float) -> Start:
     return Start(speed_m_s=speed_m_s, altitude_m=PAPER_ALTITUDE_FT * FT, gamma_rad=0.0)
 

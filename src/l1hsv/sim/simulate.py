@@ -29,6 +29,7 @@ from l1hsv.autopilot.cascade import AUX_UNITS, pack_cascade
 from l1hsv.autopilot.config import AutopilotConfig, load_autopilot
 from l1hsv.autopilot.synthesis import AutopilotGains, synthesize
 from l1hsv.errors import ParameterError, TrimError
+from l1hsv.scenarios.scenario import lengthened
 from l1hsv.sim import engine as E
 from l1hsv.vehicle.atmosphere import H_MAX_M, H_MIN_M, Atmosphere
 from l1hsv.vehicle.linearize import linearize
@@ -649,15 +650,9 @@ def prepare(vehicle: Vehicle | None = None, autopilot: AutopilotConfig | str | N
         raise ParameterError("initial_offset", f"must be a dict of state names to deviations, "
                                                f"got {type(initial_offset).__name__}")
     _check_step(dt, t_final)
-    if t_final > scenario.t_final_s:
-        # a run longer than its scenario: the commands go on as the scenario defines them (its
-        # breakpoints stop at its own t_final_s: they were held from there, a ramp frozen
-        # midway); a scenario of one's own that cannot be extended is refused
-        if not dataclasses.is_dataclass(scenario):
-            raise ParameterError("t_final", f"{t_final:g} s is longer than the scenario's "
-                                            f"t_final_s = {scenario.t_final_s:g} s, and this "
-                                            f"scenario object cannot be extended to it")
-        scenario = dataclasses.replace(scenario, t_final_s=t_final)
+    # a run longer than its scenario: the commands go on as the scenario defines them (its
+    # breakpoints stop at its own t_final_s: they were held from there, a ramp frozen midway)
+    scenario = lengthened(scenario, t_final)
     _check_commands(scenario, t_final)
     check_sampling(autopilot, dt)
     if not (isinstance(log_dt, (int, float)) and math.isfinite(log_dt) and log_dt >= dt):
@@ -886,8 +881,6 @@ def _atmosphere_json(atm) -> str:
 
 
 def _params_json(vehicle) -> str:
-    import dataclasses
-
     return json.dumps({f.name: getattr(vehicle.params, f.name)
                        for f in dataclasses.fields(vehicle.params) if f.name != "provenance"})
 
