@@ -46,6 +46,25 @@ def test_flexible_block_frequency_and_damping(lm8):
     assert 0.008 <= z <= 0.02
 
 
+@pytest.mark.parametrize("n_modes", [3, 8])
+def test_the_flexible_block_with_more_modes_is_the_first_modes_pair(lm8, n_modes):
+    """The comparison row reads the whole flexible block's first pair: mode 1's own [xi1,
+    xi1_dot] sub-block, without its coupling to the others, drifted to 2.42 Hz with 3 modes
+    and 2.50 with 8 while the block printed above it (and the 1-mode model) gave 2.28-2.29."""
+    from l1hsv.vehicle.model import Vehicle
+
+    lm = linearize(trim(Vehicle.paper(n_modes))).without_altitude()
+    f, z = flex_block(lm)
+    e = np.linalg.eigvals(lm.subsystems()["flexible"].A)
+    first = min((w for w in e if w.imag > 0), key=abs)
+    assert f == pytest.approx(abs(first) / (2 * math.pi), rel=1e-12)
+    f1, z1 = flex_block(lm8)
+    assert f == pytest.approx(f1, rel=0.005) and z == pytest.approx(z1, rel=0.01)
+    row = next(r for r in paper_comparison(trim(Vehicle.paper(n_modes)), lm)
+               if r["name"] == "flexible block frequency")
+    assert row["ours"] == pytest.approx(f, rel=1e-12)
+
+
 def test_B_actuator_entry_within_5_percent(lm8):
     assert lm8.B[lm8.index("delta_e_dot"), 1] == pytest.approx(0.1607, rel=0.05)
 

@@ -30,7 +30,17 @@ def _row(name, ours, paper, unit, source, note=""):
 
 
 def flex_block(lm: LinearModel, mode: int = 1) -> tuple[float, float]:
-    """(natural frequency [Hz], damping ratio) of mode ``mode``'s [xi, xi_dot] block of A."""
+    """(natural frequency [Hz], damping ratio) of mode ``mode`` of the flexible block of A
+    (every [xi..., xi_dot...] row and column: the paper's block with its one mode): the
+    ``mode``-th oscillatory pair by frequency. With more modes, mode 1's own [xi1, xi1_dot]
+    sub-block leaves out its coupling to the others (2.42 Hz with 3 modes, 2.50 with 8, against
+    2.28-2.29 Hz for the block's pair); a mode whose pair is not oscillatory falls back to its
+    own sub-block."""
+    e = np.linalg.eigvals(lm.subsystems()["flexible"].A)
+    pairs = sorted((z for z in e if z.imag > 0), key=abs)
+    if mode <= len(pairs):
+        z = complex(pairs[mode - 1])
+        return abs(z) / (2 * math.pi), -z.real / abs(z)
     blk = lm.subsystems()["flexible_modes"][mode - 1].A
     wn = math.sqrt(max(-blk[1, 0], 0.0))
     return wn / (2 * math.pi), (-blk[1, 1] / (2 * wn) if wn else float("nan"))
