@@ -607,3 +607,18 @@ def test_a_file_that_is_not_a_runs_netcdf_is_named(tmp_path):
         with pytest.raises(ParameterError, match="does not record a run") as exc:
             rerun(broken)
         assert exc.value.field == "netcdf"
+
+
+@pytest.mark.parametrize("to_deg, said", [(12.0, True), (3.0, False), (-10.0, False)])
+def test_a_gamma_command_beyond_the_autopilots_limit_is_said(to_deg, said):
+    """The cascade limits the flight-path command to trim +- gamma_cmd_max (10 deg): a 12 deg
+    step was flown at 10 deg and its metrics read against 10 deg with nothing said."""
+    from l1hsv.scenarios import Scenario, Start, Step
+
+    sc = Scenario("g", Start(2380.0, 25908.0), {"gamma": Step(5.0, math.radians(to_deg))},
+                  t_final_s=10.0)
+    r = simulate(autopilot="paper-corrected", scenario=sc, atmosphere="frozen", dt=1e-3)
+    assert ("beyond the autopilot's gamma_cmd_max 10 deg" in r.message) is said
+    if said:
+        assert "moves 12 deg from trim" in r.message and r.log.attrs["message"] == r.message
+        assert np.max(r.log["gamma_cmd"]) == pytest.approx(math.radians(10.0), rel=1e-12)

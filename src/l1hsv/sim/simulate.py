@@ -771,6 +771,7 @@ def finish(prep: Prepared, raw, wall: float) -> SimResult:
                             f"boundary layer, and they need not fall with the step (its "
                             f"estimate would be dt <= {res.safe_dt_s:.3g} s); whether the step "
                             f"matters, the run at dt / 2 tells (compare the metrics)")
+    res.message += _command_limited(autopilot, scenario)
     mach_seen = _mach_range_left(res, vehicle.params)
     flex = [m for m in lin.modes() if m.dominant_state.startswith("xi")]
     log.attrs.update({
@@ -795,6 +796,23 @@ def finish(prep: Prepared, raw, wall: float) -> SimResult:
     res.provenance = functools.partial(_provenance_attrs, vehicle, autopilot, scenario, offsets,
                                        design_vehicle)
     return res
+
+
+def _command_limited(autopilot, scenario) -> str:
+    """A note for the run's message when the scenario's gamma command (outer loop gamma) moves
+    further from trim than the autopilot's ``gamma_cmd_max_rad``: the cascade limits it there
+    (a 12 deg step was flown at 10 deg with nothing said); "" otherwise."""
+    if scenario.outer != "gamma":
+        return ""
+    g = np.asarray(scenario.breakpoints("gamma")[1], dtype=float) - scenario.start.gamma_rad
+    over = float(np.max(np.abs(g))) if g.size else 0.0
+    limit = autopilot.gamma_cmd_max_rad
+    if not over > limit * (1.0 + 1e-12):
+        return ""
+    return (f"; the gamma command moves {math.degrees(over):.4g} deg from trim, beyond the "
+            f"autopilot's gamma_cmd_max {math.degrees(limit):.4g} deg: it is flown limited to "
+            f"+-{math.degrees(limit):.4g} deg (the logged gamma_cmd and the metrics are the "
+            f"limited command's)")
 
 
 def _mach_range_left(res: SimResult, params) -> tuple[float, float]:
