@@ -17,7 +17,8 @@ Definitions (``t_s`` the step time, ``y`` the response, ``r`` the command, run `
   trend over the window moves it by at most ``STEADY_DRIFT`` = 2/3 of the band's half-width:
   beyond that it would leave the band within one more window, and its mean is no final value);
   otherwise the settling time is NaN with a reason (and so is every metric that needs it: rise
-  time and overshoot too when the response is still moving).
+  time and overshoot too when the response is still moving). A response that never leaves the
+  band and ends within it of where it started has no transient: no settling time either.
 - **overshoot** [%]: ``100 max(0, (peak - y_f) / (y_f - y0))``, with ``peak`` the extreme of ``y``
   after ``t_s`` in the direction of the step.
 - **control effort**: for ``delta_e`` [rad], ``T`` [N] and ``M_a`` [N m], the peak and the RMS of
@@ -205,7 +206,14 @@ def step_metrics(ds: Result, channel: str, t_step_s: float, *, band: float = 0.0
         return out
     t_settle = max(t_exit, t_step)
     out["settled"] = True
-    out["settling_time_s"] = t_settle - t_step
+    if t_exit == -math.inf and abs(y_f - y0) <= band * abs(step):
+        # it never leaves the band around its final value and ends where it started: no
+        # transient, nothing that settles (it read "settles on its own final value in 0 s"
+        # beside "it does not follow the command")
+        _note(out, f"{y_name} never leaves +-{100 * band:g} % of the step around its final "
+                   f"value: no transient, no settling time")
+    else:
+        out["settling_time_s"] = t_settle - t_step
     # settling to the command: from when on the response stays within the band around it
     t_cmd = _band_exit(ta, ya, r_f, width, t_window)
     out["reaches_command"] = not math.isnan(t_cmd)

@@ -64,6 +64,22 @@ def test_step_size_band_and_steady_state_error():
     assert m["settling_time_s"] == pytest.approx(10.0 * math.log(0.98 / 0.05), rel=2e-3)
 
 
+@pytest.mark.parametrize("moved, settles", [(0.04, False), (0.3, True)])
+def test_a_response_with_no_transient_has_no_settling_time(moved, settles):
+    """One that moves 4 % of the step and stays there never leaves the 5 % band: it read
+    "settled in 0 s" beside "it does not follow the command". One that moves 30 % and comes
+    back (the printed gamma loop's 0.94 of 3 deg) keeps the time its transient takes."""
+    bump = moved * G3 * np.clip(T - 50.0, 0.0, None) / 10.0 * np.exp(1 - np.clip(T - 50.0, 0.0,
+                                                                              None) / 10.0)
+    g = np.where(T >= 50, bump if settles else moved * G3 * (1 - np.exp(-(T - 50))), 0.0)
+    m = step_metrics(make_result(T, gamma=g, gamma_cmd=np.where(T >= 50, G3, 0)), "gamma", 50.0)
+    assert not m["reaches_command"] and "does not follow the command" in m["reason"]
+    if settles:
+        assert m["settling_time_s"] > 10.0 and "no transient" not in m["reason"]
+    else:
+        assert math.isnan(m["settling_time_s"]) and "no transient, no settling time" in m["reason"]
+
+
 def test_never_settles_returns_nan_and_reason():
     # a limit cycle of 20 % of the step: never inside the 5 % band
     g = np.where(T >= 50, G3 * (1 + 0.2 * np.sin(0.5 * (T - 50))), 0.0)
