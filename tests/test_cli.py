@@ -69,6 +69,15 @@ def test_readable_tables(capsys):
     assert len(tiny) == 2 and all(" n/a " in row for row in tiny)
     assert "2 row(s) below" in modes and "1e-05 of the largest rigid-body eigenvalue" in modes
     assert "2.292" in modes and "0.01031" in modes            # the flexible mode as before
+    # --json the same: those two flagged, no frequency or damping (it gave 4e-7 Hz, damping 1)
+    assert main(["linearize", "--json"]) == 0
+    rows = json.loads(capsys.readouterr().out)["modes"]
+    zero = [m for m in rows if m["zero_within_round_off"]]
+    assert len(zero) == 2 and all(m["frequency_hz"] is None and m["damping_ratio"] is None
+                                  for m in zero)
+    flex = next(m for m in rows if m["dominant_state"] == "xi1")
+    assert flex["frequency_hz"] == pytest.approx(2.292, abs=5e-4) and not flex[
+        "zero_within_round_off"]
 
 
 @pytest.mark.parametrize("modes", [1, 3, 8])

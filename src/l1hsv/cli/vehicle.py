@@ -10,15 +10,6 @@ import sys
 
 from l1hsv.cli import _common
 
-#: An eigenvalue below this fraction of the largest rigid-body one (a mode not dominated by a
-#: bending state) is shown as zero within round-off (chosen: at the paper's trim point a triple
-#: zero of the 9-state model comes out at 2.5e-6 to 4.1e-6 1/s, 6e-7 of the largest rigid-body
-#: eigenvalue, 6.9 1/s; the slowest true mode there is at 0.039 1/s, 5.7e-3 of it, and in the
-#: frozen atmosphere the speed's at 1.9e-3 1/s, 2.8e-4 of it). Not the largest of all: each
-#: added bending mode raises that one (tens to thousands of 1/s), and a true slow pole of
-#: 1.7e-3 1/s was hidden with 3 modes.
-ZERO_RELATIVE = 1e-5
-
 
 def add_point_options(p):
     """--speed, --altitude-ft | --altitude-m, --gamma-deg, --modes, --atmosphere, --json."""
@@ -133,7 +124,7 @@ def _at_paper_point(d) -> bool:
 
 def run_linearize(args) -> int:
     from l1hsv.vehicle.compare import paper_comparison
-    from l1hsv.vehicle.linearize import linearize
+    from l1hsv.vehicle.linearize import ZERO_RELATIVE, linearize
 
     op = trim_from_args(args)
     lm = linearize(op)
@@ -151,16 +142,13 @@ def run_linearize(args) -> int:
     print("\nModes of the full system")
     print(f"{'eigenvalue [1/s]':>26s} {'f [Hz]':>9s} {'zeta':>9s}  dominant state")
     modes = lm.modes()
-    # below this, an eigenvalue is zero within round-off: a multiple zero (the altitude's
-    # integrator with the modes it couples to) comes out of eig split into tiny roots whose
-    # damping means nothing
     rigid = max((abs(m.eigenvalue) for m in modes if not m.dominant_state.startswith("xi")),
                 default=0.0)
     zero = ZERO_RELATIVE * rigid
     tiny = 0
     for m in modes:
         e = m.eigenvalue
-        if abs(e) < zero:
+        if m.zero_within_round_off:
             tiny += 1
             print(f"{e.real:12.5g} {e.imag:+12.5g}j {'n/a':>9s} {'n/a':>9s}  {m.dominant_state} "
                   f"(zero within round-off)")

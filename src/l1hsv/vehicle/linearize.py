@@ -62,7 +62,9 @@ def _sorted_eigs(e: np.ndarray) -> np.ndarray:
 
 @dataclass(frozen=True)
 class ModeInfo:
-    """One eigenvalue (one per complex pair) with frequency, damping and dominant state."""
+    """One eigenvalue (one per complex pair) with frequency, damping and dominant state. An
+    eigenvalue zero within round-off (:data:`ZERO_RELATIVE`) has no frequency or damping
+    (NaN) and ``zero_within_round_off``."""
 
     eigenvalue: complex
     frequency_hz: float          # natural frequency |lambda| / 2 pi
@@ -70,13 +72,25 @@ class ModeInfo:
     damping_ratio: float         # -Re lambda / |lambda|
     dominant_state: str
     participation: dict[str, float]
+    zero_within_round_off: bool = False
 
     def to_dict(self) -> dict[str, Any]:
         return {"eigenvalue": [float(self.eigenvalue.real), float(self.eigenvalue.imag)],
                 "eigenvalue_units": EIGENVALUE_UNITS, "frequency_hz": self.frequency_hz,
                 "damped_frequency_hz": self.damped_frequency_hz,
                 "damping_ratio": self.damping_ratio, "dominant_state": self.dominant_state,
-                "participation": self.participation}
+                "participation": self.participation,
+                "zero_within_round_off": self.zero_within_round_off}
+
+
+#: An eigenvalue below this fraction of the largest rigid-body one (a mode not dominated by a
+#: bending state) is zero within round-off (chosen: at the paper's trim point a triple zero of
+#: the 9-state model comes out at 2.5e-6 to 4.1e-6 1/s, 6e-7 of the largest rigid-body
+#: eigenvalue, 6.9 1/s; the slowest true mode there is at 0.039 1/s, 5.7e-3 of it, and in the
+#: frozen atmosphere the speed's at 1.9e-3 1/s, 2.8e-4 of it). Not the largest of all: each
+#: added bending mode raises that one (tens to thousands of 1/s), and a true slow pole of
+#: 1.7e-3 1/s was hidden with 3 modes.
+ZERO_RELATIVE = 1e-5
 
 
 @dataclass(frozen=True)
@@ -114,23 +128,35 @@ class LinearModel:
         return _sorted_eigs(np.linalg.eigvals(self.A))
 
     def modes(self) -> list[ModeInfo]:
-        """Modal table: one row per real eigenvalue or complex pair, slowest first."""
+        """Modal table: one row per real eigenvalue or complex pair, slowest first. Those zero
+        within round-off (below :data:`ZERO_RELATIVE` of the largest rigid-body eigenvalue: a
+        multiple zero, the altitude's integrator with the modes it couples to, comes out of
+        the eigensolver split into tiny roots whose damping means nothing) are flagged, with
+        NaN frequency and damping (the JSON said 4e-7 Hz, damping 1.0, where the table said
+        n/a)."""
         w, vr = np.linalg.eig(self.A)
         vl = np.linalg.inv(vr)  # rows: left eigenvectors normalised so vl @ vr = I
-        out = []
+        rows = []
         for k in np.argsort(np.abs(w)):
             lam = w[k]
             if lam.imag < -1e-12:
                 continue
             part = np.abs(vr[:, k] * vl[k, :])
             part = part / part.sum() if part.sum() > 0 else part
+            rows.append((complex(lam), self.states[int(np.argmax(part))], part))
+        rigid = max((abs(lam) for lam, dom, _ in rows if not dom.startswith("xi")), default=0.0)
+        out = []
+        nan = float("nan")
+        for lam, dom, part in rows:
             mag = abs(lam)
+            zero = mag < ZERO_RELATIVE * rigid
             out.append(ModeInfo(
-                eigenvalue=complex(lam), frequency_hz=mag / (2 * math.pi),
-                damped_frequency_hz=abs(lam.imag) / (2 * math.pi),
-                damping_ratio=float(-lam.real / mag) if mag > 0 else float("nan"),
-                dominant_state=self.states[int(np.argmax(part))],
-                participation={s: float(p) for s, p in zip(self.states, part, strict=True)}))
+                eigenvalue=lam, frequency_hz=nan if zero else mag / (2 * math.pi),
+                damped_frequency_hz=nan if zero else abs(lam.imag) / (2 * math.pi),
+                damping_ratio=float(-lam.real / mag) if mag > 0 and not zero else nan,
+                dominant_state=dom,
+                participation={s: float(p) for s, p in zip(self.states, part, strict=True)},
+                zero_within_round_off=bool(zero)))
         return out
 
     def subsystems(self) -> dict[str, Any]:
