@@ -1,5 +1,6 @@
 """Every failure handled: interrupts at any moment, consistent output folders (docs/cli.md)."""
 
+import hashlib
 import json
 import os
 import signal
@@ -93,7 +94,9 @@ def test_an_interrupt_while_the_parser_imports_the_commands_is_one_line(monkeypa
     assert len(err) == 1 and "interrupted" in err[0], err
 
 
-def test_a_run_writes_a_manifest_and_removes_the_files_of_the_run_before(tmp_path, capsys):
+def test_a_run_replaces_its_own_stems_and_keeps_the_others(tmp_path, capsys):
+    """A second scenario into the same folder keeps the first one's results (they were
+    removed with nothing said); a run of the same stem replaces its files, stale ones too."""
     out = tmp_path / "out"
     assert main(["simulate", "speed-step", "--t-final", "60", "--dt", "0.004", "--csv",
                  "--out", str(out), "--json"]) == 0
@@ -106,10 +109,67 @@ def test_a_run_writes_a_manifest_and_removes_the_files_of_the_run_before(tmp_pat
     assert main(["simulate", "gamma-step", "--t-final", "60", "--dt", "0.004", "--no-figures",
                  "--out", str(out), "--json"]) == 0
     m2 = json.loads((out / "manifest.json").read_text())
-    assert sorted(m2["files"]) == ["gamma-step.nc"]
+    assert sorted(m2["files"]) == ["gamma-step.nc", *sorted(m1["files"])]
+    assert {n: m2["files"][n] for n in m1["files"]} == m1["files"]       # entries kept
+    assert m2["files"]["gamma-step.nc"]["command"] == m2["command"]
+    assert all(m2["files"][n]["command"] == m1["command"] for n in m1["files"])
+    # the speed step again without --csv: its stale CSV goes, the flight-path step stays
+    assert main(["simulate", "speed-step", "--t-final", "40", "--dt", "0.004", "--no-figures",
+                 "--out", str(out), "--json"]) == 0
+    m3 = json.loads((out / "manifest.json").read_text())
+    assert sorted(m3["files"]) == ["gamma-step.nc", "speed-step.nc"]
     assert sorted(p.name for p in out.iterdir()) == ["gamma-step.nc", "manifest.json",
-                                                     "mine.txt"]
-    assert "l1hsv simulate" in m2["command"] or m2["command"].startswith("l1hsv")
+                                                     "mine.txt", "speed-step.nc"]
+    for name, entry in m3["files"].items():
+        assert hashlib.sha256((out / name).read_bytes()).hexdigest() == entry["sha256"]
+    assert m3["command"].startswith("l1hsv")
+
+
+def test_a_folder_in_the_way_is_refused_before_anything_moves(tmp_path, capsys):
+    """A folder named as one of the run's files: the commit moved the others and then raised
+    IsADirectoryError (a traceback, exit 1, the folder half old, half new)."""
+    out = tmp_path / "out"
+    assert main(["simulate", "speed-step", "--t-final", "40", "--dt", "0.004", "--out",
+                 str(out), "--json"]) == 0
+    capsys.readouterr()
+    (out / "speed-step.pdf").unlink()
+    (out / "speed-step.pdf").mkdir()
+    before = {p.name: p.read_bytes() for p in out.iterdir() if p.is_file()}
+    assert main(["simulate", "speed-step", "--t-final", "50", "--dt", "0.004", "--csv",
+                 "--out", str(out)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "--out" in err[0] and "speed-step.pdf" in err[0], err
+    assert {p.name: p.read_bytes() for p in out.iterdir() if p.is_file()} == before
+    assert _leftovers(out) == []
+
+
+def test_a_move_that_fails_puts_every_file_back(tmp_path, monkeypatch):
+    from l1hsv import _io
+    from l1hsv.errors import ParameterError
+
+    out = tmp_path / "out"
+    first = _io.RunFolder(out, "first")
+    for name in ("a.nc", "a.csv", "b.nc"):
+        (first.stage / name).write_text(f"old {name}")
+    first.commit()
+    before = {p.name: p.read_text() for p in out.iterdir() if p.is_file()}
+    second = _io.RunFolder(out, "second", field="--out")
+    for name in ("a.nc", "a.png"):
+        (second.stage / name).write_text(f"new {name}")
+    real, calls = os.replace, []
+
+    def failing(src, dst):
+        calls.append((src, dst))
+        if Path(src).name == "a.png" and Path(dst).parent == out:
+            raise PermissionError(13, "Permission denied")
+        return real(src, dst)
+
+    monkeypatch.setattr(_io.os, "replace", failing)
+    with pytest.raises(ParameterError, match=r"--out.*as it was"), second:
+        second.commit()
+    monkeypatch.setattr(_io.os, "replace", real)
+    assert {p.name: p.read_text() for p in out.iterdir() if p.is_file()} == before
+    assert len(calls) > 3 and _leftovers(out) == []
 
 
 def test_a_rejected_run_leaves_the_folder_as_it_was(tmp_path, capsys):

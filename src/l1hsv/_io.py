@@ -136,17 +136,28 @@ def write_csv(data, path: str | Path) -> Path:
 MANIFEST = "manifest.json"
 
 
+def _stem(name: str) -> str:
+    """A result file's stem: its name up to the first dot (``gamma-step.nc`` ->
+    ``gamma-step``)."""
+    return name.split(".", 1)[0]
+
+
 class RunFolder:
     """An output folder that is always consistent: a run's files are written to a staging
     folder beside them (unique per process) and moved into place together at :meth:`commit`,
-    which writes :data:`MANIFEST` last (each file's size and SHA-256, the command, the time);
-    files of an earlier run that this run does not rewrite, listed in the old manifest, are
-    removed. Nothing is created before the first file; a run that fails or is interrupted
-    leaves the folder as it was (and no folder at all if it did not exist)."""
+    which writes :data:`MANIFEST` last (each file's size, SHA-256 and command; the latest
+    command and the time). A run replaces the results of its own stems: files of an earlier
+    run with one of this run's stems that it does not rewrite (a ``.csv`` written before, not
+    now) are removed; the results of other stems are kept, with their manifest entries (the
+    speed step's files stay beside the flight-path step's). Nothing is created before the first
+    file; a run that fails or is interrupted, or whose files cannot all be moved into place,
+    leaves the folder as it was (and no folder at all if it did not exist). ``field`` names
+    the folder in errors (the CLI's ``--out``)."""
 
-    def __init__(self, path, command: str):
+    def __init__(self, path, command: str, field: str = "out_dir"):
         self.path = Path(path)
         self.command = command
+        self.field = field
         self._stage: Path | None = None
         self._created: list[Path] = []
 
@@ -179,8 +190,11 @@ class RunFolder:
         return self.path / Path(staged).name
 
     def commit(self) -> list[Path]:
-        """Move the staged files into place, remove the earlier run's other files, write the
-        manifest; returns the final paths."""
+        """Move the staged files into place, remove the earlier files of the same stems that
+        this run does not rewrite, write the manifest; returns the final paths. All or
+        nothing: a target that is not a regular file (a folder of that name) is refused
+        before anything moves, and a move that fails puts every file back
+        (:class:`~l1hsv.errors.ParameterError` naming :attr:`field`)."""
         import hashlib
         import json
         import time
@@ -193,28 +207,72 @@ class RunFolder:
             files = {}
             for p in staged:
                 files[p.name] = {"bytes": p.stat().st_size,
-                                 "sha256": hashlib.sha256(p.read_bytes()).hexdigest()}
+                                 "sha256": hashlib.sha256(p.read_bytes()).hexdigest(),
+                                 "command": self.command}
+            for name in files:
+                target = self.path / name
+                if target.exists() and not target.is_file():
+                    self._refuse(f"{str(target)!r} is not a file (a folder?): this run's "
+                                 f"{name} cannot replace it; nothing was written")
             old = self._previous()
-            for p in staged:
-                os.replace(p, self.path / p.name)
-            for name in old - set(files):
-                (self.path / name).unlink(missing_ok=True)
+            stems = {_stem(n) for n in files}
+            stale = [n for n in old if _stem(n) in stems and n not in files]
+            kept = {n: e for n, e in old.items() if _stem(n) not in stems
+                    and (self.path / n).is_file()}
+            self._swap(staged, stale)
             manifest = {"command": self.command, "l1hsv_version": __version__,
-                        "written": time.strftime("%Y-%m-%dT%H:%M:%S%z"), "files": files}
+                        "written": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
+                        "files": dict(sorted({**kept, **files}.items()))}
             text = json.dumps(manifest, indent=1)
             atomic_write(self.path / MANIFEST, lambda t: Path(t).write_text(text))
             self._remove_stage()
         return [self.path / name for name in files]
 
-    def _previous(self) -> set[str]:
+    def _swap(self, staged: list[Path], stale: list[str]) -> None:
+        """Move the earlier files this run replaces or removes aside (into the staging
+        folder), then the staged ones into place; on an error, undo every move and raise."""
+        aside = self.stage / ".replaced"
+        aside.mkdir()
+        moved_aside, moved_in = [], []
+        try:
+            for name in [p.name for p in staged] + stale:
+                if (self.path / name).is_file():
+                    os.replace(self.path / name, aside / name)
+                    moved_aside.append(name)
+            for p in staged:
+                os.replace(p, self.path / p.name)
+                moved_in.append(p)
+        except OSError as exc:
+            for p in reversed(moved_in):
+                try:
+                    os.replace(self.path / p.name, p)
+                except OSError:
+                    pass
+            for name in reversed(moved_aside):
+                try:
+                    os.replace(aside / name, self.path / name)
+                except OSError:
+                    pass
+            self._refuse(f"cannot move the run's files into {str(self.path)!r} "
+                         f"({exc.strerror or exc}): the folder is as it was")
+
+    def _refuse(self, message: str):
+        from l1hsv.errors import ParameterError
+
+        raise ParameterError(self.field, message)
+
+    def _previous(self) -> dict[str, dict]:
+        """The earlier manifest's files (name -> entry), or none."""
         import json
 
         try:
             data = json.loads((self.path / MANIFEST).read_text())
             names = data.get("files", {})
-            return {n for n in names if isinstance(n, str) and "/" not in n and n != MANIFEST}
+            return {n: (e if isinstance(e, dict) else {}) for n, e in names.items()
+                    if isinstance(n, str) and n and "/" not in n and n != MANIFEST
+                    and not n.startswith(".")}
         except (OSError, ValueError, AttributeError):
-            return set()
+            return {}
 
     def _remove_stage(self):
         import shutil

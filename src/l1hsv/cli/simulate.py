@@ -182,7 +182,7 @@ def _setup(args):
     if not 1 <= args.modes <= 8:
         raise ParameterError("--modes", f"must be 1..8, got {args.modes}")
     autopilot = load_autopilot(args.autopilot) if args.autopilot is not None else None
-    return autopilot, RunFolder(out_dir, " ".join(["l1hsv", *sys.argv[1:]]))
+    return autopilot, RunFolder(out_dir, " ".join(["l1hsv", *sys.argv[1:]]), field="--out")
 
 
 def _open(folder) -> None:
