@@ -715,3 +715,27 @@ def test_the_python_api_names_its_own_keywords_and_the_cli_its_options(tmp_path,
     with pytest.raises(ParameterError) as e:
         c.with_runs(0)
     assert e.value.field == "runs"
+
+
+def test_a_folder_that_cannot_be_written_is_refused_by_name(tmp_path, capsys, monkeypatch):
+    """--out under a file, or in a folder the process may not write: a PermissionError
+    traceback from the table's first mkdir before; now one line naming --out, nothing run."""
+    blocker = tmp_path / "file.txt"
+    blocker.write_text("mine")
+    with pytest.raises(ParameterError, match=r"out_dir.*cannot write"):
+        run_campaign(campaign_from_dict(BASE), blocker / "sub")
+    path = tmp_path / "c.toml"
+    path.write_text('[campaign]\nname = "t"\ncontrollers = ["paper-printed"]\n'
+                    'scenarios = ["speed-step"]\nruns = 2\nseed = 1\nt_final_s = 60.0\n')
+    import tempfile
+
+    def denied(*a, **k):
+        raise PermissionError(13, "Permission denied")
+
+    monkeypatch.setattr(tempfile, "TemporaryFile", denied)   # a read-only folder, as root too
+    ro = tmp_path / "ro"
+    ro.mkdir()
+    assert main(["campaign", str(path), "--out", str(ro), "--workers", "1", "--json"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "--out" in err[0] and "Permission denied" in err[0], err
+    assert list(ro.iterdir()) == [] and blocker.read_text() == "mine"

@@ -44,6 +44,7 @@ from __future__ import annotations
 import itertools
 import math
 import numbers
+import tempfile
 import time
 from collections.abc import Callable, Iterable, Mapping
 from dataclasses import dataclass, field
@@ -817,6 +818,12 @@ def run_campaign(campaign: Campaign, out_dir, *, workers: int | None = None,
         raise ParameterError("out_dir", f"{str(out)!r} is a file, not a folder")
     created = not out.exists()
     try:
+        try:        # writable? (a traceback from deep inside the table's first mkdir before)
+            out.mkdir(parents=True, exist_ok=True)
+            tempfile.TemporaryFile(dir=out).close()
+        except OSError as exc:
+            raise ParameterError("out_dir", f"cannot write to {str(out)!r}: "
+                                            f"{exc.strerror or exc}") from None
         return _run_campaign(campaign, out, workers, resume, only, progress, flush_every_s,
                              scheduler, pool)
     except BaseException:
