@@ -143,6 +143,20 @@ def test_a_folder_in_the_way_is_refused_before_anything_moves(tmp_path, capsys):
     assert _leftovers(out) == []
 
 
+def test_a_file_that_no_earlier_run_wrote_is_never_replaced(tmp_path, capsys):
+    """A file of the run's names that the folder's manifest does not list (the user's own, a
+    campaign's report.md that reproduce would overwrite) is kept and the run refused."""
+    out = tmp_path / "out"
+    out.mkdir()
+    (out / "speed-step.nc").write_text("the user's own")
+    assert main(["simulate", "speed-step", "--t-final", "40", "--dt", "0.004", "--no-figures",
+                 "--out", str(out)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "not a file of an earlier l1hsv run" in err[0], err
+    assert (out / "speed-step.nc").read_text() == "the user's own"
+    assert sorted(p.name for p in out.iterdir()) == ["speed-step.nc"]
+
+
 def test_a_move_that_fails_puts_every_file_back(tmp_path, monkeypatch):
     from l1hsv import _io
     from l1hsv.errors import ParameterError

@@ -149,7 +149,9 @@ class RunFolder:
     command and the time). A run replaces the results of its own stems: files of an earlier
     run with one of this run's stems that it does not rewrite (a ``.csv`` written before, not
     now) are removed; the results of other stems are kept, with their manifest entries (the
-    speed step's files stay beside the flight-path step's). Nothing is created before the first
+    speed step's files stay beside the flight-path step's). A file of this run's names that
+    the earlier manifest does not list (the user's, a campaign's report) is never replaced:
+    the run is refused. Nothing is created before the first
     file; a run that fails or is interrupted, or whose files cannot all be moved into place,
     leaves the folder as it was (and no folder at all if it did not exist). ``field`` names
     the folder in errors (the CLI's ``--out``)."""
@@ -209,12 +211,19 @@ class RunFolder:
                 files[p.name] = {"bytes": p.stat().st_size,
                                  "sha256": hashlib.sha256(p.read_bytes()).hexdigest(),
                                  "command": self.command}
+            old = self._previous()
             for name in files:
                 target = self.path / name
                 if target.exists() and not target.is_file():
                     self._refuse(f"{str(target)!r} is not a file (a folder?): this run's "
                                  f"{name} cannot replace it; nothing was written")
-            old = self._previous()
+                if target.exists() and name not in old:
+                    # not written by an earlier run here (its manifest does not list it): the
+                    # user's, or another tool's (a campaign's report.md), never overwritten
+                    self._refuse(f"{str(target)!r} is not a file of an earlier l1hsv run in "
+                                 f"this folder (its {MANIFEST} does not list it): not "
+                                 f"replaced; nothing was written (another folder, or remove "
+                                 f"it)")
             stems = {_stem(n) for n in files}
             stale = [n for n in old if _stem(n) in stems and n not in files]
             kept = {n: e for n, e in old.items() if _stem(n) not in stems
