@@ -622,3 +622,13 @@ def test_a_gamma_command_beyond_the_autopilots_limit_is_said(to_deg, said):
     if said:
         assert "moves 12 deg from trim" in r.message and r.log.attrs["message"] == r.message
         assert np.max(r.log["gamma_cmd"]) == pytest.approx(math.radians(10.0), rel=1e-12)
+
+
+@pytest.mark.parametrize("key, value", [("max_steps", math.nan), ("max_steps", 0),
+                                        ("max_steps", -1), ("max_steps", 1.5),
+                                        ("max_log_bytes", -1.0), ("max_log_bytes", math.nan)])
+def test_the_run_limits_are_checked_by_name(key, value):
+    """NaN had removed the step limit; 0, -1 and a negative byte budget were blamed on
+    t_final ("more than max_steps = -1")."""
+    with pytest.raises(ParameterError, match=key):
+        simulate(scenario=BUILTIN["speed-step"], t_final=1.0, **{key: value})

@@ -646,6 +646,13 @@ def prepare(vehicle: Vehicle | None = None, autopilot: AutopilotConfig | str | N
     t_final = _number(scenario.t_final_s if t_final is None else t_final, "t_final")
     max_steps, max_log_bytes = _number(max_steps, "max_steps"), _number(max_log_bytes,
                                                                          "max_log_bytes")
+    # limits: NaN had removed the step limit, 0 or -1 were blamed on t_final
+    if not (max_steps >= 1 and (max_steps == math.inf or max_steps == int(max_steps))):
+        raise ParameterError("max_steps", f"must be a whole number >= 1 (or inf: no limit), "
+                                          f"got {max_steps!r}")
+    if not max_log_bytes > 0:
+        raise ParameterError("max_log_bytes", f"must be > 0 bytes (or inf: no limit), got "
+                                              f"{max_log_bytes!r}")
     if initial_offset is not None and not isinstance(initial_offset, dict):
         raise ParameterError("initial_offset", f"must be a dict of state names to deviations, "
                                                f"got {type(initial_offset).__name__}")
