@@ -390,7 +390,12 @@ def delay_margin_plot(dm, path, hf_cutoff_hz: float) -> Path:
         ax.grid(True, which="both", alpha=0.3)
     ax_m.set_ylabel("time-delay margin [ms]")
     ax_m.set_title("largest input delay that stays bounded and tracks")
-    ax_h.set_yscale("log")
+    hf = dm["delta_e_cmd_hf_rms_rad"].to_numpy(dtype=float)
+    if np.any(np.isfinite(hf) & (hf > 0)):
+        ax_h.set_yscale("log")
+    else:       # every point failed without delay (NaN): a log axis had nothing to scale
+        ax_h.text(0.5, 0.5, "no run without delay completed:\nno high-frequency content",
+                  ha="center", va="center", transform=ax_h.transAxes, fontsize=9)
     ax_h.set_ylabel(f"elevator command above {hf_cutoff_hz:g} Hz, RMS [deg]")
     ax_h.set_title("high-frequency control, no delay")
     ax_m.legend(fontsize=7)

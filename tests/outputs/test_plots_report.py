@@ -148,3 +148,20 @@ def test_a_long_status_message_is_wrapped_inside_its_panel():
     lines = texts[0].splitlines()
     assert max(len(ln) for ln in lines) <= 80 and lines[2].startswith("diverged at t = 2.65 s")
     assert len(lines) <= 2 + 8 + 1 and lines[-2].endswith("...")
+
+
+def test_the_delay_margin_figure_when_every_point_fails_without_delay(tmp_path):
+    """MRAC alone at a gain where it diverges undelayed: every high-frequency RMS is NaN, and
+    the log axis of that panel raised from inside tight_layout (the campaign's report
+    crashed, no report.md)."""
+    import pandas as pd
+
+    from l1hsv.plots import delay_margin_plot
+
+    dm = pd.DataFrame({"controller": ["mrac", "mrac"], "gamma": [1e3, 1e4],
+                       "margin_s": [0.0, 0.0], "bracket_hi_s": [0.0, 0.0],
+                       "fails_undelayed": [True, True],
+                       "delta_e_cmd_hf_rms_rad": [math.nan, math.nan],
+                       "analytic_pitch_margin_s": [math.nan, math.nan]})
+    path = delay_margin_plot(dm, tmp_path / "dm.png", 2.0)
+    assert path.stat().st_size > 1000
