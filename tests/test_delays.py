@@ -269,6 +269,7 @@ def test_a_delay_margin_campaign_runs_from_its_file(tmp_path, capsys):
     m = res["delay_margin"]["margins_s"][0]
     assert m["controller"] == "baseline" and m["gamma"] is None
     assert 0.0165 < m["margin_s"] < 0.0177                     # 17.62 ms to 1 ms, from below
+    assert m["message"] == ""
     text = (out / "report.md").read_text()
     assert "Time-delay margin by simulation" in text and (out / "delay_margin.png").exists()
     assert main(["campaign", str(f), "--out", str(out), "--workers", "1", "--json",
@@ -284,3 +285,27 @@ def test_a_delay_margin_campaign_runs_from_its_file(tmp_path, capsys):
             "controllers": ["baseline"], "scenario": "gamma-step",
             "gammas": [1e3]}}).with_runs(5)
     assert exc.value.field == "runs"            # the keyword (the CLI names --runs)
+
+
+def test_a_point_whose_runs_cannot_be_flown_says_why(tmp_path, capsys):
+    """A step too long for the loop (paper-corrected's 730 rad/s notch at dt = 10 ms): every
+    run of the search is refused before it starts; the point read margin 0, bracket [0, 0],
+    with no word anywhere. The row, --json and the report now give the refusal."""
+    import json
+
+    from l1hsv.cli import main
+
+    (tmp_path / "tiny.toml").write_text(_TINY_STEP)
+    f = tmp_path / "dm.toml"
+    f.write_text('[campaign]\nname = "dm"\n\n[delay_margin]\n'
+                 'controllers = ["paper-corrected"]\nscenario = "tiny.toml"\n'
+                 'atmosphere = "frozen"\ngammas = [3e4]\nchannels = ["elevator"]\n'
+                 'resolution_s = 1e-3\ndt_s = 0.01\n')
+    out = tmp_path / "out"
+    assert main(["campaign", str(f), "--out", str(out), "--workers", "1", "--json",
+                 "--no-figures"]) == 0
+    m = json.loads(capsys.readouterr().out)["delay_margin"]["margins_s"][0]
+    assert m["margin_s"] == 0.0 and "could not be flown" in m["message"]
+    assert "dt: 0.01 s is too long" in m["message"]
+    text = (out / "report.md").read_text()
+    assert "Runs that could not be flown" in text and "dt: 0.01 s is too long" in text

@@ -106,7 +106,10 @@ def run(args) -> int:
                                        # [passes, fails]: fails null when even the largest
                                        # delay searched passed (the margin is at least that)
                                        "bracket_s": [float(r["bracket_lo_s"]),
-                                                     float(r["bracket_hi_s"])]}
+                                                     float(r["bracket_hi_s"])],
+                                       # why a run of the search could not be flown ("")
+                                       "message": (r["message"] if isinstance(
+                                           r.get("message"), str) else "")}
                                       for _, r in dm.sort_values(["controller", "gamma"])
                                       .iterrows()]}
     if args.json:

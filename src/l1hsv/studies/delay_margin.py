@@ -348,7 +348,8 @@ def search_point(spec: DelayMarginSpec, controller: str, gamma: float | None) ->
     :func:`l1hsv.l1.analysis.time_delay_margin`; NaN where the law has no such loop), and how
     many of the search's completed runs the step check marked stiff (``stiff_runs``: their
     adaptive laws outran the step somewhere, so their verdict is the integrator's as much as
-    the loop's)."""
+    the loop's); ``message``: why the first run that could not be flown at all was refused
+    (a step too long for the loop: a margin of 0 that is no margin), else ""."""
     import time
 
     from l1hsv.errors import L1HSVError
@@ -367,13 +368,17 @@ def search_point(spec: DelayMarginSpec, controller: str, gamma: float | None) ->
     hf = [math.nan]
     undelayed = [0.0]
     stiff = [0]
+    refused: list[str] = []         # a run that could not be flown, not one that failed
 
     def passes(tau):
         delays = dict.fromkeys(spec.channels, tau) if tau > 0 else None
         try:
             r = simulate(vehicle, ap, sc, dt=spec.dt_s, t_final=spec.t_final_s,
                          atmosphere=atmosphere, input_delay_s=delays)
-        except L1HSVError:
+        except L1HSVError as exc:   # e.g. a step too long for the loop: said in the row
+            if not refused:
+                refused.append(f"the run with {1e3 * tau:g} ms of delay could not be flown: "
+                               + " ".join(str(exc).split()))
             return False
         if not r.ok:
             return False
@@ -394,5 +399,5 @@ def search_point(spec: DelayMarginSpec, controller: str, gamma: float | None) ->
             "eval_delays_s": [e[0] for e in b.evaluations],
             "eval_passed": [e[1] for e in b.evaluations],
             "delta_e_cmd_hf_rms_rad": hf[0], "analytic_pitch_margin_s": analytic,
-            "stiff_runs": stiff[0],
+            "stiff_runs": stiff[0], "message": refused[0] if refused else "",
             "wall_s": time.perf_counter() - t0}

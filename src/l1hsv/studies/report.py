@@ -110,6 +110,12 @@ def _delay_margin_lines(campaign, dm, out: Path, figures: bool) -> list[str]:
                      f"{_f(1e3 * r['analytic_pitch_margin_s'])} | "
                      f"{_f(r['delta_e_cmd_hf_rms_rad'] / DEG)} | {len(r['eval_delays_s'])} | "
                      f"{int(r['stiff_runs'])} |")
+    refused = [(r["controller"], r["gamma"], r["message"]) for _, r in dm.iterrows()
+               if isinstance(r.get("message"), str) and r["message"]]
+    if refused:
+        lines += ["", "Runs that could not be flown (a margin found from them is none):", ""]
+        lines += [f"- {c}, Gamma {'-' if math.isnan(g) else f'{g:.3g}'}: {m}"
+                  for c, g, m in refused]
     if figures and len(dm):
         from l1hsv.plots import delay_margin_plot
 
