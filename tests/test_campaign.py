@@ -739,3 +739,23 @@ def test_a_folder_that_cannot_be_written_is_refused_by_name(tmp_path, capsys, mo
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "--out" in err[0] and "Permission denied" in err[0], err
     assert list(ro.iterdir()) == [] and blocker.read_text() == "mine"
+
+
+def test_a_file_named_in_a_campaign_is_looked_up_beside_it_only(tmp_path, monkeypatch):
+    """A scenario file missing beside the campaign file but present in the current folder was
+    flown from there: the study depended on where it was started."""
+    from l1hsv.studies import load_campaign
+
+    (tmp_path / "mine.toml").write_text((Path(__file__).parents[1] / "examples" / "scenarios"
+                                         / "speed-step.toml").read_text())
+    sub = tmp_path / "sub"
+    sub.mkdir()
+    text = ('[campaign]\nname = "t"\ncontrollers = ["paper-printed"]\nscenarios = '
+            '["mine.toml"]\nruns = 2\nseed = 1\n')
+    (sub / "c.toml").write_text(text)
+    monkeypatch.chdir(tmp_path)
+    with pytest.raises(ParameterError, match=r"mine\.toml") as exc:
+        load_campaign(sub / "c.toml")
+    assert exc.value.field.startswith("campaign.scenarios")
+    (tmp_path / "c.toml").write_text(text)                 # beside it: found
+    assert load_campaign(tmp_path / "c.toml").scenarios == ("mine.toml",)

@@ -11,9 +11,13 @@ from pathlib import Path
 
 def resolve(name: str, base_dir: str) -> str | Path:
     """A name as given (a shipped autopilot or built-in scenario), or a file relative to the
-    study's file."""
+    study's file: a name that names a file (ending in ``.toml``, or with a folder in it) is
+    always taken there, found or not (one missing beside the study's file had been looked up
+    in the current directory, so the study depended on where it was started)."""
     p = Path(name)
-    if not p.is_absolute() and (Path(base_dir) / p).exists():
+    if p.is_absolute():
+        return p
+    if (Path(base_dir) / p).exists() or p.suffix == ".toml" or len(p.parts) > 1:
         return Path(base_dir) / p
     return name
 
