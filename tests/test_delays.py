@@ -280,6 +280,11 @@ def test_a_delay_margin_campaign_runs_from_its_file(tmp_path, capsys):
             "controllers": ["baseline"], "scenario": "gamma-step", "gammas": [1e3],
             "cadence": 3}})
     assert exc.value.field == "delay_margin.cadence"
+    with pytest.raises(ParameterError, match="same autopilot") as exc:      # two names, one
+        campaign_from_dict({"campaign": {"name": "x"}, "delay_margin": {
+            "controllers": ["paper-l1", "paper-printed"], "scenario": "gamma-step",
+            "gammas": [1e3]}})
+    assert exc.value.field == "delay_margin.controllers"
     with pytest.raises(ParameterError, match="no Monte Carlo part") as exc:
         campaign_from_dict({"campaign": {"name": "x"}, "delay_margin": {
             "controllers": ["baseline"], "scenario": "gamma-step",

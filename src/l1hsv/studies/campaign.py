@@ -417,9 +417,10 @@ def campaign_from_dict(data: Mapping, base_dir=".", source: str = "<mapping>") -
                     None if tf is None else float(tf), atm, per, str(base_dir), dm)
 
 
-def _check_distinct(lists, base_dir) -> None:
+def _check_distinct(lists, base_dir, where: str = "campaign") -> None:
     """Refuse two names of one controller or scenario (an alias, a file spelled two ways): they
-    would fly the same runs twice under two labels."""
+    would fly the same runs twice under two labels. ``lists``: "controllers" and, optionally,
+    "scenarios"; ``where``: the table named in the error."""
     import json
 
     from l1hsv.studies import _inputs
@@ -427,10 +428,10 @@ def _check_distinct(lists, base_dir) -> None:
     for key, what, content in (("controllers", "autopilot", _inputs.autopilot_content),
                                ("scenarios", "scenario", _inputs.scenario_content)):
         seen: dict[str, str] = {}
-        for name in lists[key]:
+        for name in lists.get(key, ()):
             k = json.dumps(content(name, base_dir), sort_keys=True, default=str)
             if k in seen:
-                raise ParameterError(f"campaign.{key}", f"{seen[k]!r} and {name!r} are the same "
+                raise ParameterError(f"{where}.{key}", f"{seen[k]!r} and {name!r} are the same "
                                      f"{what}: its runs would be flown twice")
             seen[k] = name
 

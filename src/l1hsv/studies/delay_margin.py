@@ -322,6 +322,9 @@ def delay_margin_from_dict(t: Mapping, base_dir=".") -> DelayMarginSpec:
 
     # each name loads, before any search runs (as the Monte Carlo part's names)
     _inputs.check_loads(f"{where}.controllers", cs, _inputs.autopilot, base_dir)
+    from l1hsv.studies.campaign import _check_distinct
+
+    _check_distinct({"controllers": cs}, base_dir, where)   # paper-l1 and paper-printed: one
     _inputs.check_loads(f"{where}.scenario", [t["scenario"]], _inputs.scenario, base_dir)
     tf, ff = num("t_final_s", None, 0.0, 1e5), num("final_fraction", 0.1, 0.0, 1.0)
     sc = _inputs.scenario(t["scenario"], base_dir)
