@@ -679,6 +679,14 @@ def test_a_report_without_figures_leaves_none_of_an_earlier_ones(tmp_path, capsy
     text = (out / "report.md").read_text()
     drawn = [n for n in ("settling.png", "bands.png") if (out / n).exists()]
     assert drawn == ["settling.png", "bands.png"] and all(f"({n})" in text for n in drawn)
+    # a table with more draws than the campaign's count ("2 of the campaign's 1" before)
+    from l1hsv.studies import load_campaign, write_report
+
+    other = tmp_path / "other"
+    other.mkdir()
+    small = write_report(load_campaign(f).with_runs(1), RunTable(out / "runs").read(), other,
+                         figures=False).read_text()
+    assert "2 (the campaign's 1, and more flown with a larger --runs) parameter draws" in small
     assert main(["campaign", str(f), "--out", str(out), "--resume", "--no-figures",
                  "--json"]) == 0
     text = (out / "report.md").read_text()
@@ -686,6 +694,7 @@ def test_a_report_without_figures_leaves_none_of_an_earlier_ones(tmp_path, capsy
     with pytest.raises(ParameterError, match="campaign's folder"):   # not its table: said
         RunTable(out).read()
     assert len(RunTable(tmp_path / "empty").read()) == 0         # a table not yet written
+    assert not (tmp_path / "empty").exists()                     # and not created by reading
 
 
 def test_bad_files_refused_at_load_not_at_the_first_draw_or_run(tmp_path):

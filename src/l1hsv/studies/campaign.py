@@ -686,9 +686,8 @@ class RunTable:
     on disk are the runs done (:meth:`done`), which ``--resume`` skips."""
 
     def __init__(self, folder):
-        self.folder = Path(folder)
-        self.folder.mkdir(parents=True, exist_ok=True)
-        self._pending: list[dict] = []
+        self.folder = Path(folder)      # created by the first flush, not by a reader (a
+        self._pending: list[dict] = []  # mistyped path read as empty had been created)
 
     def parts(self) -> list[Path]:
         return sorted(self.folder.glob("part-*.parquet"))
@@ -727,6 +726,7 @@ class RunTable:
         from l1hsv._io import atomic_write
 
         table = pa.Table.from_pandas(pd.DataFrame(self._pending), preserve_index=False)
+        self.folder.mkdir(parents=True, exist_ok=True)
         n = len(self.parts())
         name = f"part-{n:06d}-{time.time_ns():x}.parquet"
         atomic_write(self.folder / name, lambda tmp: pq.write_table(table, tmp))

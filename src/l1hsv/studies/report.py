@@ -154,9 +154,12 @@ def write_report(campaign, df, out_dir, figures: bool = True, dm=None) -> Path:
 
 
 def _monte_carlo_lines(campaign, df, out: Path, figures: bool) -> list[str]:
+    n_draws = df["run"].nunique() if len(df) else 0
+    # a table completed with a larger --runs holds more draws than the campaign's count
+    drawn = (f"{n_draws} of the campaign's {campaign.runs}" if n_draws <= campaign.runs else
+             f"{n_draws} (the campaign's {campaign.runs}, and more flown with a larger --runs)")
     lines = ["",
-             f"{df['run'].nunique() if len(df) else 0} of the campaign's {campaign.runs} "
-             f"parameter draws (seed {campaign.seed}) in the table, {len(df)} runs; "
+             f"{drawn} parameter draws (seed {campaign.seed}) in the table, {len(df)} runs; "
              f"{campaign.modes} mode(s), dt = {campaign.dt_s:g} s, atmosphere "
              f"{campaign.atmosphere}"
              + "".join(f", {k} in {v}" for k, v in campaign.atmospheres.items()) + ".", "",
@@ -187,7 +190,9 @@ def _monte_carlo_lines(campaign, df, out: Path, figures: bool) -> list[str]:
                      f"{r['rate']:.3f} [{r['rate_lo']:.3f}, {r['rate_hi']:.3f}] | "
                      f"{r['smaller_step']} | {r['reached']} | "
                      + " | ".join(pct[m] for m in keys) + " |")
-    sens = sensitivities(df)
+    # the pairs with a correlation defined (an empty table under its heading before)
+    sens = [r for r in sensitivities(df)
+            if not (math.isnan(r["rho_failure"]) and math.isnan(r["rho_settling"]))]
     if sens:
         lines += ["", "## What explains the failures and the spread", "",
                   f"Spearman rank correlation of each dispersed quantity with failure and with "
@@ -204,8 +209,7 @@ def _monte_carlo_lines(campaign, df, out: Path, figures: bool) -> list[str]:
         shown: dict = {}
         for r in sorted(sens, key=lambda r: (r["controller"], r["scenario"], -weight(r))):
             key = (r["controller"], r["scenario"])
-            if (math.isnan(r["rho_failure"]) and math.isnan(r["rho_settling"])) or \
-                    shown.get(key, 0) >= TOP_FACTORS:
+            if shown.get(key, 0) >= TOP_FACTORS:
                 continue
             shown[key] = shown.get(key, 0) + 1
             rf, rs = _f(r["rho_failure"], "{:+.2f}"), _f(r["rho_settling"], "{:+.2f}")
