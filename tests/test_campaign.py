@@ -3,6 +3,7 @@ key, draws that depend on the run's index alone, failures as rows, the same tabl
 of workers, and a resume after SIGKILL that loses and repeats nothing."""
 
 import json
+import math
 import os
 import signal
 import subprocess
@@ -768,3 +769,24 @@ def test_a_file_named_in_a_campaign_is_looked_up_beside_it_only(tmp_path, monkey
     assert exc.value.field.startswith("campaign.scenarios")
     (tmp_path / "c.toml").write_text(text)                 # beside it: found
     assert load_campaign(tmp_path / "c.toml").scenarios == ("mine.toml",)
+
+
+def test_only_an_empty_list_is_refused_as_such(tmp_path):
+    with pytest.raises(ParameterError, match="names no draw") as exc:
+        run_campaign(campaign_from_dict(BASE), tmp_path / "o", only=[])
+    assert exc.value.field == "only" and not (tmp_path / "o").exists()
+
+
+def test_a_half_normal_value_can_be_capped():
+    """mean 0, truncate [0, cap] on a value: refused with a message that contradicted itself
+    ("around the normal's mean (0) with low >= 0, got [0.0, 0.0003]")."""
+    d = BASE | {"dispersions": {"noise_q_rad_s": {"distribution": "normal", "mean": 0.0,
+                                                  "sigma": 1e-4, "truncate": [0.0, 3e-4]}}}
+    c = campaign_from_dict(d)
+    v = [c.with_runs(200).draw(i)["noise_q_rad_s"] for i in range(200)]
+    assert min(v) >= 0.0 and max(v) <= 3e-4
+    for bad in ([0.0, math.inf], [1e-4, 3e-4], [-1e-4, 3e-4]):
+        d["dispersions"]["noise_q_rad_s"]["truncate"] = bad
+        with pytest.raises(ParameterError, match="two finite bounds") as exc:
+            campaign_from_dict(d)
+        assert exc.value.field == "dispersions.noise_q_rad_s.truncate"

@@ -194,13 +194,16 @@ class Dispersion:
         if self.truncate is not None:
             lo, hi = self.truncate
             centre = p.get("mean", 1.0 if self.is_factor else 0.0)
-            ok = (math.isfinite(lo) and math.isfinite(hi) and lo < centre < hi and
+            # a value's normal may start at its mean: a half-normal of mean 0 capped at
+            # [0, high] (refused before, with a message that contradicted itself)
+            around = lo < centre < hi if self.is_factor else lo <= centre < hi
+            ok = (math.isfinite(lo) and math.isfinite(hi) and around and
                   (lo > 0 if self.is_factor else lo >= 0)) and self.distribution == "normal"
             if not ok:
-                raise ParameterError(f"{where}.truncate", f"must be [low, high] around the "
-                                     f"normal's mean ({centre:g}) with low "
-                                     f"{'> 0' if self.is_factor else '>= 0'}, got "
-                                     f"{list(self.truncate)}")
+                rule = (f"low < {centre:g} < high, low > 0" if self.is_factor else
+                        f"low <= the mean ({centre:g}) < high, low >= 0")
+                raise ParameterError(f"{where}.truncate", f"must be two finite bounds "
+                                     f"[low, high] with {rule}, got {list(self.truncate)}")
         if self.distribution == "normal" and not self.is_factor and "mean" not in p:
             raise ParameterError(f"{where}.mean", "a value's normal needs its mean")
         if self.distribution == "normal" and self.is_factor and "mean" in p:
@@ -813,6 +816,10 @@ def run_campaign(campaign: Campaign, out_dir, *, workers: int | None = None,
                                         f"cores), got {workers!r}")
     if scheduler is not None:
         _dask_api(scheduler)
+    if only is not None:
+        only = list(only)
+        if not only:        # it read "draw(s)  are in the table already"
+            raise ParameterError("only", "names no draw: give the draws to fly (e.g. [3, 17])")
 
     out = Path(out_dir)
     if out.exists() and not out.is_dir():
