@@ -65,4 +65,10 @@ def as_log(data):
         return log
     if hasattr(data, "data_vars"):
         return _DatasetLog(data)
+    if not all(hasattr(data, a) for a in ("time", "attrs", "__getitem__", "__contains__")):
+        # None, a dict, a path: an AttributeError from deep inside the metrics before
+        from l1hsv.errors import ParameterError
+
+        raise ParameterError("ds", f"must be a simulation result (SimResult), its log or its "
+                                   f"dataset, got {type(data).__name__}")
     return data

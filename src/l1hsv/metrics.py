@@ -44,6 +44,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import os
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
@@ -341,6 +342,14 @@ def scenario_metrics(ds: Result, scenario: Scenario, **kwargs) -> dict:
     lost in the gamma step). ``kwargs`` go to :func:`step_metrics`. A run longer than the
     scenario (``simulate(..., t_final=...)``) is measured on the scenario lengthened to it, as
     it was flown (:func:`~l1hsv.scenarios.scenario.lengthened`)."""
+    if isinstance(scenario, str | os.PathLike):     # a built-in's name or a TOML path
+        from l1hsv.scenarios import load_scenario
+
+        scenario = load_scenario(scenario)
+    if not all(hasattr(scenario, a) for a in ("event_time_s", "primary", "breakpoints",
+                                               "initial_value", "outer", "name")):
+        raise ParameterError("scenario", f"must be a Scenario, a built-in's name or a TOML "
+                                         f"path, got {type(scenario).__name__}")
     ds = as_log(ds)
     t = _time(ds)
     if t.size and dataclasses.is_dataclass(scenario):

@@ -157,8 +157,15 @@ class AutopilotConfig:
         return {k: PiecewiseConstantLaw(d, self.sample_time_s) for k, d in self.designs.items()}
 
     def replace(self, **changes) -> AutopilotConfig:
+        """A copy with ``changes`` (field names of this class; each checked as at
+        construction)."""
         import dataclasses
 
+        names = [f.name for f in dataclasses.fields(self)]
+        for key in changes:
+            if key not in names:
+                raise ParameterError(key, "is not a field of AutopilotConfig; fields: "
+                                          + ", ".join(names))
         return dataclasses.replace(self, **changes)
 
     def to_dict(self) -> dict:

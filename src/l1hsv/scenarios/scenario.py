@@ -122,7 +122,11 @@ class Scenario:
     def command(self, channel: str, t) -> np.ndarray:
         """The command on ``channel`` at times ``t`` (the later value at a jump)."""
         tb, vb = self.breakpoints(channel)
-        return np.array([_eval_right(tb, vb, float(x)) for x in np.atleast_1d(t)])
+        try:
+            times = np.atleast_1d(np.asarray(t, dtype=float)).ravel()
+        except (TypeError, ValueError):
+            raise ParameterError("t", f"must be a time or times in s, got {t!r:.60}") from None
+        return np.array([_eval_right(tb, vb, float(x)) for x in times])
 
     def event_time_s(self, channel: str | None = None) -> float:
         """First time the command on ``channel`` (default ``primary``) leaves its trim value,

@@ -212,6 +212,15 @@ def _run_batch(batch: list[tuple[int, Prepared]], return_exceptions: bool) -> li
     return out
 
 
+def _case_list(cases) -> list:
+    """The cases as a list; a single case or a number named (``simulate_many(1)`` raised
+    "'int' object is not iterable")."""
+    if isinstance(cases, Case | Mapping | str | bytes) or not isinstance(cases, Iterable):
+        raise ParameterError("cases", f"must be a list (or another iterable) of cases, got "
+                                      f"{type(cases).__name__}")
+    return list(cases)
+
+
 def _check_workers(workers) -> int:
     if workers is None:
         import os
@@ -241,7 +250,7 @@ def simulate_iter(cases: Iterable, workers: int | None = 1, *, lanes: int = LANE
     ones."""
     workers = _check_workers(workers)
     lanes = _count(lanes, "lanes")
-    cases = [_as_case(c, i) for i, c in enumerate(cases)]
+    cases = [_as_case(c, i) for i, c in enumerate(_case_list(cases))]
     return _iterate(cases, workers, lanes, return_exceptions)
 
 
@@ -315,7 +324,7 @@ def simulate_many(cases: Iterable, workers: int | None = 1, *, lanes: int = LANE
     if progress is not None and not callable(progress):       # checked at the call, as the rest
         raise ParameterError("progress", f"must be a function progress(done, total) or None, "
                                          f"got {progress!r:.60}")
-    cases = list(cases)
+    cases = _case_list(cases)
     out: list = [None] * len(cases)
     results = simulate_iter(cases, workers, lanes=lanes, return_exceptions=return_exceptions)
     for n, (i, r) in enumerate(results, 1):

@@ -238,6 +238,9 @@ class SimResult:
         noise, and the design vehicle with its atmosphere): the same numbers."""
         import xarray as xr
 
+        if not isinstance(path, str | os.PathLike):
+            raise ParameterError("path", f"must be a netCDF file's path, got "
+                                         f"{type(path).__name__}")
         if not os.path.isfile(path):
             raise ParameterError("path", f"{os.fspath(path)!r} is not a file (a folder, or "
                                          f"missing)")

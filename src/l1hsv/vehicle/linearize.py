@@ -105,7 +105,28 @@ class LinearModel:
     input_units: tuple[str, ...]
     op: OperatingPoint | None = None
 
+    def __post_init__(self):
+        # shapes and numbers agree (a 2x2 A with a 3-row B was taken; a NaN in A reached
+        # numpy's eig as a LinAlgError)
+        n, m = len(self.states), len(self.inputs)
+        for key, value, shape in (("A", self.A, (n, n)), ("B", self.B, (n, m))):
+            try:
+                arr = np.asarray(value, dtype=float)
+            except (TypeError, ValueError):
+                raise ParameterError(key, f"must be a matrix of numbers, got "
+                                          f"{value!r:.60}") from None
+            if arr.shape != shape:
+                raise ParameterError(key, f"must have shape {shape} ({n} states, {m} inputs), "
+                                          f"got {arr.shape}")
+            if not np.all(np.isfinite(arr)):
+                raise ParameterError(key, "must be finite")
+        if len(self.state_units) != n or len(self.input_units) != m:
+            raise ParameterError("state_units", f"need one unit per state ({n}) and input "
+                                                f"({m}), got {len(self.state_units)} and "
+                                                f"{len(self.input_units)}")
+
     def index(self, name: str) -> int:
+        """The position of the state ``name`` in :attr:`states`."""
         try:
             return self.states.index(name)
         except ValueError:

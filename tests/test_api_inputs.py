@@ -1,0 +1,75 @@
+"""The flat Python API on arguments of the wrong kind: a typed error naming the argument and
+what it takes, never an AttributeError or a numpy error from deep inside (each case was one,
+found by scripting around the API as a user would)."""
+
+import math
+
+import numpy as np
+import pytest
+
+import l1hsv
+from l1hsv.errors import ParameterError
+from l1hsv.scenarios import BUILTIN
+
+
+@pytest.fixture(scope="module")
+def result():
+    return l1hsv.simulate(scenario="speed-step", t_final=60.0, dt=0.004)
+
+
+def test_simulate_many_of_one_number_or_one_case():
+    for cases in (1, None, {"scenario": "speed-step"}, "speed-step"):
+        with pytest.raises(ParameterError, match="must be a list") as exc:
+            l1hsv.simulate_many(cases)
+        assert exc.value.field == "cases"
+
+
+@pytest.mark.parametrize("ds", [None, {}, "run.nc", 3.0])
+def test_scenario_metrics_of_what_is_no_result(ds):
+    with pytest.raises(ParameterError, match="simulation result") as exc:
+        l1hsv.scenario_metrics(ds, BUILTIN["speed-step"])
+    assert exc.value.field == "ds"
+
+
+def test_scenario_metrics_takes_a_scenario_by_name_and_refuses_other_things(result):
+    by_name = l1hsv.scenario_metrics(result, "speed-step")
+    assert by_name == l1hsv.scenario_metrics(result, BUILTIN["speed-step"])
+    with pytest.raises(ParameterError, match="must be a Scenario") as exc:
+        l1hsv.scenario_metrics(result, 7)
+    assert exc.value.field == "scenario"
+
+
+def test_an_autopilots_replace_names_an_unknown_field():
+    with pytest.raises(ParameterError, match="not a field of AutopilotConfig") as exc:
+        l1hsv.load_autopilot("paper-l1").replace(foo=1)
+    assert exc.value.field == "foo"
+
+
+def test_a_scenarios_command_at_times_that_are_no_numbers():
+    sc = BUILTIN["speed-step"]
+    with pytest.raises(ParameterError, match="time") as exc:
+        sc.command("speed", "x")
+    assert exc.value.field == "t"
+    assert sc.command("speed", [0.0, 60.0]).tolist() == [2400.0, 2500.0]
+
+
+def test_from_netcdf_of_what_is_no_path():
+    with pytest.raises(ParameterError, match="netCDF file's path") as exc:
+        l1hsv.SimResult.from_netcdf(1)
+    assert exc.value.field == "path"
+
+
+def test_a_linear_model_of_matrices_that_do_not_agree():
+    from l1hsv.vehicle.linearize import LinearModel
+
+    states, units = ("a", "b"), ("m", "m/s")
+    with pytest.raises(ParameterError, match=r"shape \(2, 1\)") as exc:
+        LinearModel(np.zeros((2, 2)), np.zeros((3, 1)), states, units, ("u",), ("N",))
+    assert exc.value.field == "B"
+    with pytest.raises(ParameterError, match="finite") as exc:
+        LinearModel(np.array([[math.nan, 0.0], [0.0, 1.0]]), np.zeros((2, 1)), states, units,
+                    ("u",), ("N",))
+    assert exc.value.field == "A"
+    ok = LinearModel(np.array([[0.0, 1.0], [-4.0, -0.4]]), np.zeros((2, 1)), states, units,
+                     ("u",), ("N",))
+    assert ok.modes()[0].frequency_hz == pytest.approx(2.0 / (2 * math.pi))
