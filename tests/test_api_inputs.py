@@ -73,3 +73,50 @@ def test_a_linear_model_of_matrices_that_do_not_agree():
     ok = LinearModel(np.array([[0.0, 1.0], [-4.0, -0.4]]), np.zeros((2, 1)), states, units,
                      ("u",), ("N",))
     assert ok.modes()[0].frequency_hz == pytest.approx(2.0 / (2 * math.pi))
+
+
+def test_writing_a_result_where_it_cannot_be_written(result, tmp_path):
+    """A folder as the path, a path under a file: a typed error naming the user's path (a raw
+    IsADirectoryError named the temporary file beside it)."""
+    blocker = tmp_path / "file.txt"
+    blocker.write_text("mine")
+    for write in (result.to_netcdf, result.to_csv):
+        with pytest.raises(ParameterError, match="is a folder, not a file") as exc:
+            write(tmp_path)
+        assert exc.value.field == "path"
+        with pytest.raises(ParameterError, match="a file, not a folder") as exc:
+            write(blocker / "run.nc")
+        assert exc.value.field == "path" and blocker.read_text() == "mine"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["file.txt"]     # no temporary left
+
+
+def test_result_files_are_named_inside_their_folder(result, tmp_path):
+    """A stem of "../escape" wrote beside the folder; "" wrote hidden files ".nc", ".csv"."""
+    from l1hsv.plots import plot_scenario
+    from l1hsv.report import save_dataset
+
+    out = tmp_path / "out"
+    for stem in ("../escape", "", ".hidden"):
+        with pytest.raises(ParameterError) as exc:
+            save_dataset(result, out, stem)
+        assert exc.value.field == "stem"
+        with pytest.raises(ParameterError) as exc:
+            plot_scenario(result.dataset, BUILTIN["speed-step"], out, stem=stem)
+        assert exc.value.field == "stem"
+    assert list(tmp_path.iterdir()) == []
+    assert [p.name for p in save_dataset(result, out, "run")] == ["run.nc", "run.csv"]
+
+
+def test_calibrate_write_names_its_option(tmp_path, capsys):
+    from l1hsv.cli import main
+    from l1hsv.vehicle.calibrate import write_params
+    from l1hsv.vehicle.params import paper_params
+
+    blocker = tmp_path / "file.txt"
+    blocker.write_text("mine")
+    with pytest.raises(ParameterError, match="a file, not a folder") as exc:
+        write_params(paper_params(), blocker / "p.toml")
+    assert exc.value.field == "path"
+    assert main(["calibrate", "--write", str(blocker / "p.toml")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "--write: " in err[-1] and "a file, not a folder" in err[-1], err

@@ -56,6 +56,37 @@ def atomic_write(path: str | Path, write: Callable[[str], object]) -> Path:
     return path
 
 
+def unwritable(path: str | Path, exc: OSError | None = None) -> str:
+    """Why a file cannot be written at ``path``, in words that name the user's path (a folder
+    of that name, a file where a folder should be, the system's reason), not the temporary
+    file beside it."""
+    path = Path(path)
+    if path.is_dir():
+        return f"{str(path)!r} is a folder, not a file"
+    for parent in path.parents:
+        if parent.exists():
+            if not parent.is_dir():
+                return f"{str(path)!r} is under {str(parent)!r}, a file, not a folder"
+            break
+    reason = (exc.strerror or str(exc)) if exc is not None else "cannot be written"
+    return f"cannot write {str(path)!r}: {reason}"
+
+
+def write_file(write: Callable[[Path], object], path: str | Path, key: str = "path"):
+    """``write(path)`` for a file the user named, its failures as a
+    :class:`~l1hsv.errors.ParameterError` naming ``key`` (a raw IsADirectoryError named the
+    temporary file beside the path)."""
+    from l1hsv.errors import ParameterError
+
+    path = Path(path)
+    if path.is_dir():
+        raise ParameterError(key, unwritable(path))
+    try:
+        return write(path)
+    except OSError as exc:
+        raise ParameterError(key, unwritable(path, exc)) from None
+
+
 def remove_partial(path: str | Path) -> None:
     """Remove the temporary files :func:`atomic_write` leaves beside ``path`` when its writer is
     killed mid-write (e.g. a dead worker process); ``path`` itself is untouched."""

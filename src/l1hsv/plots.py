@@ -162,10 +162,13 @@ def render(data: FigureData, out_dir, *, stem: str | None = None,
     if bad or not formats:
         raise ParameterError("formats", f"must be a non-empty selection of 'png' and 'pdf', got "
                              f"{formats!r}")
+    from l1hsv._io import check_stem, write_file
+
+    stem = check_stem(data.scenario if stem is None else stem, "stem")   # never outside, hidden
     out_dir = Path(out_dir)
-    out_dir.mkdir(parents=True, exist_ok=True)
     fig = draw(data)
-    return [_savefig_atomic(fig, out_dir / f"{stem or data.scenario}.{ext}") for ext in formats]
+    return [write_file(lambda p: _savefig_atomic(fig, p), out_dir / f"{stem}.{ext}", "out_dir")
+            for ext in formats]
 
 
 def draw(data: FigureData) -> Figure:

@@ -47,11 +47,14 @@ def save_dataset(ds, out_dir, stem: str, csv: bool = True) -> tuple[Path, ...]:
     :func:`l1hsv._io.write_netcdf`), and, with ``csv``,
     ``<stem>.csv`` (the variables along ``time`` only, one column each named ``<name>_<unit>``,
     e.g. ``gamma_rad``, ``V_m_s``, ``M_a_N_m``; first column ``time_s``). Returns the paths."""
+    from l1hsv._io import check_stem, write_file
+
     out_dir = Path(out_dir)
-    nc = write_netcdf(ds, out_dir / f"{stem}.nc")
+    stem = check_stem(stem, "stem")       # never outside out_dir ("../escape"), never hidden
+    nc = write_file(lambda p: write_netcdf(ds, p), out_dir / f"{stem}.nc", "out_dir")
     if not csv:
         return (nc,)
-    return nc, write_csv(ds, out_dir / f"{stem}.csv")
+    return nc, write_file(lambda p: write_csv(ds, p), out_dir / f"{stem}.csv", "out_dir")
 
 
 def _fmt(value) -> str:

@@ -190,7 +190,10 @@ def run_calibrate(args) -> int:
     if args.write is not None and not args.write.strip():
         raise ParameterError("--write", f"must name a file, got {args.write!r}")
     result = calibrate()
-    path = write_params(result.params, args.write) if args.write else None
+    try:
+        path = write_params(result.params, args.write) if args.write else None
+    except ParameterError as exc:           # the option's name, not the keyword's
+        raise ParameterError("--write", exc.message) from None
     if args.json:
         _common.print_json({
             "fitted": {k: getattr(result.params, k) for k in FREE},

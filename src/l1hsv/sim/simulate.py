@@ -221,15 +221,15 @@ class SimResult:
     def to_netcdf(self, path):
         """Write the dataset as netCDF4 (atomically; from the log, no dataset built); returns
         the path."""
-        from l1hsv._io import write_netcdf
+        from l1hsv._io import write_file, write_netcdf
 
-        return write_netcdf(self, path)
+        return write_file(lambda p: write_netcdf(self, p), path)
 
     def to_csv(self, path):
         """Write the time series as CSV with units in the column names; returns the path."""
-        from l1hsv._io import write_csv
+        from l1hsv._io import write_csv, write_file
 
-        return write_csv(self, path)
+        return write_file(lambda p: write_csv(self, p), path)
 
     @classmethod
     def from_netcdf(cls, path) -> SimResult:

@@ -277,12 +277,11 @@ def write_params(params: VehicleParams, path) -> Path:
         lines += [f"[{name}]", f"value = {value_s}", f"unit = {_toml_str(row['unit'])}",
                   f"provenance = {_toml_str(row['provenance'])}", ""]
     text = "\n".join(lines)
-    from l1hsv._io import atomic_write
+    from l1hsv._io import atomic_write, write_file
 
-    try:    # atomic: never a half-written parameter file
-        return atomic_write(path, lambda p: Path(p).write_text(text))
-    except OSError as exc:
-        raise CalibrationError(f"cannot write {str(path)!r}: {exc.strerror}") from exc
+    # atomic: never a half-written parameter file; a path under a file or a folder of that
+    # name said so ("cannot write 'x.py/p.toml': File exists" before)
+    return write_file(lambda p: atomic_write(p, lambda t: Path(t).write_text(text)), path)
 
 
 def _toml_str(s: str) -> str:
