@@ -632,3 +632,9 @@ def test_the_run_limits_are_checked_by_name(key, value):
     t_final ("more than max_steps = -1")."""
     with pytest.raises(ParameterError, match=key):
         simulate(scenario=BUILTIN["speed-step"], t_final=1.0, **{key: value})
+
+
+def test_a_log_spacing_longer_than_the_run_is_recorded_as_flown():
+    r = simulate(scenario=BUILTIN["speed-step"], t_final=55.0, dt=0.004, log_dt=1000.0)
+    assert r.log.time.tolist() == [0.0, pytest.approx(55.0)]
+    assert r.log.attrs["log_dt_s"] == pytest.approx(55.0)

@@ -707,7 +707,9 @@ def prepare(vehicle: Vehicle | None = None, autopilot: AutopilotConfig | str | N
     notice_compile(pk.code, (E._bound_deriv(pk.code), E.runner(pk.code)),
                    structure_label(vehicle.n_modes, autopilot))
     fastest = _start_check(pk, dt)
-    log_every = int(max(1, round(log_dt / dt)))    # the log's spacing: whole steps
+    # the log's spacing: whole steps, at most the run (a log_dt beyond it logs its two ends,
+    # and log_dt_s said 1000 s for a 55 s run)
+    log_every = int(max(1, min(round(log_dt / dt), round(t_final / dt))))
     return Prepared(vehicle, autopilot, scenario, design_vehicle, op, lin, gains, pk, fastest,
                     float(dt), log_every * float(dt), round(t_final / dt), log_every,
                     offsets, delays, noise, noise_seed,
