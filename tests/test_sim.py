@@ -638,3 +638,20 @@ def test_a_log_spacing_longer_than_the_run_is_recorded_as_flown():
     r = simulate(scenario=BUILTIN["speed-step"], t_final=55.0, dt=0.004, log_dt=1000.0)
     assert r.log.time.tolist() == [0.0, pytest.approx(55.0)]
     assert r.log.attrs["log_dt_s"] == pytest.approx(55.0)
+
+
+def test_a_run_written_by_another_version_is_run_again_with_a_warning():
+    import warnings
+
+    import l1hsv
+    from l1hsv.sim.simulate import rerun
+
+    r = simulate(scenario="speed-step", t_final=5.0)
+    attrs = dict(r.dataset.attrs)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")                      # this version's own: no warning
+        same = rerun(attrs)
+    attrs["l1hsv_version"] = "9.9.9"
+    with pytest.warns(UserWarning, match=f"l1hsv 9.9.9.*again with {l1hsv.__version__}"):
+        other = rerun(attrs)
+    np.testing.assert_array_equal(other.log["V"], same.log["V"])
