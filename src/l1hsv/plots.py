@@ -118,13 +118,18 @@ class FigureData:
     message: str = ""
     flex_frequency_hz: float = DEFAULT_FLEX_FREQUENCY_HZ
     zoom_s: tuple[float, float] = (0.0, 5.0)
+    #: what flew it: autopilot (and law), modes, atmosphere ("" if the result does not say)
+    flown_by: str = ""
 
 
 def figure_data(ds: xr.Dataset, scenario: Scenario,
-                zoom: tuple[float, float] | None = None) -> FigureData:
+                zoom: tuple[float, float] | None = None,
+                autopilot: str | None = None) -> FigureData:
     """The :class:`FigureData` of a result ``ds`` of ``scenario``. ``zoom`` is the zoom panel's
     time window [s] (default :func:`zoom_window` after the scenario's event, or after the run's
-    start when the event is not inside the run)."""
+    start when the event is not inside the run); ``autopilot``: its name, shown with the law,
+    the modes and the atmosphere the result records (side by side, the printed and the
+    corrected autopilot's figures had differed only in their file names)."""
     if "time" not in ds.coords:
         raise ParameterError("ds.time", "the result has no 'time' coordinate")
     t = np.asarray(ds["time"].values, float)
@@ -135,7 +140,15 @@ def figure_data(ds: xr.Dataset, scenario: Scenario,
         zoom = zoom_window(ds, t_step)
     names = {n for panel in PANELS for n in panel[:2] if n is not None}
     names |= {f"{panel[0]}_reference" for panel in PANELS}    # the L1 reference, where logged
+    a = ds.attrs
+    law = f"{a['controller']} law" if "controller" in a else ""
+    flown = ", ".join(x for x in (
+        f"autopilot {autopilot}" + (f" ({law})" if law else "") if autopilot else law,
+        f"{a['n_modes']} mode(s)" if "n_modes" in a else "",
+        f"atmosphere {str(a['atmosphere']).split('(')[0].strip()}" if "atmosphere" in a
+        else "") if x)
     return FigureData(
+        flown_by=flown,
         time_s=t, series={n: np.asarray(ds[n].values, float) for n in sorted(names) if n in ds},
         scenario=scenario.name, title=scenario.description or scenario.name,
         status=str(ds.attrs.get("status", "ok")), message=str(ds.attrs.get("message", "")),
@@ -245,7 +258,8 @@ def draw(data: FigureData) -> Figure:
     lines = textwrap.wrap(data.message, width=72)
     if len(lines) > 8:
         lines = [*lines[:7], textwrap.shorten(" ".join(lines[7:]), width=72, placeholder=" ...")]
-    axes[9].text(0.0, 0.95, f"scenario: {data.scenario}\nstatus: {data.status}\n"
+    flown = f"{data.flown_by}\n" if data.flown_by else ""
+    axes[9].text(0.0, 0.95, f"scenario: {data.scenario}\n{flown}status: {data.status}\n"
                  + "\n".join(lines) + "\nsolid: response, dashed: command, dotted: the "
                  "loop's L1 reference system",
                  va="top", transform=axes[9].transAxes, fontsize=8)

@@ -165,3 +165,16 @@ def test_the_delay_margin_figure_when_every_point_fails_without_delay(tmp_path):
                        "analytic_pitch_margin_s": [math.nan, math.nan]})
     path = delay_margin_plot(dm, tmp_path / "dm.png", 2.0)
     assert path.stat().st_size > 1000
+
+
+def test_a_figure_says_what_flew_it():
+    """Side by side, the printed and the corrected autopilot's figures differed only in their
+    file names: the info box names the autopilot, its law, the modes and the atmosphere."""
+    import l1hsv
+    from l1hsv.plots import figure_data
+    from l1hsv.scenarios import BUILTIN
+
+    r = l1hsv.simulate(scenario="speed-step", t_final=5.0, autopilot="mrac")
+    d = figure_data(r.dataset, BUILTIN["speed-step"], autopilot="mrac")
+    assert d.flown_by == "autopilot mrac (mrac law), 1 mode(s), atmosphere us76"
+    assert figure_data(r.dataset, BUILTIN["speed-step"]).flown_by.startswith("mrac law, 1 mode")

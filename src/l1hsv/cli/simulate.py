@@ -96,7 +96,9 @@ def _run_one(scenario, args, autopilot, folder, stem=None, atmosphere=None, labe
     if not args.no_figures:
         from l1hsv.plots import figure_data, render  # matplotlib only inside render
 
-        figure_files = render(figure_data(result.dataset, scenario), folder.stage, stem=stem)
+        figure_files = render(figure_data(result.dataset, scenario,
+                                          autopilot=label or args.autopilot or "paper-l1"),
+                              folder.stage, stem=stem)
     data_files = [folder.final(f) for f in data_files]
     figure_files = [folder.final(f) for f in figure_files]
     log = result.log
