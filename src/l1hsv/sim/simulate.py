@@ -254,6 +254,8 @@ class SimResult:
         return rerun(attrs)
 
     def summary(self) -> dict[str, Any]:
+        """The run's outcome, JSON-ready: scenario, status, cause, failure time and state, the
+        stiff time, the message, the compiled loop's wall time and real-time factor."""
         return {"scenario": self.log.attrs.get("scenario"), "status": str(self.status),
                 "cause": None if self.cause is None else str(self.cause),
                 "t_fail_s": self.t_fail_s, "failed_state": self.failed_state,
@@ -562,7 +564,11 @@ def simulate(vehicle: Vehicle | None = None, autopilot: AutopilotConfig | str | 
     "altitude"), ``t_final_s`` and ``breakpoints(channel)`` for the channels "gamma" [rad],
     "speed" [m/s], "altitude" [m] (see :mod:`l1hsv.scenarios`). ``atmosphere``: "us76", "frozen"
     (held at the scenario's start altitude) or an :class:`~l1hsv.vehicle.atmosphere.Atmosphere`;
-    default: the vehicle's own. ``log_dt`` [s] is rounded to a whole number of steps (the
+    default: the vehicle's own. ``dt`` [s]: the fixed RK4 step, in (0, 0.02] and checked
+    against the closed loop at the start (a step too long is refused with the longest safe
+    one); ``t_final`` [s]: the run's length, at least ``dt`` (default the scenario's
+    ``t_final_s``; longer flies the scenario lengthened). ``log_dt`` [s], at least ``dt``, is
+    rounded to a whole number of steps (the
     result's ``log_dt_s`` is the spacing used: 0.021 s for 0.02 s at dt = 3 ms); the run takes
     ``round(t_final / dt)`` steps and ends at the step nearest ``t_final`` (its ``t_final_s``:
     20.001 s for 20 s at dt = 3 ms).

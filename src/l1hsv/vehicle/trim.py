@@ -114,9 +114,12 @@ def trim(vehicle: Vehicle | None = None, speed_m_s: float = PAPER_SPEED_M_S,
          altitude_ft: float | None = None, guess: OperatingPoint | None = None) -> OperatingPoint:
     """Trim ``vehicle`` (default: the paper's) at a speed, altitude and flight-path angle.
 
-    Give the altitude in metres or feet (default 85,000 ft). Raises :class:`TrimError` with
-    diagnostics when the solver fails or the solution leaves the aerodynamic model's validity
-    range or needs negative thrust.
+    ``speed_m_s`` [m/s] > 0; the altitude in metres or feet (default 85,000 ft), inside the
+    atmosphere table; ``gamma_rad`` [rad] strictly within +-30 deg (:data:`GAMMA_LIMIT_RAD`);
+    ``guess``: a trim of the same vehicle (same mode count) near the point, the solver's start
+    (default: the beam's static sag, mid-range alpha and delta_e). Raises :class:`TrimError`
+    with diagnostics when the solver fails or the solution leaves the aerodynamic model's
+    validity range or needs negative thrust.
     """
     if vehicle is not None and not isinstance(vehicle, Vehicle):
         raise ParameterError("vehicle", f"must be a Vehicle (e.g. Vehicle.paper()) or None, got "
