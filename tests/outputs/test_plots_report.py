@@ -146,8 +146,10 @@ def test_a_long_status_message_is_wrapped_inside_its_panel():
     texts = [t.get_text() for ax in fig.axes for t in ax.texts if "status:" in t.get_text()]
     assert len(texts) == 1
     lines = texts[0].splitlines()
-    assert max(len(ln) for ln in lines) <= 80 and lines[2].startswith("diverged at t = 2.65 s")
-    assert len(lines) <= 2 + 8 + 1 and lines[-2].endswith("...")
+    i = next(k for k, ln in enumerate(lines) if ln.startswith("status:"))
+    body = lines[i + 1:-1]                   # the message, before the legend's line
+    assert max(len(ln) for ln in lines) <= 80 and body[0].startswith("diverged at t = 2.65 s")
+    assert len(body) <= 8 and body[-1].endswith("...")
 
 
 def test_the_delay_margin_figure_when_every_point_fails_without_delay(tmp_path):
