@@ -222,3 +222,29 @@ def test_a_run_that_diverged_before_its_command_changed_says_so(tmp_path, capsys
     out = capsys.readouterr().out
     assert "diverged before the command changed at 50 s" in out, out
     assert "no command change" not in out
+
+
+def test_a_loop_unstable_at_any_step_is_not_blamed_on_its_step(tmp_path, capsys):
+    """A run that diverges after the step check marked it is flown again at half the step.
+    That run merely diverging later (a growing mode of the loop does at any step) counted as
+    surviving: a servo of 40 rad/s, unstable in analyze (+10.2 +- 36.4j), was blamed on --dt
+    0.002 and then on each step advised in turn. It must not diverge at all to acquit the
+    loop. The step's own failure is still found (the flight-path step at 4 ms in the frozen
+    atmosphere: diverges at 56.9 s, flies at 2 ms)."""
+    shipped = Path(__file__).resolve().parents[1] / "src" / "l1hsv" / "autopilot" / "data"
+    text = (shipped / "paper_corrected.toml").read_text()
+    text = text.replace('file = "paper_corrected_l1.toml"',
+                        'file = "package:paper_corrected_l1.toml"')
+    text = text.replace("omega_rad_s = 100.0", "omega_rad_s = 40.0")
+    slow = tmp_path / "slow_servo.toml"
+    slow.write_text(text)
+    assert main(["simulate", "gamma-step", "--autopilot", str(slow), "--t-final", "40",
+                 "--atmosphere", "frozen", "--no-figures", "--out", str(tmp_path / "a"),
+                 "--json"]) == 1
+    d = json.loads(capsys.readouterr().out)
+    assert d["status"] == "diverged" and d["survives_at_dt_checked"] is False
+    assert "diverges as well: most likely the closed loop itself" in d["message"]
+    assert main(["simulate", "gamma-step", "--atmosphere", "frozen", "--dt", "0.004",
+                 "--t-final", "100", "--no-figures", "--out", str(tmp_path / "b")]) == 2
+    err = capsys.readouterr().err
+    assert "--dt: 0.004 s is too long for this closed loop" in err and "at --dt 0.002" in err

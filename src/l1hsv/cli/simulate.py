@@ -114,7 +114,10 @@ def _run_one(scenario, args, autopilot, folder, stem=None, atmosphere=None, labe
                              t_final=min(scenario.t_final_s if args.t_final is None
                                          else args.t_final, 1.2 * result.t_fail_s + 10.0),
                              **limit)
-        halved = again.t_fail_s is None or again.t_fail_s > 1.1 * result.t_fail_s
+        # it survives only if it does not diverge at all in its window: diverging later is
+        # what a growing mode of the loop itself does at any step (a loop made unstable by a
+        # slow servo was blamed on its step, and at each step the next one was advised)
+        halved = again.t_fail_s is None
         if not halved:
             result.message += (f"; at dt = {dt_check:g} s it diverges as well: most likely the "
                                f"closed loop itself, not the step (a run at a shorter step "
