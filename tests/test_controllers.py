@@ -127,3 +127,22 @@ def test_the_piecewise_law_needs_a_step_that_divides_its_period():
     with pytest.raises(ParameterError, match="divide"):
         simulate(autopilot="paper-l1-piecewise", scenario=BUILTIN["speed-step"], dt=1.5e-3,
                  t_final=10.0)
+
+
+@pytest.mark.parametrize("change, key", [({"thrust_max_N": 5000.0}, "limits.thrust_max_N"),
+                                         ({"thrust_min_N": 2e4}, "limits.thrust_min_N"),
+                                         ({"delta_e_max_rad": 0.1}, "limits.delta_e_max_deg")])
+def test_a_trim_outside_the_autopilots_limits_is_refused(change, key):
+    """A thrust limit of 5000 N against 11,200 N at trim was flown (the speed fell 170 m/s,
+    'ok') and analysed (the pinned speed loop with infinite margins), nothing said."""
+    from l1hsv.autopilot.config import load_autopilot
+    from l1hsv.errors import ParameterError
+    from l1hsv.sim.analysis import analyze
+    from l1hsv.sim.simulate import simulate
+
+    ap = load_autopilot("paper-corrected").replace(**change)
+    with pytest.raises(ParameterError, match="would start saturated") as exc:
+        simulate(autopilot=ap, scenario="speed-step", t_final=5.0)
+    assert exc.value.field == key
+    with pytest.raises(ParameterError, match="would start saturated"):
+        analyze(autopilot=ap)

@@ -33,7 +33,7 @@ from typing import Any
 import numpy as np
 
 from l1hsv.autopilot.config import AutopilotConfig
-from l1hsv.errors import DesignError
+from l1hsv.errors import DesignError, ParameterError
 from l1hsv.vehicle.linearize import LinearModel, linearize
 from l1hsv.vehicle.trim import OperatingPoint
 
@@ -86,7 +86,26 @@ def _scalar_loop(name, design, a_p, b_p, states, command, cfg):
 
 def synthesize(config: AutopilotConfig, op: OperatingPoint,
                lm: LinearModel | None = None) -> AutopilotGains:
-    """Loop gains from the linearisation about ``op`` (computed if ``lm`` is not given)."""
+    """Loop gains from the linearisation about ``op`` (computed if ``lm`` is not given). A trim
+    outside the autopilot's own limits (its thrust beyond [thrust_min_N, thrust_max_N], its
+    elevator beyond delta_e_max) is refused, naming the limit: the loops would start
+    saturated (a 5000 N limit against 11,200 N at trim was flown with the speed falling
+    170 m/s, and analyze showed the pinned speed loop with infinite margins)."""
+    import math
+
+    from l1hsv.vehicle.kernel import DE
+
+    thrust, de = float(op.u[0]), float(op.x[DE])       # u = [T, M_a]
+    if not config.thrust_min_N <= thrust <= config.thrust_max_N:
+        key = "thrust_max_N" if thrust > config.thrust_max_N else "thrust_min_N"
+        raise ParameterError(f"limits.{key}", f"the trim needs T = {thrust:.5g} N, outside the "
+                             f"autopilot's [{config.thrust_min_N:g}, {config.thrust_max_N:g}] N: "
+                             f"the speed loop would start saturated")
+    if not abs(de) <= config.delta_e_max_rad:
+        raise ParameterError("limits.delta_e_max_deg", f"the trim needs delta_e = "
+                             f"{math.degrees(de):.4g} deg, beyond the autopilot's "
+                             f"+-{math.degrees(config.delta_e_max_rad):g} deg: the pitch loop "
+                             f"would start saturated")
     lm = lm or linearize(op)
     A, B = lm.A, lm.B
     ix = lm.index
