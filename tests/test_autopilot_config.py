@@ -119,3 +119,27 @@ def test_the_piecewise_law_on_designs_it_cannot_take_is_refused_at_load_naming_t
     with pytest.raises(ParameterError, match="l1-piecewise law on the gamma loop") as exc:
         load_autopilot(ap)
     assert exc.value.field == "designs.gamma.predictor_gain"
+
+
+def test_errors_in_ones_own_file_name_it_and_a_copy_is_told_how_to_name_its_designs(tmp_path):
+    """A copy of a shipped autopilot names its design file bare ("paper_l1.toml"): read beside
+    the copy, it is missing; the error now says how to name the package's own. Errors of
+    values in one's own file named the key only ("servo.zeta: must be a number")."""
+    from pathlib import Path
+
+    from l1hsv.autopilot.config import load_autopilot
+    from l1hsv.errors import ParameterError
+
+    shipped = Path(__file__).resolve().parents[1] / "src" / "l1hsv" / "autopilot" / "data"
+    copy = tmp_path / "mine.toml"
+    copy.write_text((shipped / "paper_autopilot.toml").read_text())
+    with pytest.raises(ParameterError, match=r'file = "package:paper_l1\.toml"') as exc:
+        load_autopilot(copy)
+    assert exc.value.field == "designs.file" and str(copy) in exc.value.message
+    text = copy.read_text().replace('file = "paper_l1.toml"', 'file = "package:paper_l1.toml"')
+    copy.write_text(text.replace("zeta = 0.7", 'zeta = "0.7"'))
+    with pytest.raises(ParameterError, match="must be a number") as exc:
+        load_autopilot(copy)
+    assert exc.value.field == "servo.zeta" and f"(in {copy})" in exc.value.message
+    copy.write_text(text)
+    assert load_autopilot(copy).designs == load_autopilot("paper-l1").designs

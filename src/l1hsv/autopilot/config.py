@@ -210,6 +210,19 @@ def load_autopilot(path: str | Path | None = None) -> AutopilotConfig:
         data = read_toml_file(path, "autopilot file", "autopilot")
         base = path.parent
         source = str(path)
+    if base is None:                  # a shipped file
+        return _from_data(data, base, source, law)
+    try:
+        return _from_data(data, base, source, law)
+    except (ParameterError, DesignError) as exc:    # one's own file: named in every error
+        if source in exc.message:
+            raise
+        raise type(exc)(exc.field, f"{exc.message} (in {source})") from None
+
+
+def _from_data(data: dict, base: Path | None, source: str, law: str | None) -> AutopilotConfig:
+    """The configuration of an autopilot file's ``data`` (``base``: its folder, None for a
+    shipped one; ``source``: its name in errors; ``law``: a shipped name's law)."""
     for section in data:
         if section not in _SCHEMA and section not in _OPTIONAL:
             raise ParameterError(section, f"unknown section in {source}; known: "
@@ -267,8 +280,12 @@ def load_autopilot(path: str | Path | None = None) -> AutopilotConfig:
         except ParameterError as exc:        # the design file named, and its key in it
             where = "" if exc.field == "path" else f"{exc.field}: "
             at = "" if str(dpath) == design_file else f" ({dpath})"
+            # a copy of a shipped autopilot names its design file bare: say how to name it
+            hint = (f" (the package's own: file = \"{PACKAGE_PREFIX}{dpath.name}\")"
+                    if exc.field == "path" and dpath.name in SHIPPED_DESIGNS
+                    and not dpath.exists() else "")
             raise type(exc)("designs.file", f"{design_file!r}{at}: {where}"
-                                            f"{exc.message}") from None
+                                            f"{exc.message}{hint}") from None
     try:
         return _config(values, designs, controller, ts, sf, prov, prov_filter)
     except ParameterError as exc:         # the file's own key and value, not the field's
