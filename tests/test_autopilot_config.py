@@ -143,3 +143,20 @@ def test_errors_in_ones_own_file_name_it_and_a_copy_is_told_how_to_name_its_desi
     assert exc.value.field == "servo.zeta" and f"(in {copy})" in exc.value.message
     copy.write_text(text)
     assert load_autopilot(copy).designs == load_autopilot("paper-l1").designs
+
+
+def test_a_design_file_with_a_loop_the_cascade_has_not_is_refused(tmp_path):
+    from pathlib import Path
+
+    from l1hsv.autopilot.config import load_autopilot
+    from l1hsv.errors import ParameterError
+
+    shipped = Path(__file__).resolve().parents[1] / "src" / "l1hsv" / "autopilot" / "data"
+    designs = (shipped / "paper_l1.toml").read_text()
+    gamma = designs[designs.index("[gamma]"):designs.index("[velocity]")]
+    (tmp_path / "d.toml").write_text(designs + "\n" + gamma.replace("[gamma", "[gamma2"))
+    (tmp_path / "a.toml").write_text((shipped / "paper_autopilot.toml").read_text().replace(
+        'file = "paper_l1.toml"', 'file = "d.toml"'))
+    with pytest.raises(ParameterError, match="gamma2 that the cascade has no loop for") as exc:
+        load_autopilot(tmp_path / "a.toml")
+    assert exc.value.field == "designs.file"

@@ -286,6 +286,11 @@ def _from_data(data: dict, base: Path | None, source: str, law: str | None) -> A
                     and not dpath.exists() else "")
             raise type(exc)("designs.file", f"{design_file!r}{at}: {where}"
                                             f"{exc.message}{hint}") from None
+    extra = [k for k in designs if k not in LOOPS]
+    if extra:       # a [gamma2] table was loaded and then ignored, nothing said
+        raise ParameterError("designs.file", f"{design_file!r} has loop table(s) "
+                             f"{', '.join(extra)} that the cascade has no loop for; its loops: "
+                             f"{', '.join(LOOPS)}")
     try:
         return _config(values, designs, controller, ts, sf, prov, prov_filter)
     except ParameterError as exc:         # the file's own key and value, not the field's
