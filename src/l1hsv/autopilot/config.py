@@ -231,7 +231,9 @@ def _from_data(data: dict, base: Path | None, source: str, law: str | None) -> A
     prov_filter = None
     if sf is not None:
         if not isinstance(sf, dict) or not isinstance(sf.get("provenance"), str):
-            raise ParameterError("structural_filters.provenance", f"missing in {source}")
+            raise ParameterError("structural_filters.provenance", f"missing in {source}: every "
+                                 f"section says where its values come from (a string: "
+                                 f"'paper ...' or 'chosen: why')")
         prov_filter = sf["provenance"]
     controller, ts = _controller(data.get("controller", {}), source)
     if law is not None:
@@ -247,7 +249,9 @@ def _from_data(data: dict, base: Path | None, source: str, law: str | None) -> A
             if key not in keys and key != "provenance":
                 raise ParameterError(f"{section}.{key}", f"unknown key in {source}")
         if not isinstance(table.get("provenance"), str):
-            raise ParameterError(f"{section}.provenance", f"missing in {source}")
+            raise ParameterError(f"{section}.provenance", f"missing in {source}: every "
+                                 f"section says where its values come from (a string: "
+                                 f"'paper ...' or 'chosen: why')")
         prov[section] = table["provenance"]
         for key, typ in keys.items():
             if key not in table:
