@@ -166,3 +166,55 @@ def test_parameters_valid_alone_but_beyond_a_float_together_are_named(length):
         with pytest.raises(ParameterError, match="beyond a float") as exc:
             Vehicle(paper_params().replace(length=length))
     assert exc.value.field == "params"
+
+
+def test_a_parameter_file_of_ones_own_is_checked_key_by_key_and_named(tmp_path):
+    """A misspelt key beside a value ("vlaue") was ignored; a bad value's error did not name
+    the file."""
+    from pathlib import Path
+
+    from l1hsv.errors import ParameterError
+    from l1hsv.vehicle.params import load_params
+
+    shipped = (Path(__file__).resolve().parents[1] / "src" / "l1hsv" / "vehicle" / "data"
+               / "paper.toml").read_text()
+    i = shipped.index("[m0]")
+    f = tmp_path / "mine.toml"
+    f.write_text(shipped[:i] + "[m0]\nvlaue = 3000.0\n" + shipped[i + len("[m0]\n"):])
+    with pytest.raises(ParameterError, match="unknown key") as exc:
+        load_params(f)
+    assert exc.value.field == "m0.vlaue"
+    j = shipped.index("value", i)
+    k = shipped.index("\n", j)
+    f.write_text(shipped[:j] + "value = -5.0" + shipped[k:])
+    with pytest.raises(ParameterError, match=f"in {f}") as exc:
+        load_params(f)
+    assert exc.value.field == "m0"
+    f.write_text(shipped[:j] + "value = 3200.0" + shipped[k:])
+    assert load_params(f).m0 == 3200.0
+
+
+def test_the_cli_flies_a_vehicle_of_ones_own(tmp_path, capsys):
+    import json
+    from pathlib import Path
+
+    from l1hsv.cli import main
+
+    shipped = (Path(__file__).resolve().parents[1] / "src" / "l1hsv" / "vehicle" / "data"
+               / "paper.toml").read_text()
+    i = shipped.index("[m0]")
+    j = shipped.index("value", i)
+    k = shipped.index("\n", j)
+    f = tmp_path / "heavy.toml"
+    f.write_text(shipped[:j] + "value = 3200.0" + shipped[k:])
+    assert main(["trim", "--json"]) == 0
+    paper = json.loads(capsys.readouterr().out)["thrust_N"]
+    assert main(["trim", "--params", str(f), "--modes", "2", "--json"]) == 0
+    heavy = json.loads(capsys.readouterr().out)
+    assert heavy["thrust_N"] > paper and len(heavy["xi_m"]) == 2
+    assert main(["trim", "--params", str(tmp_path / "none.toml")]) == 2
+    assert "--params: " in capsys.readouterr().err
+    f.write_text(shipped[:j] + "value = -1.0" + shipped[k:])
+    assert main(["trim", "--params", str(f)]) == 2
+    err = capsys.readouterr().err
+    assert f"--params {f}: m0: " in err

@@ -25,6 +25,10 @@ def announce_compiles() -> None:
 def add_modes(p) -> None:
     p.add_argument("--modes", type=int, default=1, metavar="N",
                    help="number of cantilever modes (default 1, the paper's)")
+    p.add_argument("--params", default=None, metavar="TOML",
+                   help="the vehicle's parameters from a file of one's own (the format of the "
+                        "shipped paper.toml: [name] value, unit, provenance; docs/model.md), "
+                        "flown with --modes modes (default: the paper's vehicle)")
 
 
 def add_atmosphere(p, default="us76", extra="") -> None:
@@ -97,14 +101,26 @@ def out_folder(value):
 
 
 def vehicle(args, altitude_m: float | None = None, atmosphere: str | None = None):
-    """The paper's vehicle with ``--modes`` modes (and its bending stiffness times
-    ``--ei-scale`` where the command has it) in ``atmosphere`` (default ``--atmosphere``;
-    frozen at ``altitude_m``)."""
+    """The paper's vehicle (or ``--params``'s) with ``--modes`` modes (and its bending
+    stiffness times ``--ei-scale`` where the command has it) in ``atmosphere`` (default
+    ``--atmosphere``; frozen at ``altitude_m``)."""
     from l1hsv.errors import ParameterError
     from l1hsv.vehicle.model import Vehicle
 
+    path = getattr(args, "params", None)
     try:
-        v = Vehicle.paper(args.modes)
+        if path is None:
+            v = Vehicle.paper(args.modes)
+        else:
+            from l1hsv.vehicle.params import load_params
+
+            try:
+                params = load_params(path)
+            except ParameterError as exc:      # the file named, with its key
+                if exc.field == "path":
+                    raise ParameterError("--params", exc.message) from None
+                raise ParameterError(f"--params {path}: {exc.field}", exc.message) from None
+            v = Vehicle(params.with_modes(args.modes))
     except ParameterError as exc:          # the option's name, not the parameter's
         if exc.field != "n_modes":
             raise

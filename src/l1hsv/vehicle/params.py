@@ -201,6 +201,10 @@ def params_from_mapping(data: dict, source: str = "<mapping>") -> VehicleParams:
                                  + ", ".join(units))
         if not isinstance(entry, dict) or "value" not in entry:
             raise ParameterError(name, f"in {source} must be a table with value, unit, provenance")
+        extra = [k for k in entry if k not in ("value", "unit", "provenance")]
+        if extra:       # a misspelt "vlaue" beside the value was ignored
+            raise ParameterError(f"{name}.{extra[0]}", f"unknown key in {source}; a parameter's "
+                                                        f"table holds value, unit, provenance")
         unit = entry.get("unit")
         if unit != units[name]:
             raise ParameterError(name, f"in {source} has unit {unit!r}; expected {units[name]!r}")
@@ -211,7 +215,10 @@ def params_from_mapping(data: dict, source: str = "<mapping>") -> VehicleParams:
     missing = [n for n in units if n not in values]
     if missing:
         raise ParameterError(missing[0], f"missing from {source}")
-    return VehicleParams(**values, provenance=MappingProxyType(prov))
+    try:
+        return VehicleParams(**values, provenance=MappingProxyType(prov))
+    except ParameterError as exc:      # a value's error names the file too
+        raise ParameterError(exc.field, f"{exc.message} (in {source})") from None
 
 
 def paper_params(n_modes: int = 1) -> VehicleParams:
