@@ -218,3 +218,28 @@ def test_the_cli_flies_a_vehicle_of_ones_own(tmp_path, capsys):
     assert main(["trim", "--params", str(f)]) == 2
     err = capsys.readouterr().err
     assert f"--params {f}: m0: " in err
+
+
+def test_provenance_given_to_replace_is_checked_and_kept_with_a_run():
+    """replace(provenance="lab") raised a ValueError from dict(); an empty provenance was
+    stored; a run's file kept the values and dropped where they came from."""
+    from l1hsv.errors import ParameterError
+    from l1hsv.sim.simulate import SimResult, rerun, simulate
+    from l1hsv.vehicle.model import Vehicle
+    from l1hsv.vehicle.params import paper_params
+
+    p = paper_params()
+    for bad, field in (("lab", "provenance"), (None, "provenance"), ({"m0": ""}, "provenance.m0"),
+                       ({"m0": 5}, "provenance.m0")):
+        with pytest.raises(ParameterError) as exc:
+            p.replace(m0=3000.0, provenance=bad)
+        assert exc.value.field == field
+    mine = p.replace(m0=3200.0, provenance={"m0": "my lab: weighed 2024"})
+    r = simulate(Vehicle(mine), scenario="speed-step", t_final=5.0)
+    again = rerun(dict(r.dataset.attrs))
+    assert isinstance(again, SimResult)
+    import json
+
+    prov = json.loads(r.dataset.attrs["vehicle_provenance_json"])
+    assert prov["m0"] == "my lab: weighed 2024" and prov["EI"].startswith("fitted")
+    assert json.loads(again.dataset.attrs["vehicle_provenance_json"]) == prov   # re-run too

@@ -900,6 +900,8 @@ def _provenance_attrs(vehicle, autopilot, scenario, offsets,
     spec = scenario_spec(scenario)
     return {"l1hsv_version": l1hsv.__version__,
             "vehicle_params_json": _params_json(vehicle),
+            # where each value comes from (paper, fitted, chosen: why): kept with the run
+            "vehicle_provenance_json": json.dumps(dict(vehicle.params.provenance)),
             "atmosphere_json": _atmosphere_json(vehicle.atmosphere),
             "autopilot_json": json.dumps(autopilot.to_dict()),
             "scenario_json": json.dumps(spec),
@@ -940,7 +942,8 @@ def rerun(attrs: dict) -> SimResult:
     from l1hsv.vehicle.params import VehicleParams
 
     try:
-        params = VehicleParams(**json.loads(attrs["vehicle_params_json"]))
+        params = VehicleParams(**json.loads(attrs["vehicle_params_json"]),
+                               provenance=json.loads(attrs.get("vehicle_provenance_json", "{}")))
         atm = Atm(**json.loads(attrs["atmosphere_json"]))
         ap = config_from_dict(json.loads(attrs["autopilot_json"]))
         spec = json.loads(attrs["scenario_json"])

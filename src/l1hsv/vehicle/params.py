@@ -12,6 +12,7 @@ import dataclasses
 import math
 import numbers
 import tomllib
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from importlib import resources
 from pathlib import Path
@@ -147,10 +148,19 @@ class VehicleParams:
             raise ParameterError(sorted(unknown)[0], "unknown vehicle parameter; known: "
                                  + ", ".join(parameter_names()))
         prov = dict(self.provenance)
-        given = dict(changes.pop("provenance", {}))
+        given = changes.pop("provenance", {})
+        if not isinstance(given, Mapping):     # a string or None raised deep in dict()
+            raise ParameterError("provenance", f"must be a mapping of parameter names to where "
+                                               f"their values come from, got {given!r:.60}")
+        given = dict(given)
         bad = set(given) - {f.name for f in dataclasses.fields(self)}
         if bad:
             raise ParameterError(sorted(bad)[0], "provenance given for an unknown parameter")
+        for name, why in given.items():      # as a file's: a non-empty string
+            if not isinstance(why, str) or not why.strip():
+                raise ParameterError(f"provenance.{name}", f"must be a non-empty string "
+                                                           f"(paper ..., fitted ..., chosen: "
+                                                           f"why), got {why!r}")
         for name in changes:
             prov[name] = "chosen: set by the caller (VehicleParams.replace)"
         prov.update(given)
