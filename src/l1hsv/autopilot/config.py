@@ -220,6 +220,11 @@ def load_autopilot(path: str | Path | None = None) -> AutopilotConfig:
         raise type(exc)(exc.field, f"{exc.message} (in {source})") from None
 
 
+#: What a section's missing provenance should be (the errors of every section say it).
+_PROVENANCE_WANTED = ("every section says where its values come from (a string: 'paper ...' or "
+                      "'chosen: why')")
+
+
 def _from_data(data: dict, base: Path | None, source: str, law: str | None) -> AutopilotConfig:
     """The configuration of an autopilot file's ``data`` (``base``: its folder, None for a
     shipped one; ``source``: its name in errors; ``law``: a shipped name's law)."""
@@ -231,9 +236,8 @@ def _from_data(data: dict, base: Path | None, source: str, law: str | None) -> A
     prov_filter = None
     if sf is not None:
         if not isinstance(sf, dict) or not isinstance(sf.get("provenance"), str):
-            raise ParameterError("structural_filters.provenance", f"missing in {source}: every "
-                                 f"section says where its values come from (a string: "
-                                 f"'paper ...' or 'chosen: why')")
+            raise ParameterError("structural_filters.provenance",
+                                 f"missing in {source}: {_PROVENANCE_WANTED}")
         prov_filter = sf["provenance"]
     controller, ts = _controller(data.get("controller", {}), source)
     if law is not None:
@@ -249,9 +253,8 @@ def _from_data(data: dict, base: Path | None, source: str, law: str | None) -> A
             if key not in keys and key != "provenance":
                 raise ParameterError(f"{section}.{key}", f"unknown key in {source}")
         if not isinstance(table.get("provenance"), str):
-            raise ParameterError(f"{section}.provenance", f"missing in {source}: every "
-                                 f"section says where its values come from (a string: "
-                                 f"'paper ...' or 'chosen: why')")
+            raise ParameterError(f"{section}.provenance",
+                                 f"missing in {source}: {_PROVENANCE_WANTED}")
         prov[section] = table["provenance"]
         for key, typ in keys.items():
             if key not in table:

@@ -931,15 +931,15 @@ def rerun(attrs: dict) -> SimResult:
 
     import l1hsv
     from l1hsv.autopilot.config import config_from_dict
+    from l1hsv.scenarios import Hold, Scenario, Series, Start
+    from l1hsv.vehicle.atmosphere import Atmosphere as Atm
+    from l1hsv.vehicle.params import VehicleParams
 
     written_by = attrs.get("l1hsv_version")
     if written_by is not None and str(written_by) != l1hsv.__version__:
         warnings.warn(f"the run was written by l1hsv {written_by}; it is run again with "
                       f"{l1hsv.__version__}: its numbers may differ where the versions do",
                       UserWarning, stacklevel=3)
-    from l1hsv.scenarios import Hold, Scenario, Series, Start
-    from l1hsv.vehicle.atmosphere import Atmosphere as Atm
-    from l1hsv.vehicle.params import VehicleParams
 
     try:
         params = VehicleParams(**json.loads(attrs["vehicle_params_json"]),
