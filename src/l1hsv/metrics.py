@@ -131,15 +131,21 @@ def step_metrics(ds: Result, channel: str, t_step_s: float, *, band: float = 0.0
             raise ParameterError(name, f"must be in ({lo}, {hi}], got {value!r}")
     t = _time(ds)
     t_step = float(t_step_s)
-    if not math.isfinite(t_step) or not t[0] <= t_step < t[-1]:
-        raise ParameterError("t_step_s", f"must lie in the run [{t[0]:g}, {t[-1]:g}) s, got "
-                                         f"{t_step:g}")
     y_name, r_name = CHANNEL_VARS[channel]
-    y, r = _var(ds, y_name), _var(ds, r_name)
     u = CHANNEL_UNIT[channel]
     out = {"channel": channel, "t_step_s": t_step, "status": str(ds.attrs.get("status", "ok")),
            "settled": False, "reaches_command": False, "reason": None}
     out.update(_nan_metrics(channel))
+    if out["status"] == "diverged" and math.isfinite(t_step) and t_step >= t[-1]:
+        # it failed before the command changed: nothing to measure, and no error of the
+        # caller's (it raised "t_step_s must lie in the run")
+        out["reason"] = (f"run diverged at {t[-1]:.6g} s, before the event at {t_step:g} s: "
+                         f"{ds.attrs.get('message', '')}").strip()
+        return out
+    if not math.isfinite(t_step) or not t[0] <= t_step < t[-1]:
+        raise ParameterError("t_step_s", f"must lie in the run [{t[0]:g}, {t[-1]:g}) s, got "
+                                         f"{t_step:g}")
+    y, r = _var(ds, y_name), _var(ds, r_name)
 
     # t increases: the samples at or after a time are a tail of the arrays, taken as a slice
     after = slice(int(np.searchsorted(t, t_step, side="left")), None)
@@ -165,6 +171,7 @@ def step_metrics(ds: Result, channel: str, t_step_s: float, *, band: float = 0.0
                                       side="left")), None)
     y_f = float(np.mean(y[final]))
     step = r_f - r0
+    t_window = t[final][0]
     out.update({f"initial_value_{u}": y0, f"final_value_{u}": y_f, f"command_final_{u}": r_f,
                 f"step_size_{u}": step, f"steady_state_error_{u}": r_f - y_f})
     scale = max(abs(r0), abs(r_f), 1.0)
@@ -184,7 +191,16 @@ def step_metrics(ds: Result, channel: str, t_step_s: float, *, band: float = 0.0
 
     ta, ya = t[after], y[after]
     width = band * abs(step)
-    t_window = t[final][0]
+    if t_window <= t_step:
+        # the final window reaches back before the change: its mean is mostly the value before
+        # it ("settled 3 deg away from the command" for a run ending 0.01 s after the step)
+        _note(out, f"the run ends {t[-1] - t_step:.4g} s after the event at {t_step:g} s, "
+                   f"inside the final {100 * final_fraction:g} % window ({t[-1] - t_window:.4g} "
+                   f"s): too short to measure a response (a longer run tells)")
+        out[f"final_value_{u}"] = out[f"steady_state_error_{u}"] = \
+            out["steady_state_error_pct"] = math.nan
+        out[f"peak_value_{u}"] = _peak(ya, y0, step)
+        return out
     t_exit = _band_exit(ta, ya, y_f, width, t_window)
     drift = _drift(t[final], y[final])
     if not math.isnan(t_exit) and abs(drift) > STEADY_DRIFT * width:
@@ -196,7 +212,8 @@ def step_metrics(ds: Result, channel: str, t_step_s: float, *, band: float = 0.0
                    f"no final value to settle on (a longer run tells)")
         out[f"steady_state_error_{u}"] = out["steady_state_error_pct"] = math.nan
         return out
-    shape = _shape(ta, ya, y0, y_f, step, band, scale, y_name, u)
+    shape = _shape(ta, ya, y0, y_f, step, band, scale, y_name, u, ta < t_window, r[after],
+                   r0, r_name)
     _note(out, shape.pop("reason", None))
     out.update(shape)
     if math.isnan(t_exit):
@@ -285,13 +302,27 @@ def _effort(ds, after) -> dict:
     return out
 
 
-def _shape(ta, ya, y0, y_f, step, band, scale, y_name, u) -> dict:
-    """Peak, and the 10-90 % rise time and overshoot when the response follows the step."""
+def _shape(ta, ya, y0, y_f, step, band, scale, y_name, u, before_window, ra, r0,
+           r_name) -> dict:
+    """Peak, and the 10-90 % rise time and overshoot when the response follows the step: an
+    overshoot is a peak the response has come back from, so the extreme before the final window
+    (``before_window`` marks those samples); and they need a command that moves one way, from
+    ``r0`` to its final value (``ra``: the command from the event on)."""
     change = y_f - y0
     peak = _peak(ya, y0, step)
     out = {f"peak_value_{u}": peak}
     shown = _SHOWN_UNIT.get(u, u)
-    if abs(change) <= band * abs(step):
+    zr = (ra - r0) / step              # the command: 0 -> 1 for a step or a ramp
+    tol = 1e-9
+    if abs(change) > band * abs(step) and change * step > 0 and \
+            (np.max(zr) > 1.0 + tol or np.min(zr) < -tol):
+        # a command that goes beyond its final value (up, then back down) is not one step: a
+        # 2 deg plateau before a final 1 deg read as a 93 % overshoot
+        out["reason"] = (f"the {r_name} command does not move one way from its value before "
+                         f"the event to its final one (it reaches {r0 + step * np.max(zr):.4g}"
+                         f" {shown} on the way to {r0 + step:.4g} {shown}): rise time and "
+                         f"overshoot are defined for a step or a ramp")
+    elif abs(change) <= band * abs(step):
         out["reason"] = (f"{y_name} ends within +-{100 * band:g} % of the step of where it "
                          f"started (peak {peak:.4g} {shown}): it does not follow the command, "
                          f"so rise time and overshoot are not defined")
@@ -303,7 +334,11 @@ def _shape(ta, ya, y0, y_f, step, band, scale, y_name, u) -> dict:
         z = (ya - y0) / change          # 0 -> 1 in the direction of the response
         t10, t90 = _first_crossing(ta, z, 0.1), _first_crossing(ta, z, 0.9)
         out["rise_time_s"] = t90 - t10
-        out["overshoot_pct"] = 100.0 * max(0.0, float(np.max(z)) - 1.0)
+        # the extreme before the final window: one inside it is where a response still
+        # approaching its final value ends (its last samples above the window's mean read as a
+        # 1.3 % overshoot of a speed that only rose)
+        z_peak = float(np.max(z[before_window])) if np.any(before_window) else 0.0
+        out["overshoot_pct"] = 100.0 * max(0.0, z_peak - 1.0)
     return out
 
 

@@ -30,9 +30,9 @@ def test_first_order_rise_and_settling(tau, sign):
     # (mean of the last 20 s) differs from the asymptote by exp(-330/tau) <= 3e-4 for tau <= 40
     assert m["rise_time_s"] == pytest.approx(tau * math.log(9.0), rel=1e-3, abs=1e-3)
     assert m["settling_time_s"] == pytest.approx(tau * math.log(20.0), rel=2e-3, abs=1e-3)
-    # the mean of the last 20 s lies below the last sample by < 100 exp(-330/tau) % of the step
-    # (+ 1e-9 %: rounding of the differences of O(1) numbers)
-    assert m["overshoot_pct"] == pytest.approx(0.0, abs=100 * math.exp(-330 / tau) + 1e-9)
+    # a monotonic response: every sample before the final window is below the window's mean,
+    # so no overshoot at all (its last samples above that mean are no peak it came back from)
+    assert m["overshoot_pct"] == 0.0
     assert m["settled"] and m["reason"] is None
     assert abs(m["steady_state_error_pct"]) < 0.05
     assert m["step_size_rad"] == pytest.approx(sign * G3)
@@ -249,3 +249,70 @@ def test_an_oscillation_across_the_final_window_is_steady():
     g = first_order(T, 50.0, G3, 5.0) + 0.8 * 0.05 * G3 * np.sin(2 * np.pi * 2.5 * T) * (T > 300)
     m = step_metrics(make_result(T, gamma=g, gamma_cmd=np.where(T >= 50, G3, 0)), "gamma", 50.0)
     assert m["settled"] and m["reason"] is None
+
+
+def test_a_response_still_creeping_up_has_no_overshoot():
+    """A speed step whose response rises at every sample to the run's end, slowly enough to be
+    steady in the final window (drift 0.4 of the band's half-width): its last samples sit above
+    the window's mean, and that had been read as a 0.9 % overshoot (1.33 % in a probe's run
+    from 2600 m/s). An overshoot is a peak the response came back from: 0 here."""
+    t = np.arange(0.0, 100.0 + DT / 2, DT)
+    s, c = 100.0, 0.004                  # step [m/s]; creep [1/s] of the step
+    v = 2380.0 + s * (first_order(t, 20.0, 1.0, 3.0) + c * np.clip(t - 20.0, 0.0, None))
+    m = step_metrics(make_result(t, V=v, V_cmd=np.where(t >= 20, 2380.0 + s, 2380.0)),
+                     "speed", 20.0)
+    assert np.all(np.diff(v[t > 20]) > 0)                 # the case is what it says
+    assert m["settled"] and m["overshoot_pct"] == 0.0
+    assert m["peak_value_m_s"] == pytest.approx(v[-1])
+    assert m["rise_time_s"] > 0
+
+
+def test_a_response_that_peaks_and_returns_keeps_its_overshoot():
+    """The rule above leaves a true overshoot alone, even one whose ripple reaches the final
+    window: the second-order peak at 1.8 s after the step counts."""
+    h = 25908.0 + second_order(T, 50.0, 914.4, 0.3, 1.0)
+    m = step_metrics(make_result(T, h=h, h_cmd=np.where(T >= 50, 26822.4, 25908.0)),
+                     "altitude", 50.0)
+    assert m["overshoot_pct"] == pytest.approx(100 * math.exp(-0.3 * math.pi / math.sqrt(0.91)),
+                                               abs=0.01)
+
+
+def test_a_run_ending_inside_the_final_window_after_the_event_is_too_short():
+    """gamma-step cut 0.01 s after its step: the final window (the last 5 %) starts before the
+    step, so its mean is the value before it ("settled 3 deg away from the command", 100 %)."""
+    t = T[T <= 50.01 + DT / 2]
+    g = first_order(t, 50.0, G3, 10.0)
+    m = step_metrics(make_result(t, gamma=g, gamma_cmd=np.where(t >= 50, G3, 0)), "gamma", 50.0)
+    assert not m["settled"] and "too short" in m["reason"]
+    for k in ("final_value_rad", "steady_state_error_pct", "settling_time_s", "overshoot_pct",
+              "rise_time_s", "settling_time_to_command_s"):
+        assert math.isnan(m[k]), k
+
+
+def test_a_command_that_is_not_one_step_gets_no_rise_time_nor_overshoot():
+    """A 2 deg plateau before a final 1 deg: the response follows it closely, and its 2 deg read
+    as a 93 % overshoot of the 1 deg step. Rise time and overshoot are for a step or a ramp."""
+    g2 = math.radians(2.0)
+    cmd = np.where(T >= 50, g2, 0.0) - np.where(T >= 150, g2 / 2, 0.0)
+    g = first_order(T, 50.0, g2, 3.0) - first_order(T, 150.0, g2 / 2, 3.0)
+    m = step_metrics(make_result(T, gamma=g, gamma_cmd=cmd), "gamma", 50.0)
+    assert math.isnan(m["overshoot_pct"]) and math.isnan(m["rise_time_s"])
+    assert "does not move one way" in m["reason"]
+    assert m["settled"] and m["steady_state_error_pct"] == pytest.approx(0.0, abs=0.1)
+    # a ramp is one way: measured
+    ramp = np.clip((T - 50.0) / 20.0, 0.0, 1.0) * G3
+    m = step_metrics(make_result(T, gamma=first_order(T, 50.0, G3, 10.0), gamma_cmd=ramp),
+                     "gamma", 50.0)
+    assert math.isfinite(m["overshoot_pct"]) and math.isfinite(m["rise_time_s"])
+
+
+def test_a_run_that_diverged_before_the_event_is_measured_as_nan():
+    """docs/scenarios.md: a diverged run never raises. One that failed at 2.6 s, before its
+    50 s event, had raised 't_step_s: must lie in the run'."""
+    t = T[T <= 2.6]
+    ds = make_result(t, status="diverged", message="diverged at t = 2.65 s: q non-finite")
+    m = scenario_metrics(ds, BUILTIN["gamma-step"])
+    assert "before the event at 50 s" in m["reason"] and "q non-finite" in m["reason"]
+    assert math.isnan(m["settling_time_s"])
+    with pytest.raises(ParameterError):            # a run that did not fail: the caller's error
+        scenario_metrics(make_result(t), BUILTIN["gamma-step"])
