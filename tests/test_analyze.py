@@ -242,3 +242,20 @@ def test_analyze_json_says_which_autopilot_where_and_which_stiffness(capsys):
     assert d["operating_point"]["speed_m_s"] == 2400.0
     assert d["operating_point"]["altitude_ft"] == pytest.approx(85000.0)
     assert len(d["eigenvalues"]) < d["n_states"]          # one of each complex pair
+
+
+@pytest.mark.parametrize("kw, field", [
+    ({"speed_m_s": "x"}, "speed_m_s"), ({"speed_m_s": [2380.0]}, "speed_m_s"),
+    ({"altitude_m": "25908"}, "altitude_m"), ({"gamma_rad": None}, "gamma_rad"),
+    ({"autopilot": 3}, "autopilot"), ({"vehicle": "paper"}, "vehicle"),
+    ({"outer": ["gamma"]}, "outer"),
+])
+def test_analyze_checks_its_arguments_by_name(kw, field):
+    """A string speed raised a ValueError, an autopilot of 3 an AttributeError, and "25908" was
+    taken as an altitude (trim itself refuses it)."""
+    import l1hsv
+    from l1hsv.errors import ParameterError
+
+    with pytest.raises(ParameterError) as e:
+        l1hsv.analyze(**kw)
+    assert e.value.field == field

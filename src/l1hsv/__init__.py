@@ -66,6 +66,7 @@ _LAZY = {
     "scenario_metrics": "l1hsv.metrics",
     "L1Design": "l1hsv.l1.design",
     "design_check": "l1hsv.l1.analysis",
+    "analyze": "l1hsv.sim.analysis",
 }
 
 __all__ = [

@@ -25,16 +25,23 @@ def run(args) -> int:
     from l1hsv._signals import held
     from l1hsv.autopilot.config import load_autopilot
     from l1hsv.cli.vehicle import point_from_args
+    from l1hsv.errors import ParameterError
     from l1hsv.sim.analysis import analyze
     from l1hsv.units import FT
 
     _common.announce_compiles()
     speed, h, gamma = point_from_args(args)
     autopilot = load_autopilot(args.autopilot)
-    with held():    # compiled code is never interrupted midway
-        a = analyze(_common.vehicle(args), autopilot, speed_m_s=speed, altitude_m=h,
-                    gamma_rad=gamma, outer=args.outer,
-                    atmosphere=None if args.atmosphere == "us76" else args.atmosphere)
+    try:
+        with held():    # compiled code is never interrupted midway
+            a = analyze(_common.vehicle(args), autopilot, speed_m_s=speed, altitude_m=h,
+                        gamma_rad=gamma, outer=args.outer,
+                        atmosphere=None if args.atmosphere == "us76" else args.atmosphere)
+    except ParameterError as exc:      # the options, not the function's argument names
+        if exc.field != "gamma_rad":
+            raise
+        raise ParameterError("--gamma-deg", f"{exc.message} (--outer gamma analyses a climb)") \
+            from None
     if args.json:      # with what the text's header says: which autopilot, where, which EI
         out = a.to_dict()
         out.update({"autopilot": args.autopilot, "ei_scale": args.ei_scale,

@@ -13,6 +13,7 @@ and ``q`` pitch, the elevator ``servo``, the beam ``structure``).
 from __future__ import annotations
 
 import math
+import os
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -23,7 +24,13 @@ from l1hsv.autopilot.synthesis import synthesize
 from l1hsv.errors import ParameterError
 from l1hsv.scenarios import Scenario, Start
 from l1hsv.sim import engine as E
-from l1hsv.sim.simulate import closed_loop_jacobian, notice_compile, pack, structure_label
+from l1hsv.sim.simulate import (
+    check_parts,
+    closed_loop_jacobian,
+    notice_compile,
+    pack,
+    structure_label,
+)
 from l1hsv.vehicle.linearize import linearize
 from l1hsv.vehicle.model import Vehicle
 from l1hsv.vehicle.trim import trim
@@ -100,14 +107,23 @@ def analyze(vehicle: Vehicle | None = None, autopilot: AutopilotConfig | str | N
     flight-path loop takes the command) and return its poles."""
     from l1hsv.units import FT
     from l1hsv.vehicle.reference import PAPER_ALTITUDE_FT, PAPER_SPEED_M_S
+    from l1hsv.vehicle.trim import _real
 
-    if outer not in ("gamma", "altitude"):
+    if not isinstance(outer, str) or outer not in ("gamma", "altitude"):
         raise ParameterError("outer", f"must be 'gamma' or 'altitude', got {outer!r}")
+    # the kinds checked up front, as simulate does (a string speed raised a ValueError, an
+    # autopilot of 3 an AttributeError; "25908" was taken as an altitude)
+    check_parts(vehicle, autopilot)
     vehicle = vehicle or Vehicle.paper()
-    if autopilot is None or isinstance(autopilot, str):
+    if autopilot is None or isinstance(autopilot, str | os.PathLike):
         autopilot = load_autopilot(autopilot)
-    speed = PAPER_SPEED_M_S if speed_m_s is None else float(speed_m_s)
-    h = PAPER_ALTITUDE_FT * FT if altitude_m is None else float(altitude_m)
+    speed = PAPER_SPEED_M_S if speed_m_s is None else _real(speed_m_s, "speed_m_s")
+    h = PAPER_ALTITUDE_FT * FT if altitude_m is None else _real(altitude_m, "altitude_m")
+    gamma_rad = _real(gamma_rad, "gamma_rad")
+    if outer == "altitude" and gamma_rad != 0.0:
+        from l1hsv.scenarios.scenario import _CLIMBING_ALTITUDE
+
+        raise ParameterError("gamma_rad", f"{_CLIMBING_ALTITUDE}; got {gamma_rad:g} rad")
     if atmosphere is not None:
         vehicle = vehicle.with_atmosphere(atmosphere, h)
     op = trim(vehicle, speed_m_s=speed, altitude_m=h, gamma_rad=gamma_rad)

@@ -417,6 +417,12 @@ def check_types(scenario, vehicle, autopilot, design_vehicle) -> None:
                                                                for a in SCENARIO_ATTRS):
         raise ParameterError("scenario", f"must be a built-in's name, a TOML path or a Scenario "
                                          f"(l1hsv.load_scenario), got {type(scenario).__name__}")
+    check_parts(vehicle, autopilot, design_vehicle)
+
+
+def check_parts(vehicle, autopilot, design_vehicle=None) -> None:
+    """The vehicle(s) and the autopilot of :func:`check_types` (also for
+    :func:`l1hsv.sim.analysis.analyze`, which has no scenario)."""
     for key, v in (("vehicle", vehicle), ("design_vehicle", design_vehicle)):
         if v is not None and not isinstance(v, Vehicle):
             raise ParameterError(key, f"must be a Vehicle (e.g. Vehicle.paper()) or None, got "
