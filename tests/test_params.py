@@ -243,3 +243,28 @@ def test_provenance_given_to_replace_is_checked_and_kept_with_a_run():
     prov = json.loads(r.dataset.attrs["vehicle_provenance_json"])
     assert prov["m0"] == "my lab: weighed 2024" and prov["EI"].startswith("fitted")
     assert json.loads(again.dataset.attrs["vehicle_provenance_json"]) == prov   # re-run too
+
+
+def test_a_parameter_files_own_mode_count_is_flown(tmp_path, capsys):
+    """A file with n_modes = 3 was trimmed with 1 mode (the option's default), while n_modes = 9
+    in it was refused: the file's count stands unless --modes gives another."""
+    import json
+    from pathlib import Path
+
+    from l1hsv.cli import main
+
+    shipped = (Path(__file__).resolve().parents[1] / "src" / "l1hsv" / "vehicle" / "data"
+               / "paper.toml").read_text()
+    i = shipped.index("[n_modes]")
+    j = shipped.index("value", i)
+    k = shipped.index("\n", j)
+    f = tmp_path / "three.toml"
+    f.write_text(shipped[:j] + "value = 3" + shipped[k:])
+    assert main(["trim", "--params", str(f), "--json"]) == 0
+    assert len(json.loads(capsys.readouterr().out)["xi_m"]) == 3
+    assert main(["trim", "--params", str(f), "--modes", "2", "--json"]) == 0
+    assert len(json.loads(capsys.readouterr().out)["xi_m"]) == 2
+    assert main(["trim", "--json"]) == 0
+    assert len(json.loads(capsys.readouterr().out)["xi_m"]) == 1
+    assert main(["trim", "--modes", "9"]) == 2
+    assert "--modes: must be from 1 to 8" in capsys.readouterr().err

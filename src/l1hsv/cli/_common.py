@@ -23,12 +23,14 @@ def announce_compiles() -> None:
 
 
 def add_modes(p) -> None:
-    p.add_argument("--modes", type=int, default=1, metavar="N",
-                   help="number of cantilever modes (default 1, the paper's)")
+    p.add_argument("--modes", type=int, default=None, metavar="N",
+                   help="number of cantilever modes, 1 to 8 (default: the --params file's "
+                        "n_modes, else 1, the paper's)")
     p.add_argument("--params", default=None, metavar="TOML",
                    help="the vehicle's parameters from a file of one's own (the format of the "
                         "shipped paper.toml: [name] value, unit, provenance; docs/model.md), "
-                        "flown with --modes modes (default: the paper's vehicle)")
+                        "with its own n_modes unless --modes says otherwise (default: the "
+                        "paper's vehicle)")
 
 
 def add_atmosphere(p, default="us76", extra="") -> None:
@@ -110,7 +112,7 @@ def vehicle(args, altitude_m: float | None = None, atmosphere: str | None = None
     path = getattr(args, "params", None)
     try:
         if path is None:
-            v = Vehicle.paper(args.modes)
+            v = Vehicle.paper(1 if args.modes is None else args.modes)
         else:
             from l1hsv.vehicle.params import load_params
 
@@ -120,7 +122,9 @@ def vehicle(args, altitude_m: float | None = None, atmosphere: str | None = None
                 if exc.field == "path":
                     raise ParameterError("--params", exc.message) from None
                 raise ParameterError(f"--params {path}: {exc.field}", exc.message) from None
-            v = Vehicle(params.with_modes(args.modes))
+            # the file's own n_modes unless --modes is given (it was flown with 1 mode, the
+            # option's default, whatever the file said)
+            v = Vehicle(params if args.modes is None else params.with_modes(args.modes))
     except ParameterError as exc:          # the option's name, not the parameter's
         if exc.field != "n_modes":
             raise

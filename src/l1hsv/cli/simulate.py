@@ -177,6 +177,7 @@ def _num(v):
 def _setup(args):
     from l1hsv.autopilot.config import load_autopilot
     from l1hsv.errors import ParameterError
+    from l1hsv.vehicle.modes import MAX_MODES
 
     _common.check_dt(args.dt)
     if args.max_steps is not None and args.max_steps < 1:
@@ -184,8 +185,8 @@ def _setup(args):
     if args.t_final is not None and not (math.isfinite(args.t_final) and args.t_final > 0):
         raise ParameterError("--t-final", f"must be a positive time in s, got {args.t_final:g}")
     out_dir = _common.out_folder(args.out)
-    if not 1 <= args.modes <= 8:
-        raise ParameterError("--modes", f"must be 1..8, got {args.modes}")
+    if args.modes is not None and not 1 <= args.modes <= MAX_MODES:
+        raise ParameterError("--modes", f"must be from 1 to {MAX_MODES}, got {args.modes}")
     autopilot = load_autopilot(args.autopilot) if args.autopilot is not None else None
     return autopilot, RunFolder(out_dir, " ".join(["l1hsv", *sys.argv[1:]]), field="--out")
 
