@@ -52,7 +52,20 @@ def test_linearize_json(capsys):
     assert main(["linearize", "--json", "--speed", "2500", "--altitude-m", "27000"]) == 0
     assert json.loads(capsys.readouterr().out)["paper_comparison"] is None
     assert main(["linearize", "--speed", "2500", "--altitude-m", "27000"]) == 0
-    assert "not compared here" in capsys.readouterr().out
+    assert "Not compared with the paper: the paper's numbers are at its trim point" in \
+        capsys.readouterr().out
+    # nor with another number of modes (B[xi_dot, M_a] +2.1e-5 beside the paper's -1e-4 for 3)
+    assert main(["linearize", "--json", "--modes", "3"]) == 0
+    assert json.loads(capsys.readouterr().out)["paper_comparison"] is None
+    assert main(["linearize", "--modes", "3"]) == 0
+    assert "the paper's model has 1 mode, this one 3" in capsys.readouterr().out
+    assert main(["trim"]) == 0
+    assert len(next(ln.split() for ln in capsys.readouterr().out.splitlines()
+                    if ln.startswith("theta_deg"))) == 3            # ours and the paper's
+    assert main(["trim", "--modes", "3"]) == 0
+    row = next(ln.split() for ln in capsys.readouterr().out.splitlines()
+               if ln.startswith("theta_deg"))
+    assert len(row) == 2                                           # ours alone
 
 
 def test_readable_tables(capsys):

@@ -103,7 +103,7 @@ def run_trim(args) -> int:
     print(f"Trim at V = {d['speed_m_s']:g} m/s, h = {d['altitude_ft']:.0f} ft "
           f"({d['altitude_m']:.1f} m), gamma = {d['gamma_deg']:g} deg, Mach {d['mach']:.3f}, "
           f"{d['n_modes']} mode(s)")
-    paper_point = _at_paper_point(d)
+    paper_point = _not_the_papers(args, d) is None
     print(f"{'quantity':22s} {'ours':>14s} {'paper':>10s}")
     for key in ("theta_deg", "alpha_deg", "delta_e_deg", "xi_m", "thrust_N",
                 "actuator_moment_Nm", "residual_norm"):
@@ -114,12 +114,21 @@ def run_trim(args) -> int:
     return 0
 
 
-def _at_paper_point(d) -> bool:
-    """Whether the operating point ``d`` (:meth:`OperatingPoint.to_dict`) is the paper's trim."""
+def _not_the_papers(args, d) -> str | None:
+    """Why the operating point ``d`` (:meth:`OperatingPoint.to_dict`) is not the paper's model
+    at the paper's trim (None if it is): the paper's numbers compare with nothing else (with 3
+    modes B[xi_dot, M_a] is +2.1e-5 beside the paper's one-mode -1e-4)."""
     from l1hsv.vehicle.reference import PAPER_ALTITUDE_FT, PAPER_SPEED_M_S
 
-    return (abs(d["speed_m_s"] - PAPER_SPEED_M_S) < 1e-9
-            and abs(d["altitude_ft"] - PAPER_ALTITUDE_FT) < 1e-6 and d["gamma_deg"] == 0)
+    if not (abs(d["speed_m_s"] - PAPER_SPEED_M_S) < 1e-9
+            and abs(d["altitude_ft"] - PAPER_ALTITUDE_FT) < 1e-6 and d["gamma_deg"] == 0):
+        return (f"the paper's numbers are at its trim point, V = {PAPER_SPEED_M_S:g} m/s, "
+                f"h = {PAPER_ALTITUDE_FT:g} ft, gamma = 0")
+    if d["n_modes"] != 1:
+        return f"the paper's model has 1 mode, this one {d['n_modes']}"
+    if getattr(args, "params", None) is not None:
+        return "the paper's numbers are of its vehicle, not of a --params file's"
+    return None
 
 
 def run_linearize(args) -> int:
@@ -129,7 +138,8 @@ def run_linearize(args) -> int:
     op = trim_from_args(args)
     lm = linearize(op)
     # the paper's numbers belong to its trim point: beside another one they compare nothing
-    comparison = paper_comparison(op, lm) if _at_paper_point(op.to_dict()) else None
+    why_not = _not_the_papers(args, op.to_dict())
+    comparison = paper_comparison(op, lm) if why_not is None else None
     if args.json:
         out = lm.to_dict()
         out["operating_point"] = op.to_dict()
@@ -167,10 +177,7 @@ def run_linearize(args) -> int:
         eigs = ", ".join(f"{e.real:.5g}{e.imag:+.5g}j" for e in blk.eigenvalues)
         print(f"  {name:9s} [{', '.join(blk.states)}]: {eigs}")
     if comparison is None:
-        from l1hsv.vehicle.reference import PAPER_ALTITUDE_FT, PAPER_SPEED_M_S
-
-        print(f"\n(The paper's numbers are at its trim point, V = {PAPER_SPEED_M_S:g} m/s, "
-              f"h = {PAPER_ALTITUDE_FT:g} ft, gamma = 0: not compared here.)")
+        print(f"\n(Not compared with the paper: {why_not}.)")
         return 0
     print("\nOurs beside the paper's")
     print(f"{'quantity':32s} {'ours':>12s} {'paper':>12s} {'unit':>10s}  note")
