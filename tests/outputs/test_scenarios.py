@@ -266,3 +266,43 @@ def test_primary_defaults_to_the_outer_loops_channel(tmp_path):
         "[commands.altitude]\ntype = \"step\"\nt_s = 50\nto_ft = 86000\n",
         "[commands.speed]\ntype = \"step\"\nt_s = 50\nto_m_s = 2400\n")))
     assert s.outer == "gamma" and s.primary == "speed" and s.event_time_s() == 50.0
+
+
+def test_an_altitude_loop_starts_level(tmp_path):
+    """outer = "altitude" from a 3 deg climbing trim climbed to 95,400 ft and fell to 82,700 ft
+    against a 3000 ft step, status ok: a climbing trim holds no altitude. Refused, the key named
+    as given; a climb under outer = "gamma" is flown as before."""
+    text = ('name = "h"\nouter = "altitude"\n[start]\nspeed_m_s = 2380\naltitude_ft = 85000\n'
+            'gamma_deg = 3\n[commands.altitude]\ntype = "step"\nt_s = 20\nto_ft = 88000\n')
+    with pytest.raises(ParameterError) as e:
+        load_scenario(_toml(tmp_path, text))
+    assert e.value.field == "start.gamma_deg" and "outer = 'altitude'" in e.value.message
+    with pytest.raises(ParameterError) as e:
+        Scenario("h", Start(2380.0, 85000 * FT, 0.05), outer="altitude", primary="altitude")
+    assert e.value.field == "start.gamma_rad"
+    assert load_scenario(_toml(tmp_path, text.replace("gamma_deg = 3", "gamma_deg = 0")))
+    climb = 'name = "c"\n[start]\nspeed_m_s = 2380\naltitude_ft = 85000\ngamma_deg = 3\n'
+    assert load_scenario(_toml(tmp_path, climb)).start.gamma_rad == pytest.approx(
+        math.radians(3))
+
+
+def test_a_scenario_files_errors_name_the_file_and_the_key_as_written(tmp_path):
+    """An error inside a file named its key but not the file; [start] errors named the SI key
+    and value (speed_ft_s = -5 read 'start.speed_m_s: must be > 0, got -1.524'); an empty file
+    read 'name: missing'."""
+    p = _toml(tmp_path, BASE + '[commands.gamma]\ntype = "step"\nt_s = nan\nto_deg = 3\n')
+    with pytest.raises(ParameterError) as e:
+        load_scenario(p)
+    assert str(p) in e.value.message
+    p = _toml(tmp_path, 'name = "x"\n[start]\nspeed_ft_s = -5\naltitude_ft = 85000\n', "v.toml")
+    with pytest.raises(ParameterError) as e:
+        load_scenario(p)
+    assert e.value.field == "start.speed_ft_s" and "-5" in e.value.message
+    p = _toml(tmp_path, 'name = "x"\n[start]\nspeed_m_s = 2380\naltitude_ft = -1e6\n', "h.toml")
+    with pytest.raises(ParameterError) as e:
+        load_scenario(p)
+    assert e.value.field == "start.altitude_ft"
+    p = _toml(tmp_path, "", "empty.toml")
+    with pytest.raises(ParameterError) as e:
+        load_scenario(p)
+    assert "is empty" in e.value.message

@@ -9,7 +9,7 @@ from pathlib import Path
 
 from l1hsv._io import read_toml_file
 from l1hsv.errors import ParameterError
-from l1hsv.scenarios.scenario import BUILTIN, Scenario, Start
+from l1hsv.scenarios.scenario import _CLIMBING_ALTITUDE, BUILTIN, Scenario, Start
 from l1hsv.scenarios.signals import (
     UNITS,
     Doublet,
@@ -110,8 +110,17 @@ def _start(table) -> Start:
             raise ParameterError(f"start.{key}", f"must be strictly between -30 and +30 deg, "
                                                  f"got {table[key]!r} ({math.degrees(gamma):g} "
                                                  f"deg)")
-    return Start(speed_m_s=_quantity(table, "speed", "speed", "start"),
-                 altitude_m=_quantity(table, "altitude", "altitude", "start"), gamma_rad=gamma)
+    speed = _quantity(table, "speed", "speed", "start")
+    altitude = _quantity(table, "altitude", "altitude", "start")
+    try:
+        return Start(speed_m_s=speed, altitude_m=altitude, gamma_rad=gamma)
+    except ParameterError as exc:       # named as given: speed_ft_s = -5 read "speed_m_s ..."
+        base = exc.field.removeprefix("start.").split("_")[0]
+        key = next((k for k in table if k.startswith(f"{base}_")), None)
+        if key is None or key == exc.field.removeprefix("start."):
+            raise
+        raise ParameterError(f"start.{key}", f"{exc.message} (from {key} = {table[key]!r})") \
+            from None
 
 
 def scenario_from_dict(data: Mapping, base_dir=".") -> Scenario:
@@ -136,8 +145,12 @@ def scenario_from_dict(data: Mapping, base_dir=".") -> Scenario:
     for key in ("outer", "primary"):
         if key in data and not isinstance(data[key], str):
             raise ParameterError(key, f"must be a string, got {data[key]!r}")
+    start = _start(data.get("start"))
+    if data.get("outer") == "altitude" and start.gamma_rad != 0.0:      # the key as given
+        key = next(k for k in data["start"] if k.startswith("gamma_"))
+        raise ParameterError(f"start.{key}", _CLIMBING_ALTITUDE)
     return Scenario(
-        name=data["name"], start=_start(data.get("start")), commands=commands,
+        name=data["name"], start=start, commands=commands,
         outer=data.get("outer", "gamma"), primary=data.get("primary", _primary(data, commands)),
         t_final_s=_finite(data.get("t_final_s", 400.0), "t_final_s"),
         description=data.get("description", ""))
@@ -169,4 +182,12 @@ def load_scenario(path_or_name) -> Scenario:
         raise ParameterError("scenario", f"{str(path_or_name)!r} is neither a built-in scenario "
                                          f"{sorted(BUILTIN)} nor a file")
     data = read_toml_file(path, "scenario file", "scenario")
-    return scenario_from_dict(data, base_dir=path.parent)
+    if not data:
+        raise ParameterError("scenario", f"{str(path)!r} is empty: a scenario file needs at least "
+                                         f"a name and a [start] table (docs/scenarios.md)")
+    try:
+        return scenario_from_dict(data, base_dir=path.parent)
+    except ParameterError as exc:       # the file named, as a CSV's and a TOML error's are
+        if str(path) in exc.message:
+            raise
+        raise type(exc)(exc.field, f"{exc.message} (in {path})") from None

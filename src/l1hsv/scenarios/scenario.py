@@ -27,6 +27,13 @@ from l1hsv.vehicle.reference import PAPER_ALTITUDE_FT, PAPER_SPEED_M_S
 
 OUTER_MODES = ("gamma", "altitude")
 
+#: Why ``outer = "altitude"`` starts level: the altitude loop holds h about its trim value, and a
+#: climbing trim is no equilibrium of h (h' = V sin gamma*): a 3 deg start with a 3000 ft step
+#: climbed to 95,400 ft and fell to 82,700 ft, "moves against the command", status ok.
+_CLIMBING_ALTITUDE = ("must be 0 with outer = 'altitude': the altitude loop holds h about its "
+                      "trim, and a climbing or descending trim holds no altitude (command the "
+                      "climb with outer = 'gamma', or start level)")
+
 
 @dataclass(frozen=True)
 class Start:
@@ -103,6 +110,9 @@ class Scenario:
             raise ParameterError(f"commands.{untracked}",
                                  f"outer = {self.outer!r} does not track {untracked}; it must "
                                  f"hold (use outer = {untracked!r} to command it)")
+        if self.outer == "altitude" and self.start.gamma_rad != 0.0:
+            raise ParameterError("start.gamma_rad", f"{_CLIMBING_ALTITUDE}; got "
+                                                    f"{self.start.gamma_rad:g} rad")
         if self.primary == untracked:
             raise ParameterError("primary", f"{self.primary!r} is not tracked with outer = "
                                             f"{self.outer!r}")
