@@ -20,7 +20,10 @@ Definitions (``t_s`` the step time, ``y`` the response, ``r`` the command, run `
   time and overshoot too when the response is still moving). A response that never leaves the
   band and ends within it of where it started has no transient: no settling time either.
 - **overshoot** [%]: ``100 max(0, (peak - y_f) / (y_f - y0))``, with ``peak`` the extreme of ``y``
-  after ``t_s`` in the direction of the step.
+  after ``t_s`` in the direction of the step and before the final window (a peak the response
+  came back from). Rise time and overshoot need a command that moves one way, from ``r0`` to
+  ``r_f`` (a step or a ramp); a run whose final window starts before ``t_s`` is too short to
+  measure.
 - **control effort**: for ``delta_e`` [rad], ``T`` [N] and ``M_a`` [N m], the peak and the RMS of
   the deviation from the first sample, over ``[t_s, t_end]``.
 - **xi1 peak-to-peak** [m]: ``max - min`` of ``xi1`` over ``[t_s, t_end]``.
