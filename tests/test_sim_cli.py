@@ -248,3 +248,17 @@ def test_a_loop_unstable_at_any_step_is_not_blamed_on_its_step(tmp_path, capsys)
                  "--t-final", "100", "--no-figures", "--out", str(tmp_path / "b")]) == 2
     err = capsys.readouterr().err
     assert "--dt: 0.004 s is too long for this closed loop" in err and "at --dt 0.002" in err
+
+
+def test_the_shorter_step_is_checked_over_the_whole_run(tmp_path, capsys):
+    """A 10 deg flight-path step diverges at 84.7 s; flown again at 1 ms only to 1.2 times that
+    plus 10 s, it survived, and --dt 0.001 was advised: at 1 ms it diverges at 134 s, and the
+    next advice was 0.0005. The whole run is flown again: the loop's own failure (exit 1)."""
+    f = tmp_path / "g10.toml"
+    f.write_text('name = "g10"\nt_final_s = 200\n[start]\nspeed_m_s = 2380\n'
+                 'altitude_ft = 85000\n[commands.gamma]\ntype = "step"\nt_s = 50\nto_deg = 10\n')
+    assert main(["simulate", str(f), "--no-figures", "--out", str(tmp_path / "o"),
+                 "--json"]) == 1
+    d = json.loads(capsys.readouterr().out)
+    assert d["status"] == "diverged" and d["t_fail_s"] == pytest.approx(84.7, abs=0.1)
+    assert d["survives_at_dt_checked"] is False and d["dt_checked_s"] == 0.001

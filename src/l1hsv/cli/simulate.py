@@ -103,16 +103,15 @@ def _run_one(scenario, args, autopilot, folder, stem=None, atmosphere=None, labe
     figure_files = [folder.final(f) for f in figure_files]
     log = result.log
     metrics = scenario_metrics(result, scenario) if _has_event(scenario, log) else {}
-    # a run that diverged after the step check marked it: is it the step? The same run at a
-    # shorter step (half of it, and no longer than the default) up to a little past the failure
-    # answers it (it costs a run only when one failed)
+    # a run that diverged after the step check marked it: is it the step? The same whole run
+    # at a shorter step (half of it, and no longer than the default) answers it (it costs a run
+    # only when one failed; up to a little past the failure only, a run that diverged later at
+    # the shorter step too had been advised that step, and at that one the next)
     halved, dt_check = None, min(dt / 2, DEFAULT_DT)
     if (result.t_fail_s is not None and result.t_stiff_s is not None
             and result.t_stiff_s <= result.t_fail_s):
         with held():
-            again = simulate(vehicle, autopilot, scenario, dt=dt_check,
-                             t_final=min(scenario.t_final_s if args.t_final is None
-                                         else args.t_final, 1.2 * result.t_fail_s + 10.0),
+            again = simulate(vehicle, autopilot, scenario, dt=dt_check, t_final=args.t_final,
                              **limit)
         # it survives only if it does not diverge at all in its window: diverging later is
         # what a growing mode of the loop itself does at any step (a loop made unstable by a
@@ -248,8 +247,8 @@ def _step_too_long(rows, dt) -> None:
                                          f"t = {row['t_stiff_s']:.4g} s its adaptive laws "
                                          f"outran the step, and {row['name']} diverged at "
                                          f"t = {row['t_fail_s']:.4g} s; at --dt "
-                                         f"{row['dt_checked_s']:g} it does not: run again with "
-                                         f"that step")
+                                         f"{row['dt_checked_s']:g} the whole run completes: "
+                                         f"run again with that step")
 
 
 def run_simulate(args) -> int:
