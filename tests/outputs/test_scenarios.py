@@ -306,3 +306,27 @@ def test_a_scenario_files_errors_name_the_file_and_the_key_as_written(tmp_path):
     with pytest.raises(ParameterError) as e:
         load_scenario(p)
     assert "is empty" in e.value.message
+
+
+def test_csv_errors_give_the_files_lines(tmp_path):
+    """Errors counted the data rows from 0 ("row 2 (50.0 s) is before row 1" for lines 4 and 3
+    of the file); a Series of strings raised a bare ValueError; command(nan) gave the final
+    value."""
+    from l1hsv.scenarios import Series
+
+    f = tmp_path / "nonmono.csv"
+    f.write_text("time_s,gamma_deg\n0,0\n60,1\n50,2\n")
+    with pytest.raises(ParameterError) as e:
+        Series.from_csv(f, "gamma")
+    assert "line 4: time_s 50 s is before line 3's 60 s" in e.value.message
+    f = tmp_path / "nan.csv"
+    f.write_text("# a comment\ntime_s,gamma_deg\n0,0\n10,nan\n")
+    with pytest.raises(ParameterError) as e:
+        Series.from_csv(f, "gamma")
+    assert "line 4:" in e.value.message
+    for bad in ((("a",), (1.0,)), (("1",), (1.0,)), ((0.0,), ("x",)), ("01", (1.0, 2.0))):
+        with pytest.raises(ParameterError):
+            Series(*bad)
+    with pytest.raises(ParameterError) as e:
+        BUILTIN["gamma-step"].command("gamma", float("nan"))
+    assert e.value.field == "t"

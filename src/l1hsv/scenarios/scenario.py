@@ -136,6 +136,8 @@ class Scenario:
             times = np.atleast_1d(np.asarray(t, dtype=float)).ravel()
         except (TypeError, ValueError):
             raise ParameterError("t", f"must be a time or times in s, got {t!r:.60}") from None
+        if not np.all(np.isfinite(times)):       # NaN had given the final value
+            raise ParameterError("t", f"must be finite times in s, got {t!r:.60}")
         return np.array([_eval_right(tb, vb, float(x)) for x in times])
 
     def event_time_s(self, channel: str | None = None) -> float:

@@ -179,8 +179,19 @@ class Series:
     source: str = field(default="", compare=False)
 
     def __post_init__(self):
-        t = np.asarray(self.time_s, dtype=float)
-        v = np.asarray(self.value, dtype=float)
+        arrays = []
+        for name in ("time_s", "value"):
+            raw = getattr(self, name)
+            try:          # numbers, not strings (of digits or not: "a" raised a ValueError)
+                if isinstance(raw, str | bytes) or any(isinstance(x, str | bytes | bool)
+                                                       for x in np.ravel(np.asarray(raw,
+                                                                                   dtype=object))):
+                    raise TypeError
+                arrays.append(np.asarray(raw, dtype=float))
+            except (TypeError, ValueError):
+                raise ParameterError(name, f"must be a sequence of numbers, got {raw!r:.60}") \
+                    from None
+        t, v = arrays
         if t.ndim != 1 or v.shape != t.shape or t.size < 1:
             raise ParameterError("time_s", f"time_s and value must be 1-D of equal length >= 1, "
                                            f"got shapes {t.shape} and {v.shape}")
@@ -188,14 +199,16 @@ class Series:
             raise ParameterError("time_s", "must be finite")
         if not np.all(np.isfinite(v)):
             bad = int(np.flatnonzero(~np.isfinite(v))[0])
-            raise ParameterError("value", f"must be finite; row {bad} is {float(v[bad])}")
+            raise ParameterError("value", f"must be finite; entry {bad} (from 0) is "
+                                          f"{float(v[bad])}")
         if t[0] < 0.0:
             raise ParameterError("time_s", f"must start at >= 0 s, got {t[0]}")
         d = np.diff(t)
         if np.any(d < 0.0):
             bad = int(np.flatnonzero(d < 0.0)[0]) + 1
-            raise ParameterError("time_s", f"must be non-decreasing; row {bad} ({t[bad]} s) is "
-                                           f"before row {bad - 1} ({t[bad - 1]} s)")
+            raise ParameterError("time_s", f"must be non-decreasing; entry {bad} (from 0, "
+                                           f"{t[bad]} s) is before entry {bad - 1} "
+                                           f"({t[bad - 1]} s)")
         if np.any((d[1:] == 0.0) & (d[:-1] == 0.0)):
             raise ParameterError("time_s", "a time may repeat at most once (a jump)")
         object.__setattr__(self, "time_s", tuple(float(x) for x in t))
@@ -232,8 +245,9 @@ class Series:
         it, iv = header.index("time_s"), header.index(col)
         if len(rows) == 1:
             raise ParameterError("path", f"{path}: a header and no data rows")
-        t, v = [], []
+        t, v, lines = [], [], []
         for n, row in rows[1:]:
+            lines.append(n)
             if len(row) != len(header):
                 raise ParameterError("path", f"{path} line {n}: expected {len(header)} fields")
             try:
@@ -241,6 +255,16 @@ class Series:
                 v.append(_csv_number(row[iv]) * factor)
             except ValueError as exc:
                 raise ParameterError("path", f"{path} line {n}: not a number: {row}") from exc
+        # what the series refuses, told by the file's own lines (its entries counted from 0,
+        # not from the header, had been given as "rows")
+        for n, x in zip(lines, v, strict=True):
+            if not math.isfinite(x):
+                raise ParameterError("path", f"{path} line {n}: the value {x} is not finite")
+        for k in range(1, len(t)):
+            if t[k] < t[k - 1]:
+                raise ParameterError("path", f"{path} line {lines[k]}: time_s {t[k]:g} s is "
+                                             f"before line {lines[k - 1]}'s {t[k - 1]:g} s: times "
+                                             f"must be non-decreasing")
         try:
             return cls(tuple(t), tuple(v), source=str(path))
         except ParameterError as exc:
