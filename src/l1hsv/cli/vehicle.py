@@ -169,7 +169,8 @@ def run_linearize(args) -> int:
     if tiny:
         print(f"  ({tiny} row(s) below {zero:.2g} 1/s, {ZERO_RELATIVE:g} of the largest "
               f"rigid-body eigenvalue ({rigid:.3g} 1/s): zero within round-off, a multiple zero "
-              f"split by the eigensolver)")
+              f"split by the eigensolver, or a root too slow to tell from it, its time "
+              f"constant above {1 / zero / 3600:.2g} h)")
     print("\nSubsystem blocks (Section IV-A)")
     for name, blk in lm.subsystems().items():
         if name == "flexible_modes":

@@ -89,7 +89,9 @@ class ModeInfo:
 #: eigenvalue, 6.9 1/s; the slowest true mode there is at 0.039 1/s, 5.7e-3 of it, and in the
 #: frozen atmosphere the speed's at 1.9e-3 1/s, 2.8e-4 of it). Not the largest of all: each
 #: added bending mode raises that one (tens to thousands of 1/s), and a true slow pole of
-#: 1.7e-3 1/s was hidden with 3 modes.
+#: 1.7e-3 1/s was hidden with 3 modes. A physical root this slow (a time constant above about
+#: 3.6 hours at the paper's point) cannot be told from round-off and is flagged too: a climbing
+#: trim's V-dominated root, +1.08e-4 1/s per degree of climb, below about 0.7 deg.
 ZERO_RELATIVE = 1e-5
 
 
@@ -152,9 +154,9 @@ class LinearModel:
         """Modal table: one row per real eigenvalue or complex pair, slowest first. Those zero
         within round-off (below :data:`ZERO_RELATIVE` of the largest rigid-body eigenvalue: a
         multiple zero, the altitude's integrator with the modes it couples to, comes out of
-        the eigensolver split into tiny roots whose damping means nothing) are flagged, with
-        NaN frequency and damping (the JSON said 4e-7 Hz, damping 1.0, where the table said
-        n/a)."""
+        the eigensolver split into tiny roots whose damping means nothing; or a physical root
+        too slow to be told from them) are flagged, with NaN frequency and damping (the JSON
+        said 4e-7 Hz, damping 1.0, where the table said n/a); the eigenvalue itself is kept."""
         w, vr = np.linalg.eig(self.A)
         vl = np.linalg.inv(vr)  # rows: left eigenvectors normalised so vl @ vr = I
         rows = []
