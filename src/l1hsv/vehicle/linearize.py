@@ -90,8 +90,8 @@ class ModeInfo:
 #: frozen atmosphere the speed's at 1.9e-3 1/s, 2.8e-4 of it). Not the largest of all: each
 #: added bending mode raises that one (tens to thousands of 1/s), and a true slow pole of
 #: 1.7e-3 1/s was hidden with 3 modes. A physical root this slow (a time constant above
-#: 1 / 6.9e-5 1/s = 4.0 h at the paper's point) cannot be told from round-off and is flagged: a climbing
-#: trim's V-dominated root, +1.08e-4 1/s per degree of climb, below about 0.7 deg.
+#: 1 / 6.9e-5 1/s = 4.0 h at the paper's point) cannot be told from round-off and is flagged:
+#: a climbing trim's V-dominated root, +1.08e-4 1/s per degree of climb, below about 0.7 deg.
 ZERO_RELATIVE = 1e-5
 
 
