@@ -140,6 +140,10 @@ def figure_data(ds: xr.Dataset, scenario: Scenario,
         zoom = zoom_window(ds, t_step)
     names = {n for panel in PANELS for n in panel[:2] if n is not None}
     names |= {f"{panel[0]}_reference" for panel in PANELS}    # the L1 reference, where logged
+    if scenario.outer == "gamma":
+        # the altitude is not tracked: its logged "command" is the trim altitude, drawn dashed as
+        # a command the vehicle climbed 55,000 ft away from
+        names.discard("h_cmd")
     a = ds.attrs
     law = f"{a['controller']} law" if "controller" in a else ""
     flown = ", ".join(x for x in (
@@ -260,8 +264,9 @@ def draw(data: FigureData) -> Figure:
         lines = [*lines[:7], textwrap.shorten(" ".join(lines[7:]), width=72, placeholder=" ...")]
     flown = f"{data.flown_by}\n" if data.flown_by else ""
     axes[9].text(0.0, 0.95, f"scenario: {data.scenario}\n{flown}status: {data.status}\n"
-                 + "\n".join(lines) + "\nsolid: response, dashed: command, dotted: the "
-                 "loop's L1 reference system",
+                 + "\n".join(lines) + "\nsolid: response, dashed: command, dotted: the L1 "
+                 "reference system\nof the loop's design (the L1 law's promise, whichever law "
+                 "flew)",
                  va="top", transform=axes[9].transAxes, fontsize=8)
     fig.suptitle(data.title)
     return fig

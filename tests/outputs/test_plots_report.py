@@ -147,7 +147,7 @@ def test_a_long_status_message_is_wrapped_inside_its_panel():
     assert len(texts) == 1
     lines = texts[0].splitlines()
     i = next(k for k, ln in enumerate(lines) if ln.startswith("status:"))
-    body = lines[i + 1:-1]                   # the message, before the legend's line
+    body = lines[i + 1:-2]                   # the message, before the legend's two lines
     assert max(len(ln) for ln in lines) <= 80 and body[0].startswith("diverged at t = 2.65 s")
     assert len(body) <= 8 and body[-1].endswith("...")
 
@@ -180,3 +180,17 @@ def test_a_figure_says_what_flew_it():
     d = figure_data(r.dataset, BUILTIN["speed-step"], autopilot="mrac")
     assert d.flown_by == "autopilot mrac (mrac law), 1 mode(s), atmosphere us76"
     assert figure_data(r.dataset, BUILTIN["speed-step"]).flown_by.startswith("mrac law, 1 mode")
+
+
+def test_an_untracked_altitude_is_not_drawn_as_a_command():
+    """Under outer = "gamma" the logged h_cmd is the trim altitude: drawn dashed as a command
+    that the climbing vehicle left 55,000 ft behind. Under outer = "altitude" it is drawn."""
+    from l1hsv.plots import figure_data
+    from l1hsv.scenarios import BUILTIN
+    from l1hsv.sim.simulate import simulate
+
+    r = simulate(scenario="gamma-step", t_final=2.0)
+    assert "h_cmd" in r.dataset and "h_cmd" not in figure_data(r.dataset,
+                                                               BUILTIN["gamma-step"]).series
+    r = simulate(scenario="altitude-step", t_final=2.0)
+    assert "h_cmd" in figure_data(r.dataset, BUILTIN["altitude-step"]).series
