@@ -112,8 +112,10 @@ class VehicleParams:
         for lo, hi in (("alpha_min", "alpha_max"), ("delta_min", "delta_max"),
                        ("mach_min", "mach_max")):
             if not getattr(self, lo) < getattr(self, hi):
-                raise ParameterError(lo, f"must be below {hi} ({getattr(self, hi)!r}), "
-                                         f"got {getattr(self, lo)!r}")
+                # the pair named: either may be the one changed (delta_max = -0.6 had been
+                # reported as "delta_min: must be below delta_max")
+                raise ParameterError(f"{lo}/{hi}", f"{lo} ({getattr(self, lo)!r}) must be below "
+                                                   f"{hi} ({getattr(self, hi)!r})")
         if not isinstance(self.provenance, MappingProxyType):
             object.__setattr__(self, "provenance", MappingProxyType(dict(self.provenance)))
 
