@@ -321,8 +321,9 @@ def _shape(ta, ya, y0, y_f, step, band, scale, y_name, u, before_window, ra, r0,
             (np.max(zr) > 1.0 + tol or np.min(zr) < -tol):
         # a command that goes beyond its final value (up, then back down) is not one step: a
         # 2 deg plateau before a final 1 deg read as a 93 % overshoot
+        beyond = np.max(zr) if np.max(zr) > 1.0 + tol else np.min(zr)
         out["reason"] = (f"the {r_name} command does not move one way from its value before "
-                         f"the event to its final one (it reaches {r0 + step * np.max(zr):.4g}"
+                         f"the event to its final one (it reaches {r0 + step * beyond:.4g}"
                          f" {shown} on the way to {r0 + step:.4g} {shown}): rise time and "
                          f"overshoot are defined for a step or a ramp")
     elif abs(change) <= band * abs(step):
