@@ -194,19 +194,24 @@ def test_a_parameter_file_of_ones_own_is_checked_key_by_key_and_named(tmp_path):
     assert load_params(f).m0 == 3200.0
 
 
-def test_the_cli_flies_a_vehicle_of_ones_own(tmp_path, capsys):
-    import json
+def _shipped_with(name: str, value: str) -> str:
+    """The shipped paper.toml with parameter ``name``'s value replaced by ``value``."""
     from pathlib import Path
-
-    from l1hsv.cli import main
 
     shipped = (Path(__file__).resolve().parents[1] / "src" / "l1hsv" / "vehicle" / "data"
                / "paper.toml").read_text()
-    i = shipped.index("[m0]")
-    j = shipped.index("value", i)
+    j = shipped.index("value", shipped.index(f"[{name}]"))
     k = shipped.index("\n", j)
+    return shipped[:j] + f"value = {value}" + shipped[k:]
+
+
+def test_the_cli_flies_a_vehicle_of_ones_own(tmp_path, capsys):
+    import json
+
+    from l1hsv.cli import main
+
     f = tmp_path / "heavy.toml"
-    f.write_text(shipped[:j] + "value = 3200.0" + shipped[k:])
+    f.write_text(_shipped_with("m0", "3200.0"))
     assert main(["trim", "--json"]) == 0
     paper = json.loads(capsys.readouterr().out)["thrust_N"]
     assert main(["trim", "--params", str(f), "--modes", "2", "--json"]) == 0
@@ -214,7 +219,7 @@ def test_the_cli_flies_a_vehicle_of_ones_own(tmp_path, capsys):
     assert heavy["thrust_N"] > paper and len(heavy["xi_m"]) == 2
     assert main(["trim", "--params", str(tmp_path / "none.toml")]) == 2
     assert "--params: " in capsys.readouterr().err
-    f.write_text(shipped[:j] + "value = -1.0" + shipped[k:])
+    f.write_text(_shipped_with("m0", "-1.0"))
     assert main(["trim", "--params", str(f)]) == 2
     err = capsys.readouterr().err
     assert f"--params {f}: m0: " in err
@@ -249,17 +254,11 @@ def test_a_parameter_files_own_mode_count_is_flown(tmp_path, capsys):
     """A file with n_modes = 3 was trimmed with 1 mode (the option's default), while n_modes = 9
     in it was refused: the file's count stands unless --modes gives another."""
     import json
-    from pathlib import Path
 
     from l1hsv.cli import main
 
-    shipped = (Path(__file__).resolve().parents[1] / "src" / "l1hsv" / "vehicle" / "data"
-               / "paper.toml").read_text()
-    i = shipped.index("[n_modes]")
-    j = shipped.index("value", i)
-    k = shipped.index("\n", j)
     f = tmp_path / "three.toml"
-    f.write_text(shipped[:j] + "value = 3" + shipped[k:])
+    f.write_text(_shipped_with("n_modes", "3"))
     assert main(["trim", "--params", str(f), "--json"]) == 0
     assert len(json.loads(capsys.readouterr().out)["xi_m"]) == 3
     assert main(["trim", "--params", str(f), "--modes", "2", "--json"]) == 0
