@@ -267,3 +267,12 @@ def test_a_parameter_files_own_mode_count_is_flown(tmp_path, capsys):
     assert len(json.loads(capsys.readouterr().out)["xi_m"]) == 1
     assert main(["trim", "--modes", "9"]) == 2
     assert "--modes: must be from 1 to 8" in capsys.readouterr().err
+
+
+def test_a_crossed_range_names_both_ends():
+    """delta_max = -0.6 (below delta_min) was reported as delta_min's error alone."""
+    p = paper_params()
+    with pytest.raises(ParameterError) as exc:
+        p.replace(delta_max=-0.6)
+    assert exc.value.field == "delta_min/delta_max"
+    assert "delta_max (-0.6)" in exc.value.message

@@ -262,3 +262,8 @@ def test_the_shorter_step_is_checked_over_the_whole_run(tmp_path, capsys):
     d = json.loads(capsys.readouterr().out)
     assert d["status"] == "diverged" and d["t_fail_s"] == pytest.approx(84.7, abs=0.1)
     assert d["survives_at_dt_checked"] is False and d["dt_checked_s"] == 0.001
+    # a --max-steps the run itself met (100,000 steps at 2 ms) is scaled for the recheck's
+    # twice as many (it was refused with an error about a run the user never asked for)
+    assert main(["simulate", str(f), "--no-figures", "--out", str(tmp_path / "p"), "--json",
+                 "--max-steps", "150000"]) == 1
+    assert json.loads(capsys.readouterr().out)["survives_at_dt_checked"] is False

@@ -10,7 +10,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from l1hsv.errors import ParameterError
+from l1hsv.errors import AtmosphereRangeError, ParameterError
 from l1hsv.scenarios import (
     BUILTIN,
     Doublet,
@@ -299,7 +299,7 @@ def test_a_scenario_files_errors_name_the_file_and_the_key_as_written(tmp_path):
         load_scenario(p)
     assert e.value.field == "start.speed_ft_s" and "-5" in e.value.message
     p = _toml(tmp_path, 'name = "x"\n[start]\nspeed_m_s = 2380\naltitude_ft = -1e6\n', "h.toml")
-    with pytest.raises(ParameterError) as e:
+    with pytest.raises(AtmosphereRangeError) as e:       # its type kept, as for altitude_m
         load_scenario(p)
     assert e.value.field == "start.altitude_ft"
     p = _toml(tmp_path, "", "empty.toml")

@@ -40,8 +40,9 @@ def run(args) -> int:
     except ParameterError as exc:      # the options, not the function's argument names
         if exc.field != "gamma_rad":
             raise
-        raise ParameterError("--gamma-deg", f"{exc.message} (--outer gamma analyses a climb)") \
-            from None
+        raise ParameterError("--gamma-deg", f"{exc.message.split('; got')[0]}; got "
+                                            f"{math.degrees(gamma):g} deg (--outer gamma "
+                                            f"analyses a climb)") from None
     if args.json:      # with what the text's header says: which autopilot, where, which EI
         out = a.to_dict()
         out.update({"autopilot": args.autopilot, "ei_scale": args.ei_scale,

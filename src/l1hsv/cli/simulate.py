@@ -110,9 +110,12 @@ def _run_one(scenario, args, autopilot, folder, stem=None, atmosphere=None, labe
     halved, dt_check = None, min(dt / 2, DEFAULT_DT)
     if (result.t_fail_s is not None and result.t_stiff_s is not None
             and result.t_stiff_s <= result.t_fail_s):
+        # twice the steps at half the step: the limit scaled alike (a --max-steps the run met
+        # refused the recheck with an error about a run never asked for)
+        again_limit = {k: v * dt / dt_check for k, v in limit.items()}
         with held():
             again = simulate(vehicle, autopilot, scenario, dt=dt_check, t_final=args.t_final,
-                             **limit)
+                             **again_limit)
         # it survives only if it does not diverge at all in its window: diverging later is
         # what a growing mode of the loop itself does at any step (a loop made unstable by a
         # slow servo was blamed on its step, and at each step the next one was advised)

@@ -119,7 +119,7 @@ def _start(table) -> Start:
         key = next((k for k in table if k.startswith(f"{base}_")), None)
         if key is None or key == exc.field.removeprefix("start."):
             raise
-        raise ParameterError(f"start.{key}", f"{exc.message} (from {key} = {table[key]!r})") \
+        raise type(exc)(f"start.{key}", f"{exc.message} (from {key} = {table[key]!r})") \
             from None
 
 
@@ -148,7 +148,8 @@ def scenario_from_dict(data: Mapping, base_dir=".") -> Scenario:
     start = _start(data.get("start"))
     if data.get("outer") == "altitude" and start.gamma_rad != 0.0:      # the key as given
         key = next(k for k in data["start"] if k.startswith("gamma_"))
-        raise ParameterError(f"start.{key}", _CLIMBING_ALTITUDE)
+        raise ParameterError(f"start.{key}", f"{_CLIMBING_ALTITUDE}; got "
+                                             f"{data['start'][key]!r}")
     return Scenario(
         name=data["name"], start=start, commands=commands,
         outer=data.get("outer", "gamma"), primary=data.get("primary", _primary(data, commands)),

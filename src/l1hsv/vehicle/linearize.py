@@ -85,12 +85,12 @@ class ModeInfo:
 
 #: An eigenvalue below this fraction of the largest rigid-body one (a mode not dominated by a
 #: bending state) is zero within round-off (chosen: at the paper's trim point a triple zero of
-#: the 9-state model comes out at 2.5e-6 to 4.1e-6 1/s, 6e-7 of the largest rigid-body
-#: eigenvalue, 6.9 1/s; the slowest true mode there is at 0.039 1/s, 5.7e-3 of it, and in the
-#: frozen atmosphere the speed's at 1.9e-3 1/s, 2.8e-4 of it). Not the largest of all: each
+#: the 9-state model comes out at 2.5e-6 to 4.1e-6 1/s, 5.4e-7 of the largest rigid-body
+#: eigenvalue, 7.63 1/s; the slowest true mode there is at 0.039 1/s, 5.1e-3 of it, and in the
+#: frozen atmosphere the speed's at 1.9e-3 1/s, 2.5e-4 of it). Not the largest of all: each
 #: added bending mode raises that one (tens to thousands of 1/s), and a true slow pole of
 #: 1.7e-3 1/s was hidden with 3 modes. A physical root this slow (a time constant above
-#: 1 / 6.9e-5 1/s = 4.0 h at the paper's point) cannot be told from round-off and is flagged:
+#: 1 / 7.6e-5 1/s = 3.6 h at the paper's point) cannot be told from round-off and is flagged:
 #: a climbing trim's V-dominated root, +1.08e-4 1/s per degree of climb, below about 0.7 deg.
 ZERO_RELATIVE = 1e-5
 
