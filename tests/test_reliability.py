@@ -252,8 +252,8 @@ def test_a_step_the_adaptive_laws_outrun_is_one_error_with_the_way_out(tmp_path,
                             "--out", str(tmp_path / "o"))
     errors = [ln for ln in lines if "error" in ln]
     assert code == 2 and len(errors) == 1, lines
-    assert "--dt" in errors[0] and "too long" in errors[0] and "--dt 0.002 it does not" in \
-        errors[0], errors
+    assert "--dt" in errors[0] and "too long" in errors[0], errors
+    assert "--dt 0.002 the whole run completes" in errors[0], errors
     assert (tmp_path / "o" / "gamma-step.nc").exists()       # what happened is kept
 
 
