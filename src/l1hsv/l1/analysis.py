@@ -20,6 +20,7 @@ import scipy.linalg
 
 from l1hsv._numba import njit
 from l1hsv.errors import DesignError
+from l1hsv.l1._checks import continuous, finite_vector, input_gain, number, real_array
 from l1hsv.l1.design import L1Design
 
 _BISECT_LEVELS = 40
@@ -128,13 +129,9 @@ def _as_abcd(sys):
     if isinstance(sys, tuple):
         if len(sys) != 4:
             raise DesignError("sys", f"an (A, B, C, D) tuple has 4 entries, got {len(sys)}")
-        try:
-            raw = [np.asarray(m) for m in sys]
-            if any(np.iscomplexobj(m) for m in raw):     # float() would drop the imaginary part
-                raise TypeError("complex entries")
-            a, b, c, d = (m.astype(float) for m in raw)
-        except (TypeError, ValueError) as exc:
-            raise DesignError("sys", f"A, B, C, D must be real arrays ({exc})") from None
+        a, b, c, d = (real_array(m, "sys", f"an (A, B, C, D) tuple of real arrays ({name} is "
+                                           f"{m!r:.40})")
+                      for m, name in zip(sys, "ABCD", strict=True))
         a = np.atleast_2d(a)
         b = b[:, None] if b.ndim == 1 else np.atleast_2d(b)
         c = c[None, :] if c.ndim == 1 else np.atleast_2d(c)
@@ -142,7 +139,14 @@ def _as_abcd(sys):
     else:
         import control
 
-        ss = control.ss(sys)
+        if not isinstance(sys, control.LTI):      # None, a list: an AttributeError from control
+            raise DesignError("sys", f"must be a control LTI system (control.ss, control.tf) or "
+                                     f"an (A, B, C, D) tuple, got {type(sys).__name__}")
+        continuous(sys, "sys")
+        try:
+            ss = control.ss(sys)
+        except ValueError as exc:                 # an improper transfer function
+            raise DesignError("sys", f"has no state-space realisation ({exc})") from None
         a, b, c, d = (np.atleast_2d(np.asarray(m, dtype=float)) for m in (ss.A, ss.B, ss.C, ss.D))
     if a.size == 0:
         a = np.zeros((0, 0))
@@ -170,6 +174,12 @@ def l1_norm(sys, rtol: float = 1e-6, atol: float = 1e-14, max_refinements: int =
     :class:`~l1hsv.errors.DesignError` (field ``sys``) if A is not Hurwitz, or if it is too
     stiff for the integration (more than :data:`MAX_L1_STEPS` steps on the first level).
     """
+    rtol = number(rtol, "rtol", 0.0, strict=True)
+    atol = number(atol, "atol", 0.0)
+    if isinstance(max_refinements, bool) or not isinstance(max_refinements, int | np.integer) \
+            or max_refinements < 1:
+        raise DesignError("max_refinements", f"must be a whole number >= 1 (the estimate compares "
+                                             f"two levels), got {max_refinements!r}")
     a, b, c, d = _as_abcd(sys)
     n = a.shape[0]
     if n == 0:
@@ -233,25 +243,21 @@ def l1_norm(sys, rtol: float = 1e-6, atol: float = 1e-14, max_refinements: int =
 
 
 # --------------------------------------------------------------------------- design checks
-def _number(value, name: str, lowest: float = -math.inf, strict: bool = False) -> float:
-    """A finite real number above ``lowest`` (or at it, unless ``strict``), or
-    :class:`DesignError` naming ``name``."""
-    ok = not isinstance(value, bool | str | bytes)
-    try:
-        v = float(value) if ok else math.nan
-    except (TypeError, ValueError, OverflowError):
-        v, ok = math.nan, False
-    if not (ok and math.isfinite(v) and (v > lowest if strict else v >= lowest)):
-        need = "finite" if lowest == -math.inf else f"finite and {'>' if strict else '>='} " \
-                                                   f"{lowest:g}"
-        raise DesignError(name, f"must be a number, {need}, got {value!r:.60}")
-    return v
+_number = number
+
+
+def _design(design) -> L1Design:
+    """``design`` if it is an :class:`L1Design`, else :class:`DesignError` (None had raised an
+    AttributeError from inside)."""
+    if not isinstance(design, L1Design):
+        raise DesignError("design", f"must be an L1Design, got {type(design).__name__}")
+    return design
 
 
 def _omega(design: L1Design, omega) -> float:
     """An input gain at which C(s), and so G(s), is stable (it was refused as an unstable
     ``sys``, an argument the caller never gave)."""
-    w = _number(omega, "omega")
+    w = input_gain(omega)
     if np.any(np.linalg.eigvals(design.C_ss(w)[0]).real >= 0.0):
         raise DesignError("omega", f"C(s) = k w D/(1 + k w D) is not stable at w = {w:g} (the "
                                    f"design's set is omega_bounds {design.omega_bounds})")
@@ -274,7 +280,7 @@ class StabilityCondition:
 
 def stability_condition(design: L1Design, omega: float = 1.0) -> StabilityCondition:
     """lambda = ||G||_L1 L with G(s) = H(s)(1 - C(s)), C(s) for input gain ``omega`` (F = omega)."""
-    omega = _omega(design, omega)
+    omega = _omega(_design(design), omega)
     g = l1_norm(design.G_ss(omega)).value
     lb = design.theta_l1_bound
     lam = g * lb
@@ -283,20 +289,12 @@ def stability_condition(design: L1Design, omega: float = 1.0) -> StabilityCondit
 
 def _state(value, name: str, n: int) -> np.ndarray:
     """``n`` finite real numbers (a vector of the design's size), or :class:`DesignError`."""
-    try:
-        raw = np.asarray(value)
-        arr = None if np.iscomplexobj(raw) else raw.astype(float).ravel()
-    except (TypeError, ValueError):
-        arr = None
-    if arr is None or arr.size != n or not np.all(np.isfinite(arr)):
-        raise DesignError(name, f"must be {n} finite real number(s) (the design's state size), "
-                                f"got {value!r:.60}")
-    return arr
+    return finite_vector(value, name, n, " (the design's state size)")
 
 
 def r0_linf(design: L1Design, x0) -> float:
     """||r_0||_L_inf = sup_t ||e^{A_m t} x0||_inf, sampled finely (exact propagation)."""
-    x0 = _state(x0, "x0", design.n)
+    x0 = _state(x0, "x0", _design(design).n)
     if not np.any(x0):
         return 0.0
     eig = np.linalg.eigvals(design.Am)
@@ -352,12 +350,18 @@ def performance_bounds(design: L1Design, L2: float, r_max: float, x0=None,
     rho_u  = rho_ur + gamma,  sigma_b > L2 + ||F - (omega_l + omega_h)/2||_L1 rho_u
     (|k_g| is used: the paper writes k_g, which is negative for the pitch loop.)
     """
+    _design(design)
     L2, r_max = _number(L2, "L2", 0.0), _number(r_max, "r_max", 0.0)
     gamma_margin = _number(gamma_margin, "gamma_margin", 0.0, strict=True)
     if isinstance(F, bool) or (F is not None and not isinstance(F, int | float | np.number)
                                and not hasattr(F, "ninputs")):
         raise DesignError("F", f"must be None, a static gain or a control LTI system, got "
                                f"{F!r:.60}")
+    if F is not None and hasattr(F, "ninputs"):
+        if (F.ninputs, F.noutputs) != (1, 1):
+            raise DesignError("F", f"must be one input gain (1 input, 1 output), got a system "
+                                   f"of {F.ninputs} input(s) and {F.noutputs} output(s)")
+        continuous(F, "F")
     x0 = np.zeros(design.n) if x0 is None else _state(x0, "x0", design.n)
     cond = stability_condition(design)
     if not cond.satisfied:
@@ -380,17 +384,27 @@ def performance_bounds(design: L1Design, L2: float, r_max: float, x0=None,
     else:
         import control
 
-        f_dev = l1_norm(control.ss(F) - wc).value
+        try:
+            f_dev = l1_norm(control.ss(F) - wc).value
+        except DesignError as exc:
+            raise DesignError("F", f"||F - (omega_l + omega_h)/2||_L1: {exc.message}") from None
     req = L2 + f_dev * rho_u
     return PerformanceBounds(L2, r_max, r0, cond.G_l1_norm, hck, filt, rho_r, rho_ur, rho_u,
                              gamma_margin, req, design.sigma_bound > req)
 
 
 def _kdf_norm(design: L1Design, F) -> float:
+    """||k D/(1 + k D F)||_L1; its errors name ``F`` (they named ``sys``, an argument the
+    caller never gave)."""
     import control
 
     d = control.tf(list(design.D.num), list(design.D.den))
-    return l1_norm(control.feedback(design.k * d, control.ss(F))).value
+    try:
+        return l1_norm(control.feedback(design.k * d, control.ss(F))).value
+    except DesignError as exc:
+        raise DesignError("F", f"k D/(1 + k D F) with this F: {exc.message}") from None
+    except ValueError as exc:                       # control: e.g. an improper F
+        raise DesignError("F", f"k D/(1 + k D F) cannot be formed with this F ({exc})") from None
 
 
 # ------------------------------------------------------------------------ delay margin
@@ -410,8 +424,9 @@ def loop_transfer(design: L1Design, theta=None, omega: float = 1.0):
     """
     import control
 
+    _design(design)
     theta = np.zeros(design.n) if theta is None else _state(theta, "theta", design.n)
-    omega = _number(omega, "omega")
+    omega = input_gain(omega)
     nd = np.asarray(design.D.num)
     dd = np.asarray(design.D.den)
     if np.any(theta):
@@ -441,18 +456,37 @@ class DelayMargin:
 
 
 def delay_margin_tf(num, den) -> DelayMargin:
-    """Delay margin of the negative-feedback loop with open loop num/den.
+    """Delay margin of the negative-feedback loop with open loop num/den (proper, coefficients
+    highest power first).
 
     Crossovers are the positive real roots w of |N(jw)|^2 = |M(jw)|^2 (exact polynomial roots);
-    tau_i = ((arg L(j w_i) + pi) mod 2 pi) / w_i. A loop unstable at zero delay has margin 0.
+    tau_i = ((arg L(j w_i) + pi) mod 2 pi) / w_i. A loop unstable at zero delay has margin 0, and
+    so has a loop with |L(inf)| >= 1 (its high-frequency gain makes any delay destabilising).
     """
     import control
 
-    num = np.atleast_1d(np.asarray(num, dtype=float))
-    den = np.atleast_1d(np.asarray(den, dtype=float))
+    for v, name in ((num, "num"), (den, "den")):
+        if np.ndim(v) > 1:                   # a 2-D array raised a TypeError from inside
+            raise DesignError(name, f"must be one polynomial's coefficients (1-D), got "
+                                    f"{np.ndim(v)}-D")
+    num, den = (np.trim_zeros(finite_vector(v, name, what=" (polynomial coefficients, highest "
+                                                          "power first)"), "f")
+                for v, name in ((num, "num"), (den, "den")))
+    if den.size == 0:
+        raise DesignError("den", "the denominator is identically zero")
+    if num.size > den.size:
+        raise DesignError("num", f"the loop must be proper: numerator degree {num.size - 1} > "
+                                 f"denominator degree {den.size - 1}")
+    if num.size == 0:                              # no loop: nothing a delay can destabilise
+        return DelayMargin(float("inf"), (), (), True)
     cl = control.feedback(control.tf(num, den), 1)
     poles = np.atleast_1d(cl.poles())
     stable = bool(np.all(poles.real < 0.0))
+    if num.size == den.size and abs(num[0] / den[0]) >= 1.0:
+        # |L(inf)| >= 1: with any delay tau > 0, 1 + L(s) e^(-s tau) has roots of arbitrarily
+        # large real part near infinity (a static gain 2: Re s = ln 2 / tau), so no delay is
+        # tolerated (it read inf: no crossover)
+        return DelayMargin(0.0, (), (), stable)
 
     def mirror(pc):
         k = np.arange(pc.size - 1, -1, -1)
@@ -482,6 +516,7 @@ def delay_margin_tf(num, den) -> DelayMargin:
 def time_delay_margin(design: L1Design, theta=None, omega: float = 1.0) -> DelayMargin:
     """Time-delay margin of the L1 reference system's loop :func:`loop_transfer`."""
     num, den = loop_transfer(design, theta, omega)
+    theta = None if theta is None else _state(theta, "theta", design.n)
     res = delay_margin_tf(num, den)
     th = () if theta is None else tuple(float(v) for v in np.ravel(theta))
     return DelayMargin(res.time_delay_margin_s, res.crossover_rad_s, res.phase_margin_deg,
@@ -519,7 +554,21 @@ class DesignCheck:
 
 def design_check(design: L1Design, L2: float | None = None, r_max: float | None = None,
                  x0=None, gamma_margin: float = 0.1) -> DesignCheck:
-    """Run every design check; bounds of (7) only when ``L2`` and ``r_max`` are given."""
+    """Run every design check; bounds of (7) only when ``L2`` and ``r_max`` are given (with
+    ``x0`` and ``gamma_margin``), and the L1 condition holds.
+
+    The delay margin is given nominal (theta = 0) and, as ``time_delay_margin_worst_s``, the
+    least over the points theta = +-L1 e_j: for the paper's ||x||_inf regressor these are the
+    linear cases of its uncertainty (see :func:`loop_transfer`); for ``regressor="state"``
+    (the ball ||theta||_2 <= L1) they are samples of the ball's surface, and a point between
+    them can give a slightly smaller margin (measured: 1 % on a 3-state plant)."""
+    _design(design)
+    if (L2 is None) != (r_max is None):
+        raise DesignError("r_max" if r_max is None else "L2", "the bounds of (7) need both L2 "
+                                                             "and r_max (or neither)")
+    if L2 is None and x0 is not None:
+        raise DesignError("x0", "enters only the bounds of (7): give L2 and r_max too")
+    _number(gamma_margin, "gamma_margin", 0.0, strict=True)
     warnings: list[str] = []
     c0 = design.C0()
     if abs(c0 - 1.0) > 1e-9:
@@ -550,7 +599,9 @@ def design_check(design: L1Design, L2: float | None = None, r_max: float | None 
     if worst.time_delay_margin_s == 0.0:
         warnings.append("reference-system loop unstable at zero delay for a theta vertex")
     bounds = None
-    if L2 is not None and r_max is not None and cond.satisfied:
+    if L2 is not None and not cond.satisfied:
+        warnings.append("bounds of (7) not computed: they hold only under the L1 condition")
+    if L2 is not None and cond.satisfied:
         pb = performance_bounds(design, L2, r_max, x0, gamma_margin)
         bounds = pb.to_dict()
         if not pb.sigma_bound_ok:

@@ -32,6 +32,7 @@ import numpy as np
 
 from l1hsv._numba import kernel, njit
 from l1hsv._rk4 import combine, stage
+from l1hsv.errors import DesignError
 from l1hsv.l1 import layout as L
 from l1hsv.l1.projection import clip_ball_at, clip_interval, proj_ball_at, proj_scalar
 
@@ -44,6 +45,29 @@ def l1_sizes(p):
     (the closed-loop simulator) gets loops of constant length and constant offsets; the
     generic entry points read them from ``p`` with this function."""
     return int(p[L.N]), int(p[L.ND]), int(p[L.NTH])
+
+
+@njit(inline="always")
+def check_sizes(x_l1, x, p):
+    """The exported entry points' arguments against the packed design (the ``*_at`` kernels
+    trust their caller): ``p`` a whole packed design, ``x_l1`` its controller state and ``x``
+    (when not None) its n measured states. A state one entry too long had been read past its
+    end (u = -9.3e-309 from the memory beyond). Raises :class:`~l1hsv.errors.DesignError`."""
+    if p.shape[0] < L.HEADER:
+        raise DesignError("p", "is not a packed design (shorter than its header): "
+                               "L1Design.pack() or PiecewiseConstantLaw.pack() gives one")
+    n, nd, nth = int(p[L.N]), int(p[L.ND]), int(p[L.NTH])
+    need = L.param_offsets(n, nd)[5] + nd
+    if p[L.LAW] == L.LAW_PIECEWISE:
+        need = L.piecewise_offsets(n, nd)[1] + n * n
+    if n < 1 or nd < 1 or nth < 1 or p.shape[0] != need:
+        raise DesignError("p", "is not a whole packed design (its length does not match the "
+                               "sizes in its header): L1Design.pack() gives one")
+    if x_l1.shape[0] != L.state_size(n, nd, nth):
+        raise DesignError("x_l1", "must have the controller state's size for this design "
+                                  "(L1Design.state_size(), n + n_theta + 2 + filter order)")
+    if x is not None and x.shape[0] != n:
+        raise DesignError("x", "must have the design's n measured states")
 
 
 @njit(inline="always")
@@ -90,6 +114,7 @@ def law_control_at(z, o, p, x, r, n, nd, nth):
 @kernel
 def l1_control(x_l1, p):
     """Control law (10): u = -k C_D x_D (D(s) strictly proper, so u depends on x_D only)."""
+    check_sizes(x_l1, None, p)
     n, nd, nth = l1_sizes(p)
     return l1_control_at(x_l1, 0, p, n, nd, nth)
 
@@ -235,6 +260,9 @@ def l1_filter_hold_at(dz, o, p, direction, n, nd, nth):
 def l1_deriv_into(x_l1, x, r, p, out):
     """d x_l1/dt for measured plant state ``x`` and reference ``r``; writes ``out``, returns u
     (the law's own output, :func:`law_control_at`)."""
+    check_sizes(x_l1, x, p)
+    if out.shape[0] != x_l1.shape[0]:
+        raise DesignError("out", "must have the controller state's size (x_l1's)")
     return l1_deriv_at(x_l1, 0, x, r, p, out)
 
 
@@ -302,6 +330,7 @@ def l1_clip(x_l1, p):
 
     Acts in place; returns the number of estimates that had stepped outside (0 normally).
     """
+    check_sizes(x_l1, None, p)
     n, _, nth = l1_sizes(p)
     return l1_clip_at(x_l1, 0, p, n, nth)
 

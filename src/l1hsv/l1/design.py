@@ -24,6 +24,7 @@ import scipy.linalg
 
 from l1hsv.errors import DesignError
 from l1hsv.l1 import layout as L
+from l1hsv.l1._checks import input_gain, real_array
 from l1hsv.l1.filters import TransferFilter, closed_filter, one_minus_closed_filter
 
 #: Regressor choices: the paper's scalar theta times ||x||_inf, or a vector theta^T x.
@@ -37,15 +38,9 @@ def _frozen(arr: np.ndarray) -> np.ndarray:
 
 
 def _floats(value, name: str, what: str) -> np.ndarray:
-    """``value`` as a float array, or :class:`DesignError` naming ``name`` (strings, ragged
-    rows, complex numbers: float() would drop an imaginary part with a mere warning)."""
-    try:
-        raw = np.asarray(value)
-        if np.iscomplexobj(raw):
-            raise TypeError
-        return raw.astype(float)
-    except (TypeError, ValueError):
-        raise DesignError(name, f"must be {what}, got {value!r:.80}") from None
+    """``value`` as a float array, or :class:`DesignError` naming ``name``
+    (:func:`~l1hsv.l1._checks.real_array`)."""
+    return real_array(value, name, what)
 
 
 def _matrix(value, name: str) -> np.ndarray:
@@ -160,7 +155,7 @@ class L1Design:
         if not np.isfinite(ksp) or ksp < 0.0:
             raise DesignError("predictor_gain", f"must be finite and >= 0, got {ksp}")
         set_(self, "predictor_gain", ksp)
-        if self.regressor not in REGRESSORS:
+        if not isinstance(self.regressor, str) or self.regressor not in REGRESSORS:
             raise DesignError("regressor", f"must be one of {REGRESSORS}, got {self.regressor!r}")
         try:
             lo, hi = (_real(v, "omega_bounds") for v in self.omega_bounds)
@@ -287,8 +282,9 @@ class L1Design:
         return _frozen(scipy.linalg.null_space(self.b[None, :]))
 
     def C_ss(self, omega: float = 1.0):
-        """State space (A, B, C, D) of C(s) = k w D(s)/(1 + k w D(s)); w = 1 means F(s) = 1."""
-        return closed_filter(self.D, self.k, omega)
+        """State space (A, B, C, D) of C(s) = k w D(s)/(1 + k w D(s)); w = 1 means F(s) = 1
+        (``omega``: a finite nonzero input gain, :func:`~l1hsv.l1._checks.input_gain`)."""
+        return closed_filter(self.D, self.k, input_gain(omega))
 
     def C0(self, omega: float = 1.0) -> float:
         """DC gain C(0)."""
@@ -301,7 +297,7 @@ class L1Design:
 
     def G_ss(self, omega: float = 1.0):
         """State space of G(s) = H(s)(1 - C(s)) (n outputs, 1 input)."""
-        return series(one_minus_closed_filter(self.D, self.k, omega), self.H_ss())
+        return series(one_minus_closed_filter(self.D, self.k, input_gain(omega)), self.H_ss())
 
     def HCkg_ss(self, omega: float = 1.0):
         """State space of H(s) C(s) k_g (used in rho_r of (7))."""
@@ -313,7 +309,7 @@ class L1Design:
         """Flat float64 parameter array read by the compiled kernels (layout in ``layout.py``),
         for one of the laws of :data:`~l1hsv.l1.layout.LAWS`: "l1" (the design's own), "mrac"
         (the same predictor and adaptive laws, C(s) = 1) or "fixed" (adaptation off)."""
-        if law not in L.LAWS or law == "piecewise":
+        if not isinstance(law, str) or law not in L.LAWS or law == "piecewise":
             raise DesignError("law", f"must be one of {sorted(set(L.LAWS) - {'piecewise'})} "
                                      f"(the piecewise law packs through PiecewiseConstantLaw), "
                                      f"got {law!r}")
@@ -386,6 +382,10 @@ class L1Design:
         """A copy with some fields changed (validated again)."""
         import dataclasses
 
+        names = [f.name for f in dataclasses.fields(self)]
+        for key in changes:
+            if key not in names:
+                raise DesignError(key, f"is not a field of L1Design; fields: {', '.join(names)}")
         return dataclasses.replace(self, **changes)
 
 

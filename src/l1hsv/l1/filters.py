@@ -13,19 +13,16 @@ from dataclasses import dataclass
 import numpy as np
 
 from l1hsv.errors import DesignError
+from l1hsv.l1._checks import continuous, real_array
 
 #: A pole with |p| below this is an integrator; other poles must have Re(p) < -this.
 POLE_TOL = 1e-12
 
 
 def _trim(coeffs, field: str) -> np.ndarray:
-    raw = np.asarray(coeffs)
-    if np.iscomplexobj(raw):     # float() would drop the imaginary parts with a mere warning
-        raise DesignError(field, f"coefficients must be real, got {coeffs!r}")
-    try:
-        arr = np.atleast_1d(raw.astype(float))
-    except (TypeError, ValueError):
-        raise DesignError(field, f"coefficients must be numbers, got {coeffs!r}") from None
+    # real numbers: not complex (float() would drop the imaginary parts with a mere warning),
+    # not strings, even of digits
+    arr = np.atleast_1d(real_array(coeffs, field, "coefficients: real numbers"))
     if arr.ndim != 1 or arr.size == 0:
         raise DesignError(field, "coefficients must be a non-empty 1-D sequence")
     if not np.all(np.isfinite(arr)):
@@ -78,6 +75,8 @@ class TransferFilter:
                 raise DesignError("D", f"a mapping needs exactly 'num' and 'den', got "
                                        f"{sorted(value)}")
             value = (value["num"], value["den"])
+        if hasattr(value, "ninputs"):
+            continuous(value, "D")
         if hasattr(value, "ninputs") and hasattr(value, "noutputs") and \
                 (value.ninputs, value.noutputs) != (1, 1):
             raise DesignError("D", f"D(s) is one filter (1 input, 1 output), got a system of "

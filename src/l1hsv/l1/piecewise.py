@@ -32,8 +32,8 @@ import scipy.linalg
 from l1hsv._numba import njit
 from l1hsv.errors import DesignError
 from l1hsv.l1 import layout as L
-from l1hsv.l1.core import l1_control_at, l1_deriv_into, l1_sizes, law_sample_at
-from l1hsv.l1.design import L1Design, _real
+from l1hsv.l1.core import check_sizes, l1_control_at, l1_deriv_into, l1_sizes, law_sample_at
+from l1hsv.l1.design import L1Design, _real, _vector
 
 
 def zoh_matrices(am: np.ndarray, ts: float) -> tuple[np.ndarray, np.ndarray]:
@@ -70,9 +70,16 @@ class PiecewiseConstantLaw:
                               f"prediction error of A_m alone; needs 0, got "
                               f"{self.design.predictor_gain}")
         w0 = self.design.omega0 if self.omega0 is None else _real(self.omega0, "omega0")
-        if w0 == 0.0 or not np.isfinite(w0):
-            raise DesignError("omega0", "nominal input gain must be finite and nonzero")
+        lo, hi = self.design.omega_bounds
+        if not (np.isfinite(w0) and lo <= w0 <= hi):
+            # the nominal input gain outside the design's set: omega0 = 100 for a set [0.5,
+            # 1.5] tracked 0.27 of the command with status "ok"
+            raise DesignError("omega0", f"the nominal input gain must lie in the design's "
+                                        f"omega_bounds [{lo:g}, {hi:g}], got {w0!r}")
         object.__setattr__(self, "omega0", w0)
+        if not np.all(np.isfinite(self.gain)):      # e.g. Ts = 1e-310: a gain beyond any double
+            raise DesignError("Ts", f"the sampling period {ts:g} s gives a non-finite gain K = "
+                                    f"-Phi(Ts)^-1 e^(A_m Ts): too short for double precision")
 
     @cached_property
     def Bbar(self) -> np.ndarray:
@@ -114,7 +121,7 @@ class PiecewiseConstantLaw:
     def initial_state(self, x0=None) -> np.ndarray:
         """[x_hat = x0, sigma_um = 0, sigma_m = 0, omega_0, x_D = 0]."""
         n = self.design.n
-        x0 = np.zeros(n) if x0 is None else np.asarray(x0, dtype=float).ravel()
+        x0 = np.zeros(n) if x0 is None else _vector(x0, "x0", n)
         return np.concatenate([x0, np.zeros(self.n_theta), [0.0, self.omega0],
                                np.zeros(self.design.D.order)])
 
@@ -134,6 +141,7 @@ class PiecewiseConstantLaw:
 @njit
 def pc_control(x_pc, p):
     """u = -k C_D x_D."""
+    check_sizes(x_pc, None, p)
     n, nd, nth = l1_sizes(p)
     return l1_control_at(x_pc, 0, p, n, nd, nth)
 
@@ -147,6 +155,7 @@ def pc_deriv_into(x_pc, x, r, p, out):
 @njit
 def pc_sample(x_pc, x, p):
     """The sampling update: state in, state out, [sigma_m; sigma_um] = K (x_hat - x)."""
+    check_sizes(x_pc, x, p)
     n, nd, nth = l1_sizes(p)
     new = x_pc.copy()
     law_sample_at(new, 0, p, x, n, nd, nth)

@@ -19,6 +19,7 @@ from numba.core.registry import CPUDispatcher
 from l1hsv._numba import njit
 from l1hsv._rk4 import combine, stage
 from l1hsv.errors import DesignError
+from l1hsv.l1._checks import continuous, finite_vector, input_gain, real_array
 from l1hsv.l1.core import l1_clip, l1_deriv_into
 from l1hsv.l1.design import L1Design
 from l1hsv.l1.piecewise import PiecewiseConstantLaw, pc_deriv_into, pc_sample
@@ -140,9 +141,9 @@ def _horizon(t_final, dt, width: int) -> tuple[float, float, int]:
     n_steps = round(t_final / dt)
     if n_steps < 1 or abs(n_steps * dt - t_final) > 1e-9 * t_final:
         lo, hi = max(math.floor(t_final / dt), 1) * dt, math.ceil(t_final / dt) * dt
+        hint = f"{lo:.6g} s" if f"{lo:.6g}" == f"{hi:.6g}" else f"{lo:.6g} s or {hi:.6g} s"
         raise DesignError("t_final", f"{t_final:g} s is not a whole number of steps dt = "
-                                     f"{dt:g} s ({t_final / dt:.6g} steps): give e.g. "
-                                     f"{lo:.6g} s or {hi:.6g} s")
+                                     f"{dt:g} s ({t_final / dt:.6g} steps): give e.g. {hint}")
     need = 8.0 * (n_steps + 1) * width
     if need > MAX_RESULT_BYTES:
         raise DesignError("t_final", f"{n_steps + 1:.3g} samples of {width} numbers would take "
@@ -153,27 +154,36 @@ def _horizon(t_final, dt, width: int) -> tuple[float, float, int]:
 
 
 def _state_vector(value, name: str, n: int | None = None) -> np.ndarray:
-    try:
-        raw = np.asarray(value)
-        arr = None if np.iscomplexobj(raw) else np.atleast_1d(raw.astype(float)).ravel()
-    except (TypeError, ValueError):
-        arr = None
-    if arr is None or (n is not None and arr.size != n) or not np.all(np.isfinite(arr)):
-        size = "" if n is None else f"{n} "
-        raise DesignError(name, f"must be {size}finite real number(s), got {value!r:.60}")
-    return arr
+    return finite_vector(value, name, n)
 
 
 def _measure(value) -> np.ndarray:
-    try:
-        raw = np.asarray(value)
-        m = None if np.iscomplexobj(raw) else np.atleast_2d(raw.astype(float))
-    except (TypeError, ValueError):
-        m = None
-    if m is None or not np.all(np.isfinite(m)):
+    m = np.atleast_2d(real_array(value, "measure", "a matrix of finite real numbers"))
+    if not np.all(np.isfinite(m)):
         raise DesignError("measure", f"must be a matrix of finite real numbers, got "
                                      f"{value!r:.60}")
     return m
+
+
+def _called(func, args: tuple, name: str, call: str):
+    """``func(*args)``, its own exception named (a user's function: the first call, made here,
+    shows that it runs before the compiled loop does)."""
+    try:
+        return func(*args)
+    except Exception as exc:       # the user's code or numba's typing of it
+        raise DesignError(name, f"{call} raised {type(exc).__name__}: "
+                                f"{' '.join(str(exc).split())[:300]}") from exc
+
+
+def _check_rhs(rhs, x0: np.ndarray) -> None:
+    """The plant's ``rhs(0, x0, 0)`` is ``x0.size`` finite real numbers (a scalar had been
+    broadcast over the state, freezing the plant with status "ok"; a longer array raised a
+    broadcasting error from inside the compiled loop)."""
+    out = _called(rhs, (0.0, x0.copy(), 0.0), "plant", "rhs(0, x0, 0)")
+    what = f"an array of {x0.size} finite real numbers (dx/dt, one per state of x0)"
+    arr = real_array(out, "plant", f"a function rhs(t, x, u) returning {what}")
+    if arr.shape != (x0.size,) or not np.all(np.isfinite(arr)):
+        raise DesignError("plant", f"rhs(0, x0, 0) must return {what}, got {out!r:.80}")
 
 
 def _sample_reference(r, t_half):
@@ -226,6 +236,10 @@ def simulate(controller, plant, t_final: float, dt: float, x0, r=0.0, measure=No
     n = design.n
     x0 = _state_vector(x0, "x0")
     if hasattr(plant, "A") and hasattr(plant, "B"):
+        continuous(plant, "plant")
+        if measure is not None:          # it had been ignored: the LTI plant measures C x
+            raise DesignError("measure", "selects the measured state of an rhs(t, x, u) "
+                                         "plant; an LTI plant measures C x (set its C)")
         a, b, c, d = (np.asarray(m, dtype=float) for m in (plant.A, plant.B, plant.C, plant.D))
         if b.shape[1] != 1 or c.shape[0] != n:
             raise DesignError("plant", f"LTI plant needs 1 input and {n} outputs (measured x)")
@@ -243,12 +257,18 @@ def simulate(controller, plant, t_final: float, dt: float, x0, r=0.0, measure=No
                                    f"{type(plant).__name__}: control.ss(plant) gives one")
     elif callable(plant):
         rhs = plant
+        if measure is None and x0.size < n:      # eye(n, nx) had measured made-up zeros
+            raise DesignError("x0", f"the plant has {x0.size} state(s), fewer than the "
+                                    f"design's {n}: give measure, the {n} x {x0.size} matrix "
+                                    f"of what the controller measures, or a longer x0")
         cm = np.eye(n, x0.size) if measure is None else _measure(measure)
     else:
         raise DesignError("plant", "expected a control.StateSpace or rhs(t, x, u)")
     if cm.shape != (n, x0.size):
         raise DesignError("measure", f"must be {n} x {x0.size}, got {cm.shape}")
     cm = np.ascontiguousarray(cm)
+    if rhs is plant:
+        _check_rhs(rhs, x0)
     _horizon(t_final, dt, x0.size + design.state_size() + 2)        # the stored series' size
     t_half = 0.5 * dt * np.arange(2 * nsteps + 1)
     rs = _sample_reference(r, t_half)
@@ -317,7 +337,12 @@ def simulate_reference_system(design: L1Design, f, omega: float, t_final: float,
     if not callable(f):
         raise DesignError("f", f"must be a function f(t, x), got {f!r:.60}")
     x0 = _state_vector(x0, "x0", design.n)
-    omega = _state_vector(omega, "omega", 1)[0]
+    omega = input_gain(omega)          # True, "1" and 0 had been taken
+    f0 = _called(f, (0.0, x0.copy()), "f", "f(0, x0)")
+    if isinstance(f0, bool) or not isinstance(f0, int | float | np.number) or \
+            not np.isfinite(f0):
+        raise DesignError("f", f"f(t, x) must return one finite real number (the matched "
+                               f"uncertainty), got {f0!r:.60} at t = 0")
     t_final, dt, nsteps = _horizon(t_final, dt, design.n + 2)
     rs = _sample_reference(r, 0.5 * dt * np.arange(2 * nsteps + 1))
     a_d, b_d, c_d = design.D.state_space()
