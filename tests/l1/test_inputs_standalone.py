@@ -146,6 +146,7 @@ def test_an_lti_plant_refuses_a_measure_it_would_ignore():
     lambda t, x, u: None,
     lambda t, x, u: np.array([math.nan, 0.0]),
     lambda t, x, u: 1 / 0,                # the user's own error, named
+    lambda t, x, u: [0.0, 0.0],           # a list: it failed inside the compiled RK4 stages
 ])
 def test_the_plant_rhs_output_is_checked(rhs):
     with pytest.raises(DesignError) as e:
@@ -154,7 +155,8 @@ def test_the_plant_rhs_output_is_checked(rhs):
 
 
 @pytest.mark.parametrize("f", [lambda t, x: None, lambda t, x: np.zeros(2),
-                               lambda t, x: math.nan, lambda t, x: "1"])
+                               lambda t, x: math.nan, lambda t, x: "1",
+                               lambda t, x: np.complex128(0.1)])   # its imaginary part dropped
 def test_the_reference_systems_uncertainty_is_checked(f):
     with pytest.raises(DesignError) as e:
         simulate_reference_system(_msd(), f, 1.0, 0.1, 0.01, [0.0, 0.0])
@@ -198,8 +200,7 @@ def test_delay_margin_tf_checks_its_polynomials():
                             ([[1.0]], [1.0, 1.0], "num"), ([1.0, 0.0, 0.0], [1.0, 1.0], "num")]:
         with pytest.raises(DesignError) as e:
             delay_margin_tf(num, den)
-        if field is not None:
-            assert _field(e) == field
+        assert _field(e) == field
 
 
 def test_a_high_frequency_gain_of_one_or_more_tolerates_no_delay():
@@ -210,6 +211,10 @@ def test_a_high_frequency_gain_of_one_or_more_tolerates_no_delay():
     assert delay_margin_tf([0.5], [1.0]).time_delay_margin_s == math.inf
     # an integrator k/s: pi / (2 k)
     assert delay_margin_tf([4.0], [1.0, 0.0]).time_delay_margin_s == pytest.approx(math.pi / 8)
+    # no loop at all: stable or not by its own poles (a pole at +1 read stable, margin inf)
+    unstable = delay_margin_tf([0.0], [1.0, -1.0])
+    assert not unstable.closed_loop_stable and unstable.time_delay_margin_s == 0.0
+    assert delay_margin_tf([0.0], [1.0, 1.0]).time_delay_margin_s == math.inf
 
 
 # ---- design_check's optional arguments, performance_bounds' F -------------------------------
@@ -255,6 +260,14 @@ def test_piecewise_law_checks_its_nominal_gain_state_and_period():
     with pytest.raises(DesignError) as e:
         law.initial_state("a")
     assert _field(e) == "x0"
-    with pytest.raises(DesignError) as e:
-        PiecewiseConstantLaw(d, 1e-310)      # a gain beyond any double
-    assert _field(e) == "Ts"
+    for ts in (1e-310, 5e-324, 1e6):       # a gain beyond any double; none; zero
+        with pytest.raises(DesignError) as e:
+            PiecewiseConstantLaw(d, ts)
+        assert _field(e) == "Ts"
+
+
+def test_the_reference_systems_uncertainty_may_be_any_real_scalar():
+    for f in (lambda t, x: 0.1, lambda t, x: np.float32(0.1), lambda t, x: np.array(0.1),
+              lambda t, x: 1):
+        t, x, u = simulate_reference_system(_msd(), f, 1.0, 0.1, 0.01, [0.0, 0.0])
+        assert np.all(np.isfinite(x))

@@ -477,8 +477,9 @@ def delay_margin_tf(num, den) -> DelayMargin:
     if num.size > den.size:
         raise DesignError("num", f"the loop must be proper: numerator degree {num.size - 1} > "
                                  f"denominator degree {den.size - 1}")
-    if num.size == 0:                              # no loop: nothing a delay can destabilise
-        return DelayMargin(float("inf"), (), (), True)
+    if num.size == 0:     # no loop: a delay changes nothing; stable if den's roots are
+        stable = bool(np.all(np.roots(den).real < 0.0))       # (a pole at +1 read stable)
+        return DelayMargin(float("inf") if stable else 0.0, (), (), stable)
     cl = control.feedback(control.tf(num, den), 1)
     poles = np.atleast_1d(cl.poles())
     stable = bool(np.all(poles.real < 0.0))

@@ -77,9 +77,17 @@ class PiecewiseConstantLaw:
             raise DesignError("omega0", f"the nominal input gain must lie in the design's "
                                         f"omega_bounds [{lo:g}, {hi:g}], got {w0!r}")
         object.__setattr__(self, "omega0", w0)
-        if not np.all(np.isfinite(self.gain)):      # e.g. Ts = 1e-310: a gain beyond any double
-            raise DesignError("Ts", f"the sampling period {ts:g} s gives a non-finite gain K = "
+        try:
+            gain = self.gain
+        except np.linalg.LinAlgError:                # Phi(Ts) singular: Ts = 5e-324
+            gain = None
+        if gain is None or not np.all(np.isfinite(gain)):    # Ts = 1e-310: beyond any double
+            raise DesignError("Ts", f"the sampling period {ts:g} s gives no finite gain K = "
                                     f"-Phi(Ts)^-1 e^(A_m Ts): too short for double precision")
+        if not np.any(gain):       # e^(A_m Ts) = 0: a law that never adapts (Ts = 1e6 s)
+            raise DesignError("Ts", f"the sampling period {ts:g} s is so long that e^(A_m Ts) "
+                                    f"is 0 in double precision: the gain K is zero and the law "
+                                    f"would never adapt")
 
     @cached_property
     def Bbar(self) -> np.ndarray:

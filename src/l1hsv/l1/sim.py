@@ -11,6 +11,7 @@ and the piecewise-constant law samples every ``round(Ts/dt)`` steps.
 from __future__ import annotations
 
 import math
+import numbers
 from dataclasses import dataclass
 
 import numpy as np
@@ -180,7 +181,10 @@ def _check_rhs(rhs, x0: np.ndarray) -> None:
     broadcast over the state, freezing the plant with status "ok"; a longer array raised a
     broadcasting error from inside the compiled loop)."""
     out = _called(rhs, (0.0, x0.copy(), 0.0), "plant", "rhs(0, x0, 0)")
-    what = f"an array of {x0.size} finite real numbers (dx/dt, one per state of x0)"
+    what = f"a numpy array of {x0.size} finite real numbers (dx/dt, one per state of x0)"
+    if not isinstance(out, np.ndarray):         # a list failed inside the compiled RK4 stages
+        raise DesignError("plant", f"rhs(0, x0, 0) must return {what}, got "
+                                   f"{type(out).__name__} {out!r:.60}")
     arr = real_array(out, "plant", f"a function rhs(t, x, u) returning {what}")
     if arr.shape != (x0.size,) or not np.all(np.isfinite(arr)):
         raise DesignError("plant", f"rhs(0, x0, 0) must return {what}, got {out!r:.80}")
@@ -339,8 +343,9 @@ def simulate_reference_system(design: L1Design, f, omega: float, t_final: float,
     x0 = _state_vector(x0, "x0", design.n)
     omega = input_gain(omega)          # True, "1" and 0 had been taken
     f0 = _called(f, (0.0, x0.copy()), "f", "f(0, x0)")
-    if isinstance(f0, bool) or not isinstance(f0, int | float | np.number) or \
-            not np.isfinite(f0):
+    real = (isinstance(f0, numbers.Real) and not isinstance(f0, bool | np.bool_)) or (
+        isinstance(f0, np.ndarray) and f0.ndim == 0 and f0.dtype.kind in "iuf")
+    if not real or not np.isfinite(f0):           # complex had lost its imaginary part
         raise DesignError("f", f"f(t, x) must return one finite real number (the matched "
                                f"uncertainty), got {f0!r:.60} at t = 0")
     t_final, dt, nsteps = _horizon(t_final, dt, design.n + 2)
