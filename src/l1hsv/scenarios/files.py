@@ -9,7 +9,7 @@ from pathlib import Path
 
 from l1hsv._io import read_toml_file
 from l1hsv.errors import ParameterError
-from l1hsv.scenarios.scenario import _CLIMBING_ALTITUDE, BUILTIN, Scenario, Start
+from l1hsv.scenarios.scenario import BUILTIN, Scenario, Start
 from l1hsv.scenarios.signals import (
     UNITS,
     Doublet,
@@ -115,12 +115,18 @@ def _start(table) -> Start:
     try:
         return Start(speed_m_s=speed, altitude_m=altitude, gamma_rad=gamma)
     except ParameterError as exc:       # named as given: speed_ft_s = -5 read "speed_m_s ..."
-        base = exc.field.removeprefix("start.").split("_")[0]
-        key = next((k for k in table if k.startswith(f"{base}_")), None)
-        if key is None or key == exc.field.removeprefix("start."):
-            raise
-        raise type(exc)(f"start.{key}", f"{exc.message} (from {key} = {table[key]!r})") \
-            from None
+        raise _as_written(exc, table) from None
+
+
+def _as_written(exc: ParameterError, table: dict) -> ParameterError:
+    """``exc``, an error of a ``start.<quantity>_<SI unit>`` field, named by the key the file's
+    [start] table wrote (``start.speed_ft_s``) with its value; ``exc`` itself if the key is the
+    one written."""
+    base = exc.field.removeprefix("start.").split("_")[0]
+    key = next((k for k in table if k.startswith(f"{base}_")), None)
+    if key is None or key == exc.field.removeprefix("start."):
+        return exc
+    return type(exc)(f"start.{key}", f"{exc.message} (from {key} = {table[key]!r})")
 
 
 def scenario_from_dict(data: Mapping, base_dir=".") -> Scenario:
@@ -146,15 +152,17 @@ def scenario_from_dict(data: Mapping, base_dir=".") -> Scenario:
         if key in data and not isinstance(data[key], str):
             raise ParameterError(key, f"must be a string, got {data[key]!r}")
     start = _start(data.get("start"))
-    if data.get("outer") == "altitude" and start.gamma_rad != 0.0:      # the key as given
-        key = next(k for k in data["start"] if k.startswith("gamma_"))
-        raise ParameterError(f"start.{key}", f"{_CLIMBING_ALTITUDE}; got "
-                                             f"{data['start'][key]!r}")
-    return Scenario(
-        name=data["name"], start=start, commands=commands,
-        outer=data.get("outer", "gamma"), primary=data.get("primary", _primary(data, commands)),
-        t_final_s=_finite(data.get("t_final_s", 400.0), "t_final_s"),
-        description=data.get("description", ""))
+    try:
+        return Scenario(
+            name=data["name"], start=start, commands=commands,
+            outer=data.get("outer", "gamma"),
+            primary=data.get("primary", _primary(data, commands)),
+            t_final_s=_finite(data.get("t_final_s", 400.0), "t_final_s"),
+            description=data.get("description", ""))
+    except ParameterError as exc:       # a rule on [start] (outer = "altitude" starts level)
+        if not exc.field.startswith("start."):
+            raise
+        raise _as_written(exc, data["start"]) from None
 
 
 def _primary(data, commands) -> str:

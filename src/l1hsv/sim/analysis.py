@@ -120,16 +120,17 @@ def analyze(vehicle: Vehicle | None = None, autopilot: AutopilotConfig | str | N
     speed = PAPER_SPEED_M_S if speed_m_s is None else _real(speed_m_s, "speed_m_s")
     h = PAPER_ALTITUDE_FT * FT if altitude_m is None else _real(altitude_m, "altitude_m")
     gamma_rad = _real(gamma_rad, "gamma_rad")
-    if outer == "altitude" and gamma_rad != 0.0:
-        from l1hsv.scenarios.scenario import _CLIMBING_ALTITUDE
-
-        raise ParameterError("gamma_rad", f"{_CLIMBING_ALTITUDE}; got {gamma_rad:g} rad")
     if atmosphere is not None:
         vehicle = vehicle.with_atmosphere(atmosphere, h)
     op = trim(vehicle, speed_m_s=speed, altitude_m=h, gamma_rad=gamma_rad)
     gains = synthesize(autopilot, op, linearize(op))
-    sc = Scenario("analysis", Start(speed, h, gamma_rad), {}, outer=outer,
-                  primary="altitude" if outer == "altitude" else "gamma", t_final_s=1.0)
+    try:        # the scenario's rules (outer = "altitude" starts level), this function's names
+        sc = Scenario("analysis", Start(speed, h, gamma_rad), {}, outer=outer,
+                      primary="altitude" if outer == "altitude" else "gamma", t_final_s=1.0)
+    except ParameterError as exc:
+        if exc.field != "start.gamma_rad":
+            raise
+        raise ParameterError("gamma_rad", exc.message) from None
     pk = pack(vehicle, autopilot, gains, op, sc)
     notice_compile(("derivative", pk.code), (E._bound_deriv(pk.code),),
                    structure_label(vehicle.n_modes, autopilot) + " (its derivative)")
