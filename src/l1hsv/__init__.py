@@ -18,6 +18,8 @@ Subpackages
                     gains, the laws (L1, MRAC, baseline) and its kernel (``docs/autopilot.md``).
 ``l1hsv.sim``       the engine (plant + controller + integrator) and ``simulate()``
                     (``docs/simulation.md``).
+``l1hsv.studies``   robustness campaigns (Monte Carlo, time-delay margin) and their report
+                    (``docs/campaigns.md``).
 ``l1hsv.scenarios``, ``l1hsv.metrics``, ``l1hsv.plots``, ``l1hsv.report``
                     around a simulation result: manoeuvres, step metrics, figures, report and
                     files (``docs/scenarios.md``).

@@ -36,7 +36,7 @@ from l1hsv.vehicle.linearize import linearize
 from l1hsv.vehicle.model import Vehicle
 from l1hsv.vehicle.trim import OperatingPoint, trim
 
-#: Default integration step [s]: chosen from the dt / dt/2 study (docs/simulation.md).
+#: Default integration step [s]: chosen from the dt / dt/2 study (docs/autopilot.md, "Step size").
 DEFAULT_DT = 2e-3
 #: A stiff run's advice "run again with dt <= X" is given when X is at least dt over this
 #: (chosen: a step ten times shorter is a run one can make and a rate it resolves; a rate far

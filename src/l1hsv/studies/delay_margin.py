@@ -26,9 +26,10 @@ root of the factor so that the rule still holds. A controller without adaptation
 has one margin for the whole grid.
 
 **Pass or fail.** A run at delay tau passes (:func:`passes_at`) when it does not diverge, its
-pitch rate's oscillation does not grow from the command step to the run's end (:func:`grows`:
-near the margin an unstable loop grows slowly, and a fast one hardly shows in the tracked
-response), and it tracks (:func:`tracks`): over the last
+pitch rate's oscillation at the run's end is below :data:`DECAY` (half) of what it was right
+after the command step (:func:`grows`: near the margin an unstable loop grows slowly, and a fast
+one hardly shows in the tracked response; a loop that decays more slowly counts as failing, so
+the margin errs on the safe side), and it tracks (:func:`tracks`): over the last
 :attr:`DelayMarginSpec.final_fraction` of the run the primary response has settled
 (peak-to-peak within ``track_tol_pct`` of the command step: a bounded limit cycle fails) and
 its mean error from the command is within ``track_tol_pct`` of the step of the undelayed run's
