@@ -105,6 +105,15 @@ def test_a_slow_pole_stays_a_pole_whatever_the_mode_count(capsys, modes):
     assert "round-off" not in row and row.split()[-1] == "V", row
 
 
+def test_python_dash_m_l1hsv_is_the_command_line():
+    """``python -m l1hsv`` runs the same command line as the console script (it had said "No
+    module named l1hsv.__main__")."""
+    r = subprocess.run([sys.executable, "-m", "l1hsv", "trim", "--bogus"], capture_output=True,
+                       text=True, timeout=300)
+    assert r.returncode == 2 and "Traceback" not in r.stderr
+    assert r.stderr.strip() == "l1hsv: error: unrecognized arguments: --bogus"
+
+
 @pytest.mark.parametrize("args,needle", [
     (["trim", "--speed", "-5"], "--speed"),
     (["trim", "--altitude-ft", "500000"], "altitude"),
