@@ -103,6 +103,10 @@ def _with(**changes):
     (_with(campaign__controllers=["paper-l1-piecewise"], campaign__dt_s=1.5e-3),
      "campaign.dt_s"),
     (_with(campaign__t_final_s=10.0), "campaign.t_final_s"),
+    # a step no run can fly (too long at the start; more steps than a run may take): every run
+    # had been an error row, and the campaign a success
+    (_with(campaign__dt_s=0.02), "campaign.dt_s"),
+    (_with(campaign__dt_s=1e-9), "campaign.dt_s"),
     # one autopilot or scenario under two names, a gain twice, a truncated uniform
     (_with(campaign__controllers=["paper-l1", "paper-printed"]), "campaign.controllers"),
     (_with(campaign__scenarios=["speed-step", str(Path(__file__).parents[1] / "examples"
@@ -131,6 +135,17 @@ def test_a_bad_campaign_is_refused_with_the_key_named(data, field):
     with pytest.raises(ParameterError) as exc:
         campaign_from_dict(data)
     assert exc.value.field == field
+
+
+def test_a_step_too_long_for_one_controller_names_it_and_the_step_to_take():
+    """paper-corrected's fastest loop at the start needs dt <= 3.42 ms; paper-printed's 11.5 ms:
+    5 ms is refused for the one, named, and taken for the other."""
+    with pytest.raises(ParameterError, match=r"'paper-corrected' on 'speed-step'.*nominal "
+                                             r"vehicle.*use dt <= 0\.00342 s") as exc:
+        campaign_from_dict(_with(campaign__controllers=["paper-printed", "paper-corrected"],
+                                 campaign__dt_s=5e-3))
+    assert exc.value.field == "campaign.dt_s"
+    assert campaign_from_dict(_with(campaign__dt_s=5e-3)).dt_s == 5e-3
 
 
 def test_an_untruncated_normal_density_scale_is_cut_at_the_atmospheres_range():
@@ -749,6 +764,30 @@ def test_a_folder_that_cannot_be_written_is_refused_by_name(tmp_path, capsys, mo
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "--out" in err[0] and "Permission denied" in err[0], err
     assert list(ro.iterdir()) == [] and blocker.read_text() == "mine"
+
+
+def test_a_full_disk_while_a_campaign_writes_is_one_line_naming_out(tmp_path, capsys,
+                                                                   monkeypatch):
+    """A part of the table that cannot be written (a full disk): pyarrow's OSError traceback
+    before; now one line naming --out and the part, the rows kept in memory for a retry."""
+    import pyarrow.parquet as pq
+
+    def full(*a, **k):
+        raise OSError(28, "No space left on device")
+
+    table = RunTable(tmp_path / "t" / "runs")
+    table.add({"run": 0, "status": "ok"})
+    monkeypatch.setattr(pq, "write_table", full)
+    with pytest.raises(ParameterError, match=r"out_dir.*part-000000.*No space left"):
+        table.flush()
+    assert table._pending == [{"run": 0, "status": "ok"}]
+    path = tmp_path / "c.toml"
+    path.write_text('[campaign]\nname = "t"\ncontrollers = ["paper-printed"]\n'
+                    'scenarios = ["speed-step"]\nruns = 1\nseed = 1\nt_final_s = 60.0\n')
+    assert main(["campaign", str(path), "--out", str(tmp_path / "o"), "--workers", "1",
+                 "--json"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "--out" in err[0] and "No space left" in err[0], err
 
 
 def test_a_file_named_in_a_campaign_is_looked_up_beside_it_only(tmp_path, monkeypatch):

@@ -120,6 +120,9 @@ def test_python_dash_m_l1hsv_is_the_command_line():
     (["trim", "--modes", "12"], "--modes"),
     (["trim", "--bogus"], "unrecognized arguments"),
     (["linearize", "--speed", "abc"], "invalid float"),
+    # an empty path is no file (it read "parameter file '.' is a folder")
+    (["trim", "--params", ""], "--params: must name the parameter file, got ''"),
+    (["design-check", "--file", ""], "--file: must name the L1 design file, got ''"),
 ])
 def test_bad_options_exit_nonzero_with_one_line(args, needle):
     r = _run(*args)
@@ -129,19 +132,34 @@ def test_bad_options_exit_nonzero_with_one_line(args, needle):
     assert len(lines) == 1 and needle in lines[0], r.stderr
 
 
-def test_lost_output_is_an_error_not_a_silent_success():
+@pytest.mark.parametrize("unbuffered", [False, True])
+@pytest.mark.parametrize("json_out", [False, True])
+def test_lost_output_is_an_error_not_a_silent_success(unbuffered, json_out):
     """The console entry point exits without the interpreter's teardown; output it cannot
-    write (a full disk) still gives an error and a non-zero status."""
+    write (a full disk) still gives one line of error and exit 120, whether the write fails
+    at the end (buffered) or inside the command's print (unbuffered: it had been a
+    traceback)."""
     import os
 
     if not os.path.exists("/dev/full"):
         pytest.skip("no /dev/full here")
     env = {k: v for k, v in os.environ.items() if k != "PYTHONUNBUFFERED"}
+    if unbuffered:
+        env["PYTHONUNBUFFERED"] = "1"
     with open("/dev/full", "w") as full:
-        res = subprocess.run([sys.executable, "-m", "l1hsv.cli", "trim"], stdout=full,
+        res = subprocess.run([sys.executable, "-m", "l1hsv", "trim",
+                              *(["--json"] if json_out else [])], stdout=full,
                              stderr=subprocess.PIPE, text=True, env=env, timeout=300)
     assert res.returncode == 120
-    assert "could not write the output" in res.stderr
+    lines = res.stderr.strip().splitlines()
+    assert len(lines) == 1 and "could not write the output" in lines[0], res.stderr
+
+
+def test_version():
+    import l1hsv
+
+    r = _run("--version")
+    assert r.returncode == 0 and r.stdout.strip() == f"l1hsv {l1hsv.__version__}"
 
 
 def test_json_output_is_strict(capsys):

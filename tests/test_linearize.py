@@ -63,3 +63,26 @@ def test_elevator_keeps_inertial_angle_when_d_is_zero():
     op = trim(Vehicle(Vehicle.paper().params.replace(d=0.0)))
     lm8 = linearize(op).without_altitude()
     np.testing.assert_allclose(lm8.A[5], -lm8.A[3], atol=1e-7 * np.abs(lm8.A[3]).max())
+
+
+def test_a_defective_matrix_still_gets_its_modal_table():
+    """A damping of 1e300 makes A defective (its eigenvectors singular): ``modes`` raised
+    LinAlgError from ``inv`` and ``l1hsv linearize`` printed a traceback. The participation
+    factors come from the left eigenvectors then, each row normalised."""
+    import numpy as np
+
+    from l1hsv.vehicle.linearize import linearize
+    from l1hsv.vehicle.model import Vehicle
+    from l1hsv.vehicle.params import paper_params
+    from l1hsv.vehicle.trim import trim
+
+    v = Vehicle(paper_params(1).replace(damping=1e300))
+    lin = linearize(trim(v, speed_m_s=2380.0, altitude_m=25908.0, gamma_rad=0.0))
+    with pytest.raises(np.linalg.LinAlgError):
+        np.linalg.inv(np.linalg.eig(lin.A)[1])
+    rows = lin.modes()
+    assert len(rows) >= 5
+    for r in rows:
+        part = np.array(list(r.participation.values()))
+        assert np.all(np.isfinite(part)) and np.all(part >= 0) and part.sum() <= 1 + 1e-9
+        assert r.dominant_state in lin.states

@@ -9,6 +9,7 @@ import sys
 import time
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from l1hsv.cli import main
@@ -184,6 +185,62 @@ def test_a_move_that_fails_puts_every_file_back(tmp_path, monkeypatch):
     monkeypatch.setattr(_io.os, "replace", real)
     assert {p.name: p.read_text() for p in out.iterdir() if p.is_file()} == before
     assert len(calls) > 3 and _leftovers(out) == []
+
+
+def test_a_manifest_that_cannot_be_written_fails_before_anything_moves(tmp_path, monkeypatch):
+    """A folder named manifest.json, or a full disk when the manifest is written: the run's
+    files had been moved in first, and then IsADirectoryError (a traceback) or a folder of
+    files without their manifest."""
+    from l1hsv import _io
+    from l1hsv.errors import ParameterError
+
+    out = tmp_path / "out"
+    (out / _io.MANIFEST).mkdir(parents=True)
+    run = _io.RunFolder(out, "run", field="--out")
+    (run.stage / "a.nc").write_text("a")
+    with pytest.raises(ParameterError, match=r"--out.*manifest.json.*not a file"), run:
+        run.commit()
+    assert sorted(p.name for p in out.iterdir()) == [_io.MANIFEST]
+    (out / _io.MANIFEST).rmdir()
+    first = _io.RunFolder(out, "first")
+    (first.stage / "a.nc").write_text("old a")
+    first.commit()
+    before = {p.name: p.read_text() for p in out.iterdir()}
+    real = Path.write_text
+
+    def full(self, *args, **kwargs):
+        if self.name == _io.MANIFEST:
+            raise OSError(28, "No space left on device")
+        return real(self, *args, **kwargs)
+
+    second = _io.RunFolder(out, "second", field="--out")
+    (second.stage / "a.nc").write_text("new a")
+    monkeypatch.setattr(Path, "write_text", full)
+    with pytest.raises(ParameterError, match=r"--out.*No space left.*as it was"), second:
+        second.commit()
+    monkeypatch.setattr(Path, "write_text", real)
+    assert {p.name: p.read_text() for p in out.iterdir()} == before
+
+
+def test_a_netcdf_library_failure_names_the_file(tmp_path, monkeypatch):
+    """netCDF4 reports a full disk as RuntimeError("NetCDF: HDF error"): a traceback from the
+    writer; now the file's error, and no temporary file left."""
+    from l1hsv import _io
+    from l1hsv.errors import ParameterError
+    from l1hsv.sim.simulate import Log, SimResult
+
+    def full(path, log, attrs):            # what netCDF4 does on a full disk: half a file
+        Path(path).write_bytes(b"\x89HDF")
+        raise RuntimeError("NetCDF: HDF error")
+
+    monkeypatch.setattr(_io, "_write_log", full)
+    log = Log(np.arange(3.0), {"h": (np.zeros(3), {"units": "m"})}, {})
+    res = SimResult(log, None, "", None)
+    target = tmp_path / "run.nc"
+    with pytest.raises(ParameterError, match=r"out_dir.*run\.nc.*netCDF library could not "
+                                             r"write it.*HDF error"):
+        _io.write_file(lambda p: _io.write_netcdf(res, p), target, "out_dir")
+    assert list(tmp_path.iterdir()) == []
 
 
 def test_a_rejected_run_leaves_the_folder_as_it_was(tmp_path, capsys):

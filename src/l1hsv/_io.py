@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import errno
 import os
 import re
 import tempfile
@@ -118,10 +119,21 @@ def write_netcdf(data, path: str | Path) -> Path:
     if log is None:
         clean = data.copy()
         clean.attrs = _storable(data.attrs)
-        return atomic_write(path, lambda p: clean.to_netcdf(p, engine="netcdf4",
-                                                            format="NETCDF4"))
+        return atomic_write(path, lambda p: _netcdf_failure_as_oserror(
+            clean.to_netcdf, p, engine="netcdf4", format="NETCDF4"))
     attrs = _storable({**log.attrs, **(data.provenance() if data.provenance else {})})
-    return atomic_write(path, lambda p: _write_log(p, log, attrs))
+    return atomic_write(path, lambda p: _netcdf_failure_as_oserror(_write_log, p, log, attrs))
+
+
+def _netcdf_failure_as_oserror(write, *args, **kwargs):
+    """``write(*args, **kwargs)``, the netCDF library's failure to write (a full disk gave
+    ``RuntimeError: NetCDF: HDF error``) raised as the OSError it is, so that the caller names
+    the file (the data were checked before)."""
+    try:
+        return write(*args, **kwargs)
+    except RuntimeError as exc:
+        raise OSError(errno.EIO, f"the netCDF library could not write it ({exc}; a full "
+                                 f"disk?)") from None
 
 
 def _write_log(path: str, log, attrs: dict) -> None:
@@ -255,16 +267,28 @@ class RunFolder:
                                  f"this folder (its {MANIFEST} does not list it): not "
                                  f"replaced; nothing was written (another folder, or remove "
                                  f"it)")
+            target = self.path / MANIFEST
+            if target.exists() and not target.is_file():
+                self._refuse(f"{str(target)!r} is not a file (a folder?): this run's "
+                             f"{MANIFEST} cannot replace it; nothing was written")
             stems = {_stem(n) for n in files}
             stale = [n for n in old if _stem(n) in stems and n not in files]
             kept = {n: e for n, e in old.items() if _stem(n) not in stems
                     and (self.path / n).is_file()}
-            self._swap(staged, stale)
             manifest = {"command": self.command, "l1hsv_version": __version__,
                         "written": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
                         "files": dict(sorted({**kept, **files}.items()))}
-            text = json.dumps(manifest, indent=1)
-            atomic_write(self.path / MANIFEST, lambda t: Path(t).write_text(text))
+            # staged like the run's files and moved in with them: a manifest that cannot be
+            # written (a full disk) fails before anything moves (it had been written after the
+            # files were in place, and a failure there left them without it)
+            staged_manifest = self.stage / MANIFEST
+            try:
+                staged_manifest.write_text(json.dumps(manifest, indent=1))
+            except OSError as exc:
+                self._refuse(f"cannot write the run's {MANIFEST} ({exc.strerror or exc}): "
+                             f"the folder is as it was")
+            os.chmod(staged_manifest, 0o666 & ~_umask())
+            self._swap([*staged, staged_manifest], stale)
             self._remove_stage()
         return [self.path / name for name in files]
 
@@ -358,6 +382,8 @@ def read_text_file(path, what: str, field: str = "path", error=None) -> str:
     from l1hsv.errors import ParameterError
 
     error = error or ParameterError
+    if isinstance(path, str) and not path.strip():     # Path("") is the current folder
+        raise error(field, f"must name the {what}, got {path!r}")
     p = Path(path)
     name = f"{what} {str(path)!r}"
     try:

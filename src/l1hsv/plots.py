@@ -78,6 +78,14 @@ def _savefig_atomic(fig: Figure, path: Path) -> Path:
                                                       dpi=150))
 
 
+def _savefig_named(fig: Figure, path: Path) -> Path:
+    """:func:`_savefig_atomic`, a failure to write (a full disk) a
+    :class:`~l1hsv.errors.ParameterError` naming the file (``out_dir``)."""
+    from l1hsv._io import write_file
+
+    return write_file(lambda p: _savefig_atomic(fig, p), path, "out_dir")
+
+
 def zoom_window(ds: xr.Dataset, t_step_s: float, width_s: float = 5.0) -> tuple[float, float]:
     """A ``width_s`` window after ``t_step_s`` around the largest flexible oscillation of
     ``delta_e`` (its residual about a one-period moving average; see :mod:`l1hsv.metrics`),
@@ -317,8 +325,7 @@ def campaign_histograms(df, metric: str, path, label: str | None = None) -> Path
         if finite:
             ax.legend(fontsize=8)
     fig.tight_layout()
-    path.parent.mkdir(parents=True, exist_ok=True)
-    return _savefig_atomic(fig, path)
+    return _savefig_named(fig, path)
 
 
 def campaign_bands(df, dt_s: float, path, ylabels: dict[str, str] | None = None) -> Path:
@@ -353,8 +360,7 @@ def campaign_bands(df, dt_s: float, path, ylabels: dict[str, str] | None = None)
         if ylabels and sc in ylabels:
             ax.set_ylabel(ylabels[sc])
     fig.tight_layout()
-    path.parent.mkdir(parents=True, exist_ok=True)
-    return _savefig_atomic(fig, path)
+    return _savefig_named(fig, path)
 
 
 def delay_margin_plot(dm, path, hf_cutoff_hz: float) -> Path:
@@ -423,5 +429,4 @@ def delay_margin_plot(dm, path, hf_cutoff_hz: float) -> Path:
     ax_m.legend(fontsize=7)
     ax_h.legend(fontsize=7)
     fig.tight_layout()
-    path.parent.mkdir(parents=True, exist_ok=True)
-    return _savefig_atomic(fig, path)
+    return _savefig_named(fig, path)

@@ -29,6 +29,40 @@ COMMANDS = {
 }
 
 
+class OutputLost(Exception):
+    """The terminal or pipe the output goes to cannot take it (a full disk; a closed pipe is a
+    :class:`BrokenPipeError`, not this)."""
+
+
+class _GuardedOutput:
+    """``sys.stdout`` whose write errors are :class:`OutputLost` (one line and exit 120 from
+    :func:`main`), not a traceback from the ``print`` that met them: unbuffered
+    (``PYTHONUNBUFFERED``), or with more output than the buffer, the write fails inside the
+    command."""
+
+    def __init__(self, stream):
+        self._stream = stream
+
+    def write(self, text):
+        try:
+            return self._stream.write(text)
+        except BrokenPipeError:
+            raise
+        except OSError as exc:
+            raise OutputLost(exc) from None
+
+    def flush(self):
+        try:
+            return self._stream.flush()
+        except BrokenPipeError:
+            raise
+        except OSError as exc:
+            raise OutputLost(exc) from None
+
+    def __getattr__(self, name):
+        return getattr(self._stream, name)
+
+
 class _Parser(argparse.ArgumentParser):
     def error(self, message: str):  # one line, exit code 2, no usage dump
         sys.stderr.write(f"{self.prog}: error: {message}\n")   # "l1hsv trim: error: ..."
@@ -39,6 +73,9 @@ def build_parser() -> argparse.ArgumentParser:
     parser = _Parser(prog="l1hsv", description="Flexible air-breathing hypersonic vehicle with "
                      "L1 adaptive control: model, trim, linearisation, L1 design checks and the "
                      "paper's manoeuvres. `l1hsv COMMAND --help` for each command.")
+    from l1hsv import __version__
+
+    parser.add_argument("--version", action="version", version=f"l1hsv {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
     sub.required = True
     seen = set()
@@ -88,6 +125,9 @@ def main(argv: list[str] | None = None) -> int:
     except BrokenPipeError:  # output piped into e.g. `head`: not an error of ours
         sys.stderr.close()
         return 0
+    except OutputLost as exc:  # e.g. a full disk: the output is lost, say so
+        sys.stderr.write(f"l1hsv: error: could not write the output: {exc}\n")
+        return 120
     except BaseException as exc:     # an interrupt, possibly wrapped (see l1hsv._signals)
         from l1hsv._signals import interrupted_by
 
@@ -114,6 +154,8 @@ def run() -> None:  # pragma: no cover - exercised by the CLI tests in subproces
     from l1hsv._signals import install
 
     install()
+    if sys.stdout is not None:
+        sys.stdout = _GuardedOutput(sys.stdout)
     # one BLAS thread: the process's linear algebra is small (the mode shapes' Gauss-Legendre
     # nodes, 4 x 4 Lyapunov equations, a 30 x 30 eigenproblem), where a pool of threads costs
     # more than it gives: numpy's leggauss(256) took 0.04-0.14 s with two threads, 0.01 s with
@@ -128,8 +170,8 @@ def run() -> None:  # pragma: no cover - exercised by the CLI tests in subproces
             sys.stdout.flush()
     except BrokenPipeError:          # output piped into e.g. `head`: not an error of ours
         pass
-    except (OSError, ValueError) as exc:   # e.g. a full disk: the output is lost, say so
-        if sys.stderr is not None:
+    except (OSError, ValueError, OutputLost) as exc:   # e.g. a full disk: the output is lost
+        if sys.stderr is not None and code != 120:      # (said once)
             sys.stderr.write(f"l1hsv: error: could not write the output: {exc}\n")
         code = code or 120
     try:

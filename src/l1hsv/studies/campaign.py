@@ -415,6 +415,8 @@ def campaign_from_dict(data: Mapping, base_dir=".", source: str = "<mapping>") -
         _check_delay_support(disp[-1], float(dt))
         _check_factor_range(disp[-1])
     _check_flyable(lists, float(dt), None if tf is None else float(tf), base_dir)
+    _check_nominal_start(lists, float(dt), None if tf is None else float(tf), int(modes),
+                         {s: per.get(s, atm) for s in lists["scenarios"]}, base_dir)
     return Campaign(c["name"], lists["controllers"], lists["scenarios"], int(c["runs"]),
                     int(seed), tuple(disp), int(modes), float(dt),
                     None if tf is None else float(tf), atm, per, str(base_dir), dm)
@@ -458,6 +460,41 @@ def _check_flyable(lists, dt: float, t_final: float | None, base_dir) -> None:
                                  f"of {dt:g} s nearest their length), before or as "
                                  f"{name!r} changes its command at {t_event:g} s: no step to "
                                  f"measure")
+
+
+def _check_nominal_start(lists, dt: float, t_final: float | None, modes: int,
+                         atmospheres: dict[str, str], base_dir) -> None:
+    """Refuse at load a step or a run length that no run of a controller on a scenario can
+    fly: each pair is prepared (trimmed, designed, packed, its step checked at the start) on the
+    nominal vehicle, as its runs will be. A step too long for the closed loop at the start
+    (``dt_s = 0.02`` against 0.0115 s for the paper's loops), more steps than a run may take
+    (``dt_s = 1e-9``) or a start that cannot be trimmed had made every run an error row and the
+    campaign "succeed". A dispersed run may still fail at its own start: a result."""
+    from l1hsv.errors import L1HSVError
+    from l1hsv.sim.simulate import MAX_STEPS, prepare
+    from l1hsv.studies import _inputs
+    from l1hsv.vehicle.model import Vehicle
+
+    vehicle = Vehicle(_inputs.nominal_params(modes))
+    for scenario in lists["scenarios"]:
+        sc = _inputs.scenario(scenario, base_dir)
+        end = sc.t_final_s if t_final is None else t_final
+        if end / dt > MAX_STEPS:
+            raise ParameterError("campaign.dt_s", f"{dt:g} s makes each run of {scenario!r} "
+                                 f"({end:g} s) {end / dt:.3g} steps, more than the "
+                                 f"{MAX_STEPS:.3g} a run may take: lengthen the step or "
+                                 f"shorten the runs (campaign.t_final_s)")
+        atm = atmospheres[scenario]
+        for controller in lists["controllers"]:
+            try:
+                prepare(vehicle, _inputs.autopilot(controller, base_dir), sc, dt, t_final=end,
+                        atmosphere=None if atm == "us76" else atm)
+            except L1HSVError as exc:
+                step = getattr(exc, "field", None) == "dt"
+                why = _one_line(exc.message if step else exc)
+                raise ParameterError("campaign.dt_s" if step else "campaign.scenarios",
+                                     f"no run of {controller!r} on {scenario!r} can fly: on "
+                                     f"the nominal vehicle, {why}") from None
 
 
 def _support(d: Dispersion) -> tuple[str, float, float]:
@@ -726,13 +763,15 @@ class RunTable:
         import pyarrow as pa
         import pyarrow.parquet as pq
 
-        from l1hsv._io import atomic_write
+        from l1hsv._io import atomic_write, write_file
 
         table = pa.Table.from_pandas(pd.DataFrame(self._pending), preserve_index=False)
-        self.folder.mkdir(parents=True, exist_ok=True)
-        n = len(self.parts())
+        n = len(self.parts()) if self.folder.is_dir() else 0
         name = f"part-{n:06d}-{time.time_ns():x}.parquet"
-        atomic_write(self.folder / name, lambda tmp: pq.write_table(table, tmp))
+        # a part that cannot be written (a full disk) is an error naming it, not pyarrow's
+        # traceback; the rows on disk stay, and --resume flies the rest
+        write_file(lambda path: atomic_write(path, lambda tmp: pq.write_table(table, tmp)),
+                   self.folder / name, "out_dir")
         self._pending = []
 
 
@@ -876,7 +915,7 @@ def _check_fingerprint(campaign: Campaign, out: Path) -> None:
     refuse a campaign that is not the one that made them: its rows would be mixed."""
     import json
 
-    from l1hsv._io import atomic_write
+    from l1hsv._io import atomic_write, write_file
 
     path = out / FINGERPRINT
     mine = json.loads(json.dumps(fingerprint(campaign)))     # as it reads back
@@ -888,8 +927,9 @@ def _check_fingerprint(campaign: Campaign, out: Path) -> None:
                                  f"campaign (it differs in {', '.join(changed)}): its rows "
                                  f"would be mixed with this one's; use another folder")
         return
-    out.mkdir(parents=True, exist_ok=True)
-    atomic_write(path, lambda p: Path(p).write_text(json.dumps(mine, indent=1) + "\n"))
+    text = json.dumps(mine, indent=1) + "\n"
+    write_file(lambda target: atomic_write(target, lambda p: Path(p).write_text(text)), path,
+               "out_dir")
 
 
 def _run_campaign(campaign, out, workers, resume, only, progress, flush_every_s, scheduler,

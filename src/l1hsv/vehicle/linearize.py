@@ -158,7 +158,16 @@ class LinearModel:
         too slow to be told from them) are flagged, with NaN frequency and damping (the JSON
         said 4e-7 Hz, damping 1.0, where the table said n/a); the eigenvalue itself is kept."""
         w, vr = np.linalg.eig(self.A)
-        vl = np.linalg.inv(vr)  # rows: left eigenvectors normalised so vl @ vr = I
+        try:
+            vl = np.linalg.inv(vr)  # rows: left eigenvectors normalised so vl @ vr = I
+        except np.linalg.LinAlgError:
+            # a defective A (a double root with one eigenvector: a damping of 1e300 gave one)
+            # has no basis of eigenvectors: the left ones from the eigensolver instead (each
+            # row's scale cancels in the normalised participation below)
+            from scipy.linalg import eig
+
+            w, vl, vr = eig(self.A, left=True, right=True)
+            vl = vl.conj().T
         rows = []
         for k in np.argsort(np.abs(w)):
             lam = w[k]

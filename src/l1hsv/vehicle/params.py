@@ -198,7 +198,6 @@ def load_params(path: str | Path) -> VehicleParams:
     """Load a parameter set from a TOML file of ``[name] value=, unit=, provenance=`` tables."""
     from l1hsv._io import read_toml_file
 
-    path = Path(path)
     return params_from_mapping(read_toml_file(path, "parameter file"), source=str(path))
 
 
