@@ -11,12 +11,18 @@ def test_shipped_values_are_a_converged_fit():
     cost0 = 0.5 * sum(t.residual**2 for t in evaluate(shipped)[0])
     result = calibrate(shipped, max_nfev=200)
     # re-running the fit from the shipped values does not improve it materially ...
-    assert result.cost >= cost0 * (1 - 1e-4)
+    # (where the refit stops along the fit's flat directions depends on the machine's floating
+    # point: with numpy 2.4.6 and scipy 1.17.1 it lowered the cost by 5.7e-5 of it on an Intel
+    # CPU with AVX-512 and by 1.0e-4 on an AMD EPYC (Zen 2), each stopped by xtol, each moving
+    # no determined parameter by 1 %; the bound, 1e-3, is ten times the larger: a fit that much
+    # lower would be a different fit, not the same one read on another machine)
+    assert result.cost >= cost0 * (1 - 1e-3)
     # ... and does not move the parameters that the targets determine: each by less than 2 %,
     # CL0 (an offset near zero) by less than 2 % of the lift coefficient it is part of at the
-    # trim point. Measured with numpy 2.4.6 and scipy 1.17.1: the refit lowers the cost by
-    # 5.7e-5 of it and moves CL0 by 1.8 % of itself (6e-5, 0.11 % of the trim lift
-    # coefficient), the others by at most 0.87 % (CD_alpha2): the targets barely see CL0 alone.
+    # trim point. Measured: the refit moves CL0 by 1.8 % of itself on the Intel machine and
+    # 7.9 % on the AMD one (6e-5 and 2.7e-4: 0.11 % and 0.5 % of the trim lift coefficient),
+    # the others by at most 0.87 % (CD_alpha2) and 0.57 % (CM_alpha): the targets barely see
+    # CL0 alone.
     from l1hsv import Vehicle, trim
 
     alpha = trim(Vehicle(shipped)).alpha

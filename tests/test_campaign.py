@@ -106,6 +106,8 @@ def _with(**changes):
     # a step no run can fly (too long at the start; more steps than a run may take): every run
     # had been an error row, and the campaign a success
     (_with(campaign__dt_s=0.02), "campaign.dt_s"),
+    (_with(campaign__dt_s=4e-3, dispersions__noise_q_rad_s={"distribution": "fixed",
+                                                            "value": 1e-4}), "campaign.dt_s"),
     (_with(campaign__dt_s=1e-9), "campaign.dt_s"),
     # one autopilot or scenario under two names, a gain twice, a truncated uniform
     (_with(campaign__controllers=["paper-l1", "paper-printed"]), "campaign.controllers"),

@@ -54,11 +54,31 @@ def test_zero_delays_and_noise_are_the_exact_loop():
     ({"sensor_noise": {"q": -1.0}}, "sensor_noise.q"),
     ({"sensor_noise": {"q": 1e-3}, "noise_seed": -1}, "noise_seed"),
     ({"sensor_noise": {"q": 1e-3}, "noise_period_s": 0.0}, "noise_period_s"),
+    # not a whole number of steps of dt = 2 ms (or shorter than one): the run depended on dt
+    ({"sensor_noise": {"q": 1e-3}, "noise_period_s": 0.005}, "noise_period_s"),
+    ({"sensor_noise": {"q": 1e-3}, "noise_period_s": 0.001}, "noise_period_s"),
 ])
 def test_bad_delays_and_noise_are_refused_with_the_key_named(kwargs, field):
     with pytest.raises(ParameterError) as exc:
         simulate(None, "paper-l1", load_scenario("speed-step"), t_final=1.0, **kwargs)
     assert exc.value.field == field
+
+
+def test_noise_held_over_whole_steps_does_not_depend_on_the_step():
+    """The noise changes at its sample times: with dt dividing the period every step sees one
+    sample, and the run converges as RK4 does, fourth order (a period of 5 ms at dt 4, 2 and
+    1 ms had moved q by 4.5e-5, 2.2e-5 and then 7.6e-11 rad/s: first order while a step
+    crossed sample times; refused now at 4 ms); a noiseless run takes any step."""
+    import numpy as np
+
+    kw = {"t_final": 60.0, "sensor_noise": {"q": 1e-4}, "noise_seed": 3, "noise_period_s": 0.01}
+    with pytest.raises(ParameterError, match=r"noise_period_s.*2\.5 steps"):
+        simulate(None, "baseline", "speed-step", dt=4e-3, **kw)
+    q = [simulate(None, "baseline", "speed-step", dt=dt, **kw).log["q"]
+         for dt in (2e-3, 1e-3, 5e-4)]
+    d = [float(np.max(np.abs(q[i] - q[i + 1]))) for i in range(2)]
+    assert d[0] / d[1] > 12       # fourth order: 16 (measured 16.6); first order would be 2
+    assert simulate(None, "baseline", "speed-step", dt=4e-3, t_final=1.0).ok
 
 
 def test_an_ode_solver_is_refused_a_delay_equation():

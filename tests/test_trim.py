@@ -88,10 +88,24 @@ def test_operating_point_is_read_only():
     (1917.951707807047, 55000.0, -10.0),
     (2684.501315866034, 74507.87428231393, -4.602731766440415)])
 def test_a_point_solved_to_round_off_is_a_trim_whatever_the_solver_says(speed, alt_ft,
-                                                                         gamma_deg):
-    """MINPACK's hybr ends these with "not making good progress" (its step tolerance finer than
-    it can reach) at residual norms of 1e-14: they were refused as not converged, 6 of 1500
-    random points in the envelope. The residual decides."""
+                                                                         gamma_deg, monkeypatch):
+    """MINPACK's hybr ended these with "not making good progress" (its step tolerance finer
+    than it can reach) at residual norms of 1e-14 on one machine: they were refused as not
+    converged, 6 of 1500 random points in the envelope. The residual decides. Whether hybr's
+    flag is down at a given point depends on the machine's floating point (on another CPU it
+    converged at all three), so the flag is put down here, as hybr sets it, on the solution it
+    reached."""
+    from scipy.optimize import root
+
+    import l1hsv.vehicle.trim as T
+
+    def flag_down(fun, x0, **kw):
+        sol = root(fun, x0, **kw)
+        sol.success, sol.status = False, 5
+        sol.message = "The iteration is not making good progress."
+        return sol
+
+    monkeypatch.setattr(T, "root", flag_down)
     op = trim(speed_m_s=speed, altitude_ft=alt_ft, gamma_rad=math.radians(gamma_deg))
     assert not op.solver_result.success            # the case: hybr's own flag is down
     assert op.residual_norm <= 1e-9

@@ -268,6 +268,23 @@ def test_primary_defaults_to_the_outer_loops_channel(tmp_path):
     assert s.outer == "gamma" and s.primary == "speed" and s.event_time_s() == 50.0
 
 
+def test_a_scenario_built_in_python_takes_the_files_primary_rule(tmp_path):
+    """The same scenario built in Python and read from its file: the file's primary was the
+    one channel commanded to move (speed), the dataclass's "gamma"; the two flew different
+    runs (the flight-path loop's reference logged) and the Python one had no metrics."""
+    text = ('name = "sp"\nt_final_s = 80\n[start]\nspeed_m_s = 2400\naltitude_ft = 85000\n'
+            '[commands.speed]\ntype = "step"\nt_s = 50\nto_m_s = 2450\n')
+    a = load_scenario(_toml(tmp_path, text))
+    b = Scenario("sp", Start(2400.0, 85000 * FT), {"speed": Step(50.0, 2450.0)}, t_final_s=80.0)
+    assert a.primary == b.primary == "speed" and a == b
+    assert Scenario("h", Start(2380.0, 85000 * FT), outer="altitude").primary == "altitude"
+    assert Scenario("g", Start(2380.0, 85000 * FT)).primary == "gamma"
+    both = {"speed": Step(50.0, 2450.0), "gamma": Step(50.0, 0.01)}
+    assert Scenario("two", Start(2400.0, 85000 * FT), both).primary == "gamma"   # the outer's
+    assert Scenario("v", Start(2400.0, 85000 * FT), {"speed": Step(50.0, 2450.0)},
+                    primary="gamma").primary == "gamma"                          # as given
+
+
 def test_an_altitude_loop_starts_level(tmp_path):
     """outer = "altitude" from a 3 deg climbing trim climbed to 95,400 ft and fell to 82,700 ft
     against a 3000 ft step, status ok: a climbing trim holds no altitude. Refused, the key named

@@ -156,21 +156,13 @@ def scenario_from_dict(data: Mapping, base_dir=".") -> Scenario:
         return Scenario(
             name=data["name"], start=start, commands=commands,
             outer=data.get("outer", "gamma"),
-            primary=data.get("primary", _primary(data, commands)),
+            primary=data.get("primary"),
             t_final_s=_finite(data.get("t_final_s", 400.0), "t_final_s"),
             description=data.get("description", ""))
     except ParameterError as exc:       # a rule on [start] (outer = "altitude" starts level)
         if not exc.field.startswith("start."):
             raise
         raise _as_written(exc, data["start"]) from None
-
-
-def _primary(data, commands) -> str:
-    """``primary``'s default: the one channel the file commands to move, else the outer loop's
-    channel ("gamma" under outer = "altitude" was refused as untracked, a key the file never
-    wrote; a file commanding only a speed step read "no command change inside the run")."""
-    moving = [ch for ch, sig in commands.items() if not isinstance(sig, Hold)]
-    return moving[0] if len(moving) == 1 else data.get("outer", "gamma")
 
 
 def load_scenario(path_or_name) -> Scenario:

@@ -72,14 +72,17 @@ class Scenario:
 
     ``commands`` maps channel -> signal; channels left out are filled with :class:`Hold`. A
     channel that ``outer`` does not track (altitude under ``outer="gamma"``, gamma under
-    ``outer="altitude"``) must hold; ``primary`` must be a tracked channel.
+    ``outer="altitude"``) must hold; ``primary`` must be a tracked channel. Its default (None):
+    the one channel commanded to move, else the outer loop's channel, as in a scenario file
+    (the default had been "gamma" here, and a scenario commanding a speed step alone logged the
+    flight-path loop's reference and had no metrics: "the 'gamma' command never moves").
     """
 
     name: str
     start: Start
     commands: Mapping = field(default_factory=dict)
     outer: str = "gamma"
-    primary: str = "gamma"
+    primary: str | None = None
     t_final_s: float = 400.0
     description: str = field(default="", compare=False)
 
@@ -94,7 +97,8 @@ class Scenario:
         object.__setattr__(self, "t_final_s", t_final)
         if self.outer not in OUTER_MODES:
             raise ParameterError("outer", f"must be one of {OUTER_MODES}, got {self.outer!r}")
-        _check_channel(self.primary, "primary")
+        if self.primary is not None:
+            _check_channel(self.primary, "primary")
         if not isinstance(self.commands, Mapping):
             raise ParameterError("commands", "must be a mapping channel -> signal")
         commands = {}
@@ -103,6 +107,9 @@ class Scenario:
             if not isinstance(signal, SIGNAL_TYPES):
                 raise ParameterError(f"commands.{channel}", f"not a signal: {signal!r}")
             commands[channel] = signal
+        if self.primary is None:
+            moving = [ch for ch, sig in commands.items() if not isinstance(sig, Hold)]
+            object.__setattr__(self, "primary", moving[0] if len(moving) == 1 else self.outer)
         for channel in CHANNELS:
             commands.setdefault(channel, Hold())
         untracked = "altitude" if self.outer == "gamma" else "gamma"

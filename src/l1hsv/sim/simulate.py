@@ -179,9 +179,11 @@ class Log:
 class SimResult:
     """A simulation's labelled result: its :class:`Log`, the ``dataset`` (xarray, built from the
     log on first use), :class:`Status` and what produced it. For a diverged run, ``cause``,
-    ``t_fail_s``, ``failed_state`` and ``last_state`` (the plant's state at the failing step,
-    SI) say what happened; ``t_stiff_s`` is the first time the step check found the step too
-    long for the adaptive laws (None if never); ``t_mach_out_s`` the first time the flight
+    ``t_fail_s``, ``failed_state`` and ``last_state`` (the plant's state at the last logged
+    sample, SI: the failing step's when the run left its envelope; for a non-finite state, the
+    last logged finite one, up to ``log_dt_s`` before ``t_fail_s``) say what happened;
+    ``t_stiff_s`` is the first time the step check found the step too long for the adaptive
+    laws (None if never); ``t_mach_out_s`` the first time the flight
     left the aerodynamic model's Mach range (None if never)."""
 
     log: Log = field(repr=False)
@@ -361,6 +363,19 @@ def check_noise(sensor_noise, noise_seed, noise_period_s) -> dict[str, float]:
         raise ParameterError("noise_period_s", f"must be a positive period in s, got "
                              f"{noise_period_s!r}")
     return {k: float(v) for k, v in d.items()}
+
+
+def check_noise_period(noise_period_s: float, dt: float, key: str = "noise_period_s") -> None:
+    """Refuse a noise sample period that is not a whole number of steps (``key`` named): the
+    noise changes at its sample times, and an RK4 step across one mixes two samples, so the
+    run depends on dt (measured: the baseline's speed step with q noise every 5 ms moved q by
+    4.5e-5 rad/s from dt 4 to 2 ms and 2.2e-5 from 2 to 1 ms, then 7.6e-11 from 1 to 0.5 ms)."""
+    k = noise_period_s / dt
+    if not (round(k) >= 1 and abs(k - round(k)) <= 1e-9 * k):
+        raise ParameterError(key, f"must be a whole number of steps of dt = {dt:g} s when there "
+                                  f"is sensor noise (the noise changes at its sample times; a "
+                                  f"step across one makes the run depend on dt): "
+                                  f"{noise_period_s:g} s is {k:.4g} steps")
 
 
 def sensors_block(delays, noise: dict[str, float], noise_seed: int, noise_period_s: float,
@@ -683,6 +698,8 @@ def prepare(vehicle: Vehicle | None = None, autopilot: AutopilotConfig | str | N
         raise ParameterError("outer", f"must be 'gamma' or 'altitude', got {scenario.outer!r}")
     delays = check_delays(input_delay_s, dt)
     noise = check_noise(sensor_noise, noise_seed, noise_period_s)
+    if any(noise.values()):
+        check_noise_period(noise_period_s, dt)
     _check_cost(t_final, dt, log_dt, vehicle.n_states + 60, max_steps, max_log_bytes)
     s = scenario.start
     try:

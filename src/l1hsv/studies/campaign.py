@@ -414,6 +414,10 @@ def campaign_from_dict(data: Mapping, base_dir=".", source: str = "<mapping>") -
         disp.append(Dispersion(q, d["distribution"], params, tr))
         _check_delay_support(disp[-1], float(dt))
         _check_factor_range(disp[-1])
+        if q in NOISE_QUANTITIES:       # the runs' noise, one sample every NOISE_PERIOD_S
+            from l1hsv.sim.simulate import NOISE_PERIOD_S, check_noise_period
+
+            check_noise_period(NOISE_PERIOD_S, float(dt), "campaign.dt_s")
     _check_flyable(lists, float(dt), None if tf is None else float(tf), base_dir)
     _check_nominal_start(lists, float(dt), None if tf is None else float(tf), int(modes),
                          {s: per.get(s, atm) for s in lists["scenarios"]}, base_dir)
