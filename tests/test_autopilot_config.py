@@ -62,7 +62,12 @@ def test_file_round_trip(tmp_path):
 @pytest.mark.parametrize("old,new,key", [
     ("omega_rad_s = 100.0", "omega_rad_s = -1.0", "servo.omega_rad_s: must be a positive"),
     ("delta_e_max_deg = 30.0", "delta_e_max_deg = 0.0",
-     "limits.delta_e_max_deg: must be a positive finite angle in degrees, got 0.0"),
+     "limits.delta_e_max_deg: must be a positive finite angle in degrees, at most 90, got 0.0"),
+    # an angle limit beyond 90 deg limits nothing (1000 and 500 had been taken)
+    ("delta_e_max_deg = 30.0", "delta_e_max_deg = 1000.0",
+     "limits.delta_e_max_deg: must be a positive finite angle in degrees, at most 90, got "
+     "1000.0"),
+    ("gamma_cmd_max_deg = 10.0", "gamma_cmd_max_deg = 500.0", "limits.gamma_cmd_max_deg"),
     ("omega_rad_s = 100.0", "omega_rad_s = \"fast\"", "servo.omega_rad_s"),
     ('mode = "match-b"', 'mode = "magic"', "scaling.mode"),
     ('altitude = "km"', 'altitude = "furlong"', "state_units.altitude"),

@@ -118,6 +118,12 @@ class AutopilotConfig:
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
                 raise ParameterError(name, f"must be a positive finite number, got {v!r}")
+        for name in ("delta_e_max_rad", "theta_cmd_max_rad", "gamma_cmd_max_rad"):
+            v = getattr(self, name)
+            if v > math.pi / 2:     # 1000 deg had been taken: a limit of nothing
+                raise ParameterError(name, f"must be at most 90 deg (pi/2 rad): a limit on an "
+                                           f"angle beyond it limits nothing; got {v!r} rad "
+                                           f"({math.degrees(v):g} deg)")
         if not (math.isfinite(self.thrust_min_N) and 0 <= self.thrust_min_N < self.thrust_max_N):
             raise ParameterError("thrust_min_N", f"must be in [0, thrust_max_N), "
                                  f"got {self.thrust_min_N!r}")
@@ -306,7 +312,8 @@ def _from_data(data: dict, base: Path | None, source: str, law: str | None) -> A
         sec, key = _FILE_KEYS[exc.field]
         why = exc.message
         if key.endswith("_deg"):
-            why = f"must be a positive finite angle in degrees, got {values[(sec, key)]!r}"
+            why = (f"must be a positive finite angle in degrees, at most 90, got "
+                   f"{values[(sec, key)]!r}")
         raise ParameterError(f"{sec}.{key}", f"{why} (in {source})") from None
 
 
