@@ -831,3 +831,21 @@ def test_a_half_normal_value_can_be_capped():
         with pytest.raises(ParameterError, match="two finite bounds") as exc:
             campaign_from_dict(d)
         assert exc.value.field == "dispersions.noise_q_rad_s.truncate"
+
+
+def test_runs_go_in_full_batches_of_lanes():
+    """The vector-lane loop advances all its lanes whatever the number filled: 40 runs on 2
+    workers went in batches of 5 (1.06 times one worker's runs per second, measured); now in
+    full batches, fewer only where there are fewer runs than a full batch per worker, each
+    batch of one controller and scenario, the groups taken in turn."""
+    from l1hsv.sim.ensemble import LANES
+    from l1hsv.studies.campaign import _chunks
+
+    keys = [(i, c, "gamma-step") for c in ("a", "b") for i in range(40)]
+    chunks = _chunks(keys, 2)
+    assert [len(c) for c in chunks] == [LANES] * 10
+    assert all(len({k[1:] for k in c}) == 1 for c in chunks)
+    assert [c[0][1] for c in chunks[:2]] == ["a", "b"]
+    assert sorted(k for c in chunks for k in c) == sorted(keys)
+    assert [len(c) for c in _chunks(keys[:6], 2)] == [3, 3]
+    assert [len(c) for c in _chunks(keys[:12], 1)] == [LANES, 4]

@@ -821,12 +821,15 @@ def _worker_start(parent: int) -> None:
 
 
 def _chunks(keys: list, workers: int) -> list[list]:
-    """The Monte Carlo keys in batches of one controller and scenario, at most
-    :data:`~l1hsv.sim.ensemble.LANES` and small enough that each worker gets several (the
-    pool's load stays even)."""
+    """The Monte Carlo keys in batches of one controller and scenario: full batches of
+    :data:`~l1hsv.sim.ensemble.LANES` (the vector-lane loop advances that many lanes whatever
+    the number filled: a batch of 5 costs what one of 8 does), fewer only where the campaign
+    has fewer than a full batch per worker. Batches small enough for each worker to get four
+    (the rule before) had made 40 runs on 2 workers batches of 5: 1.06 times the runs per
+    second of 1 worker on its full batches, measured."""
     from l1hsv.sim.ensemble import LANES
 
-    size = max(1, min(LANES, math.ceil(len(keys) / (4 * workers))))
+    size = max(1, min(LANES, math.ceil(len(keys) / workers)))
     by: dict[tuple, list] = {}
     for k in keys:
         by.setdefault(k[1:], []).append(k)
