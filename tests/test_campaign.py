@@ -849,3 +849,27 @@ def test_runs_go_in_full_batches_of_lanes():
     assert sorted(k for c in chunks for k in c) == sorted(keys)
     assert [len(c) for c in _chunks(keys[:6], 2)] == [3, 3]
     assert [len(c) for c in _chunks(keys[:12], 1)] == [LANES, 4]
+
+
+def test_the_reports_percentiles_say_how_many_runs_they_are_over(tmp_path):
+    """Overshoot and the errors are NaN for a run that has none (its response does not move
+    one way): the percentiles are over the others, and the report said "over the successful
+    runs" (3) where one had a value."""
+    import pandas as pd
+
+    from l1hsv.studies.report import summary, write_report
+
+    c = campaign_from_dict(BASE).with_runs(3)
+    nan = float("nan")
+    df = pd.DataFrame({
+        "run": [0, 1, 2], "controller": ["paper-printed"] * 3, "scenario": ["speed-step"] * 3,
+        "status": ["ok"] * 3, "message": [""] * 3, "dt_used_s": [2e-3] * 3,
+        "settling_time_to_command_s": [50.0, 51.0, nan], "overshoot_pct": [nan, 73.4, nan],
+        "steady_state_error_pct": [0.1, 0.2, 0.3], "reference_error_pct": [1.0, 2.0, 3.0],
+        "factor_EI": [0.9, 1.0, 1.1], "factor_servo_omega_rad_s": [1.0, 1.05, 0.95]})
+    (r,) = summary(df)
+    assert (r["success"], r["reached"], r["overshoot_pct_n"], r["reference_error_pct_n"]) == \
+        (3, 2, 1, 3)
+    text = write_report(c, df, tmp_path, figures=False).read_text()
+    row = next(ln for ln in text.splitlines() if ln.startswith("| paper-printed | speed-step"))
+    assert "73.4 / 73.4 / 73.4 (1 of 3)" in row and row.count(" of 3)") == 1

@@ -29,7 +29,8 @@ def wilson_interval(k: int, n: int, z: float = 1.959964) -> tuple[float, float]:
 def summary(df, dt_s: float | None = None) -> list[dict]:
     """One entry per (controller, scenario): runs, successes, rate and its 95 % interval, the
     runs flown at a step below the campaign's ``dt_s`` (default: the table's longest), and the
-    5/50/95 percentiles of settling time and overshoot over the successful runs."""
+    5/50/95 percentiles of the settling time, overshoot, steady-state and reference errors
+    over the successful runs that have a value, and (``<metric>_n``) how many have one."""
     out = []
     if dt_s is None and "dt_used_s" in df and len(df):
         dt_s = float(df["dt_used_s"].max())
@@ -45,6 +46,7 @@ def summary(df, dt_s: float | None = None) -> list[dict]:
                   "reference_error_pct"):
             v = ok[m].dropna().to_numpy() if m in ok else np.array([])
             row[m] = tuple(float(x) for x in np.percentile(v, [5, 50, 95])) if v.size else None
+            row[f"{m}_n"] = int(v.size)          # the runs with a value: the percentiles' own
         out.append(row)
     return out
 
@@ -178,7 +180,11 @@ def _monte_carlo_lines(campaign, df, out: Path, figures: bool) -> list[str]:
               "step (twice at most): *smaller step* counts the runs whose result needed it. "
               "*Reached* counts the successful runs that settle to the command (the settling "
               "percentiles are over those); the other percentiles are over the successful "
-              "runs.", "",
+              "runs that have a value, their number in brackets where it is fewer (a run "
+              "too short or whose response does not move one way has no overshoot). The "
+              "overshoot is measured against the response's own movement from its value at "
+              "the command's step (docs/scenarios.md): a run that barely moves, or is still "
+              "moving when the step comes, can read hundreds of percent.", "",
               "| controller | scenario | runs | success | rate [95 % interval] | smaller step | "
               "reached | settling to the command 5/50/95 % [s] | overshoot 5/50/95 % [%] | "
               "steady-state error 5/50/95 % [%] | reference error 5/50/95 % [%] |",
@@ -186,7 +192,10 @@ def _monte_carlo_lines(campaign, df, out: Path, figures: bool) -> list[str]:
     keys = ("settling_time_to_command_s", "overshoot_pct", "steady_state_error_pct",
             "reference_error_pct")
     for r in summary(df, campaign.dt_s):
-        pct = {m: "-" if r[m] is None else " / ".join(_f(x) for x in r[m]) for m in keys}
+        pct = {m: "-" if r[m] is None else " / ".join(_f(x) for x in r[m])
+               + (f" ({r[m + '_n']} of {r['success']})"
+                  if m != keys[0] and r[m + "_n"] < r["success"] else "")
+               for m in keys}
         lines.append(f"| {r['controller']} | {r['scenario']} | {r['runs']} | {r['success']} | "
                      f"{r['rate']:.3f} [{r['rate_lo']:.3f}, {r['rate_hi']:.3f}] | "
                      f"{r['smaller_step']} | {r['reached']} | "
