@@ -305,12 +305,16 @@ def campaign_histograms(df, metric: str, path, label: str | None = None) -> Path
     """Histograms of ``metric`` (a column of a campaign table; ``label`` its axis label,
     default the column's name) per controller, side by side, one panel per scenario, the runs
     that failed left out; written atomically to ``path``."""
+    from matplotlib.ticker import MaxNLocator
+
     path = Path(path)
     fig, panels = _campaign_panels(df, 5.0, 3.6)
     for ax, sc, sub in panels:
         data = [sub[sub["controller"] == c][metric].dropna().to_numpy()
                 for c in sorted(df["controller"].unique())]
-        labels = [_shown(c) for c in sorted(df["controller"].unique())]
+        # each controller's count in its label (one without a value read as if it had some)
+        labels = [f"{_shown(c)} ({d.size} runs)"
+                  for c, d in zip(sorted(df["controller"].unique()), data, strict=True)]
         finite = [d for d in data if d.size]
         if finite:
             lo = min(float(d.min()) for d in finite)
@@ -322,6 +326,9 @@ def campaign_histograms(df, metric: str, path, label: str | None = None) -> Path
         ax.set_title(_shown(sc))
         ax.set_xlabel(label or metric)
         ax.set_ylabel("runs")
+        # at most five ticks: values within 0.02 s of each other had run their labels together
+        ax.xaxis.set_major_locator(MaxNLocator(nbins=5))
+        ax.yaxis.set_major_locator(MaxNLocator(integer=True))      # runs are counted
         if finite:
             ax.legend(fontsize=8)
     fig.tight_layout()
