@@ -206,7 +206,7 @@ def draw(data: FigureData) -> Figure:
     # a fixed layout: constrained layout measured every tick label again for each file
     # (1 s of the 2.5 s a figure took)
     fig = Figure(figsize=(11.0, 11.0))
-    fig.subplots_adjust(left=0.09, right=0.92, bottom=0.05, top=0.95, wspace=0.32, hspace=0.35)
+    fig.subplots_adjust(left=0.09, right=0.92, bottom=0.05, top=0.945, wspace=0.32, hspace=0.35)
     FigureCanvasAgg(fig)
     axes = fig.subplots(5, 2).ravel()
     for ax, (name, cmd, scale, label) in zip(axes, PANELS, strict=False):
@@ -272,11 +272,22 @@ def draw(data: FigureData) -> Figure:
         lines = [*lines[:7], textwrap.shorten(" ".join(lines[7:]), width=72, placeholder=" ...")]
     flown = f"{data.flown_by}\n" if data.flown_by else ""
     axes[9].text(0.0, 0.95, f"scenario: {data.scenario}\n{flown}status: {data.status}\n"
-                 + "\n".join(lines) + "\nsolid: response, dashed: command, dotted: the L1 "
-                 "reference system\nof the loop's design (the L1 law's promise, whichever law "
-                 "flew)",
+                 + "\n".join(lines),
                  va="top", transform=axes[9].transAxes, fontsize=8)
-    fig.suptitle(data.title)
+    # the line styles as one legend under the title (they had been a sentence in the text)
+    from matplotlib.lines import Line2D
+
+    fig.legend(handles=[
+        Line2D([], [], ls="-", lw=1.0, color="C0", label="response"),
+        Line2D([], [], ls="--", lw=1.0, color="C3", label="command"),
+        Line2D([], [], ls=":", lw=1.2, color="k", label="L1 reference system of the loop's "
+                                                         "design (its promise, whichever law "
+                                                         "flew)")],
+        loc="upper center", bbox_to_anchor=(0.5, 0.972), ncol=3, fontsize=8, frameon=False)
+    # a run that is not plainly ok says so in its title, not only in the small text (a stiff
+    # run's figure had read as a clean one)
+    fig.suptitle(data.title if data.status == "ok" else f"{data.title} [{data.status}]",
+                 y=0.993)
     return fig
 
 
@@ -321,8 +332,10 @@ def campaign_histograms(df, metric: str, path, label: str | None = None) -> Path
             hi = max(float(d.max()) for d in finite)
             bins = np.linspace(lo, hi if hi > lo else lo + 1.0, 21)
             ax.hist(data, bins=bins, label=labels, alpha=0.8)
-        else:
-            ax.text(0.5, 0.5, "no value", ha="center", va="center", transform=ax.transAxes)
+        else:                   # no axes drawn around nothing (a 0-1 frame read as data)
+            ax.set_axis_off()
+            ax.text(0.5, 0.5, f"no successful run has a value\n({label or metric})",
+                    ha="center", va="center", transform=ax.transAxes)
         ax.set_title(_shown(sc))
         ax.set_xlabel(label or metric)
         ax.set_ylabel("runs")
@@ -330,7 +343,7 @@ def campaign_histograms(df, metric: str, path, label: str | None = None) -> Path
         ax.xaxis.set_major_locator(MaxNLocator(nbins=5))
         ax.yaxis.set_major_locator(MaxNLocator(integer=True))      # runs are counted
         if finite:
-            ax.legend(fontsize=8)
+            ax.legend(fontsize=8, loc="best", framealpha=1.0)
     fig.tight_layout()
     return _savefig_named(fig, path)
 

@@ -147,9 +147,13 @@ def test_a_long_status_message_is_wrapped_inside_its_panel():
     assert len(texts) == 1
     lines = texts[0].splitlines()
     i = next(k for k, ln in enumerate(lines) if ln.startswith("status:"))
-    body = lines[i + 1:-2]                   # the message, before the legend's two lines
+    body = lines[i + 1:]                     # the message
     assert max(len(ln) for ln in lines) <= 80 and body[0].startswith("diverged at t = 2.65 s")
     assert len(body) <= 8 and body[-1].endswith("...")
+    # the line styles are a legend of the figure, and the title says the run is not ok
+    (legend,) = fig.legends
+    assert [t.get_text() for t in legend.get_texts()][:2] == ["response", "command"]
+    assert fig.get_suptitle().endswith("[diverged]")
 
 
 def test_the_delay_margin_figure_when_every_point_fails_without_delay(tmp_path):
