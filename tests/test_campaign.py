@@ -109,6 +109,7 @@ def _with(**changes):
     (_with(campaign__dt_s=4e-3, dispersions__noise_q_rad_s={"distribution": "fixed",
                                                             "value": 1e-4}), "campaign.dt_s"),
     (_with(campaign__dt_s=1e-9), "campaign.dt_s"),
+    (_with(campaign__t_final_s=1e5), "campaign.t_final_s"),     # a log of 2.6 GiB per run
     # one autopilot or scenario under two names, a gain twice, a truncated uniform
     (_with(campaign__controllers=["paper-l1", "paper-printed"]), "campaign.controllers"),
     (_with(campaign__scenarios=["speed-step", str(Path(__file__).parents[1] / "examples"
@@ -148,6 +149,9 @@ def test_a_step_too_long_for_one_controller_names_it_and_the_step_to_take():
                                  campaign__dt_s=5e-3))
     assert exc.value.field == "campaign.dt_s"
     assert campaign_from_dict(_with(campaign__dt_s=5e-3)).dt_s == 5e-3
+    # noise that cannot be drawn non-zero needs no step dividing its period
+    zero = {"distribution": "fixed", "value": 0.0}
+    assert campaign_from_dict(_with(campaign__dt_s=4e-3, dispersions__noise_q_rad_s=zero))
 
 
 def test_an_untruncated_normal_density_scale_is_cut_at_the_atmospheres_range():
@@ -790,6 +794,19 @@ def test_a_full_disk_while_a_campaign_writes_is_one_line_naming_out(tmp_path, ca
                  "--json"]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "--out" in err[0] and "No space left" in err[0], err
+    monkeypatch.undo()              # the table written, the report not: also --out
+    real = Path.write_text
+
+    def md_full(self, *a, **k):
+        if self.suffix == ".md":
+            raise OSError(28, "No space left on device")
+        return real(self, *a, **k)
+
+    monkeypatch.setattr(Path, "write_text", md_full)
+    assert main(["campaign", str(path), "--out", str(tmp_path / "p"), "--workers", "1",
+                 "--json", "--no-figures"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "--out" in err[0] and "report.md" in err[0], err
 
 
 def test_a_file_named_in_a_campaign_is_looked_up_beside_it_only(tmp_path, monkeypatch):

@@ -65,24 +65,37 @@ def test_elevator_keeps_inertial_angle_when_d_is_zero():
     np.testing.assert_allclose(lm8.A[5], -lm8.A[3], atol=1e-7 * np.abs(lm8.A[3]).max())
 
 
-def test_a_defective_matrix_still_gets_its_modal_table():
-    """A damping of 1e300 makes A defective (its eigenvectors singular): ``modes`` raised
-    LinAlgError from ``inv`` and ``l1hsv linearize`` printed a traceback. The participation
-    factors come from the left eigenvectors then, each row normalised."""
+def test_a_defective_matrix_still_gets_its_modal_table(monkeypatch):
+    """A damping of 1e300 made A defective (its eigenvectors singular on one machine):
+    ``modes`` raised LinAlgError from ``inv`` and ``l1hsv linearize`` printed a traceback. The
+    participation factors then come from the eigensolver's left eigenvectors, each row
+    normalised. Whether LAPACK's eigenvectors come out exactly singular depends on the machine,
+    so the fallback is forced here, on the paper's vehicle, and must give the same table."""
     import numpy as np
 
-    from l1hsv.vehicle.linearize import linearize
+    import l1hsv.vehicle.linearize as L
     from l1hsv.vehicle.model import Vehicle
     from l1hsv.vehicle.params import paper_params
     from l1hsv.vehicle.trim import trim
 
-    v = Vehicle(paper_params(1).replace(damping=1e300))
-    lin = linearize(trim(v, speed_m_s=2380.0, altitude_m=25908.0, gamma_rad=0.0))
-    with pytest.raises(np.linalg.LinAlgError):
-        np.linalg.inv(np.linalg.eig(lin.A)[1])
+    lin = L.linearize(trim(Vehicle(paper_params(1)), speed_m_s=2380.0, altitude_m=25908.0,
+                           gamma_rad=0.0))
     rows = lin.modes()
-    assert len(rows) >= 5
-    for r in rows:
+
+    def singular(a):
+        raise np.linalg.LinAlgError("Singular matrix")
+
+    monkeypatch.setattr(L.np.linalg, "inv", singular)
+    forced = lin.modes()
+    assert [r.dominant_state for r in forced] == [r.dominant_state for r in rows]
+    for a, b in zip(forced, rows, strict=True):
+        assert abs(a.eigenvalue - b.eigenvalue) <= 1e-9 * max(1.0, abs(b.eigenvalue))
+        pa, pb = (np.array(list(r.participation.values())) for r in (a, b))
+        # the left eigenvectors solved for directly against inv's rows: equal to the eigenbasis'
+        # conditioning (measured: 3.6e-5 at most, 8.1e-5 in the cluster at zero)
+        assert np.max(np.abs(pa - pb)) < 1e-3
+    monkeypatch.undo()
+    v = Vehicle(paper_params(1).replace(damping=1e300))     # and the case itself: no raise
+    for r in L.linearize(trim(v, speed_m_s=2380.0, altitude_m=25908.0, gamma_rad=0.0)).modes():
         part = np.array(list(r.participation.values()))
         assert np.all(np.isfinite(part)) and np.all(part >= 0) and part.sum() <= 1 + 1e-9
-        assert r.dominant_state in lin.states

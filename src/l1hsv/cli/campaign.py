@@ -92,7 +92,12 @@ def run(args) -> int:
             bar.close()
     df = table.read()
     dm = delay_margin_table(out) if camp.delay_margin is not None else None
-    report = write_report(camp, df, out, figures=not args.no_figures, dm=dm)
+    try:
+        report = write_report(camp, df, out, figures=not args.no_figures, dm=dm)
+    except ParameterError as exc:            # a report that cannot be written names --out
+        if exc.field not in OPTIONS:
+            raise
+        raise ParameterError(OPTIONS[exc.field], exc.message) from None
     ok = int(df["status"].isin(["ok", "stiff"]).sum())
     result = {"runs": len(df), "ok": ok, "failed": int(len(df) - ok),
               "table": str(table.folder), "report": str(report)}

@@ -75,7 +75,9 @@ class Scenario:
     ``outer="altitude"``) must hold; ``primary`` must be a tracked channel. Its default (None):
     the one channel commanded to move, else the outer loop's channel, as in a scenario file
     (the default had been "gamma" here, and a scenario commanding a speed step alone logged the
-    flight-path loop's reference and had no metrics: "the 'gamma' command never moves").
+    flight-path loop's reference and had no metrics: "the 'gamma' command never moves"). The
+    computed value is the field's: ``dataclasses.replace`` with other commands keeps it unless
+    given ``primary=None`` again.
     """
 
     name: str

@@ -222,8 +222,8 @@ class Series:
         _check_channel(channel, "channel")
         from l1hsv._io import read_text_file
 
+        text = read_text_file(path, "CSV series")      # "" named as such, not "."
         path = Path(path)
-        text = read_text_file(path, "CSV series")
         try:        # each row with its line in the file (comments and blank lines counted)
             reader = csv.reader(text.splitlines())
             rows = [(reader.line_num, r) for r in reader

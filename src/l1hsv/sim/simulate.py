@@ -365,17 +365,21 @@ def check_noise(sensor_noise, noise_seed, noise_period_s) -> dict[str, float]:
     return {k: float(v) for k, v in d.items()}
 
 
-def check_noise_period(noise_period_s: float, dt: float, key: str = "noise_period_s") -> None:
+def check_noise_period(noise_period_s: float, dt: float, key: str = "noise_period_s",
+                       t_final: float | None = None) -> None:
     """Refuse a noise sample period that is not a whole number of steps (``key`` named): the
     noise changes at its sample times, and an RK4 step across one mixes two samples, so the
     run depends on dt (measured: the baseline's speed step with q noise every 5 ms moved q by
-    4.5e-5 rad/s from dt 4 to 2 ms and 2.2e-5 from 2 to 1 ms, then 7.6e-11 from 1 to 0.5 ms)."""
+    4.5e-5 rad/s from dt 4 to 2 ms and 2.2e-5 from 2 to 1 ms, then 7.6e-11 from 1 to 0.5 ms).
+    Whole to within what the loop tells apart over the run (``t_final``): it finds a step's
+    sample to 1e-9 of a period, and a period off by e (relative) puts sample j off by j e."""
     k = noise_period_s / dt
-    if not (round(k) >= 1 and abs(k - round(k)) <= 1e-9 * k):
+    n = 1.0 if t_final is None else max(1.0, t_final / noise_period_s + 2.0)
+    if not (round(k) >= 1 and abs(round(k) * dt - noise_period_s) <= 1e-9 * noise_period_s / n):
         raise ParameterError(key, f"must be a whole number of steps of dt = {dt:g} s when there "
                                   f"is sensor noise (the noise changes at its sample times; a "
                                   f"step across one makes the run depend on dt): "
-                                  f"{noise_period_s:g} s is {k:.4g} steps")
+                                  f"{noise_period_s:.12g} s is {k:.12g} steps")
 
 
 def sensors_block(delays, noise: dict[str, float], noise_seed: int, noise_period_s: float,
@@ -699,7 +703,7 @@ def prepare(vehicle: Vehicle | None = None, autopilot: AutopilotConfig | str | N
     delays = check_delays(input_delay_s, dt)
     noise = check_noise(sensor_noise, noise_seed, noise_period_s)
     if any(noise.values()):
-        check_noise_period(noise_period_s, dt)
+        check_noise_period(noise_period_s, dt, t_final=t_final)
     _check_cost(t_final, dt, log_dt, vehicle.n_states + 60, max_steps, max_log_bytes)
     s = scenario.start
     try:

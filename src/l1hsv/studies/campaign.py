@@ -414,10 +414,16 @@ def campaign_from_dict(data: Mapping, base_dir=".", source: str = "<mapping>") -
         disp.append(Dispersion(q, d["distribution"], params, tr))
         _check_delay_support(disp[-1], float(dt))
         _check_factor_range(disp[-1])
-        if q in NOISE_QUANTITIES:       # the runs' noise, one sample every NOISE_PERIOD_S
+        if q in NOISE_QUANTITIES and _support(disp[-1])[2] > 0:
+            # the runs' noise, one sample every NOISE_PERIOD_S: the step must divide it
             from l1hsv.sim.simulate import NOISE_PERIOD_S, check_noise_period
 
-            check_noise_period(NOISE_PERIOD_S, float(dt), "campaign.dt_s")
+            try:
+                check_noise_period(NOISE_PERIOD_S, float(dt))
+            except ParameterError as exc:
+                raise ParameterError("campaign.dt_s", f"must divide the sensor noise's sample "
+                                     f"period {NOISE_PERIOD_S:g} s ({q} is dispersed): "
+                                     f"{exc.message}") from None
     _check_flyable(lists, float(dt), None if tf is None else float(tf), base_dir)
     _check_nominal_start(lists, float(dt), None if tf is None else float(tf), int(modes),
                          {s: per.get(s, atm) for s in lists["scenarios"]}, base_dir)
@@ -494,11 +500,12 @@ def _check_nominal_start(lists, dt: float, t_final: float | None, modes: int,
                 prepare(vehicle, _inputs.autopilot(controller, base_dir), sc, dt, t_final=end,
                         atmosphere=None if atm == "us76" else atm)
             except L1HSVError as exc:
-                step = getattr(exc, "field", None) == "dt"
-                why = _one_line(exc.message if step else exc)
-                raise ParameterError("campaign.dt_s" if step else "campaign.scenarios",
-                                     f"no run of {controller!r} on {scenario!r} can fly: on "
-                                     f"the nominal vehicle, {why}") from None
+                field = getattr(exc, "field", None)
+                key = {"dt": "campaign.dt_s", "t_final": "campaign.t_final_s"}.get(
+                    field, "campaign.scenarios")
+                why = _one_line(exc.message if field in ("dt", "t_final") else exc)
+                raise ParameterError(key, f"no run of {controller!r} on {scenario!r} can fly: "
+                                          f"on the nominal vehicle, {why}") from None
 
 
 def _support(d: Dispersion) -> tuple[str, float, float]:
@@ -569,8 +576,9 @@ def load_campaign(path) -> Campaign:
     """Read and check a campaign file."""
     from l1hsv._io import read_toml_file
 
+    data = read_toml_file(path, "campaign file", "campaign")     # "" named as such, not "."
     path = Path(path)
-    return campaign_from_dict(read_toml_file(path, "campaign file", "campaign"),
+    return campaign_from_dict(data,
                               base_dir=path.parent, source=str(path))
 
 
