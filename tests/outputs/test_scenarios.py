@@ -153,6 +153,7 @@ def test_bad_signals():
     ('[commands.gamma]\ntype = "step"\nt_s = 50\nto_deg = 3\nto_rad = 0.05\n',
      "commands.gamma.to_deg"),
     ('[commands.gamma]\ntype = "wobble"\n', "commands.gamma.type"),
+    ('[commands.gamma]\nt_s = 50\nto_deg = 3\n', "commands.gamma.type"),    # missing, so said
     ('[commands.gamma]\ntype = "step"\nt_s = 50\nto_ft = 3\n', "commands.gamma.to_ft"),
     ('[commands.gamma]\ntype = "ramp"\nt_start_s = 50\nt_end_s = 40\nto_deg = 3\n',
      "commands.gamma.t_end_s"),
@@ -166,6 +167,8 @@ def test_toml_errors_name_the_key(tmp_path, extra, field):
     with pytest.raises(ParameterError) as err:
         load_scenario(_toml(tmp_path, BASE + extra))
     assert err.value.field == field
+    if "type" not in extra:
+        assert "missing" in err.value.message          # it had read "got None"
 
 
 def test_toml_unknown_top_level_key(tmp_path):
