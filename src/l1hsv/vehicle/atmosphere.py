@@ -7,7 +7,7 @@ density error (dh / H)^2 / 8 = 3e-7 at the 10 m spacing and a scale height H of 
 against ``ambiance`` to 2e-6).
 
 Gravity is the inverse-square law of US-76, ``g(h) = g0 (R / (R + h))^2`` with ``R = 6 356 766 m``:
-9.7272 m/s^2 at 85,000 ft. The paper's appendix matrix implies 9.7297 m/s^2 (docs/paper-notes.md):
+9.7272 m/s^2 at 85,000 ft. The paper's appendix matrix implies 9.7295 m/s^2 (docs/paper-notes.md):
 the 0.02 % difference is documented in docs/model.md and left as is.
 
 An atmosphere is an object of the vehicle (:class:`Atmosphere`): ``US76()`` (the default) or
