@@ -88,6 +88,13 @@ def write_file(write: Callable[[Path], object], path: str | Path, key: str = "pa
         raise ParameterError(key, unwritable(path, exc)) from None
 
 
+def atomic_write_file(path: str | Path, write: Callable[[str], object], key: str = "path"):
+    """:func:`atomic_write` of a file the user named: ``write(tmp_path)``, then the rename, its
+    failures (a folder of that name, a full disk) a :class:`~l1hsv.errors.ParameterError`
+    naming ``key`` (:func:`write_file`)."""
+    return write_file(lambda p: atomic_write(p, write), path, key)
+
+
 def remove_partial(path: str | Path) -> None:
     """Remove the temporary files :func:`atomic_write` leaves beside ``path`` when its writer is
     killed mid-write (e.g. a dead worker process); ``path`` itself is untouched."""

@@ -22,7 +22,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from l1hsv._io import atomic_write
+from l1hsv._io import atomic_write_file
 from l1hsv._signal import DEFAULT_FLEX_FREQUENCY_HZ, moving_average_residual
 from l1hsv.errors import ParameterError
 from l1hsv.units import DEG, FT
@@ -73,17 +73,12 @@ def envelope(t: np.ndarray, y: np.ndarray, max_points: int = MAX_LINE_POINTS):
     return np.concatenate([tt, t[m:]]), np.concatenate([yy, y[m:]])
 
 
-def _savefig_atomic(fig: Figure, path: Path) -> Path:
-    return atomic_write(path, lambda tmp: fig.savefig(tmp, format=path.suffix.lstrip("."),
-                                                      dpi=150))
-
-
 def _savefig_named(fig: Figure, path: Path) -> Path:
-    """:func:`_savefig_atomic`, a failure to write (a full disk) a
-    :class:`~l1hsv.errors.ParameterError` naming the file (``out_dir``)."""
-    from l1hsv._io import write_file
-
-    return write_file(lambda p: _savefig_atomic(fig, p), path, "out_dir")
+    """``fig`` written atomically to ``path`` (its format from the suffix), a failure to write
+    (a full disk) a :class:`~l1hsv.errors.ParameterError` naming the file (``out_dir``)."""
+    path = Path(path)
+    return atomic_write_file(path, lambda tmp: fig.savefig(tmp, format=path.suffix.lstrip("."),
+                                                           dpi=150), "out_dir")
 
 
 def zoom_window(ds: xr.Dataset, t_step_s: float, width_s: float = 5.0) -> tuple[float, float]:
@@ -187,13 +182,12 @@ def render(data: FigureData, out_dir, *, stem: str | None = None,
     if bad or not formats:
         raise ParameterError("formats", f"must be a non-empty selection of 'png' and 'pdf', got "
                              f"{formats!r}")
-    from l1hsv._io import check_stem, write_file
+    from l1hsv._io import check_stem
 
     stem = check_stem(data.scenario if stem is None else stem, "stem")   # never outside, hidden
     out_dir = Path(out_dir)
     fig = draw(data)
-    return [write_file(lambda p: _savefig_atomic(fig, p), out_dir / f"{stem}.{ext}", "out_dir")
-            for ext in formats]
+    return [_savefig_named(fig, out_dir / f"{stem}.{ext}") for ext in formats]
 
 
 def draw(data: FigureData) -> Figure:

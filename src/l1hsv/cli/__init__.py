@@ -43,21 +43,19 @@ class _GuardedOutput:
     def __init__(self, stream):
         self._stream = stream
 
-    def write(self, text):
+    def _guarded(self, call, *args):
         try:
-            return self._stream.write(text)
+            return call(*args)
         except BrokenPipeError:
             raise
         except OSError as exc:
             raise OutputLost(exc) from None
 
+    def write(self, text):
+        return self._guarded(self._stream.write, text)
+
     def flush(self):
-        try:
-            return self._stream.flush()
-        except BrokenPipeError:
-            raise
-        except OSError as exc:
-            raise OutputLost(exc) from None
+        return self._guarded(self._stream.flush)
 
     def __getattr__(self, name):
         return getattr(self._stream, name)

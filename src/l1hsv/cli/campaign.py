@@ -8,6 +8,16 @@ from l1hsv.cli import _common
 OPTIONS = {"only": "--only", "out_dir": "--out", "runs": "--runs"}
 
 
+def _as_option(exc):
+    """A :class:`~l1hsv.errors.ParameterError` of the Python API naming its option instead
+    of its keyword (``out_dir`` -> ``--out``); any other as it is."""
+    from l1hsv.errors import ParameterError
+
+    if exc.field not in OPTIONS:
+        return exc
+    return ParameterError(OPTIONS[exc.field], exc.message)
+
+
 def add_parser(sub):
     p = sub.add_parser("campaign", help="a Monte Carlo campaign: many runs with dispersed "
                                         "parameters, a Parquet table and a report")
@@ -58,7 +68,7 @@ def run(args) -> int:
         try:
             camp = camp.with_runs(args.runs)
         except ParameterError as exc:
-            raise ParameterError(OPTIONS.get(exc.field, exc.field), exc.message) from None
+            raise _as_option(exc) from None
     if args.workers is not None and not 1 <= args.workers <= 1024:
         raise ParameterError("--workers", f"must be in 1..1024, got {args.workers}")
     only = _only(args.only)
@@ -84,9 +94,7 @@ def run(args) -> int:
         table = run_campaign(camp, out, workers=args.workers, resume=args.resume, only=only,
                              progress=progress, scheduler=args.scheduler)
     except ParameterError as exc:            # the option's name, not the keyword's
-        if exc.field not in OPTIONS:
-            raise
-        raise ParameterError(OPTIONS[exc.field], exc.message) from None
+        raise _as_option(exc) from None
     finally:
         if bar is not None:
             bar.close()
@@ -95,9 +103,7 @@ def run(args) -> int:
     try:
         report = write_report(camp, df, out, figures=not args.no_figures, dm=dm)
     except ParameterError as exc:            # a report that cannot be written names --out
-        if exc.field not in OPTIONS:
-            raise
-        raise ParameterError(OPTIONS[exc.field], exc.message) from None
+        raise _as_option(exc) from None
     ok = int(df["status"].isin(["ok", "stiff"]).sum())
     result = {"runs": len(df), "ok": ok, "failed": int(len(df) - ok),
               "table": str(table.folder), "report": str(report)}

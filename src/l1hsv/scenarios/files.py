@@ -48,9 +48,9 @@ def _quantity(table: dict, base: str, channel: str, where: str) -> float:
 def _signal(table, channel: str, where: str, base_dir: Path):
     if not isinstance(table, dict):
         raise ParameterError(where, "must be a table")
-    kind = table.get("type")
     if "type" not in table:
         raise ParameterError(f"{where}.type", f"missing: one of {list(_SIGNAL_KEYS)}")
+    kind = table["type"]
     if kind not in _SIGNAL_KEYS:
         raise ParameterError(f"{where}.type", f"must be one of {list(_SIGNAL_KEYS)}, got {kind!r}")
     allowed = {"type"}

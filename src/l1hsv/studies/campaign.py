@@ -775,15 +775,14 @@ class RunTable:
         import pyarrow as pa
         import pyarrow.parquet as pq
 
-        from l1hsv._io import atomic_write, write_file
+        from l1hsv._io import atomic_write_file
 
         table = pa.Table.from_pandas(pd.DataFrame(self._pending), preserve_index=False)
         n = len(self.parts()) if self.folder.is_dir() else 0
         name = f"part-{n:06d}-{time.time_ns():x}.parquet"
         # a part that cannot be written (a full disk) is an error naming it, not pyarrow's
         # traceback; the rows on disk stay, and --resume flies the rest
-        write_file(lambda path: atomic_write(path, lambda tmp: pq.write_table(table, tmp)),
-                   self.folder / name, "out_dir")
+        atomic_write_file(self.folder / name, lambda tmp: pq.write_table(table, tmp), "out_dir")
         self._pending = []
 
 
@@ -930,7 +929,7 @@ def _check_fingerprint(campaign: Campaign, out: Path) -> None:
     refuse a campaign that is not the one that made them: its rows would be mixed."""
     import json
 
-    from l1hsv._io import atomic_write, write_file
+    from l1hsv._io import atomic_write_file
 
     path = out / FINGERPRINT
     mine = json.loads(json.dumps(fingerprint(campaign)))     # as it reads back
@@ -943,8 +942,7 @@ def _check_fingerprint(campaign: Campaign, out: Path) -> None:
                                  f"would be mixed with this one's; use another folder")
         return
     text = json.dumps(mine, indent=1) + "\n"
-    write_file(lambda target: atomic_write(target, lambda p: Path(p).write_text(text)), path,
-               "out_dir")
+    atomic_write_file(path, lambda p: Path(p).write_text(text), "out_dir")
 
 
 def _run_campaign(campaign, out, workers, resume, only, progress, flush_every_s, scheduler,

@@ -139,7 +139,7 @@ FIGURES = ("settling.png", "bands.png", "delay_margin.png")
 def write_report(campaign, df, out_dir, figures: bool = True, dm=None) -> Path:
     """``report.md`` (and its figures, :data:`FIGURES`, with ``figures``) in ``out_dir``;
     returns the report's path."""
-    from l1hsv._io import atomic_write, write_file
+    from l1hsv._io import atomic_write_file
 
     out = Path(out_dir)
     lines = [f"# Campaign {campaign.name}"]
@@ -148,8 +148,8 @@ def write_report(campaign, df, out_dir, figures: bool = True, dm=None) -> Path:
     if dm is not None and campaign.delay_margin is not None:
         lines += _delay_margin_lines(campaign, dm, out, figures)
     text = "\n".join(lines) + "\n"
-    path = write_file(lambda target: atomic_write(target, lambda tmp: Path(tmp).write_text(text)),
-                      out / "report.md", "out_dir")
+    path = atomic_write_file(out / "report.md", lambda tmp: Path(tmp).write_text(text),
+                             "out_dir")
     for name in FIGURES:        # an earlier report's figure this one does not show
         if f"({name})" not in text:
             (out / name).unlink(missing_ok=True)

@@ -277,11 +277,11 @@ def write_params(params: VehicleParams, path) -> Path:
         lines += [f"[{name}]", f"value = {value_s}", f"unit = {_toml_str(row['unit'])}",
                   f"provenance = {_toml_str(row['provenance'])}", ""]
     text = "\n".join(lines)
-    from l1hsv._io import atomic_write, write_file
+    from l1hsv._io import atomic_write_file
 
     # atomic: never a half-written parameter file; a path under a file or a folder of that
     # name said so ("cannot write 'x.py/p.toml': File exists" before)
-    return write_file(lambda p: atomic_write(p, lambda t: Path(t).write_text(text)), path)
+    return atomic_write_file(path, lambda t: Path(t).write_text(text))
 
 
 def _toml_str(s: str) -> str:
