@@ -3,6 +3,8 @@ bit, whatever the batch it shares, the workers and the order; failing runs are r
 
 from __future__ import annotations
 
+import json
+
 import numpy as np
 import pytest
 
@@ -60,6 +62,38 @@ def test_a_batch_with_diverging_lanes_keeps_the_others_unchanged():
     healthy = simulate_many([cases[0], cases[2]], workers=1, lanes=2)
     for i, h in zip((0, 2), healthy, strict=True):
         assert many[i].ok and _same(many[i], _single(cases[i])) and _same(many[i], h)
+
+
+def test_cases_made_of_one_design_share_it_and_equal_their_single_runs(monkeypatch):
+    """Runs that design on the same vehicle object with the same autopilot object (a
+    campaign's dispersed draws on its nominal vehicle) are designed once per call; each equals
+    its single run, which designs alone; another autopilot object is designed again, and a
+    vehicle flown as its own design shares the design made on it."""
+    import l1hsv.sim.simulate as S
+
+    calls = []
+    real = S.synthesize
+    monkeypatch.setattr(S, "synthesize", lambda *a, **k: calls.append(1) or real(*a, **k))
+    nominal = Vehicle.paper()
+    ap, other = l1hsv.load_autopilot("paper-l1"), l1hsv.load_autopilot("paper-l1")
+    flown = [Vehicle(nominal.params.replace(EI=nominal.params.EI * f)) for f in (0.95, 1.05, 1.1)]
+    cases = [Case(SC, v, ap, overrides={"t_final": 10.0, "design_vehicle": nominal})
+             for v in flown]
+    cases += [Case(SC, flown[0], other, overrides={"t_final": 10.0, "design_vehicle": nominal}),
+              Case(SC, nominal, ap, overrides={"t_final": 10.0}),
+              Case(SC, nominal, ap, overrides={"t_final": 10.0, "initial_offset": {"q": 1e-4}})]
+    many = simulate_many(cases, workers=1, lanes=8)
+    # the design on the nominal vehicle with ap (its own or not), and with the other autopilot
+    assert len(calls) == 2
+    for c, r in zip(cases, many, strict=True):
+        s = _single(c)
+        assert r.ok and _same(r, s)
+        attrs = s.log.attrs | {"wall_time_s": r.log.attrs["wall_time_s"]}     # NaN as NaN:
+        assert json.dumps(r.log.attrs, sort_keys=True) == json.dumps(attrs, sort_keys=True)
+        assert r.provenance() == s.provenance()
+    assert len(calls) == 2 + len(cases)
+    assert "design_vehicle_params_json" in many[0].provenance()
+    assert "design_vehicle_params_json" not in many[4].provenance()
 
 
 def test_cases_as_mappings_results_in_order_and_errors_in_place():

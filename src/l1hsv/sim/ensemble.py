@@ -88,10 +88,12 @@ class Case:
         check_types(self.scenario, self.vehicle, self.autopilot,
                     self.overrides.get("design_vehicle"))
 
-    def prepare(self) -> Prepared:
+    def prepare(self, designs: dict | None = None) -> Prepared:
         """The case checked, trimmed, designed and packed (:func:`~l1hsv.sim.simulate.prepare`,
-        which also loads a scenario given by name or path)."""
-        return prepare(self.vehicle, self.autopilot, self.scenario, self.dt, **self.overrides)
+        which also loads a scenario given by name or path; ``designs``: its memo of designs
+        shared by cases made from the same objects)."""
+        return prepare(self.vehicle, self.autopilot, self.scenario, self.dt, **self.overrides,
+                       designs=designs)
 
 
 def _as_case(c, i: int) -> Case:
@@ -271,6 +273,7 @@ def _iterate(cases: list[Case], workers: int, lanes: int, return_exceptions: boo
             yield from f.result()
 
     loaded: dict[tuple, Any] = {}      # the files a name stands for, read once per call
+    designs: dict = {}                 # the designs cases made of the same objects share
 
     def resolved(case: Case) -> Case:
         """``case`` with a named autopilot and scenario loaded (the same objects for every case
@@ -295,7 +298,7 @@ def _iterate(cases: list[Case], workers: int, lanes: int, return_exceptions: boo
         try:
             for i, case in enumerate(cases):
                 try:
-                    p = resolved(case).prepare()
+                    p = resolved(case).prepare(designs)
                 except L1HSVError as exc:
                     if not return_exceptions:
                         raise

@@ -653,6 +653,7 @@ class Prepared:
     noise: dict
     noise_seed: int
     noise_period_s: float
+    flex_frequency_hz: float      # the design's first flexible mode (NaN without one)
 
 
 def prepare(vehicle: Vehicle | None = None, autopilot: AutopilotConfig | str | None = None,
@@ -662,9 +663,17 @@ def prepare(vehicle: Vehicle | None = None, autopilot: AutopilotConfig | str | N
             max_log_bytes: int = MAX_LOG_BYTES, design_vehicle: Vehicle | None = None,
             input_delay_s: dict[str, float] | None = None,
             sensor_noise: dict[str, float] | None = None, noise_seed: int = 0,
-            noise_period_s: float = NOISE_PERIOD_S) -> Prepared:
+            noise_period_s: float = NOISE_PERIOD_S, *,
+            designs: dict | None = None) -> Prepared:
     """Everything :func:`simulate` does before the compiled loop (same arguments): check,
-    trim, linearise, synthesise, pack, check the step at the start."""
+    trim, linearise, synthesise, pack, check the step at the start.
+
+    ``designs``: a dict the caller keeps across the runs of a batch (:func:`simulate_many`
+    does, one per call), in which the design (the trim, linearisation and gains on
+    ``design_vehicle``, or on ``vehicle`` without one) is kept for the objects it was made
+    from: a run with the same design vehicle, autopilot, atmosphere and start (the same
+    objects) takes it from there. A campaign designs every dispersed run on one nominal
+    vehicle: its design was 0.7 ms of each run's 2.5 ms here."""
     if scenario is None:
         raise ParameterError("scenario", "a scenario is required (e.g. 'gamma-step')")
     if isinstance(scenario, str | os.PathLike):   # a built-in's name or a TOML path
@@ -675,6 +684,7 @@ def prepare(vehicle: Vehicle | None = None, autopilot: AutopilotConfig | str | N
     vehicle = vehicle or Vehicle.paper()
     if autopilot is None or isinstance(autopilot, str | os.PathLike):
         autopilot = load_autopilot(autopilot)
+    designed_on = design_vehicle if design_vehicle is not None else vehicle  # as given
     vehicle = _vehicle_in(vehicle, atmosphere, scenario)
     dt, log_dt = _number(dt, "dt"), _number(log_dt, "log_dt")
     t_final = _number(scenario.t_final_s if t_final is None else t_final, "t_final")
@@ -711,12 +721,23 @@ def prepare(vehicle: Vehicle | None = None, autopilot: AutopilotConfig | str | N
     except TrimError as exc:        # the scenario's [start] named: the point it cannot fly from
         raise TrimError(f"start of scenario {scenario.name!r}: {exc}", exc.diagnostics) from None
     x_start = op.x.copy()
-    if design_vehicle is not None:
+    key = (id(designed_on), id(autopilot), id(atmosphere), s)
+    made = None if designs is None else designs.get(key)
+    if made is None or made[0] is not designed_on or made[1] is not autopilot or \
+            made[2] is not atmosphere:         # (the objects held: their ids stay theirs)
+        if design_vehicle is not None:
+            op = trim(_vehicle_in(design_vehicle, atmosphere, scenario), speed_m_s=s.speed_m_s,
+                      altitude_m=s.altitude_m, gamma_rad=s.gamma_rad)
+        lin = linearize(op)
+        gains = synthesize(autopilot, op, lin)
+        flex = [m for m in lin.modes() if m.dominant_state.startswith("xi")]
+        flex_hz = float(flex[0].frequency_hz) if flex else float("nan")
+        made = (designed_on, autopilot, atmosphere, op, lin, gains, flex_hz)
+        if designs is not None:
+            designs[key] = made
+    op, lin, gains, flex_hz = made[3:]
+    if design_vehicle is not None:      # (a vehicle flown as its own design has the same)
         design_vehicle = _vehicle_in(design_vehicle, atmosphere, scenario)
-        op = trim(design_vehicle, speed_m_s=s.speed_m_s, altitude_m=s.altitude_m,
-                  gamma_rad=s.gamma_rad)
-    lin = linearize(op)
-    gains = synthesize(autopilot, op, lin)
     names = vehicle.state_names
     offsets = {}
     for key, value in (initial_offset or {}).items():
@@ -746,7 +767,7 @@ def prepare(vehicle: Vehicle | None = None, autopilot: AutopilotConfig | str | N
     return Prepared(vehicle, autopilot, scenario, design_vehicle, op, lin, gains, pk, fastest,
                     float(dt), log_every * float(dt), round(t_final / dt), log_every,
                     offsets, delays, noise, noise_seed,
-                    noise_period_s)
+                    noise_period_s, flex_hz)
 
 
 def finish(prep: Prepared, raw, wall: float) -> SimResult:
@@ -755,7 +776,7 @@ def finish(prep: Prepared, raw, wall: float) -> SimResult:
     (TL, Z, AUX, n_logged, status, fail_step, fail_index, clips, stiff_step,
      max_rate_dt) = raw
     vehicle, autopilot, scenario, pk = prep.vehicle, prep.autopilot, prep.scenario, prep.pk
-    gains, op, lin, fastest = prep.gains, prep.op, prep.lin, prep.fastest
+    gains, op, fastest = prep.gains, prep.op, prep.fastest
     dt, log_dt, n_steps, log_every = prep.dt, prep.log_dt, prep.n_steps, prep.log_every
     names = vehicle.state_names
     offsets, delays, noise = prep.offsets, prep.delays, prep.noise
@@ -818,9 +839,8 @@ def finish(prep: Prepared, raw, wall: float) -> SimResult:
                             f"matters, the run at dt / 2 tells (compare the metrics)")
     res.message += _command_limited(autopilot, scenario)
     mach_seen = _mach_range_left(res, vehicle.params)
-    flex = [m for m in lin.modes() if m.dominant_state.startswith("xi")]
     log.attrs.update({
-        "flex_frequency_hz": float(flex[0].frequency_hz) if flex else float("nan"),
+        "flex_frequency_hz": prep.flex_frequency_hz,
         "scenario": scenario.name, "status": str(res.status), "message": res.message,
         "cause": "" if res.cause is None else str(res.cause),
         "t_fail_s": float("nan") if res.t_fail_s is None else res.t_fail_s,

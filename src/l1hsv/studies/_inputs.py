@@ -87,3 +87,14 @@ def nominal_params(n_modes: int):
     from l1hsv.vehicle.params import paper_params
 
     return paper_params(n_modes)
+
+
+@functools.lru_cache(maxsize=16)
+def nominal_vehicle(n_modes: int):
+    """The paper's vehicle with ``n_modes`` modes in the standard atmosphere (immutable), one
+    object per process: the runs that design on it, or fly it undispersed, share their design
+    (the ``designs`` memo of :func:`l1hsv.sim.simulate.prepare` knows it by the object)."""
+    from l1hsv.vehicle.atmosphere import US76
+    from l1hsv.vehicle.model import Vehicle
+
+    return Vehicle(nominal_params(n_modes), US76())

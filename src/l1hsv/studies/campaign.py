@@ -604,7 +604,7 @@ def _case(campaign: Campaign, drawn: dict, i: int, controller: str, scenario: st
     :class:`~l1hsv.errors.L1HSVError` for a draw that cannot be built)."""
     from l1hsv.sim.ensemble import Case
     from l1hsv.studies import _inputs
-    from l1hsv.vehicle.atmosphere import US76, Atmosphere
+    from l1hsv.vehicle.atmosphere import Atmosphere
     from l1hsv.vehicle.model import Vehicle
 
     sc = _inputs.scenario(scenario, campaign.base_dir)
@@ -624,13 +624,13 @@ def _case(campaign: Campaign, drawn: dict, i: int, controller: str, scenario: st
     delays = {ch: drawn[q] for q, ch in DELAY_QUANTITIES.items() if q in drawn}
     noise = {st: drawn[q] for q, st in NOISE_QUANTITIES.items() if q in drawn}
     # designed on the nominal vehicle (campaign.modes), flown on the dispersed one from its
-    # own trim
-    nominal = vp or air.density_scale != 1.0 or n_modes != campaign.modes
+    # own trim; the nominal vehicle one object for all, so that the runs share its design
+    dispersed = vp or air.density_scale != 1.0 or n_modes != campaign.modes
+    nominal = _inputs.nominal_vehicle(campaign.modes)
     atm = campaign.atmosphere_of(scenario)
-    return Case(sc, Vehicle(params, air), ap, campaign.dt_s, overrides={
+    return Case(sc, Vehicle(params, air) if dispersed else nominal, ap, campaign.dt_s, overrides={
         "t_final": campaign.t_final_s, "atmosphere": None if atm == "us76" else atm,
-        "design_vehicle": Vehicle(_inputs.nominal_params(campaign.modes), US76())
-        if nominal else None,
+        "design_vehicle": nominal if dispersed else None,
         "input_delay_s": delays or None, "sensor_noise": noise or None,
         "noise_seed": campaign.noise_seed(i)})
 
