@@ -890,3 +890,37 @@ def test_the_reports_percentiles_say_how_many_runs_they_are_over(tmp_path):
     text = write_report(c, df, tmp_path, figures=False).read_text()
     row = next(ln for ln in text.splitlines() if ln.startswith("| paper-printed | speed-step"))
     assert "73.4 / 73.4 / 73.4 (1 of 3)" in row and row.count(" of 3)") == 1
+
+
+@pytest.mark.parametrize("values", [[149.8239392 + 1e-7 * k for k in range(8)],
+                                    [0.0] * 3, [1.0, 2.0, 40.0]])
+def test_a_histogram_of_nearly_equal_values_reads_as_them(tmp_path, monkeypatch, values):
+    """Settling times equal to 1e-7 s are one bar at their value, the ticks written as values
+    (they read "39.2, 40.0" beside an offset "1e-6+1.498239e2" over the axis label); a real
+    spread keeps its bins from its least to its largest value."""
+    import pandas as pd
+
+    from l1hsv import plots
+
+    drawn = []
+    monkeypatch.setattr(plots, "_savefig_named", lambda fig, path: drawn.append(fig) or path)
+    df = pd.DataFrame({"controller": "baseline", "scenario": "speed-step", "status": "ok",
+                       "settling_time_s": values})
+    plots.campaign_histograms(df, "settling_time_s", tmp_path / "h.png", "settling [s]")
+    ax = drawn[0].axes[0]
+    drawn[0].canvas.draw()
+    lo, hi = ax.get_xlim()
+    assert ax.xaxis.get_offset_text().get_text() == ""
+    assert lo <= min(values) and max(values) <= hi
+    # each tick labelled with its own value, three of them at least inside the axis
+    shown = [float(t.get_text().replace("\u2212", "-")) for t in ax.get_xticklabels()]
+    ticks = ax.get_xticks()
+    assert np.allclose(shown, ticks, rtol=1e-9, atol=1e-12)
+    assert np.sum((ticks >= lo) & (ticks <= hi)) >= 3
+    width = hi - lo
+    least = 1e-3 * max(abs(v) for v in values) or 1.0      # all zero: an axis of 1
+    if np.ptp(values) < least:
+        assert width >= least                                # one bar, on an axis of its own
+        assert sum(b.get_height() > 0 for b in ax.patches) == 1
+    else:
+        assert width < 1.2 * np.ptp(values)          # the bins span the values (and margins)

@@ -324,8 +324,14 @@ def campaign_histograms(df, metric: str, path, label: str | None = None) -> Path
         if finite:
             lo = min(float(d.min()) for d in finite)
             hi = max(float(d.max()) for d in finite)
-            bins = np.linspace(lo, hi if hi > lo else lo + 1.0, 21)
-            ax.hist(data, bins=bins, label=labels, alpha=0.8)
+            # a spread below a thousandth of the values is drawn as one bar at them: 149.8239 s
+            # give or take 1e-6 had been cut into 20 bins, its ticks read "39.2, 40.0" beside
+            # an offset "1e-6+1.498239e2" written over the axis label
+            least = 1e-3 * max(abs(lo), abs(hi)) or 1.0
+            edges = 21
+            if hi - lo < least:          # an odd count of bins: the middle one centred on them
+                lo, hi, edges = 0.5 * (lo + hi) - 0.5 * least, 0.5 * (lo + hi) + 0.5 * least, 22
+            ax.hist(data, bins=np.linspace(lo, hi, edges), label=labels, alpha=0.8)
         else:                   # no axes drawn around nothing (a 0-1 frame read as data)
             ax.set_axis_off()
             ax.text(0.5, 0.5, f"no successful run has a value\n({label or metric})",
@@ -335,6 +341,7 @@ def campaign_histograms(df, metric: str, path, label: str | None = None) -> Path
         ax.set_ylabel("runs")
         # at most five ticks: values within 0.02 s of each other had run their labels together
         ax.xaxis.set_major_locator(MaxNLocator(nbins=5))
+        ax.ticklabel_format(axis="x", useOffset=False)            # the values as they are
         ax.yaxis.set_major_locator(MaxNLocator(integer=True))      # runs are counted
         if finite:
             ax.legend(fontsize=8, loc="best", framealpha=1.0)
