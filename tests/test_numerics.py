@@ -132,6 +132,36 @@ def test_a_hold_channel_with_an_early_last_breakpoint_is_caught_at_4_ms():
     assert "run again with dt <=" in r.message
 
 
+def test_t_stiff_is_where_the_logged_rate_first_goes_beyond_the_limit():
+    """The faithful gamma step at 2 ms, logged every step: t_stiff_s is the first sample whose
+    adaptation_rate x dt is beyond 2.5 (it was that step's end, one step later)."""
+    from l1hsv.sim.engine import STIFF_LIMIT
+
+    dt = 2e-3
+    r = simulate(scenario=BUILTIN["gamma-step"], dt=dt, t_final=60.0, log_dt=dt)
+    assert r.status is Status.STIFF
+    t, rate = r.log.time, r.log["adaptation_rate"]
+    first = t[np.flatnonzero(rate * dt > STIFF_LIMIT)[0]]
+    assert r.t_stiff_s == first and 52.0 < first < 53.0
+
+
+def test_a_loop_going_unstable_is_stiff_again_at_the_advised_step_and_says_how_to_read_it():
+    """An elevator delay beyond the loop's margin: stiff at 1 ms, and at the step the message
+    advised stiff again with a faster rate (the rate is the loop's, not the step's): the
+    message says what such a second run means."""
+    runs = []
+    dt = 1e-3
+    for _ in range(2):
+        r = simulate(autopilot="paper-corrected", scenario=BUILTIN["gamma-step"], dt=dt,
+                     t_final=60.0, input_delay_s={"elevator": 0.0031})
+        runs.append(r)
+        assert r.status is Status.STIFF and r.safe_dt_s < dt, r.message
+        assert f"run again with dt <= {r.safe_dt_s:g} s (stiff there too, the rate is the " \
+               f"loop's own" in r.message
+        dt = r.safe_dt_s
+    assert runs[1].log.attrs["max_rate_dt"] > runs[0].log.attrs["max_rate_dt"]
+
+
 def test_a_state_decaying_into_subnormal_numbers_is_set_to_zero():
     """The baseline's speed-loop filter state decays towards zero in the gamma step; in the
     subnormal range rounding holds it at a few units of the smallest one (measured before

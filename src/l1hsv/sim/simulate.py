@@ -183,7 +183,7 @@ class SimResult:
     sample, SI: the failing step's when the run left its envelope; for a non-finite state, the
     last logged finite one, up to ``log_dt_s`` before ``t_fail_s``) say what happened;
     ``t_stiff_s`` is the first time the step check found the step too long for the adaptive
-    laws (None if never); ``t_mach_out_s`` the first time the flight
+    laws (the start of that step, None if never); ``t_mach_out_s`` the first time the flight
     left the aerodynamic model's Mach range (None if never)."""
 
     log: Log = field(repr=False)
@@ -791,8 +791,8 @@ def finish(prep: Prepared, raw, wall: float) -> SimResult:
     log = Log(np.asarray(TL[:n_logged]), variables, {})
     res = SimResult(log, Status.OK, f"completed {n_steps * dt:g} s", gains, wall_time_s=wall,
                     max_rate_dt=float(max_rate_dt))
-    if stiff_step >= 0:
-        res.t_stiff_s = stiff_step * dt
+    if stiff_step >= 0:     # the start of the step whose rate, at its start, went beyond: the
+        res.t_stiff_s = (stiff_step - 1) * dt      # log's adaptation_rate there (its end before)
     if status != E.STATUS_OK:
         res.status = Status.DIVERGED
         res.cause = Cause.NON_FINITE if status == E.STATUS_NONFINITE else Cause.LEFT_ENVELOPE
@@ -830,7 +830,11 @@ def finish(prep: Prepared, raw, wall: float) -> SimResult:
                         f"the step cannot resolve (rate x dt up to {max_rate_dt:.3g} > "
                         f"{E.STIFF_LIMIT:g})")
         if res.safe_dt_s >= dt / FAR_BEYOND:
-            res.message += f": run again with dt <= {res.safe_dt_s:g} s"
+            # the rate met at this step: the step that resolves it if the rate is the
+            # trajectory's; a loop going unstable (a delay beyond its margin) rises faster at
+            # a shorter step, and its run there is stiff again
+            res.message += (f": run again with dt <= {res.safe_dt_s:g} s (stiff there too, "
+                            f"the rate is the loop's own, not the step's)")
         else:       # a step that short is no advice: such a rate need not fall with the step
             res.message += (f", {max_rate_dt / E.STIFF_LIMIT:.3g} times what it resolves: "
                             f"such rates come from an estimate held in its projection's "
