@@ -143,6 +143,30 @@ def test_step_halving():
     np.testing.assert_allclose(fa, fb, rtol=1e-11)
 
 
+@pytest.mark.parametrize("autopilot, modes", [("paper-l1", 1), ("paper-corrected", 3),
+                                             ("mrac", 1), ("baseline", 2)])
+def test_every_controller_state_has_one_name_and_the_logged_ones_are_the_logs(autopilot, modes):
+    """A failing controller state is named as the log names it (it read "velocity controller
+    state 1" beside a log of ``velocity_theta_hat``): each state one distinct name, and the
+    estimates and filter states under exactly their names in the log."""
+    from l1hsv import Vehicle
+    from l1hsv.sim.simulate import _controller_state_names, _l1_state_name, prepare
+
+    p = prepare(Vehicle.paper(modes), autopilot, BUILTIN["gamma-step"], t_final=1.0)
+    names = _controller_state_names(p.pk)
+    assert len(names) == p.pk.z0.size - p.pk.nx
+    assert len({n for n, _, _ in names}) == len(names)
+    assert all(not n.startswith("controller state") for n, _, _ in names)
+    r = simulate(Vehicle.paper(modes), autopilot, BUILTIN["gamma-step"], t_final=1.0)
+    logged = {n for n, long_name, _ in names if long_name is not None}
+    plant = set(Vehicle.paper(modes).state_names)
+    assert logged <= set(r.log.variables) and logged, sorted(logged - set(r.log.variables))
+    for j, (n, _, _) in enumerate(names):
+        assert _l1_state_name(p.pk, p.pk.nx + j) == n
+        assert n not in plant
+    assert any(n.endswith("x_hat1") for n, long_name, _ in names if long_name is None)
+
+
 def test_divergence_is_reported_with_time_and_state():
     # a servo far slower than the short period cannot hold it
     ap = paper_autopilot().replace(servo_omega_rad_s=0.5)
@@ -150,7 +174,8 @@ def test_divergence_is_reported_with_time_and_state():
     assert r.status is Status.DIVERGED and not r.ok
     assert r.cause in (Cause.LEFT_ENVELOPE, Cause.NON_FINITE)
     # measured: the pitch loop's predictor turns non-finite first, at 6.7 s
-    assert r.cause is Cause.NON_FINITE and r.failed_state == "pitch controller state 0"
+    # (named as the log names the controller's states; a predictor's are not logged)
+    assert r.cause is Cause.NON_FINITE and r.failed_state == "pitch_x_hat1"
     assert f"diverged at t = {r.t_fail_s:.4g} s" in r.message
     assert r.dataset.attrs["t_fail_s"] == r.t_fail_s
     assert r.dataset.attrs["failed_state"] == r.failed_state

@@ -1023,14 +1023,33 @@ def rerun(attrs: dict) -> SimResult:
                     design_vehicle=design, input_delay_s=delays or None, **sensors)
 
 
+def _controller_state_names(pk: Packed) -> list[tuple[str, str | None, str]]:
+    """Each controller state's name, long name (None for a state the log does not hold: the
+    predictors' ``x_hat`` and the filters' ``x_filter``) and unit, by its index in the
+    controller's part of the closed-loop state: the loops' laws (``<loop>_<part>``, numbered
+    from 1 where a part has several), the structural filter (``filter_<state>``)."""
+    n = pk.z0.size - pk.nx
+    names = [(f"controller state {j}", None, "1") for j in range(n)]
+    for loop, (a, b) in pk.cascade.slices.items():
+        parts = pk.cascade.laws[loop].split_state(np.arange(a, b, dtype=float)[None, :])
+        for key, part in parts.items():
+            cols = np.asarray(part).reshape(-1).astype(int)      # one row: its columns
+            for i, j in enumerate(cols):
+                name = f"{loop}_{key}" if cols.size == 1 else f"{loop}_{key}{i + 1}"
+                logged = key not in ("x_hat", "x_filter")
+                names[j] = (name, f"{loop} loop {key}" if logged else None, "1")
+    sf = pk.cascade.sensor_filter
+    a = pk.cascade.filter_slice[0]
+    for i, (state, unit) in enumerate(zip(sf.state_names(), sf.state_units(), strict=True)):
+        names[a + i] = (f"filter_{state}", f"structural filter state {state}", unit)
+    return names
+
+
 def _l1_state_name(pk: Packed, i: int) -> str:
-    for name, (a, b) in pk.cascade.slices.items():
-        if pk.nx + a <= i < pk.nx + b:
-            return f"{name} controller state {i - pk.nx - a}"
-    a, b = pk.cascade.filter_slice
-    if pk.nx + a <= i < pk.nx + b:
-        return f"sensor filter state {pk.cascade.sensor_filter.state_names()[i - pk.nx - a]}"
-    return f"state {i}"
+    """The name of the closed-loop state ``i`` beyond the plant's: its name in the log
+    (``velocity_omega_hat``), or a predictor's or filter's state that is not logged
+    (``pitch_x_hat1``)."""
+    return _controller_state_names(pk)[i - pk.nx][0]
 
 
 def _variables(vehicle, pk: Packed, Z, AUX) -> dict[str, tuple[np.ndarray, dict[str, str]]]:
@@ -1050,16 +1069,7 @@ def _variables(vehicle, pk: Packed, Z, AUX) -> dict[str, tuple[np.ndarray, dict[
     data["air_density"] = (rho, {"units": "kg/m^3", "long_name": "air density"})
     data["speed_of_sound"] = (a, {"units": "m/s", "long_name": "speed of sound"})
     data["gravity"] = (g, {"units": "m/s^2", "long_name": "gravity"})
-    for loop, parts in pk.cascade.split(Z[:, pk.nx:]).items():
-        for key in (k for k in parts if k not in ("x_hat", "x_filter")):
-            arr = np.asarray(parts[key])
-            cols = [arr] if arr.ndim == 1 else [arr[:, i] for i in range(arr.shape[1])]
-            for i, col in enumerate(cols):
-                name = f"{loop}_{key}" if len(cols) == 1 else f"{loop}_{key}{i + 1}"
-                data[name] = (col, {"units": "1", "long_name": f"{loop} loop {key}"})
-    sf = pk.cascade.sensor_filter
-    a0 = pk.nx + pk.cascade.filter_slice[0]
-    for i, (name, unit) in enumerate(zip(sf.state_names(), sf.state_units(), strict=True)):
-        data[f"filter_{name}"] = (Z[:, a0 + i], {
-            "units": unit, "long_name": f"structural filter state {name}"})
+    for j, (name, long_name, unit) in enumerate(_controller_state_names(pk)):
+        if long_name is not None:      # the estimates and the filter's states, by their names
+            data[name] = (Z[:, pk.nx + j], {"units": unit, "long_name": long_name})
     return data
