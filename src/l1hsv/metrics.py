@@ -15,7 +15,9 @@ Definitions (``t_s`` the step time, ``y`` the response, ``r`` the command, run `
   ``band * |S|`` (default 5 % of the step size), interpolated. The response counts as settled only
   if it is inside the band for the whole final window and steady there (its least-squares
   trend over the window moves it by at most ``STEADY_DRIFT`` = 2/3 of the band's half-width:
-  beyond that it would leave the band within one more window, and its mean is no final value);
+  beyond that it would leave the band within one more window, and its mean is no final value;
+  nor, outside the band around the final command, may that trend close the gap to the command
+  in less time than has passed since ``t_s``: such a response is still approaching it);
   otherwise the settling time is NaN with a reason (and so is every metric that needs it: rise
   time and overshoot too when the response is still moving). A response that never leaves the
   band and ends within it of where it started has no transient: no settling time either.
@@ -206,13 +208,26 @@ def step_metrics(ds: Result, channel: str, t_step_s: float, *, band: float = 0.0
         return out
     t_exit = _band_exit(ta, ya, y_f, width, t_window)
     drift = _drift(t[final], y[final])
-    if not math.isnan(t_exit) and abs(drift) > STEADY_DRIFT * width:
+    # still closing on the command: outside its band, the final window's trend would reach it
+    # sooner than the time since the event (the speed step cut to 120 s read "settled 26.22 m/s
+    # away from the command" at 0.5 m/s per second towards it)
+    gap = r_f - y_f
+    closing = (drift * gap > 0 and abs(gap) > width
+               and abs(gap) * (t[-1] - t_window) < abs(drift) * (t[-1] - t_step))
+    if not math.isnan(t_exit) and (abs(drift) > STEADY_DRIFT * width or closing):
         out[f"peak_value_{u}"] = _peak(ya, y0, step)
         shown = _SHOWN_UNIT.get(u, u)
-        _note(out, f"{y_name} is still moving at the run's end: it drifts {drift:+.4g} {shown} "
-                   f"over the final {100 * final_fraction:g} % window, a trend that would leave "
-                   f"the +-{100 * band:g} % band around its mean within one more such window: "
-                   f"no final value to settle on (a longer run tells)")
+        if abs(drift) > STEADY_DRIFT * width:
+            _note(out, f"{y_name} is still moving at the run's end: it drifts {drift:+.4g} "
+                       f"{shown} over the final {100 * final_fraction:g} % window, a trend that "
+                       f"would leave the +-{100 * band:g} % band around its mean within one "
+                       f"more such window: no final value to settle on (a longer run tells)")
+        else:
+            eta = abs(gap) * (t[-1] - t_window) / abs(drift)
+            _note(out, f"{y_name} is still closing on the command at the run's end: {abs(gap):.4g}"
+                       f" {shown} from it, its trend over the final {100 * final_fraction:g} % "
+                       f"window would reach it in {eta:.4g} s, less than the {t[-1] - t_step:.4g}"
+                       f" s since the event: no final value to settle on (a longer run tells)")
         out[f"steady_state_error_{u}"] = out["steady_state_error_pct"] = math.nan
         return out
     shape = _shape(ta, ya, y0, y_f, step, band, scale, y_name, u, ta < t_window, r[after],

@@ -243,6 +243,39 @@ def test_a_response_still_moving_at_the_end_has_no_settling_time(t_end, steady):
         assert m["peak_value_rad"] == pytest.approx(g[-1])
 
 
+@pytest.mark.parametrize("slow, t_end, closing", [(0.5, 120.0, True), (0.5, 400.0, False),
+                                                   (0.0, 120.0, False)])
+def test_a_response_still_closing_on_the_command_has_no_settling_time(slow, t_end, closing):
+    """Half the step at tau 3 s, half at tau 60 s: cut 70 s after the step it is 16 % of the
+    step short of the command and steady by the drift rule (its trend over the final window is
+    0.33 of the band's half-width), but that trend would close the gap in 60 s, less than the
+    70 s since the step: still approaching, not "settled away from the command" (the speed step
+    cut to 120 s read so). Run to 400 s it reaches the command; a response that stops short
+    (0.8 of the step at tau 3 s, no slow part) has settled away from it."""
+    from l1hsv.metrics import STEADY_DRIFT
+
+    t = np.arange(0.0, t_end + DT / 2, DT)
+    size = 0.8 if slow == 0.0 else 1.0
+    z = (size - slow) * first_order(t, 50.0, 1.0, 3.0) + slow * first_order(t, 50.0, 1.0, 60.0)
+    v = 2380.0 + 100.0 * z
+    m = step_metrics(make_result(t, V=v, V_cmd=np.where(t >= 50, 2480.0, 2380.0)), "speed", 50.0)
+    final = t >= t_end - 0.05 * t_end
+    drift = v[final][-1] - v[final][0]
+    assert drift < STEADY_DRIFT * 0.05 * 100.0            # steady by the drift rule
+    gap = 2480.0 - np.mean(v[final])
+    assert bool(gap > 5.0 and gap * (0.05 * t_end) / drift < t_end - 50.0) is closing  # the case
+    assert m["settled"] is not closing
+    if closing:
+        assert "still closing on the command" in m["reason"]
+        for k in ("settling_time_s", "settling_time_to_command_s", "steady_state_error_pct"):
+            assert math.isnan(m[k]), k
+    elif slow:
+        assert m["reaches_command"] and m["reason"] is None
+    else:
+        assert not m["reaches_command"] and "away from the command" in m["reason"]
+        assert m["steady_state_error_pct"] == pytest.approx(20.0, rel=1e-6)
+
+
 def test_an_oscillation_across_the_final_window_is_steady():
     """The flexible mode's ripple (2.5 Hz, 80 % of the band) about a settled response: no trend,
     so settled, as before."""
