@@ -158,6 +158,27 @@ def test_a_file_that_no_earlier_run_wrote_is_never_replaced(tmp_path, capsys):
     assert sorted(p.name for p in out.iterdir()) == ["speed-step.nc"]
 
 
+def test_a_stem_with_a_dot_keeps_its_files_beside_a_shorter_one(tmp_path):
+    """Two scenarios in one folder, gamma-2.5deg and gamma-2: the second run removed the
+    first's files (their stems had been cut at the first dot, both "gamma-2"); each run
+    replaces only its own stem's."""
+    from l1hsv import _io
+
+    out = tmp_path / "out"
+    for stem, suffixes in (("gamma-2.5deg", ("nc", "csv")), ("gamma-2", ("nc",)),
+                           ("gamma-2", ("nc", "png"))):
+        run = _io.RunFolder(out, f"run {stem}")
+        for suffix in suffixes:
+            (run.stage / f"{stem}.{suffix}").write_text(f"{stem} {suffixes}")
+        run.commit()
+    names = sorted(p.name for p in out.iterdir())
+    assert names == ["gamma-2.5deg.csv", "gamma-2.5deg.nc", "gamma-2.nc", "gamma-2.png",
+                     _io.MANIFEST]
+    listed = json.loads((out / _io.MANIFEST).read_text())["files"]
+    assert sorted(listed) == names[:-1]
+    assert (out / "gamma-2.5deg.nc").read_text() == "gamma-2.5deg ('nc', 'csv')"
+
+
 def test_a_move_that_fails_puts_every_file_back(tmp_path, monkeypatch):
     from l1hsv import _io
     from l1hsv.errors import ParameterError

@@ -187,9 +187,11 @@ MANIFEST = "manifest.json"
 
 
 def _stem(name: str) -> str:
-    """A result file's stem: its name up to the first dot (``gamma-step.nc`` ->
-    ``gamma-step``)."""
-    return name.split(".", 1)[0]
+    """A result file's stem: its name without its suffix (``gamma-step.nc`` -> ``gamma-step``,
+    ``gamma-2.5deg.nc`` -> ``gamma-2.5deg``: a run writes one suffix to each of its stems'
+    files; cut at the first dot, a scenario ``gamma-2`` had replaced, and so removed, the
+    files of ``gamma-2.5deg``)."""
+    return name.rsplit(".", 1)[0]
 
 
 class RunFolder:
