@@ -286,6 +286,14 @@ def test_a_scenario_built_in_python_takes_the_files_primary_rule(tmp_path):
     assert Scenario("two", Start(2400.0, 85000 * FT), both).primary == "gamma"   # the outer's
     assert Scenario("v", Start(2400.0, 85000 * FT), {"speed": Step(50.0, 2450.0)},
                     primary="gamma").primary == "gamma"                          # as given
+    # a step to the trim value holds: it does not move (it had made gamma the primary beside
+    # the speed step, and the run had no metrics: "no command change inside the run")
+    held = {"speed": Step(20.0, 2450.0), "gamma": Step(0.0, 0.0)}
+    sc = Scenario("held", Start(2400.0, 85000 * FT), held)
+    assert sc.primary == "speed" and sc.event_time_s() == 20.0
+    c = load_scenario(_toml(tmp_path, text + '[commands.gamma]\ntype = "step"\nt_s = 0\n'
+                                              'to_deg = 0\n'))
+    assert c.primary == "speed" and c.event_time_s() == 50.0
 
 
 def test_an_altitude_loop_starts_level(tmp_path):

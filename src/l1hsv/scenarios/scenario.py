@@ -109,9 +109,6 @@ class Scenario:
             if not isinstance(signal, SIGNAL_TYPES):
                 raise ParameterError(f"commands.{channel}", f"not a signal: {signal!r}")
             commands[channel] = signal
-        if self.primary is None:
-            moving = [ch for ch, sig in commands.items() if not isinstance(sig, Hold)]
-            object.__setattr__(self, "primary", moving[0] if len(moving) == 1 else self.outer)
         for channel in CHANNELS:
             commands.setdefault(channel, Hold())
         untracked = "altitude" if self.outer == "gamma" else "gamma"
@@ -119,13 +116,19 @@ class Scenario:
             raise ParameterError(f"commands.{untracked}",
                                  f"outer = {self.outer!r} does not track {untracked}; it must "
                                  f"hold (use outer = {untracked!r} to command it)")
+        object.__setattr__(self, "commands", MappingProxyType(commands))
+        if self.primary is None:
+            # a channel whose command leaves its trim value (a step to the trim value holds:
+            # it had made gamma the primary beside a speed step, and the run had no metrics)
+            moving = [ch for ch, sig in commands.items()
+                      if not isinstance(sig, Hold) and not math.isnan(self.event_time_s(ch))]
+            object.__setattr__(self, "primary", moving[0] if len(moving) == 1 else self.outer)
         if self.outer == "altitude" and self.start.gamma_rad != 0.0:
             raise ParameterError("start.gamma_rad", f"{_CLIMBING_ALTITUDE}; got "
                                                     f"{self.start.gamma_rad:g} rad")
         if self.primary == untracked:
             raise ParameterError("primary", f"{self.primary!r} is not tracked with outer = "
                                             f"{self.outer!r}")
-        object.__setattr__(self, "commands", MappingProxyType(commands))
 
     def initial_value(self, channel: str) -> float:
         """The trim value of ``channel`` (SI)."""

@@ -600,7 +600,7 @@ def simulate(vehicle: Vehicle | None = None, autopilot: AutopilotConfig | str | 
     ``initial_offset`` adds deviations (SI, rad) to named plant states of the trim state at t =
     0, e.g. ``{"theta": 0.001}``: a disturbance the loops must reject (measured, 100 s of each
     built-in manoeuvre: ``paper-l1`` rejects 0.001 rad and diverges from 0.01 rad, at 10.1 s
-    in the altitude step, 12.9 s in the speed step and 28.7 s in the gamma step, which
+    in the altitude step, 7.73 s in the speed step and 28.7 s in the gamma step, which
     ``paper-corrected`` rejects, marked stiff; its gamma step in the frozen atmosphere). A run
     of more than ``max_steps`` steps or whose log would take more than ``max_log_bytes`` is
     refused up front (:data:`MAX_STEPS`, :data:`MAX_LOG_BYTES`). ``design_vehicle``: the
