@@ -893,7 +893,7 @@ def test_the_reports_percentiles_say_how_many_runs_they_are_over(tmp_path):
 
 
 @pytest.mark.parametrize("values", [[149.8239392 + 1e-7 * k for k in range(8)],
-                                    [0.0] * 3, [1.0, 2.0, 40.0]])
+                                    [100.0, 100.02, 100.05], [0.0] * 3, [1.0, 2.0, 40.0]])
 def test_a_histogram_of_nearly_equal_values_reads_as_them(tmp_path, monkeypatch, values):
     """Settling times equal to 1e-7 s are one bar at their value, the ticks written as values
     (they read "39.2, 40.0" beside an offset "1e-6+1.498239e2" over the axis label); a real

@@ -3,6 +3,7 @@ bit, whatever the batch it shares, the workers and the order; failing runs are r
 
 from __future__ import annotations
 
+import dataclasses
 import json
 
 import numpy as np
@@ -82,16 +83,22 @@ def test_cases_made_of_one_design_share_it_and_equal_their_single_runs(monkeypat
     cases += [Case(SC, flown[0], other, overrides={"t_final": 10.0, "design_vehicle": nominal}),
               Case(SC, nominal, ap, overrides={"t_final": 10.0}),
               Case(SC, nominal, ap, overrides={"t_final": 10.0, "initial_offset": {"q": 1e-4}})]
+    # the same objects in other air, from another start: designs of their own
+    higher = dataclasses.replace(SC, start=dataclasses.replace(SC.start, altitude_m=26500.0))
+    cases += [Case(SC, flown[1], ap, overrides={"t_final": 10.0, "design_vehicle": nominal,
+                                                "atmosphere": "frozen"}),
+              Case(higher, flown[1], ap, overrides={"t_final": 10.0, "design_vehicle": nominal})]
     many = simulate_many(cases, workers=1, lanes=8)
-    # the design on the nominal vehicle with ap (its own or not), and with the other autopilot
-    assert len(calls) == 2
+    # the design on the nominal vehicle with ap (its own or not), with the other autopilot, in
+    # the frozen air and from the higher start
+    assert len(calls) == 4
     for c, r in zip(cases, many, strict=True):
         s = _single(c)
         assert r.ok and _same(r, s)
         attrs = s.log.attrs | {"wall_time_s": r.log.attrs["wall_time_s"]}     # NaN as NaN:
         assert json.dumps(r.log.attrs, sort_keys=True) == json.dumps(attrs, sort_keys=True)
         assert r.provenance() == s.provenance()
-    assert len(calls) == 2 + len(cases)
+    assert len(calls) == 4 + len(cases)
     assert "design_vehicle_params_json" in many[0].provenance()
     assert "design_vehicle_params_json" not in many[4].provenance()
 

@@ -44,7 +44,7 @@ def test_rk4_order_with_the_paper_law():
     """The same with the paper's L1 law, 2 ms and 1 ms against 0.25 ms (dt/8). Measured orders:
     theta 4.02, gamma 3.27, V 3.33, h 2.79 (errors at 2 ms: 3.0e-9 m, 5.5e-12 rad, 5.8e-12 rad;
     with the old first-order stepping the h error was 1.3e-2 m at 2 ms). What holds gamma and V
-    near 3: from t = 52.75 s the speed loop's omega estimate sits on its projection bound,
+    near 3: from t = 52.74 s the speed loop's omega estimate sits on its projection bound,
     whose boundary layer (entered with a kink: the projection is C1, not C2) runs at
     rate x dt = 2.86 at 2 ms, the edge of RK4's stability; the |x| kinks of the regressor do
     not (with the smooth theta^T x regressor the orders are the same, 3.21 and 3.26). h: its
@@ -143,6 +143,9 @@ def test_t_stiff_is_where_the_logged_rate_first_goes_beyond_the_limit():
     t, rate = r.log.time, r.log["adaptation_rate"]
     first = t[np.flatnonzero(rate * dt > STIFF_LIMIT)[0]]
     assert r.t_stiff_s == first and 52.0 < first < 53.0
+    # the advised step resolves a rate that is the trajectory's: ok there
+    assert r.safe_dt_s == 0.00175
+    assert simulate(scenario=BUILTIN["gamma-step"], dt=r.safe_dt_s, t_final=60.0).ok
 
 
 def test_a_loop_going_unstable_is_stiff_again_at_the_advised_step_and_says_how_to_read_it():
@@ -156,8 +159,8 @@ def test_a_loop_going_unstable_is_stiff_again_at_the_advised_step_and_says_how_t
                      t_final=60.0, input_delay_s={"elevator": 0.0031})
         runs.append(r)
         assert r.status is Status.STIFF and r.safe_dt_s < dt, r.message
-        assert f"run again with dt <= {r.safe_dt_s:g} s (stiff there too, the rate is the " \
-               f"loop's own" in r.message
+        assert f"run again with dt <= {r.safe_dt_s:g} s (if it is stiff there too, the rate " \
+               f"is the loop's own" in r.message
         dt = r.safe_dt_s
     assert runs[1].log.attrs["max_rate_dt"] > runs[0].log.attrs["max_rate_dt"]
 

@@ -36,7 +36,7 @@ def _bounded(ds):
 
 
 #: How each faithful run at the default 2 ms ends: the flight-path and altitude steps run to the
-#: end, but the step check marks them (measured: rate x dt up to 2.86 from t = 52.75 s and 2.67
+#: end, but the step check marks them (measured: rate x dt up to 2.86 from t = 52.74 s and 2.67
 #: from t = 73.82 s, above the 2.5 margin: the speed loop's omega projection at its bound).
 EXPECTED_STATUS = {"gamma-step": Status.STIFF, "speed-step": Status.OK,
                    "altitude-step": Status.STIFF}
@@ -156,6 +156,9 @@ def test_every_controller_state_has_one_name_and_the_logged_ones_are_the_logs(au
     names = _controller_state_names(p.pk)
     assert len(names) == p.pk.z0.size - p.pk.nx
     assert len({n for n, _, _ in names}) == len(names)
+    # the cascade's own names of its states ("<loop>.<part>", "filter.<state>"), in order
+    assert [n for n, _, _ in names] == [n.replace(".", "_", 1)
+                                        for n in p.pk.cascade.state_names()]
     assert all(not n.startswith("controller state") for n, _, _ in names)
     r = simulate(Vehicle.paper(modes), autopilot, BUILTIN["gamma-step"], t_final=1.0)
     logged = {n for n, long_name, _ in names if long_name is not None}

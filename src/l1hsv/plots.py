@@ -329,8 +329,8 @@ def campaign_histograms(df, metric: str, path, label: str | None = None) -> Path
             # an offset "1e-6+1.498239e2" written over the axis label
             least = 1e-3 * max(abs(lo), abs(hi)) or 1.0
             edges = 21
-            if hi - lo < least:          # an odd count of bins: the middle one centred on them
-                lo, hi, edges = 0.5 * (lo + hi) - 0.5 * least, 0.5 * (lo + hi) + 0.5 * least, 22
+            if hi - lo < least:          # one bin, a thousandth of the values wide, about them
+                lo, hi, edges = 0.5 * (lo + hi) - 0.5 * least, 0.5 * (lo + hi) + 0.5 * least, 2
             ax.hist(data, bins=np.linspace(lo, hi, edges), label=labels, alpha=0.8)
         else:                   # no axes drawn around nothing (a 0-1 frame read as data)
             ax.set_axis_off()

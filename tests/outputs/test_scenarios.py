@@ -294,6 +294,12 @@ def test_a_scenario_built_in_python_takes_the_files_primary_rule(tmp_path):
     c = load_scenario(_toml(tmp_path, text + '[commands.gamma]\ntype = "step"\nt_s = 0\n'
                                               'to_deg = 0\n'))
     assert c.primary == "speed" and c.event_time_s() == 50.0
+    # a step after the scenario's own end moves (in a longer run), a doublet moves
+    late = Scenario("late", Start(2400.0, 85000 * FT), {"speed": Step(120.0, 2450.0),
+                                                        "gamma": Step(0.0, 0.0)}, t_final_s=100.0)
+    assert late.primary == "speed"
+    assert Scenario("d", Start(2400.0, 85000 * FT), {"speed": Doublet(20.0, 5.0, 2.0),
+                                                     "gamma": Step(0.0, 0.0)}).primary == "speed"
 
 
 def test_an_altitude_loop_starts_level(tmp_path):

@@ -66,6 +66,11 @@ class Start:
                 "altitude": self.altitude_m}[_check_channel(channel, "channel")]
 
 
+#: A time beyond any run [s]: a command that moves only after a scenario's own end still
+#: moves (a run longer than the scenario flies it).
+_EVER_S = 1e12
+
+
 @dataclass(frozen=True)
 class Scenario:
     """A manoeuvre: start point, run length, outer-loop mode, primary channel, commands.
@@ -73,7 +78,8 @@ class Scenario:
     ``commands`` maps channel -> signal; channels left out are filled with :class:`Hold`. A
     channel that ``outer`` does not track (altitude under ``outer="gamma"``, gamma under
     ``outer="altitude"``) must hold; ``primary`` must be a tracked channel. Its default (None):
-    the one channel commanded to move, else the outer loop's channel, as in a scenario file
+    the one channel commanded to move (away from its trim value, at any time: a step to the trim
+    value holds), else the outer loop's channel, as in a scenario file
     (the default had been "gamma" here, and a scenario commanding a speed step alone logged the
     flight-path loop's reference and had no metrics: "the 'gamma' command never moves"). The
     computed value is the field's: ``dataclasses.replace`` with other commands keeps it unless
@@ -118,10 +124,11 @@ class Scenario:
                                  f"hold (use outer = {untracked!r} to command it)")
         object.__setattr__(self, "commands", MappingProxyType(commands))
         if self.primary is None:
-            # a channel whose command leaves its trim value (a step to the trim value holds:
-            # it had made gamma the primary beside a speed step, and the run had no metrics)
-            moving = [ch for ch, sig in commands.items()
-                      if not isinstance(sig, Hold) and not math.isnan(self.event_time_s(ch))]
+            # a channel whose command leaves its trim value, at any time (a step to the trim
+            # value holds: it had made gamma the primary beside a speed step, and the run had
+            # no metrics; a step after the scenario's own end moves in a longer run)
+            moving = [ch for ch, sig in commands.items() if not isinstance(sig, Hold) and np.any(
+                sig.breakpoints(self.initial_value(ch), _EVER_S)[1] != self.initial_value(ch))]
             object.__setattr__(self, "primary", moving[0] if len(moving) == 1 else self.outer)
         if self.outer == "altitude" and self.start.gamma_rad != 0.0:
             raise ParameterError("start.gamma_rad", f"{_CLIMBING_ALTITUDE}; got "

@@ -276,13 +276,20 @@ def _iterate(cases: list[Case], workers: int, lanes: int, return_exceptions: boo
     designs: dict = {}                 # the designs cases made of the same objects share
 
     def resolved(case: Case) -> Case:
-        """``case`` with a named autopilot and scenario loaded (the same objects for every case
-        that names them: reading them was 70 % of preparing a case, 4.9 of 7.1 ms)."""
+        """``case`` with a named autopilot and scenario loaded, and the default vehicle built
+        (the same objects for every case that names them: reading them was 70 % of preparing a
+        case, 4.9 of 7.1 ms; and the cases share their design)."""
         from l1hsv.autopilot.config import load_autopilot
         from l1hsv.scenarios import load_scenario
 
         change = {}
-        if case.autopilot is None or isinstance(case.autopilot, str):
+        if case.vehicle is None:           # the paper's, one object: its cases share a design
+            if ("vehicle", None) not in loaded:
+                from l1hsv.vehicle.model import Vehicle
+
+                loaded[("vehicle", None)] = Vehicle.paper()
+            change["vehicle"] = loaded[("vehicle", None)]
+        if case.autopilot is None or isinstance(case.autopilot, str | os.PathLike):
             key = ("autopilot", case.autopilot)
             if key not in loaded:
                 loaded[key] = load_autopilot(case.autopilot)

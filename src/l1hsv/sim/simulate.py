@@ -670,9 +670,9 @@ def prepare(vehicle: Vehicle | None = None, autopilot: AutopilotConfig | str | N
 
     ``designs``: a dict the caller keeps across the runs of a batch (:func:`simulate_many`
     does, one per call), in which the design (the trim, linearisation and gains on
-    ``design_vehicle``, or on ``vehicle`` without one) is kept for the objects it was made
-    from: a run with the same design vehicle, autopilot, atmosphere and start (the same
-    objects) takes it from there. A campaign designs every dispersed run on one nominal
+    ``design_vehicle``, or on ``vehicle`` without one) is kept for what it was made from: a
+    run with the same design vehicle and autopilot (the same objects), atmosphere and start
+    point takes it from there. A campaign designs every dispersed run on one nominal
     vehicle: its design was 0.7 ms of each run's 2.5 ms here."""
     if scenario is None:
         raise ParameterError("scenario", "a scenario is required (e.g. 'gamma-step')")
@@ -721,10 +721,10 @@ def prepare(vehicle: Vehicle | None = None, autopilot: AutopilotConfig | str | N
     except TrimError as exc:        # the scenario's [start] named: the point it cannot fly from
         raise TrimError(f"start of scenario {scenario.name!r}: {exc}", exc.diagnostics) from None
     x_start = op.x.copy()
-    key = (id(designed_on), id(autopilot), id(atmosphere), s)
-    made = None if designs is None else designs.get(key)
-    if made is None or made[0] is not designed_on or made[1] is not autopilot or \
-            made[2] is not atmosphere:         # (the objects held: their ids stay theirs)
+    key = _design_key(designed_on, autopilot, atmosphere, s) if designs is not None else None
+    made = None if key is None else designs.get(key)
+    if made is None or made[0] is not designed_on or made[1] is not autopilot:
+        # (the objects held with their design: their ids stay theirs)
         if design_vehicle is not None:
             op = trim(_vehicle_in(design_vehicle, atmosphere, scenario), speed_m_s=s.speed_m_s,
                       altitude_m=s.altitude_m, gamma_rad=s.gamma_rad)
@@ -732,10 +732,10 @@ def prepare(vehicle: Vehicle | None = None, autopilot: AutopilotConfig | str | N
         gains = synthesize(autopilot, op, lin)
         flex = [m for m in lin.modes() if m.dominant_state.startswith("xi")]
         flex_hz = float(flex[0].frequency_hz) if flex else float("nan")
-        made = (designed_on, autopilot, atmosphere, op, lin, gains, flex_hz)
-        if designs is not None:
+        made = (designed_on, autopilot, op, lin, gains, flex_hz)
+        if key is not None:
             designs[key] = made
-    op, lin, gains, flex_hz = made[3:]
+    op, lin, gains, flex_hz = made[2:]
     if design_vehicle is not None:      # (a vehicle flown as its own design has the same)
         design_vehicle = _vehicle_in(design_vehicle, atmosphere, scenario)
     names = vehicle.state_names
@@ -768,6 +768,19 @@ def prepare(vehicle: Vehicle | None = None, autopilot: AutopilotConfig | str | N
                     float(dt), log_every * float(dt), round(t_final / dt), log_every,
                     offsets, delays, noise, noise_seed,
                     noise_period_s, flex_hz)
+
+
+def _design_key(designed_on, autopilot, atmosphere, start) -> tuple | None:
+    """The key of a design in :func:`prepare`'s ``designs``: the design vehicle and autopilot
+    objects, the atmosphere argument and the start point by value; None (no memo) for an
+    atmosphere that cannot be a key."""
+    key = (id(designed_on), id(autopilot), atmosphere, float(start.speed_m_s),
+           float(start.altitude_m), float(start.gamma_rad))
+    try:
+        hash(key)
+    except TypeError:
+        return None
+    return key
 
 
 def finish(prep: Prepared, raw, wall: float) -> SimResult:
@@ -833,8 +846,8 @@ def finish(prep: Prepared, raw, wall: float) -> SimResult:
             # the rate met at this step: the step that resolves it if the rate is the
             # trajectory's; a loop going unstable (a delay beyond its margin) rises faster at
             # a shorter step, and its run there is stiff again
-            res.message += (f": run again with dt <= {res.safe_dt_s:g} s (stiff there too, "
-                            f"the rate is the loop's own, not the step's)")
+            res.message += (f": run again with dt <= {res.safe_dt_s:g} s (if it is stiff there "
+                            f"too, the rate is the loop's own, not the step's)")
         else:       # a step that short is no advice: such a rate need not fall with the step
             res.message += (f", {max_rate_dt / E.STIFF_LIMIT:.3g} times what it resolves: "
                             f"such rates come from an estimate held in its projection's "

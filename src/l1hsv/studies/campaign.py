@@ -483,9 +483,8 @@ def _check_nominal_start(lists, dt: float, t_final: float | None, modes: int,
     from l1hsv.errors import L1HSVError
     from l1hsv.sim.simulate import MAX_STEPS, prepare
     from l1hsv.studies import _inputs
-    from l1hsv.vehicle.model import Vehicle
 
-    vehicle = Vehicle(_inputs.nominal_params(modes))
+    vehicle = _inputs.nominal_vehicle(modes)
     for scenario in lists["scenarios"]:
         sc = _inputs.scenario(scenario, base_dir)
         end = sc.t_final_s if t_final is None else t_final

@@ -360,14 +360,13 @@ def search_point(spec: DelayMarginSpec, controller: str, gamma: float | None) ->
     from l1hsv.l1.analysis import time_delay_margin
     from l1hsv.sim.simulate import simulate
     from l1hsv.studies import _inputs
-    from l1hsv.vehicle.model import Vehicle
 
     t0 = time.perf_counter()
     sc = _inputs.scenario(spec.scenario, spec.base_dir)
     ap = _inputs.autopilot(controller, spec.base_dir)
     if gamma is not None:
         ap = with_adaptation_gain(ap, gamma)
-    vehicle = Vehicle(_inputs.nominal_params(spec.modes))
+    vehicle = _inputs.nominal_vehicle(spec.modes)
     atmosphere = None if spec.atmosphere == "us76" else spec.atmosphere
     hf = [math.nan]
     undelayed = [0.0]
