@@ -5,6 +5,7 @@ of workers, and a resume after SIGKILL that loses and repeats nothing."""
 import json
 import math
 import os
+import shutil
 import signal
 import subprocess
 import sys
@@ -341,6 +342,58 @@ def test_resume_after_sigkill_loses_and_repeats_nothing(tmp_path):
     assert sorted(full["run"]) == list(range(40))
     ref = _rows(run_campaign(c, tmp_path / "ref", workers=1))
     assert full.equals(ref)
+
+
+def test_ctrl_c_stops_a_campaign_on_two_workers_and_a_resume_completes_it(tmp_path):
+    """SIGINT to the process group (a terminal's Ctrl-C) of `l1hsv campaign --workers 2` while
+    its first batches fly: a worker died of it, broke the pool, and the pool's shutdown waited
+    forever on the other, blocked writing its result (3 of 3 tries hung). Now the workers
+    leave the interrupt to the campaign, which cancels what is queued and exits with its one
+    line; a resume flies the rest, none repeated."""
+    # (a campaign as a probe wrote it: an autopilot file, two scenario files, each kind of
+    # dispersion; smaller ones did not hang in pytest)
+    shutil.copy(Path(__file__).parents[1] / "examples" / "autopilots" / "narrow_notch.toml",
+                tmp_path / "ap.toml")
+    (tmp_path / "s_speed.toml").write_text(
+        'name = "speed-low"\nt_final_s = 80\nouter = "gamma"\n[start]\nspeed_m_s = 2300\n'
+        'altitude_ft = 80000\n[commands.speed]\ntype = "step"\nt_s = 5\nto_m_s = 2350\n')
+    (tmp_path / "s_ramp.toml").write_text(
+        'name = "ramp-hi"\nt_final_s = 60\n[start]\nspeed_m_s = 2600\naltitude_ft = 90000\n'
+        '[commands.gamma]\ntype = "ramp"\nt_start_s = 5\nt_end_s = 15\nto_deg = 2\n')
+    d = {"campaign": {"name": "t", "controllers": ["paper-corrected", "baseline", "ap.toml"],
+                      "scenarios": ["s_speed.toml", "s_ramp.toml"], "runs": 4, "seed": 7,
+                      "t_final_s": 400.0},
+         "dispersions": {"EI": {"distribution": "normal", "sigma": 0.1, "truncate": [0.7, 1.3]},
+                         "CM_alpha": {"distribution": "uniform", "low": 0.9, "high": 1.1},
+                         "density_scale": {"distribution": "normal", "sigma": 0.05},
+                         "delay_elevator_s": {"distribution": "choice",
+                                              "values": [0.0, 0.002, 0.004]},
+                         "noise_q_rad_s": {"distribution": "normal", "mean": 0.0,
+                                           "sigma": 1e-4, "truncate": [0.0, 3e-4]},
+                         "n_modes": {"distribution": "choice", "values": [1, 2]},
+                         "servo_zeta": {"distribution": "fixed", "value": 1.05}}}
+    f = tmp_path / "c.toml"
+    f.write_text(_toml(d))
+    out = tmp_path / "o"
+    env = {k: v for k, v in os.environ.items() if k != "PYTHONUNBUFFERED"}
+    p = subprocess.Popen([sys.executable, "-m", "l1hsv", "campaign", str(f), "--out", str(out),
+                          "--workers", "2", "--json"], start_new_session=True, env=env,
+                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        time.sleep(4.0)                             # started, its first batches in flight
+        assert p.poll() is None, "the campaign ended before the interrupt"
+        os.killpg(p.pid, signal.SIGINT)
+        _, err = p.communicate(timeout=60)          # it had hung here
+    finally:
+        if p.poll() is None:
+            os.killpg(p.pid, signal.SIGKILL)
+            p.wait()
+    assert p.returncode == 130 and "interrupted (SIGINT)" in err, (p.returncode, err)
+    done = len(RunTable(out / "runs").read()) if (out / "runs").is_dir() else 0
+    assert done < 24, done
+    c = campaign_from_dict(d, base_dir=tmp_path)
+    full = _rows(run_campaign(c, out, workers=2, resume=True))
+    assert len(full) == 24 and not full.duplicated(["run", "controller", "scenario"]).any()
 
 
 def test_resume_refuses_another_campaign_and_takes_more_runs(tmp_path):

@@ -312,6 +312,32 @@ def test_a_delay_margin_campaign_runs_from_its_file(tmp_path, capsys):
     assert exc.value.field == "runs"            # the keyword (the CLI names --runs)
 
 
+def test_only_with_a_delay_margin_study_reports_it_not_yet_flown(tmp_path, capsys):
+    """--only flies Monte Carlo draws alone; with a [delay_margin] table into a new folder the
+    report sorted the study's empty table by its gamma column: KeyError, a traceback, and
+    figures left without their report. Now the report says the study is not flown yet, and
+    --json gives no points."""
+    import json
+
+    from l1hsv.cli import main
+
+    (tmp_path / "tiny.toml").write_text(_TINY_STEP)
+    f = tmp_path / "dm.toml"
+    f.write_text('[campaign]\nname = "dm"\ncontrollers = ["baseline"]\nscenarios = '
+                 '["tiny.toml"]\nruns = 2\nseed = 3\n[dispersions.EI]\ndistribution = '
+                 '"normal"\nsigma = 0.05\n\n[delay_margin]\ncontrollers = ["baseline"]\n'
+                 'scenario = "tiny.toml"\natmosphere = "frozen"\ngammas = [1e3]\n'
+                 'channels = ["elevator"]\nresolution_s = 1e-3\ndt_s = 1e-3\n')
+    out = tmp_path / "out"
+    assert main(["campaign", str(f), "--out", str(out), "--workers", "1", "--json",
+                 "--only", "1"]) == 0
+    res = json.loads(capsys.readouterr().out)
+    assert res["runs"] == 1 and res["delay_margin"]["points"] == 0
+    assert res["delay_margin"]["margins_s"] == []
+    text = (out / "report.md").read_text()
+    assert "No point of the study is in this folder yet" in text
+
+
 def test_a_point_whose_runs_cannot_be_flown_says_why(tmp_path, capsys):
     """A step too long for the loop (paper-corrected's 730 rad/s notch at dt = 10 ms): every
     run of the search is refused before it starts; the point read margin 0, bracket [0, 0],

@@ -121,8 +121,8 @@ def run(args) -> int:
                                        # why a run of the search could not be flown ("")
                                        "message": (r["message"] if isinstance(
                                            r.get("message"), str) else "")}
-                                      for _, r in dm.sort_values(["controller", "gamma"])
-                                      .iterrows()]}
+                                      for _, r in (dm.sort_values(["controller", "gamma"])
+                                                   if len(dm) else dm).iterrows()]}
     if args.json:
         _common.print_json(result)
     else:

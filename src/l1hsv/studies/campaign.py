@@ -823,6 +823,10 @@ def _worker_start(parent: int) -> None:
             pass
         if os.getppid() != parent:             # the parent died before the guard was set
             os._exit(1)
+    # an interrupt (a terminal's Ctrl-C reaches the whole process group) is the campaign's to
+    # handle: a worker it killed broke the pool, and the pool's shutdown then waited forever
+    # on a worker blocked writing its result
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
     limit_blas()
 
 
@@ -1009,10 +1013,18 @@ def _run_campaign(campaign, out, workers, resume, only, progress, flush_every_s,
                                              initargs=(os.getpid(),))
                 else:
                     px = ThreadPoolExecutor(max_workers=workers)
-                with px:
+                try:
                     futures = {px.submit(_task, campaign, kind, k): kind for kind, k in todo}
                     for f in as_completed(futures):
                         take(futures[f], f.result())
+                except BaseException:
+                    # an interrupt or a failure: the queued batches cancelled, the running ones
+                    # let finish (not taken: a resume flies them); leaving the pool as a
+                    # context had flown every queued batch first
+                    px.shutdown(wait=True, cancel_futures=True)
+                    raise
+                finally:
+                    px.shutdown(wait=True)
         finally:
             table.flush()
             if dm_table is not None:

@@ -85,6 +85,10 @@ def _delay_margin_lines(campaign, dm, out: Path, figures: bool) -> list[str]:
     from l1hsv.studies.delay_margin import HF_CUTOFF_HZ
 
     spec = campaign.delay_margin
+    if dm.empty:                  # --only flies Monte Carlo draws alone (a KeyError before)
+        return ["", "## Time-delay margin by simulation", "",
+                "No point of the study is in this folder yet: `--only` flies Monte Carlo draws "
+                "alone; a run without it (or `--resume`) flies the study."]
     lines = ["", "## Time-delay margin by simulation", "",
              f"Scenario {spec.scenario}, delays on {', '.join(spec.channels)}, dt = "
              f"{spec.dt_s:g} s, {spec.modes} mode(s), atmosphere {spec.atmosphere}: the largest "
