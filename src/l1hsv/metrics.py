@@ -212,12 +212,13 @@ def step_metrics(ds: Result, channel: str, t_step_s: float, *, band: float = 0.0
     # sooner than the time since the event (the speed step cut to 120 s read "settled 26.22 m/s
     # away from the command" at 0.5 m/s per second towards it)
     gap = r_f - y_f
+    moving = abs(drift) > STEADY_DRIFT * width
     closing = (drift * gap > 0 and abs(gap) > width
                and abs(gap) * (t[-1] - t_window) < abs(drift) * (t[-1] - t_step))
-    if not math.isnan(t_exit) and (abs(drift) > STEADY_DRIFT * width or closing):
+    if not math.isnan(t_exit) and (moving or closing):
         out[f"peak_value_{u}"] = _peak(ya, y0, step)
         shown = _SHOWN_UNIT.get(u, u)
-        if abs(drift) > STEADY_DRIFT * width:
+        if moving:
             _note(out, f"{y_name} is still moving at the run's end: it drifts {drift:+.4g} "
                        f"{shown} over the final {100 * final_fraction:g} % window, a trend that "
                        f"would leave the +-{100 * band:g} % band around its mean within one "

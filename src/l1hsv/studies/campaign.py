@@ -577,8 +577,7 @@ def load_campaign(path) -> Campaign:
 
     data = read_toml_file(path, "campaign file", "campaign")     # "" named as such, not "."
     path = Path(path)
-    return campaign_from_dict(data,
-                              base_dir=path.parent, source=str(path))
+    return campaign_from_dict(data, base_dir=path.parent, source=str(path))
 
 
 # ---- one run -----------------------------------------------------------------------------------
