@@ -358,8 +358,17 @@ def _shape(ta, ya, y0, y_f, step, band, scale, y_name, u, before_window, ra, r0,
         # approaching its final value ends (its last samples above the window's mean read as a
         # 1.3 % overshoot of a speed that only rose)
         z_peak = float(np.max(z[before_window])) if np.any(before_window) else 0.0
-        out["overshoot_pct"] = 100.0 * max(0.0, z_peak - 1.0)
+        # beyond the final mean by round-off alone is no overshoot (a settled response's last
+        # samples before the window and the window's mean differ in their last bits: 2.2e-14 %)
+        over = z_peak - 1.0
+        out["overshoot_pct"] = 100.0 * over if over > OVERSHOOT_ROUNDOFF else 0.0
     return out
+
+
+#: The part of the response's own movement a peak must pass its final value by to be an
+#: overshoot (chosen: far above the round-off of the normalised response, about 1e-16, far
+#: below any overshoot a metric reports: 1e-10 %).
+OVERSHOOT_ROUNDOFF = 1e-12
 
 
 def _peak(ya, y0, step) -> float:

@@ -6,7 +6,7 @@ import math
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
+from hypothesis import example, given, settings
 from hypothesis import strategies as st
 
 from l1hsv.errors import ParameterError
@@ -21,6 +21,7 @@ G3 = math.radians(3.0)
 
 @settings(max_examples=20, deadline=None)
 @given(st.floats(2.0, 40.0), st.sampled_from([-1.0, 1.0]))
+@example(tau=9.1875, sign=-1.0)       # settled to round-off: had read a 2.2e-14 % overshoot
 def test_first_order_rise_and_settling(tau, sign):
     """Rise 10-90 % = tau ln 9; 5 % settling = tau ln 20 (about 3 tau); no overshoot."""
     g = sign * first_order(T, 50.0, G3, tau)
