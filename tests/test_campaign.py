@@ -761,7 +761,8 @@ def test_a_report_without_figures_leaves_none_of_an_earlier_ones(tmp_path, capsy
     other.mkdir()
     small = write_report(load_campaign(f).with_runs(1), RunTable(out / "runs").read(), other,
                          figures=False).read_text()
-    assert "2 (the campaign's 1, and more flown with a larger --runs) parameter draws" in small
+    assert ("2 (the 1 of this call's count and 1 more flown by an earlier call with a larger "
+            "one) parameter draws") in small
     assert main(["campaign", str(f), "--out", str(out), "--resume", "--no-figures",
                  "--json"]) == 0
     text = (out / "report.md").read_text()

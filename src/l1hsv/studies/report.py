@@ -164,7 +164,8 @@ def _monte_carlo_lines(campaign, df, out: Path, figures: bool) -> list[str]:
     n_draws = df["run"].nunique() if len(df) else 0
     # a table completed with a larger --runs holds more draws than the campaign's count
     drawn = (f"{n_draws} of the campaign's {campaign.runs}" if n_draws <= campaign.runs else
-             f"{n_draws} (the campaign's {campaign.runs}, and more flown with a larger --runs)")
+             f"{n_draws} (the {campaign.runs} of this call's count and {n_draws - campaign.runs} "
+             f"more flown by an earlier call with a larger one)")
     lines = ["",
              f"{drawn} parameter draws (seed {campaign.seed}) in the table, {len(df)} runs; "
              f"{campaign.modes} mode(s), dt = {campaign.dt_s:g} s, atmosphere "
