@@ -69,6 +69,8 @@ else:
     Result = Any
 
 #: channel -> (response variable, command variable) in a result Dataset.
+#: The settling band's default half-width, a fraction of the step (5 %).
+SETTLING_BAND = 0.05
 CHANNEL_VARS = {"gamma": ("gamma", "gamma_cmd"), "speed": ("V", "V_cmd"),
                 "altitude": ("h", "h_cmd")}
 #: How a unit of the metric names (``m_s``) is written in a sentence.
@@ -115,7 +117,7 @@ def _nan_metrics(channel: str) -> dict:
     return dict.fromkeys(keys, math.nan)
 
 
-def step_metrics(ds: Result, channel: str, t_step_s: float, *, band: float = 0.05,
+def step_metrics(ds: Result, channel: str, t_step_s: float, *, band: float = SETTLING_BAND,
                  final_fraction: float = 0.05, flex_frequency_hz: float | None = None,
                  command_before: float | None = None) -> dict:
     """Step-response metrics of ``channel`` ("gamma", "speed", "altitude") for a command change

@@ -24,7 +24,8 @@ import numpy as np
 
 from l1hsv._io import atomic_write_file
 from l1hsv._signal import DEFAULT_FLEX_FREQUENCY_HZ, moving_average_residual
-from l1hsv.errors import ParameterError
+from l1hsv.errors import L1HSVError, ParameterError
+from l1hsv.metrics import CHANNEL_VARS, SETTLING_BAND, scenario_metrics
 from l1hsv.units import DEG, FT
 
 if TYPE_CHECKING:
@@ -123,6 +124,12 @@ class FigureData:
     zoom_s: tuple[float, float] = (0.0, 5.0)
     #: what flew it: autopilot (and law), modes, atmosphere ("" if the result does not say)
     flown_by: str = ""
+    #: the primary response's metrics in one line ("" when it has none: no event in the run)
+    metrics_text: str = ""
+    #: the panel variable of the primary response and the time [s] it settles to the command
+    #: (NaN if it does not), marked on that panel
+    primary_var: str = ""
+    settled_at_s: float = math.nan
 
 
 def figure_data(ds: xr.Dataset, scenario: Scenario,
@@ -154,13 +161,42 @@ def figure_data(ds: xr.Dataset, scenario: Scenario,
         f"{a['n_modes']} mode(s)" if "n_modes" in a else "",
         f"atmosphere {str(a['atmosphere']).split('(')[0].strip()}" if "atmosphere" in a
         else "") if x)
+    text, settled_at = _metrics_text(ds, scenario)
     return FigureData(
-        flown_by=flown,
+        flown_by=flown, metrics_text=text, settled_at_s=settled_at,
+        primary_var=CHANNEL_VARS[scenario.primary][0],
         time_s=t, series={n: np.asarray(ds[n].values, float) for n in sorted(names) if n in ds},
         scenario=scenario.name, title=scenario.description or scenario.name,
         status=str(ds.attrs.get("status", "ok")), message=str(ds.attrs.get("message", "")),
         flex_frequency_hz=float(ds.attrs.get("flex_frequency_hz", DEFAULT_FLEX_FREQUENCY_HZ)),
         zoom_s=(float(zoom[0]), float(zoom[1])))
+
+
+def _metrics_text(ds, scenario) -> tuple[str, float]:
+    """The primary response's metrics as one line (the words of ``l1hsv simulate``'s line),
+    and the time [s] it settles to the command (NaN if it does not); ("", NaN) when the run
+    has no metrics (its command does not move inside it)."""
+    try:
+        m = scenario_metrics(ds, scenario)
+    except L1HSVError:
+        return "", math.nan
+
+    def pct(key):
+        v = m.get(key)
+        return "n/a" if v is None or not math.isfinite(v) else f"{v:.3g} %"
+
+    to_cmd, own = m.get("settling_time_to_command_s"), m.get("settling_time_s")
+    if m.get("reaches_command") and to_cmd is not None and math.isfinite(to_cmd):
+        settle, at = f"settles to the command in {to_cmd:.3g} s", m["t_step_s"] + to_cmd
+    elif own is not None and math.isfinite(own):
+        settle, at = (f"does not reach the command (settles on its own final value in "
+                      f"{own:.3g} s)"), math.nan
+    else:
+        settle, at = "does not reach the command (nor settle)", math.nan
+    band = 100 * SETTLING_BAND
+    return (f"{scenario.primary} after {m['t_step_s']:g} s: {settle} ({band:g} % band), "
+            f"overshoot {pct('overshoot_pct')}, steady-state error "
+            f"{pct('steady_state_error_pct')}"), at
 
 
 def plot_scenario(ds: xr.Dataset, scenario: Scenario, out_dir, *, stem: str | None = None,
@@ -215,6 +251,10 @@ def draw(data: FigureData) -> Figure:
             ref = series[f"{name}_reference"]
             ok = np.isfinite(ref)
             ax.plot(*envelope(t[ok], ref[ok] * scale), ":", lw=1.2, color="k")
+        if name == data.primary_var and math.isfinite(data.settled_at_s):
+            ax.axvline(data.settled_at_s, ls="-.", lw=0.8, color="0.4")
+            ax.annotate("settled", (data.settled_at_s, 0.04), xycoords=("data", "axes fraction"),
+                        xytext=(3, 0), textcoords="offset points", fontsize=7, color="0.3")
         ax.set_ylabel(label)
         ax.grid(True, alpha=0.3)
         ax.ticklabel_format(axis="y", useOffset=False)
@@ -265,8 +305,9 @@ def draw(data: FigureData) -> Figure:
     if len(lines) > 8:
         lines = [*lines[:7], textwrap.shorten(" ".join(lines[7:]), width=72, placeholder=" ...")]
     flown = f"{data.flown_by}\n" if data.flown_by else ""
-    axes[9].text(0.0, 0.95, f"scenario: {data.scenario}\n{flown}status: {data.status}\n"
-                 + "\n".join(lines),
+    metrics = "".join(f"{ln}\n" for ln in textwrap.wrap(data.metrics_text, width=72))
+    axes[9].text(0.0, 0.95, f"scenario: {data.scenario}\n{flown}{metrics}status: "
+                 f"{data.status}\n" + "\n".join(lines),
                  va="top", transform=axes[9].transAxes, fontsize=8)
     # the line styles as one legend under the title (they had been a sentence in the text)
     from matplotlib.lines import Line2D

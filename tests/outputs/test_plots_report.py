@@ -198,3 +198,35 @@ def test_an_untracked_altitude_is_not_drawn_as_a_command():
                                                                BUILTIN["gamma-step"]).series
     r = simulate(scenario="altitude-step", t_final=2.0)
     assert "h_cmd" in figure_data(r.dataset, BUILTIN["altitude-step"]).series
+
+
+def test_a_figure_gives_the_primary_response_s_metrics_and_marks_its_settling():
+    """The figure's text gave the status but none of the metrics the command line printed: it
+    now gives them in the same words, and the primary panel marks where the response settles
+    to the command (no mark where it does not, no metrics where the run has no event)."""
+    import l1hsv
+    from l1hsv.metrics import scenario_metrics
+    from l1hsv.plots import draw, figure_data
+    from l1hsv.scenarios import BUILTIN
+
+    s = BUILTIN["speed-step"]
+    r = l1hsv.simulate(scenario=s, autopilot="paper-corrected")
+    m = scenario_metrics(r, s)
+    d = figure_data(r.dataset, s)
+    assert m["reaches_command"] and d.primary_var == "V"
+    assert d.settled_at_s == m["t_step_s"] + m["settling_time_to_command_s"]
+    assert f"settles to the command in {m['settling_time_to_command_s']:.3g} s (5 % band)" \
+        in d.metrics_text and f"overshoot {m['overshoot_pct']:.3g} %" in d.metrics_text
+    fig = draw(d)
+    speed_panel = fig.axes[4]
+    marks = [ln for ln in speed_panel.get_lines() if ln.get_linestyle() == "-."]
+    assert len(marks) == 1 and marks[0].get_xdata()[0] == d.settled_at_s
+    assert any(d.metrics_text[:40] in t.get_text() for t in fig.axes[9].texts)
+    # the printed gamma loop does not follow its command: said, and no mark
+    g = BUILTIN["gamma-step"]
+    d = figure_data(l1hsv.simulate(scenario=g, autopilot="paper-printed").dataset, g)
+    assert "does not reach the command" in d.metrics_text and math.isnan(d.settled_at_s)
+    assert not [ln for ln in draw(d).axes[0].get_lines() if ln.get_linestyle() == "-."]
+    # a run that ends before its event has no metrics
+    d = figure_data(l1hsv.simulate(scenario=g, t_final=10.0).dataset, g)
+    assert d.metrics_text == "" and math.isnan(d.settled_at_s)
