@@ -557,7 +557,8 @@ def plot_work_precision(rows: list[dict], engine_err: float, floor: float, path,
         label = method if method == "engine" else f"{method} (compiled rhs)"
         ax.plot([r["err_h_m"] for r in pts], [r["wall_per_sim_s"] for r in pts], ls=ls,
                 marker=marker, color=color, label=label, ms=5)
-        for r in pts:
+        placed = []     # labelled points (log10 error, log10 cost): a label near one is left
+        for r in pts:   # out (RK45's loose tolerances reach almost the same error)
             if str(r.get("note", "")).startswith("matched"):
                 ax.plot(r["err_h_m"], r["wall_per_sim_s"], "o", ms=11, mfc="none", mec="k",
                         mew=0.9)
@@ -567,6 +568,10 @@ def plot_work_precision(rows: list[dict], engine_err: float, floor: float, path,
                 text = f"{r['rtol']:.0e}".replace("e-0", "e-")
             else:
                 continue
+            xy = (math.log10(r["err_h_m"]), math.log10(r["wall_per_sim_s"]))
+            if any(abs(xy[0] - a) < 0.25 and abs(xy[1] - b) < 0.08 for a, b in placed):
+                continue
+            placed.append(xy)
             ax.annotate(text, (r["err_h_m"], r["wall_per_sim_s"]), fontsize=7, color=color,
                         textcoords="offset points",
                         xytext=(4, 4) if method != "solve_ivp RK45" else (2, -11))

@@ -58,6 +58,14 @@ def test_the_standard_atmosphere_climb_is_shown_to_fail():
     174.696 and 174.957 s)."""
     r = simulate(autopilot="paper-corrected", scenario=BUILTIN["gamma-step"])
     assert r.status is Status.DIVERGED and 150.0 < r.t_fail_s < 200.0
+    # and its message says why (it had read as a step or loop failure alone): the air was
+    # 0.26 times as dense at 34.5 km (measured)
+    rho = r.log["air_density"]
+    assert f"the air was {rho[-1] / rho[0]:.2g} times as dense as at the trim point" in \
+        r.message and 0.2 < rho[-1] / rho[0] < 0.3 and "(h 34.5 km against 25.9 km)" in r.message
+    # a divergence near the trim point does not say it (an elevator delay beyond the margin)
+    r = simulate(scenario="speed-step", input_delay_s={"elevator": 0.05}, t_final=60.0)
+    assert r.status is Status.DIVERGED and "times as dense" not in r.message
 
 
 #: The stated damping margins of paper-corrected (docs/autopilot.md, "Structural filters"):

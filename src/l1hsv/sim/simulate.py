@@ -831,6 +831,7 @@ def finish(prep: Prepared, raw, wall: float) -> SimResult:
     if res.status is Status.DIVERGED:
         res.last_state = dict(zip(names, (float(v) for v in Z[n_logged - 1, :len(names)]),
                                   strict=True))
+        res.message += _far_from_design(variables, res.last_state, float(op.x[names.index("h")]))
     if res.t_stiff_s is not None and res.status is Status.DIVERGED:
         # the largest rate met includes the blow-up itself: it says nothing of a safe step
         res.message += (f"; from t = {res.t_stiff_s:.4g} s the adaptive laws reached a rate "
@@ -921,6 +922,30 @@ def _mach_range_left(res: SimResult, params) -> tuple[float, float]:
 _REFERENCE = {"gamma": ("gamma", "gamma", "gamma_cmd", 2),
               "speed": ("velocity", "V", "V_cmd", 1),
               "altitude": ("altitude", "h", "h_cmd", 0)}
+
+
+#: A diverged run whose air density had changed by more than this factor from the trim point's
+#: (where the loops were designed) says so: the aerodynamic forces and moments at a given
+#: state scale with the density, so the plant's gain the design assumed is off by that factor
+#: (2 is 6 dB, the gain margin flight-control practice asks of a design: beyond it the design
+#: point says nothing of the loop).
+FAR_DENSITY_FACTOR = 2.0
+
+
+def _far_from_design(variables, last_state, h_trim_m: float) -> str:
+    """A sentence for a diverged run flown into air far from its design point's (the paper's
+    climb in the standard atmosphere: 0.26 times the trim density by 34.5 km), else ""."""
+    rho = variables["air_density"][0]
+    ok = np.isfinite(rho)
+    if np.count_nonzero(ok) < 2:
+        return ""
+    rho0, rho1 = float(rho[ok][0]), float(rho[ok][-1])
+    if not (rho0 > 0 and rho1 > 0) or 1 / FAR_DENSITY_FACTOR <= rho1 / rho0 <= FAR_DENSITY_FACTOR:
+        return ""
+    return (f"; by then the air was {rho1 / rho0:.2g} times as dense as at the trim point the "
+            f"loops were designed at (h {last_state['h'] / 1e3:.3g} km against "
+            f"{h_trim_m / 1e3:.3g} km): a design for one flight condition flown far from it "
+            f"(the frozen atmosphere holds the air at the trim point's)")
 
 
 def _reference(autopilot, gains, op, scenario, AUX, regular, log_dt) -> dict:
