@@ -45,6 +45,29 @@ def test_simulate_a_scenario_file(tmp_path, capsys):
     assert d["status"] == "stiff" and d["t_stiff_s"] > 50.0 and d["t_fail_s"] is None
 
 
+def test_a_note_on_an_ok_run_is_printed_under_its_line(tmp_path, capsys):
+    """A 3 deg flight-path step is flown limited to an autopilot's 1 deg: the run is ok, and
+    the note was only in the files and the JSON, so the terminal read as a clean 3 deg step."""
+    f = tmp_path / "g3.toml"
+    f.write_text(LATE_STEP.replace('"late-step"', '"g3"').replace("t_final_s = 100",
+                                                                  "t_final_s = 10")
+                 .replace("[commands.speed]", '[commands.gamma]')
+                 .replace("t_s = 120", "t_s = 5").replace("to_m_s = 2400", "to_deg = 3"))
+    ap = tmp_path / "limited.toml"
+    ap.write_text((EXAMPLES.parent / "autopilots" / "narrow_notch.toml").read_text()
+                  .replace("gamma_cmd_max_deg = 10.0", "gamma_cmd_max_deg = 1.0"))
+    assert main(["simulate", str(f), "--autopilot", str(ap), "--atmosphere", "frozen",
+                 "--no-figures", "--out", str(tmp_path / "o")]) == 0
+    out = capsys.readouterr().out.splitlines()
+    assert out[0].split()[:2] == ["g3", "ok"]
+    assert "flown limited to +-1 deg" in out[1]
+    # a plain ok run prints its line alone
+    assert main(["simulate", "speed-step", "--t-final", "5", "--no-figures", "--out",
+                 str(tmp_path / "p")]) == 0
+    out = capsys.readouterr().out.splitlines()
+    assert out[0].split()[:2] == ["speed-step", "ok"] and out[1].startswith("  wrote ")
+
+
 LATE_STEP = """name = "late-step"
 t_final_s = 100
 [start]
@@ -244,10 +267,19 @@ def test_a_loop_unstable_at_any_step_is_not_blamed_on_its_step(tmp_path, capsys)
     d = json.loads(capsys.readouterr().out)
     assert d["status"] == "diverged" and d["survives_at_dt_checked"] is False
     assert "diverges as well: most likely the closed loop itself" in d["message"]
+    import xarray as xr
+
+    # the file says what the command line found (it had kept "a run at a shorter step
+    # tells", the question the second run answered)
+    with xr.open_dataset(tmp_path / "a" / "gamma-step.nc") as ds:
+        assert ds.attrs["message"] == d["message"]
     assert main(["simulate", "gamma-step", "--atmosphere", "frozen", "--dt", "0.004",
                  "--t-final", "100", "--no-figures", "--out", str(tmp_path / "b")]) == 2
     err = capsys.readouterr().err
     assert "--dt: 0.004 s is too long for this closed loop" in err and "at --dt 0.002" in err
+    with xr.open_dataset(tmp_path / "b" / "gamma-step.nc") as ds:
+        assert ds.attrs["message"].endswith("; at dt = 0.002 s the whole run completes: the "
+                                            "step, not the loop, diverged")
 
 
 def test_the_shorter_step_is_checked_over_the_whole_run(tmp_path, capsys):

@@ -89,20 +89,6 @@ def _run_one(scenario, args, autopilot, folder, stem=None, atmosphere=None, labe
             raise ParameterError(f"{scenario.name}: t_final_s", exc.message) from None
         raise ParameterError(OPTIONS[exc.field], exc.message) from None
     wall = time.perf_counter() - t0
-    # the files and the metrics from the result's log; the labelled dataset (xarray, pandas)
-    # is built only for the figures or the report
-    data_files = save_dataset(result, folder.stage, stem, csv=args.csv)
-    figure_files = []
-    if not args.no_figures:
-        from l1hsv.plots import figure_data, render  # matplotlib only inside render
-
-        figure_files = render(figure_data(result.dataset, scenario,
-                                          autopilot=label or args.autopilot or "paper-l1"),
-                              folder.stage, stem=stem)
-    data_files = [folder.final(f) for f in data_files]
-    figure_files = [folder.final(f) for f in figure_files]
-    log = result.log
-    metrics = scenario_metrics(result, scenario) if _has_event(scenario, log) else {}
     # a run that diverged after the step check marked it: is it the step? The same whole run
     # at a shorter step (half of it, and no longer than the default) answers it (it costs a run
     # only when one failed; up to a little past the failure only, a run that diverged later at
@@ -120,10 +106,28 @@ def _run_one(scenario, args, autopilot, folder, stem=None, atmosphere=None, labe
         # what a growing mode of the loop itself does at any step (a loop made unstable by a
         # slow servo was blamed on its step, and at each step the next one was advised)
         halved = again.t_fail_s is None
-        if not halved:
-            result.message += (f"; at dt = {dt_check:g} s it diverges as well: most likely the "
-                               f"closed loop itself, not the step (a run at a shorter step "
-                               f"still tells)")
+        result.message += (f"; at dt = {dt_check:g} s the whole run completes: the step, not "
+                           f"the loop, diverged" if halved else
+                           f"; at dt = {dt_check:g} s it diverges as well: most likely the "
+                           f"closed loop itself, not the step (a run at a shorter step still "
+                           f"tells)")
+        # before the files are written: they, the figure and the metrics had kept the
+        # question this answers
+        result.log.attrs["message"] = result.message
+    # the files and the metrics from the result's log; the labelled dataset (xarray, pandas)
+    # is built only for the figures or the report
+    data_files = save_dataset(result, folder.stage, stem, csv=args.csv)
+    figure_files = []
+    if not args.no_figures:
+        from l1hsv.plots import figure_data, render  # matplotlib only inside render
+
+        figure_files = render(figure_data(result.dataset, scenario,
+                                          autopilot=label or args.autopilot or "paper-l1"),
+                              folder.stage, stem=stem)
+    data_files = [folder.final(f) for f in data_files]
+    figure_files = [folder.final(f) for f in figure_files]
+    log = result.log
+    metrics = scenario_metrics(result, scenario) if _has_event(scenario, log) else {}
     row = {
         "name": scenario.name, "stem": stem, "status": str(result.status),
         "cause": None if result.cause is None else str(result.cause),
@@ -185,7 +189,8 @@ def _setup(args):
     if args.max_steps is not None and args.max_steps < 1:
         raise ParameterError("--max-steps", f"must be >= 1, got {args.max_steps}")
     if args.t_final is not None and not (math.isfinite(args.t_final) and args.t_final > 0):
-        raise ParameterError("--t-final", f"must be a positive time in s, got {args.t_final:g}")
+        raise ParameterError("--t-final", f"must be a finite positive time in s, got "
+                                          f"{args.t_final:g}")
     out_dir = _common.out_folder(args.out)
     if args.modes is not None and not 1 <= args.modes <= MAX_MODES:
         raise ParameterError("--modes", f"must be from 1 to {MAX_MODES}, got {args.modes}")
@@ -225,7 +230,9 @@ def _print_row(row):
           f"  overshoot {_fmt(row['overshoot_pct'], ' %')}"
           f"  steady-state error {_fmt(sse, ' %')}"
           f"  wall {row['wall_time_s']:.3g} s ({_fmt_rtf(row['real_time_factor'])} real time)")
-    if row["status"] != "ok" or row.get("t_mach_out_s") is not None:
+    # a note on the run (a limited command, the Mach range left, a stiff step) is printed with
+    # it: a gamma command flown limited to 0.5 deg had read as a clean 3 deg step
+    if row["status"] != "ok" or row.get("t_mach_out_s") is not None or "; " in row["message"]:
         print(f"  {row['message']}")
     why = row["metrics"].get("reason")
     if row["metrics"] and own is None and row["status"] != "diverged" and why:
