@@ -91,10 +91,14 @@ def _section(entry: ReportEntry, out_dir: Path) -> list[str]:
     if s.description:
         lines += [s.description, ""]
     status = f"- status: **{ds.attrs.get('status', 'ok')}** {ds.attrs.get('message', '')}"
+    t_run = float(ds.attrs.get("t_final_s", s.t_final_s))
+    # the event from the scenario (a run ending before it had read "event at nan s")
+    t_event = m.get("t_step_s", s.event_time_s())
+    event = ("no event (no command moves)" if math.isnan(t_event) else
+             f"event at {t_event:g} s" + (" (after the run's end)" if t_event >= t_run else ""))
     lines += [status.rstrip(),
-              f"- primary channel: {s.primary}, outer loop: {s.outer}, event at "
-              f"{m.get('t_step_s', math.nan):g} s, run "
-              f"{float(ds.attrs.get('t_final_s', s.t_final_s)):g} s"]
+              f"- primary channel: {s.primary}, outer loop: {s.outer}, {event}, run "
+              f"{t_run:g} s"]
     wall = ds.attrs.get("wall_time_s")
     if wall is not None:
         sim = float(ds["time"].values[-1] - ds["time"].values[0])

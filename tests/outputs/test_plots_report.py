@@ -230,3 +230,16 @@ def test_a_figure_gives_the_primary_response_s_metrics_and_marks_its_settling():
     # a run that ends before its event has no metrics
     d = figure_data(l1hsv.simulate(scenario=g, t_final=10.0).dataset, g)
     assert d.metrics_text == "" and math.isnan(d.settled_at_s)
+
+
+def test_a_report_of_a_run_ending_before_its_event_gives_the_event_s_time(tmp_path):
+    """`reproduce --t-final 30` wrote "event at nan s" in each section."""
+    import l1hsv
+    from l1hsv.report import ReportEntry, write_report
+    from l1hsv.scenarios import BUILTIN
+
+    s = BUILTIN["gamma-step"]
+    r = l1hsv.simulate(scenario=s, t_final=30.0)
+    text = write_report([ReportEntry(s, r.dataset, metrics={})], tmp_path).read_text()
+    assert "nan" not in text
+    assert "event at 50 s (after the run's end), run 30 s" in text
