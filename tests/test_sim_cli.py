@@ -151,6 +151,21 @@ def test_reproduce_one_autopilot(tmp_path, capsys):
         "mrac-gamma-step", "mrac-speed-step", "mrac-altitude-step"]
 
 
+def test_reproduce_with_a_file_named_like_a_shipped_autopilot(tmp_path, capsys):
+    """A file paper-corrected.toml of one's own was labelled, and its flight-path step flown
+    in the frozen air, as the shipped paper-corrected (its files would replace the shipped
+    one's in a shared folder)."""
+    f = tmp_path / "paper-corrected.toml"
+    f.write_text((EXAMPLES.parent / "autopilots" / "narrow_notch.toml").read_text())
+    assert main(["reproduce", "--autopilot", str(f), "--t-final", "20", "--no-figures",
+                 "--out", str(tmp_path / "o"), "--json"]) in (0, 1)
+    d = json.loads(capsys.readouterr().out)
+    assert [s["stem"] for s in d["scenarios"]] == [
+        "paper-corrected-file-gamma-step", "paper-corrected-file-speed-step",
+        "paper-corrected-file-altitude-step"]
+    assert {s["atmosphere"] for s in d["scenarios"]} == {"us76"}
+
+
 def _run(*args):
     return subprocess.run([sys.executable, "-m", "l1hsv.cli", *args], capture_output=True,
                           text=True, timeout=300)

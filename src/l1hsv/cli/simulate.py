@@ -283,7 +283,7 @@ def run_simulate(args) -> int:
 
 
 def run_reproduce(args) -> int:
-    from l1hsv.autopilot.config import load_autopilot
+    from l1hsv.autopilot.config import SHIPPED, load_autopilot
     from l1hsv.report import ReportEntry, write_report
     from l1hsv.scenarios import BUILTIN
 
@@ -292,9 +292,11 @@ def run_reproduce(args) -> int:
     if chosen is None:          # both, side by side, the corrected one first
         plan = [("paper-corrected", load_autopilot("paper-corrected")),
                 ("paper-printed", load_autopilot("paper-printed"))]
-    else:
-        plan = [(Path(args.autopilot).stem if args.autopilot not in
-                 ("paper-l1", "paper-printed") else "paper-printed", chosen)]
+    elif args.autopilot in SHIPPED:
+        plan = [("paper-printed" if args.autopilot == "paper-l1" else args.autopilot, chosen)]
+    else:       # a file: its stem, marked as a file's where it is a shipped name (a file
+        stem = Path(args.autopilot).stem    # paper-corrected.toml had been labelled, and
+        plan = [(f"{stem}-file" if stem in SHIPPED else stem, chosen)]  # flown, as the shipped)
     for label, _ in plan:                     # the files are named after the label
         check_stem(label, "--autopilot")
     rows, entries = [], []
