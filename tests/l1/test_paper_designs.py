@@ -53,6 +53,30 @@ def test_design_check_predicts_C0_warnings():
         assert c.lambda_condition["satisfied"]
 
 
+def test_the_l1_condition_must_hold_over_the_whole_omega_set(tmp_path, capsys):
+    """The pitch loop with theta bound 2.5: lambda 0.853 at omega = 1 but 1.013 at omega_l =
+    0.5. It had read satisfied (omega = 1 only), --strict exited 0 and the bounds of (7) were
+    given; the admissible bound was 2.93 (omega = 1) where the set allows 2.47."""
+    import dataclasses
+
+    pitch = paper_l1_designs()["pitch"]
+    ok = design_check(pitch, L2=1.0, r_max=0.1)
+    lam = ok.lambda_condition
+    assert lam["satisfied"] and lam["omega_worst"] == 0.5 and lam["omega_points"] == 17
+    assert lam["value_worst"] == pytest.approx(0.40505, rel=1e-4) and lam["value"] < 0.35
+    assert ok.theta_bound_admissible == pytest.approx(1.0 / lam["value_worst"], rel=1e-12)
+    bad = design_check(dataclasses.replace(pitch, theta_bound=2.5), L2=1.0, r_max=0.1)
+    lam = bad.lambda_condition
+    assert lam["value"] < 1.0 < lam["value_worst"] and not lam["satisfied"]
+    assert bad.bounds is None and bad.theta_bound_admissible < 2.5
+    assert any("fails at omega = 0.5" in w for w in bad.warnings)
+    text = (SRC / "autopilot" / "data" / "paper_l1.toml").read_text()
+    f = tmp_path / "wide.toml"
+    f.write_text(text.replace("theta_bound = 1.0", "theta_bound = 2.5", 1))
+    assert l1hsv.cli.main(["design-check", "--strict", "--loop", "pitch", "--file", str(f)]) == 1
+    assert "L1 condition fails at omega = 0.5" in capsys.readouterr().out
+
+
 def _write(tmp_path, text):
     path = tmp_path / "bad.toml"
     path.write_text(text)

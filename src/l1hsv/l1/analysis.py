@@ -287,6 +287,22 @@ def stability_condition(design: L1Design, omega: float = 1.0) -> StabilityCondit
     return StabilityCondition(g, lb, lam, lam < 1.0, omega)
 
 
+#: Points of the input-gain set [omega_l, omega_h] the L1 condition is checked on (its ends and
+#: the nominal 1 among them): lambda(omega) is smooth in omega, and on the paper's designs the
+#: worst point of this grid is an end of the set.
+OMEGA_POINTS = 17
+
+
+def omega_conditions(design: L1Design, points: int = OMEGA_POINTS) -> list[StabilityCondition]:
+    """:func:`stability_condition` at ``points`` input gains spread evenly over the design's
+    ``omega_bounds`` (its ends included), and at omega = 1 if it lies inside."""
+    lo, hi = _design(design).omega_bounds
+    grid = np.linspace(lo, hi, points)
+    if lo < 1.0 < hi:
+        grid = np.unique(np.append(grid, 1.0))
+    return [stability_condition(design, float(w)) for w in grid]
+
+
 def _state(value, name: str, n: int) -> np.ndarray:
     """``n`` finite real numbers (a vector of the design's size), or :class:`DesignError`."""
     return finite_vector(value, name, n, " (the design's state size)")
@@ -580,10 +596,16 @@ def design_check(design: L1Design, L2: float | None = None, r_max: float | None 
     cond = stability_condition(design)
     if not cond.satisfied:
         warnings.append(f"L1 condition fails: ||G||_L1 * L = {cond.value:.4g} >= 1")
-    for w in design.omega_bounds:
-        cw = stability_condition(design, w)
-        if not cw.satisfied:
-            warnings.append(f"L1 condition fails at omega = {w}: lambda = {cw.value:.4g}")
+    # the condition must hold for every input gain of the set [omega_l, omega_h], not at the
+    # nominal one alone (a design failing at omega_l had passed --strict): the worst of a grid
+    over = omega_conditions(design)
+    worst_w = max(over, key=lambda c: c.value)
+    holds = cond.satisfied and all(c.satisfied for c in over)
+    if not worst_w.satisfied:
+        warnings.append(f"L1 condition fails at omega = {worst_w.omega:.4g} (the worst of "
+                        f"{len(over)} points of omega_bounds {design.omega_bounds}): lambda = "
+                        f"{worst_w.value:.4g}")
+    lam_max = max(cond.value, worst_w.value)
     nominal = time_delay_margin(design)
     worst = nominal
     vertices = []
@@ -600,9 +622,9 @@ def design_check(design: L1Design, L2: float | None = None, r_max: float | None 
     if worst.time_delay_margin_s == 0.0:
         warnings.append("reference-system loop unstable at zero delay for a theta vertex")
     bounds = None
-    if L2 is not None and not cond.satisfied:
+    if L2 is not None and not holds:
         warnings.append("bounds of (7) not computed: they hold only under the L1 condition")
-    if L2 is not None and cond.satisfied:
+    if L2 is not None and holds:
         pb = performance_bounds(design, L2, r_max, x0, gamma_margin)
         bounds = pb.to_dict()
         if not pb.sigma_bound_ok:
@@ -620,8 +642,10 @@ def design_check(design: L1Design, L2: float | None = None, r_max: float | None 
         C0=c0,
         G_l1_norm=cond.G_l1_norm,
         lambda_condition={"value": cond.value, "theta_bound_L1": cond.theta_bound_used,
-                          "satisfied": cond.satisfied},
-        theta_bound_admissible=design.theta_bound / cond.value,
+                          "satisfied": holds, "value_worst": worst_w.value,
+                          "omega_worst": worst_w.omega, "omega_points": len(over)},
+        # the largest theta bound for which the condition holds over the whole set
+        theta_bound_admissible=design.theta_bound / lam_max,
         time_delay_margin_s=nominal.time_delay_margin_s,
         time_delay_margin_worst_s=worst.time_delay_margin_s,
         delay_margin_detail={
