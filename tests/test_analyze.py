@@ -157,6 +157,50 @@ def test_a_stable_loop_with_a_negative_phase_at_a_resonance_keeps_its_delay_marg
     assert analyze(Vehicle.paper(2)).unstable == ()
 
 
+@pytest.mark.parametrize("name, modes, loop", [("baseline", 3, "pitch"),
+                                               ("paper-printed", 2, "gamma")])
+def test_margins_at_a_lightly_damped_bending_mode_are_found(name, modes, loop):
+    """A bending peak damped about 1e-4 is 0.02 rad/s wide at 224 rad/s, where the fixed grid
+    had its points 0.65 rad/s apart: the baseline's pitch loop with 3 modes read 4.07 dB and
+    40.8 deg at 40.2 rad/s (python-control: -1.71 dB, -14.4 deg at 224 rad/s), and the printed
+    gamma loop with 2 modes a delay margin of 0.0973 s, 7 % beyond the 0.0908 s at which the
+    loop closed through a delay goes unstable. Measured now: equal to python-control's
+    stability_margins to 1e-10, and the delay margin between the delays (6th-order Pade) at
+    which the loop is stable and unstable, 2 % either side."""
+    import control
+
+    from l1hsv.autopilot.synthesis import synthesize
+    from l1hsv.scenarios import BUILTIN
+    from l1hsv.sim.analysis import loop_margins
+    from l1hsv.sim.simulate import closed_loop_jacobian, pack
+    from l1hsv.vehicle.linearize import linearize
+    from l1hsv.vehicle.trim import trim
+
+    sc = BUILTIN["altitude-step"]
+    v, ap = Vehicle.paper(modes), load_autopilot(name)
+    op = trim(v, speed_m_s=sc.start.speed_m_s, altitude_m=sc.start.altitude_m)
+    pk = pack(v, ap, synthesize(ap, op, linearize(op)), op, sc)
+    systems = {}
+    m = loop_margins(pk, [loop], *closed_loop_jacobian(pk, with_aux=True),
+                     systems=systems)[loop]
+    L = -control.feedback(control.ss(*systems[loop]), 1)
+    gm, pm, _, _, wcp, _ = control.stability_margins(L)
+    assert m.phase_margin_deg == pytest.approx(pm, rel=1e-6)
+    assert m.crossover_rad_s == pytest.approx(wcp, rel=1e-6)
+    assert m.gain_margin_db == pytest.approx(20 * np.log10(gm), rel=1e-6)
+    if name == "baseline":
+        assert m.crossover_rad_s == pytest.approx(224.08, rel=1e-4) and m.delay_margin_s == 0
+        return
+
+    def worst_pole(tau):
+        delay = control.ss(control.tf(*control.pade(tau, 6)))
+        p = control.poles(control.feedback(L * delay, 1))
+        return max(p[np.abs(p) > 1e-6].real)
+
+    assert m.delay_margin_s == pytest.approx(0.0908, rel=1e-3)
+    assert worst_pole(0.98 * m.delay_margin_s) < 0 < worst_pole(1.02 * m.delay_margin_s)
+
+
 def test_a_loop_of_infinite_gain_at_low_frequency_is_analysed():
     """MRAC with 2 modes: its loop gain is so high below 2e-4 rad/s that 1 + T was exactly 0
     (L infinite, NaN phases, a ValueError from inside the margins); 1 + T is now summed
@@ -221,15 +265,16 @@ def test_every_shipped_autopilot_names_every_state_of_its_closed_loop(name):
 
 def test_the_delay_margin_is_the_least_over_every_gain_crossing():
     """The printed flight-path loop crosses 0 dB at 0.120 rad/s (15.9 deg: 2.32 s) and again
-    near 12.3 rad/s (54 deg: 0.077 s): its delay margin is the second, the least delay that
+    near 12.3 rad/s (54 deg: 0.076 s): its delay margin is the second, the least delay that
     turns any crossing's phase to -180 deg (it was the smallest-PM crossing's alone, 30 times
-    too long)."""
+    too long; and 0.0772 s with the crossing interpolated between grid points: the loop
+    closed through a delay is unstable at 0.0770 s)."""
     import math
 
     m = analyze(autopilot="paper-printed").loops["gamma"]
     assert m.crossover_rad_s == pytest.approx(0.1196, rel=1e-3)
     assert math.radians(m.phase_margin_deg) / m.crossover_rad_s == pytest.approx(2.317, rel=1e-3)
-    assert m.delay_margin_s == pytest.approx(0.0772, rel=2e-3)
+    assert m.delay_margin_s == pytest.approx(0.07638, rel=1e-4)
 
 
 def test_analyze_json_says_which_autopilot_where_and_which_stiffness(capsys):

@@ -12,12 +12,14 @@ and ``q`` pitch, the elevator ``servo``, the beam ``structure``).
 
 from __future__ import annotations
 
+import cmath
 import math
 import os
 from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
+from scipy.optimize import brentq
 
 from l1hsv.autopilot.config import AutopilotConfig, load_autopilot
 from l1hsv.autopilot.synthesis import synthesize
@@ -240,16 +242,43 @@ def loop_margins(pk, loops, A, A_aux, systems=None) -> dict[str, LoopMargins]:
 
 #: Frequency grid of the margins [rad/s]: from far below the slowest loop to above the servo.
 _W = np.logspace(-4, 3.5, 6000)
+#: Around each lightly damped pole of T and of L (eigenvalue s = -a + j w0, a << w0), whose peak
+#: is a few a wide, the grid is refined: :data:`_PEAK_POINTS` points over w0 +- _PEAK_SPAN a
+#: (a bending mode damped 1e-4 is 0.02 rad/s wide at 224 rad/s, where _W is 0.65 rad/s apart:
+#: the printed pitch loop's crossings there had been missed, its margins read 4.1 dB and 40.8
+#: deg, 224 rad/s giving -1.7 dB and -14.4 deg)
+_PEAK_POINTS, _PEAK_SPAN = 81, 10.0
+
+
+def _grid(A, B, C, D) -> np.ndarray:
+    """:data:`_W` with the points around the lightly damped poles of T = C (sI - A)^-1 B + D
+    (eigenvalues of A) and of L = -T/(1 + T) (the zeros of 1 + T: eigenvalues of
+    A - B C / (1 + D))."""
+    lam = [np.linalg.eigvals(A)] if A.size else []
+    if A.size and abs(1.0 + D) > 0:
+        lam.append(np.linalg.eigvals(A - B @ C / (1.0 + D)))
+    extra = []
+    for s in np.concatenate(lam) if lam else ():
+        w0, a = abs(s.imag), abs(s.real)
+        if _W[0] < w0 < _W[-1] and a < 0.05 * w0:          # a peak narrower than 10 % of w0
+            a = max(a, 1e-9 * w0)
+            extra.append(w0 + a * np.linspace(-_PEAK_SPAN, _PEAK_SPAN, _PEAK_POINTS))
+    if not extra:
+        return _W
+    w = np.unique(np.concatenate([_W, *extra]))
+    return w[(w >= _W[0]) & (w <= _W[-1])]          # a wide peak reaches below 0 rad/s
 
 
 def _margins(loop, A, B, C, D) -> LoopMargins:
     """Margins of L = -T/(1 + T), T(jw) = C (jw I - A)^-1 B + D evaluated directly on a dense
     frequency grid (linear solves, no polynomials: a 30-state loop is too ill-conditioned for
-    a transfer function), crossings located by interpolation; the smallest margins over all
+    a transfer function; refined around lightly damped poles, :func:`_grid`), each crossing
+    found between its two samples on the exact response; the smallest margins over all
     crossings."""
     n = A.shape[0]
     eye = np.eye(n)
-    G = np.array([complex((C @ np.linalg.solve(1j * w * eye - A, B))[0, 0]) for w in _W])
+    grid = _grid(A, B, C, D)
+    G = np.array([complex((C @ np.linalg.solve(1j * w * eye - A, B))[0, 0]) for w in grid])
     # 1 + T = G + (D + 1) summed without the 1: where the loop's gain is high, T is -1 to the
     # last digit and 1.0 + T was exactly 0 (MRAC, 2 modes: L = inf below 2e-4 rad/s, then
     # NaN phases through the whole unwrapped grid); the frequencies where L is still not
@@ -258,29 +287,57 @@ def _margins(loop, A, B, C, D) -> LoopMargins:
     with np.errstate(divide="ignore", invalid="ignore"):
         L = (1.0 - S) / S
     ok = np.isfinite(L) & (L != 0)
-    W, L = _W[ok], L[ok]
+    W, L = grid[ok], L[ok]
     mag = np.abs(L)
     ph = np.unwrap(np.angle(L))
+    def loop_at(w: float) -> complex:
+        s_ = complex((C @ np.linalg.solve(1j * w * eye - A, B))[0, 0]) + (D + 1.0)
+        return (1.0 - s_) / s_
+
+    def phase_at(w: float, near: float) -> float:       # unwrapped: the branch nearest `near`
+        p = cmath.phase(loop_at(w))
+        return p + 2 * math.pi * round((near - p) / (2 * math.pi))
+
+    def root(fun, i: int) -> float:
+        """The crossing between samples i and i + 1, found on the exact response (brentq in
+        log w): an interpolation between samples had been 0.3 % off at a resonance."""
+        lo, hi = math.log(W[i]), math.log(W[i + 1])
+        try:
+            return math.exp(brentq(lambda lw: fun(math.exp(lw)), lo, hi, xtol=1e-14,
+                                   rtol=1e-13))
+        except (ValueError, RuntimeError):        # no sign change on the exact response
+            return math.nan
+
     crossings = []                                  # (phase margin [deg], frequency)
     for i in np.flatnonzero(np.diff(np.sign(np.log(mag))) != 0):
-        f = math.log(mag[i]) / (math.log(mag[i]) - math.log(mag[i + 1]))
-        w = W[i] * (W[i + 1] / W[i]) ** f
-        p = ph[i] + f * (ph[i + 1] - ph[i])
+        mid = 0.5 * (ph[i] + ph[i + 1])
+        w = root(lambda w_: math.log(abs(loop_at(w_))), i)
+        if not math.isfinite(w):
+            f = math.log(mag[i]) / (math.log(mag[i]) - math.log(mag[i + 1]))
+            w = W[i] * (W[i + 1] / W[i]) ** f
+        p = phase_at(w, mid)
         crossings.append(((math.degrees(p) + 360.0) % 360.0 - 180.0, w))   # in (-180, 180]
     pm, wc = min(crossings, key=lambda c: abs(c[0]), default=(math.inf, math.nan))
     gm = math.inf
     rel = (ph + math.pi) / (2 * math.pi)            # phase crossings of -180 deg (mod 360)
     for i in np.flatnonzero(np.floor(rel[:-1]) != np.floor(rel[1:])):
-        f = (math.ceil(rel[i]) - rel[i]) / (rel[i + 1] - rel[i]) if rel[i + 1] > rel[i] else \
-            (rel[i] - math.floor(rel[i])) / (rel[i] - rel[i + 1])
-        m = mag[i] * (mag[i + 1] / mag[i]) ** f
+        target = (2 * math.pi * (math.ceil(rel[i]) if rel[i + 1] > rel[i] else
+                                 math.floor(rel[i])) - math.pi)
+        mid = 0.5 * (ph[i] + ph[i + 1])
+        w = root(lambda w_, t=target, c=mid: phase_at(w_, c) - t, i)
+        if math.isfinite(w):
+            m = abs(loop_at(w))
+        else:
+            f = (math.ceil(rel[i]) - rel[i]) / (rel[i + 1] - rel[i]) if rel[i + 1] > rel[i] \
+                else (rel[i] - math.floor(rel[i])) / (rel[i] - rel[i + 1])
+            m = mag[i] * (mag[i + 1] / mag[i]) ** f
         g = -20.0 * math.log10(m)
         if abs(g) < abs(gm):
             gm = g
     # the delay margin: 0 if the closed loop is unstable at zero delay, else the least over
     # every gain crossing of the delay that turns its phase to -180 deg, (PM_i mod 360) / w_i
     # (as l1hsv.l1.analysis.delay_margin_tf). It was the smallest PM's crossing's alone (2.317 s
-    # for the printed gamma loop, which also crosses at 12.3 rad/s with 54 deg: 0.077 s), and 0
+    # for the printed gamma loop, which also crosses at 12.3 rad/s with 54 deg: 0.076 s), and 0
     # whenever that PM was negative: 0 s for the printed pitch loop with 2 modes, stable, whose
     # crossings at a bending resonance (81.2 rad/s, -11 and -41 deg) take 69-75 ms and whose
     # first (58.3 rad/s, 16.8 deg) 5.0 ms
