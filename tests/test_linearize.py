@@ -99,3 +99,16 @@ def test_a_defective_matrix_still_gets_its_modal_table(monkeypatch):
     for r in L.linearize(trim(v, speed_m_s=2380.0, altitude_m=25908.0, gamma_rad=0.0)).modes():
         part = np.array(list(r.participation.values()))
         assert np.all(np.isfinite(part)) and np.all(part >= 0) and part.sum() <= 1 + 1e-9
+
+
+def test_the_altitude_column_at_the_atmosphere_table_s_end_is_not_halved():
+    """At the table's lowest altitude (-5000 m, accepted by trim) the central difference read
+    the clamped table on one side: every entry of A's h column was half its value 5 m above
+    (dV_dot/dh 0.002815 against 0.005630). Now one-sided there, it agrees to 1e-3."""
+    from l1hsv.vehicle.atmosphere import H_MIN_M
+
+    edge = linearize(trim(speed_m_s=2200.0, altitude_m=H_MIN_M)).A[:, 0]
+    above = linearize(trim(speed_m_s=2200.0, altitude_m=H_MIN_M + 5.0)).A[:, 0]
+    big = np.abs(above) > 1e-9
+    assert np.count_nonzero(big) >= 3
+    np.testing.assert_allclose(edge[big], above[big], rtol=1e-3)

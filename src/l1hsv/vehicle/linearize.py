@@ -231,18 +231,34 @@ class LinearModel:
 
 
 def jacobians(vehicle, x, u) -> tuple[np.ndarray, np.ndarray]:
-    """Central-difference ``(df/dx, df/du)`` of the compiled right-hand side."""
+    """Central-difference ``(df/dx, df/du)`` of the compiled right-hand side; one-sided
+    (second order) for the altitude within a step of the atmosphere table's ends, where the
+    table is clamped (at its lowest altitude every entry of A's h column had been halved)."""
+    from l1hsv.vehicle.atmosphere import H_MAX_M, H_MIN_M
+
     P, atm = vehicle.packed
     x = np.array(x, dtype=float)
     u = np.array(u, dtype=float)
     n = x.size
     fp = np.empty(n)
     fm = np.empty(n)
+    f0 = np.empty(n)
 
-    def columns(v, typical, call):
+    def columns(v, typical, call, bounds=()):
         out = np.empty((n, v.size))
         for j in range(v.size):
             hstep = _STEP * max(abs(v[j]), typical[j])
+            lo, hi = bounds[j] if j < len(bounds) else (-math.inf, math.inf)
+            if v[j] - hstep < lo or v[j] + hstep > hi:     # f'(v) = (-3 f0 + 4 f1 - f2)/(2 d)
+                d = hstep if v[j] - hstep < lo else -hstep
+                v1, v2 = v.copy(), v.copy()
+                v1[j] += d
+                v2[j] += 2 * d
+                call(v, f0)
+                call(v1, fp)
+                call(v2, fm)
+                out[:, j] = (-3.0 * f0 + 4.0 * fp - fm) / (2 * d)
+                continue
             vp, vm = v.copy(), v.copy()
             vp[j] += hstep
             vm[j] -= hstep
@@ -252,7 +268,7 @@ def jacobians(vehicle, x, u) -> tuple[np.ndarray, np.ndarray]:
         return out
 
     A = columns(x, _typical_state(vehicle.n_modes),
-                lambda xv, f: kernel.vehicle_rhs(xv, u, P, atm, f))
+                lambda xv, f: kernel.vehicle_rhs(xv, u, P, atm, f), bounds=[(H_MIN_M, H_MAX_M)])
     B = columns(u, _TYPICAL_INPUT, lambda uv, f: kernel.vehicle_rhs(x, uv, P, atm, f))
     return A, B
 
