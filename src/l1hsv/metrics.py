@@ -17,7 +17,9 @@ Definitions (``t_s`` the step time, ``y`` the response, ``r`` the command, run `
   trend over the window moves it by at most ``STEADY_DRIFT`` = 2/3 of the band's half-width:
   beyond that it would leave the band within one more window, and its mean is no final value;
   nor, outside the band around the final command, may that trend close the gap to the command
-  in less time than has passed since ``t_s``: such a response is still approaching it);
+  in less time than has passed since ``t_s``: such a response is still approaching it; nor,
+  there, may it move on, away from ``y0``, at more than ``STILL_GOING`` = half its mean rate
+  since ``t_s``: it is not slowing down);
   otherwise the settling time is NaN with a reason (and so is every metric that needs it: rise
   time and overshoot too when the response is still moving). A response that never leaves the
   band and ends within it of where it started has no transient: no settling time either.
@@ -217,10 +219,24 @@ def step_metrics(ds: Result, channel: str, t_step_s: float, *, band: float = SET
     moving = abs(drift) > STEADY_DRIFT * width
     closing = (drift * gap > 0 and abs(gap) > width
                and abs(gap) * (t[-1] - t_window) < abs(drift) * (t[-1] - t_step))
-    if not math.isnan(t_exit) and (moving or closing):
+    # not slowing down: away from the command, still moving on at more than STILL_GOING of its
+    # mean rate since the event (a step at t = 0 in a 30 s run, 1.5 s windows, read "settled"
+    # with 56 % error while rising at 0.56 m/s per second, 0.77 of its mean rate)
+    rate = abs(drift) / max(t[-1] - t_window, 1e-300)
+    mean_rate = abs(y_f - y0) / max(0.5 * (t_window + t[-1]) - t_step, 1e-300)
+    going = (abs(gap) > width and abs(y_f - y0) > width and drift * (y_f - y0) > 0
+             and rate > STILL_GOING * mean_rate)     # (a response back where it started
+    # has no mean rate to compare with: the baseline's gamma step in the standard atmosphere)
+    if not math.isnan(t_exit) and (moving or closing or going):
         out[f"peak_value_{u}"] = _peak(ya, y0, step)
         shown = _SHOWN_UNIT.get(u, u)
-        if moving:
+        if going and not moving:
+            _note(out, f"{y_name} is still moving at the run's end, {abs(gap):.4g} {shown} from "
+                       f"the command: {rate:.4g} {shown} per s over the final "
+                       f"{100 * final_fraction:g} % window, {rate / mean_rate:.2g} of its mean "
+                       f"rate since the event (a settled response moves far slower: no final "
+                       f"value to settle on; a longer run tells)")
+        elif moving:
             _note(out, f"{y_name} is still moving at the run's end: it drifts {drift:+.4g} "
                        f"{shown} over the final {100 * final_fraction:g} % window, a trend that "
                        f"would leave the +-{100 * band:g} % band around its mean within one "
@@ -289,6 +305,12 @@ def step_metrics(ds: Result, channel: str, t_step_s: float, *, band: float = SET
 #: the window's mean is no final value. The paper's manoeuvres drift at most 0.17 of it, the
 #: speed step cut to 55-100 s 0.77-1.02).
 STEADY_DRIFT = 2.0 / 3.0
+#: Away from the command, a response whose final trend continues its movement at more than this
+#: fraction of its mean rate since the event has not settled (chosen: a first-order response
+#: is at this fraction at t = 1.26 tau, 72 % of its way, and at 0.16 inside its 5 % band; the
+#: built-in manoeuvres flown by paper-l1, paper-corrected and the baseline end at 0.17 at most,
+#: 0.017 at most of those away from the command and moving on).
+STILL_GOING = 0.5
 
 
 def _drift(t: np.ndarray, y: np.ndarray) -> float:

@@ -277,6 +277,30 @@ def test_a_response_still_closing_on_the_command_has_no_settling_time(slow, t_en
         assert m["steady_state_error_pct"] == pytest.approx(20.0, rel=1e-6)
 
 
+@pytest.mark.parametrize("tau, settles", [(60.0, False), (5.0, True)])
+def test_a_response_not_slowing_down_away_from_the_command_has_not_settled(tau, settles):
+    """A speed step at t = 0 answered with tau 60 s and cut at 30 s: its 1.5 s final window
+    holds a trend well inside the drift rule, and the gap (61 % of the step) would take longer
+    to close than the run had: it read "settled on its own final value", 56 % short, while
+    rising at 0.77 of its mean rate since the step. The same step with tau 5 s settles."""
+    from l1hsv.metrics import STILL_GOING
+
+    t = np.arange(0.0, 30.0 + DT / 2, DT)
+    v = 2400.0 + 50.0 * first_order(t, 0.0, 1.0, tau)
+    m = step_metrics(make_result(t, V=v, V_cmd=np.full(t.size, 2450.0)), "speed", 0.0,
+                     command_before=2400.0)
+    assert m["settled"] is settles
+    if settles:
+        assert m["reaches_command"] and m["reason"] is None
+        return
+    final = t >= 28.5
+    rate = (v[final][-1] - v[final][0]) / 1.5
+    assert rate / ((np.mean(v[final]) - 2400.0) / 29.25) > STILL_GOING       # the case
+    assert "still moving at the run's end" in m["reason"] and "of its mean rate" in m["reason"]
+    for k in ("settling_time_s", "settling_time_to_command_s", "steady_state_error_pct"):
+        assert math.isnan(m[k]), k
+
+
 def test_an_oscillation_across_the_final_window_is_steady():
     """The flexible mode's ripple (2.5 Hz, 80 % of the band) about a settled response: no trend,
     so settled, as before."""
