@@ -38,6 +38,17 @@ def test_bad_values_name_the_field(field, value):
         paper_params().replace(**{field: value})
 
 
+@pytest.mark.parametrize("field", ["alpha_min", "alpha_max", "delta_min", "delta_max"])
+def test_an_angle_bound_in_degrees_written_as_rad_is_refused(field):
+    """alpha_max = 10 "rad" (573 deg, meant as 10 deg) was accepted and turned the alpha range
+    checks of trim and analyze off."""
+    p = paper_params()
+    value = 10.0 if field.endswith("max") else -10.0
+    with pytest.raises(ParameterError, match=f"{field}: must be within \\+-pi/2 rad"):
+        p.replace(**{field: value})
+    p.replace(**{field: math.copysign(1.5, value)})         # 86 deg: accepted
+
+
 def test_unknown_field_and_range_order():
     with pytest.raises(ParameterError, match="wingspan"):
         paper_params().replace(wingspan=3.0)

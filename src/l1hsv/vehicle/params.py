@@ -28,6 +28,9 @@ def _p(unit: str, doc: str, sign: str = "positive"):
     return field(metadata={"unit": unit, "doc": doc, "sign": sign})
 
 
+#: The angle-valued bounds, each within +-pi/2 rad.
+ANGLE_BOUNDS = ("alpha_min", "alpha_max", "delta_min", "delta_max")
+
 @dataclass(frozen=True)
 class VehicleParams:
     """Physical, aerodynamic and environmental parameters of the flexible vehicle (SI units).
@@ -109,6 +112,14 @@ class VehicleParams:
             if sign == "nonnegative" and value < 0:
                 raise ParameterError(f.name, f"must be >= 0 [{f.metadata['unit']}], got {value!r}")
             object.__setattr__(self, f.name, float(value))
+        for name in ANGLE_BOUNDS:
+            # an angle of attack or elevator deflection beyond +-90 deg bounds no aerodynamic
+            # fit: degrees written as rad (10 "rad", 573 deg, had turned the range checks off)
+            if not abs(getattr(self, name)) <= math.pi / 2:
+                raise ParameterError(name, f"must be within +-pi/2 rad (+-90 deg), got "
+                                           f"{getattr(self, name)!r} rad "
+                                           f"({math.degrees(getattr(self, name)):.4g} deg): the "
+                                           f"value is in rad (degrees written as rad?)")
         for lo, hi in (("alpha_min", "alpha_max"), ("delta_min", "delta_max"),
                        ("mach_min", "mach_max")):
             if not getattr(self, lo) < getattr(self, hi):
