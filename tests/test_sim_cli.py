@@ -68,6 +68,17 @@ def test_a_note_on_an_ok_run_is_printed_under_its_line(tmp_path, capsys):
     assert out[0].split()[:2] == ["speed-step", "ok"] and out[1].startswith("  wrote ")
 
 
+def test_a_command_outside_the_envelope_names_its_scenario_file(tmp_path, capsys):
+    """Refused at the run (the envelope is the vehicle's), it was the one scenario error that
+    did not say which file (docs/scenarios.md: errors in a scenario file name the file)."""
+    f = tmp_path / "fast.toml"
+    f.write_text(LATE_STEP.replace("t_s = 120", "t_s = 10").replace("2400", "7000"))
+    assert main(["simulate", str(f), "--no-figures", "--out", str(tmp_path / "o")]) == 2
+    err = capsys.readouterr().err
+    assert "commands.speed: asks for 7000 m/s" in err and f"(in {f})" in err
+    assert not (tmp_path / "o").exists()
+
+
 LATE_STEP = """name = "late-step"
 t_final_s = 100
 [start]

@@ -284,8 +284,11 @@ def test_a_scenario_built_in_python_takes_the_files_primary_rule(tmp_path):
     assert Scenario("g", Start(2380.0, 85000 * FT)).primary == "gamma"
     both = {"speed": Step(50.0, 2450.0), "gamma": Step(50.0, 0.01)}
     assert Scenario("two", Start(2400.0, 85000 * FT), both).primary == "gamma"   # the outer's
-    assert Scenario("v", Start(2400.0, 85000 * FT), {"speed": Step(50.0, 2450.0)},
-                    primary="gamma").primary == "gamma"                          # as given
+    # a primary named explicitly is kept, unless it holds while another channel moves: its
+    # run had read "no command change inside the run", no metrics, nothing said
+    assert Scenario("v", Start(2400.0, 85000 * FT), both, primary="speed").primary == "speed"
+    with pytest.raises(ParameterError, match="primary: 'gamma' holds while \\['speed'\\] moves"):
+        Scenario("v", Start(2400.0, 85000 * FT), {"speed": Step(50.0, 2450.0)}, primary="gamma")
     # a step to the trim value holds: it does not move (it had made gamma the primary beside
     # the speed step, and the run had no metrics: "no command change inside the run")
     held = {"speed": Step(20.0, 2450.0), "gamma": Step(0.0, 0.0)}

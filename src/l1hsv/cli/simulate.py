@@ -262,7 +262,8 @@ def _step_too_long(rows, dt) -> None:
 
 
 def run_simulate(args) -> int:
-    from l1hsv.scenarios import load_scenario
+    from l1hsv.errors import ParameterError
+    from l1hsv.scenarios import BUILTIN, load_scenario
 
     _common.announce_compiles()
     scenario = load_scenario(args.scenario)
@@ -270,7 +271,16 @@ def run_simulate(args) -> int:
     autopilot, folder = _setup(args)
     with folder:
         _open(folder)
-        result, _, data_files, figure_files, row = _run_one(scenario, args, autopilot, folder)
+        try:
+            result, _, data_files, figure_files, row = _run_one(scenario, args, autopilot,
+                                                                folder)
+        except ParameterError as exc:
+            # a scenario file's command refused at the run (outside the envelope) names the
+            # file, as its other errors do
+            if exc.field.startswith(("commands.", "start")) and args.scenario not in BUILTIN \
+                    and str(args.scenario) not in exc.message:
+                raise ParameterError(exc.field, f"{exc.message} (in {args.scenario})") from None
+            raise
         folder.commit()
     if args.json:
         _common.print_json(row)

@@ -123,13 +123,21 @@ class Scenario:
                                  f"outer = {self.outer!r} does not track {untracked}; it must "
                                  f"hold (use outer = {untracked!r} to command it)")
         object.__setattr__(self, "commands", MappingProxyType(commands))
+        # a channel whose command leaves its trim value, at any time (a step to the trim value
+        # holds: it had made gamma the primary beside a speed step, and the run had no metrics;
+        # a step after the scenario's own end moves in a longer run)
+        moving = [ch for ch, sig in commands.items() if not isinstance(sig, Hold) and np.any(
+            sig.breakpoints(self.initial_value(ch), _EVER_S)[1] != self.initial_value(ch))]
         if self.primary is None:
-            # a channel whose command leaves its trim value, at any time (a step to the trim
-            # value holds: it had made gamma the primary beside a speed step, and the run had
-            # no metrics; a step after the scenario's own end moves in a longer run)
-            moving = [ch for ch, sig in commands.items() if not isinstance(sig, Hold) and np.any(
-                sig.breakpoints(self.initial_value(ch), _EVER_S)[1] != self.initial_value(ch))]
             object.__setattr__(self, "primary", moving[0] if len(moving) == 1 else self.outer)
+        elif moving and self.primary not in moving:
+            # the metrics measure the primary's command change: a held primary beside a moving
+            # channel had read "no command change inside the run", no metrics, nothing said
+            raise ParameterError("primary", f"{self.primary!r} holds while {moving} moves: the "
+                                            f"metrics measure the primary channel's command "
+                                            f"change (a held channel's peak deviation is given "
+                                            f"beside them); name a moving channel or leave "
+                                            f"primary out")
         if self.outer == "altitude" and self.start.gamma_rad != 0.0:
             raise ParameterError("start.gamma_rad", f"{_CLIMBING_ALTITUDE}; got "
                                                     f"{self.start.gamma_rad:g} rad")
