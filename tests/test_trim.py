@@ -145,3 +145,18 @@ def test_a_guess_of_another_mode_count_is_refused():
     with pytest.raises(ParameterError, match="2 mode") as exc:
         trim(Vehicle.paper(), guess=trim(Vehicle.paper(2)))
     assert exc.value.field == "guess"
+
+
+def test_an_absurd_vehicle_is_one_trim_error_without_numpy_warnings():
+    """A wing of 1e300 m^2 overflowed inside the solver: two RuntimeWarnings of numpy's
+    ("overflow encountered in dot") came before the error line."""
+    import warnings
+
+    from l1hsv.vehicle.params import paper_params
+
+    v = Vehicle(paper_params().replace(S=1e300))
+    with warnings.catch_warnings(record=True) as seen:
+        warnings.simplefilter("always")
+        with pytest.raises(TrimError, match="did not converge"):
+            trim(v)
+    assert not [w for w in seen if issubclass(w.category, RuntimeWarning)], seen

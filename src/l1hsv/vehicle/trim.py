@@ -203,8 +203,12 @@ def trim(vehicle: Vehicle | None = None, speed_m_s: float = PAPER_SPEED_M_S,
         m = p.modes
         xi0 = np.linalg.solve(p.EI * m.K3, p.sigma * p.g0 * m.b1)
         y0 = np.concatenate([[0.02, 0.1], xi0, [1e4, 0.0]])
-    sol = root(residual, y0 / scales, method="hybr", options={"xtol": 1e-13})
-    res = residual(sol.x)
+    # an absurd vehicle (a wing of 1e300 m^2) overflows inside the solver: the residual below
+    # says so as the one error, with no RuntimeWarning of numpy's before it
+    with np.errstate(over="ignore", invalid="ignore"):
+        sol = root(residual, y0 / scales, method="hybr", options={"xtol": 1e-13})
+        res = residual(sol.x)
+        res_norm = float(np.linalg.norm(res))
     unpack(sol.x)
     diag = {"speed_m_s": V, "altitude_m": h, "gamma_rad": gam,
             "theta_rad": float(x[kernel.THETA]), "delta_e_rad": float(x[kernel.DE]),
@@ -214,9 +218,9 @@ def trim(vehicle: Vehicle | None = None, speed_m_s: float = PAPER_SPEED_M_S,
     at = f"at V = {V:g} m/s, h = {h:g} m, gamma = {math.degrees(gam):g} deg"
     # the residual decides: MINPACK's hybr also reports "not making good progress" when its step
     # tolerance is finer than it can reach at a solution (residual norms 4.6e-15 seen)
-    if not np.all(np.isfinite(res)) or np.linalg.norm(res) > TRIM_TOLERANCE:
+    if not np.all(np.isfinite(res)) or res_norm > TRIM_TOLERANCE:
         raise TrimError(f"trim did not converge {at}: {' '.join(str(sol.message).split())} "
-                        f"(residual norm {np.linalg.norm(res):.3g})", diag)
+                        f"(residual norm {res_norm:.3g})", diag)
     alpha = x[kernel.THETA] - gam
     if not p.alpha_min <= alpha <= p.alpha_max:
         raise TrimError(f"no trim {at} inside the aero model's alpha range "
