@@ -31,6 +31,13 @@ def test_trim_options(capsys):
     assert len(d["xi_m"]) == 2 and d["speed_m_s"] == 2500 and d["altitude_m"] == 26000
 
 
+def test_the_trim_header_gives_the_point_as_asked(capsys):
+    """gamma 29.999999 deg read "gamma = 30 deg" in the table's header."""
+    assert main(["trim", "--gamma-deg", "29.999999", "--speed", "2380.0001"]) == 0
+    head = capsys.readouterr().out.splitlines()[0]
+    assert "gamma = 29.999999 deg" in head and "V = 2380.0001 m/s" in head
+
+
 def test_linearize_json(capsys):
     assert main(["linearize", "--json"]) == 0
     d = json.loads(capsys.readouterr().out)

@@ -132,11 +132,29 @@ def test_cli_table_and_single_loop(monkeypatch, capsys):
 
 
 def test_cli_bad_option_one_line(monkeypatch, capsys):
-    with pytest.raises(SystemExit) as info:
-        _main(monkeypatch, ["design-check", "--loop", "yaw"])
-    assert info.value.code != 0
+    assert _main(monkeypatch, ["design-check", "--loop", "yaw"]) == 2
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "Traceback" not in err
+    assert "loop 'yaw' is not in the design file: its loops are pitch, gamma" in err
+
+
+def test_a_file_of_ones_own_names_its_loops_and_the_json_has_one_shape(monkeypatch, capsys,
+                                                                       tmp_path):
+    """--loop offered the paper's four names only (a file's loop "roll" could be checked with
+    all alone); --loop all on a one-loop file printed an object, not the array it prints for
+    several; an error of a loop's check table did not name the file."""
+    text = _paper_text()
+    one = _write(tmp_path, text[:text.index("[gamma]")].replace("[pitch", "[roll"))
+    assert _main(monkeypatch, ["design-check", "--file", str(one), "--loop", "roll",
+                               "--json"]) == 0
+    assert json.loads(capsys.readouterr().out)["name"] == "roll"
+    assert _main(monkeypatch, ["design-check", "--file", str(one), "--json"]) == 0
+    data = json.loads(capsys.readouterr().out)
+    assert isinstance(data, list) and [d["name"] for d in data] == ["roll"]
+    bad = _write(tmp_path, text.replace("L2 = 1.0\nr_max = 0.0524", "L2 = -1.0\nr_max = 0.0524"))
+    assert _main(monkeypatch, ["design-check", "--file", str(bad)]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and f"--file {bad}: pitch: its checks failed" in err
 
 
 def test_cli_bad_file_one_line(monkeypatch, capsys, tmp_path):

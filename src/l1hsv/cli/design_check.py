@@ -6,8 +6,6 @@ import dataclasses
 
 from l1hsv.cli import _common
 
-LOOP_CHOICES = ("pitch", "gamma", "velocity", "altitude", "all")
-
 
 def add_parser(subparsers) -> None:
     parser = subparsers.add_parser(
@@ -15,9 +13,11 @@ def add_parser(subparsers) -> None:
         help="L1 design checks of the paper's loops (L1 norm, condition, C(0), delay margin)",
         description=__doc__,
     )
-    parser.add_argument("--loop", choices=LOOP_CHOICES, default="all",
-                        help="which loop to check (default: all)")
-    _common.add_json(parser, "JSON: an object for one loop, an array of them for several")
+    parser.add_argument("--loop", default="all", metavar="NAME",
+                        help="which loop of the design file to check: the paper's are "
+                             "pitch, gamma, velocity, altitude; a file of one's own names its "
+                             "own (default: all)")
+    _common.add_json(parser, "JSON: an object for --loop NAME, an array for --loop all")
     parser.add_argument("--file", default=None,
                         help="an L1 design TOML file instead of the packaged paper designs")
     parser.add_argument("--strict", action="store_true",
@@ -51,13 +51,15 @@ def run(args) -> int:
     results = []
     for name in names:
         if name not in designs:
-            raise DesignError("--loop", f"loop {name!r} not in the design file")
+            raise DesignError("--loop", f"loop {name!r} is not in the design file: its loops "
+                                        f"are {', '.join(designs)} (or all)")
         chk = checks.get(name, {})
         try:
             res = design_check(designs[name], L2=chk.get("L2"), r_max=chk.get("r_max"),
                                x0=chk.get("x0"), gamma_margin=chk.get("gamma_margin", 0.1))
         except DesignError as exc:      # a system built from the loop's design: name the loop
-            raise DesignError(name, f"its checks failed: {exc}") from None
+            where = name if args.file is None else f"--file {args.file}: {name}"   # and file
+            raise DesignError(where, f"its checks failed: {exc}") from None
         # the fields as they are (inf a float, printed as null by --json and "inf" in the
         # table), not to_dict's strings
         results.append(dataclasses.asdict(res))
@@ -65,7 +67,8 @@ def run(args) -> int:
     code = 1 if args.strict and not all(r["lambda_condition"]["satisfied"] for r in results) \
         else 0
     if args.json:
-        _common.print_json(results if len(results) > 1 else results[0], indent=2)
+        # one shape per form of the call: a one-loop file's --loop all had printed an object
+        _common.print_json(results if args.loop == "all" else results[0], indent=2)
         return code
     header = (f"{'loop':9s} {'k_g':>10s} {'C(0)':>8s} {'||G||_L1':>10s} {'L1':>8s} "
               f"{'lambda':>8s} {'TDM nom [s]':>12s} {'TDM worst [s]':>14s} {'rho_r':>10s}")

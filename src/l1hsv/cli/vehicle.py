@@ -100,8 +100,9 @@ def run_trim(args) -> int:
     if args.json:
         _common.print_json(d)
         return 0
-    print(f"Trim at V = {d['speed_m_s']:g} m/s, h = {d['altitude_ft']:.0f} ft "
-          f"({d['altitude_m']:.1f} m), gamma = {d['gamma_deg']:g} deg, Mach {d['mach']:.3f}, "
+    # the point as asked, to 10 digits (29.999999 deg had read "gamma = 30 deg")
+    print(f"Trim at V = {d['speed_m_s']:.10g} m/s, h = {d['altitude_ft']:.0f} ft "
+          f"({d['altitude_m']:.1f} m), gamma = {d['gamma_deg']:.10g} deg, Mach {d['mach']:.3f}, "
           f"{d['n_modes']} mode(s)")
     paper_point = _not_the_papers(args, d) is None
     print(f"{'quantity':22s} {'ours':>14s} {'paper':>10s}")
