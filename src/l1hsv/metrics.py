@@ -446,6 +446,13 @@ def scenario_metrics(ds: Result, scenario: Scenario, **kwargs) -> dict:
     if math.isnan(t_step):
         raise ParameterError("scenario.primary",
                              f"the {scenario.primary!r} command of {scenario.name!r} never moves")
+    if t.size and t_step >= t[-1] and str(ds.attrs.get("status", "ok")) != "diverged":
+        # the scenario's own event at (or after) the run's end: said as such (it raised
+        # "t_step_s: must lie in the run [0, 100)" for a valid file with a step at its end)
+        raise ParameterError("t_final", f"the {scenario.primary!r} command of "
+                                        f"{scenario.name!r} changes at {t_step:g} s, at or "
+                                        f"after the run's end ({float(t[-1]):g} s): there is no "
+                                        f"response to measure (a longer run tells)")
     out = {"scenario": scenario.name, "primary": scenario.primary}
     kwargs.setdefault("command_before", scenario.initial_value(scenario.primary))
     out.update(step_metrics(ds, scenario.primary, t_step, **kwargs))

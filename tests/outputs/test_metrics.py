@@ -372,5 +372,8 @@ def test_a_run_that_diverged_before_the_event_is_measured_as_nan():
     m = scenario_metrics(ds, BUILTIN["gamma-step"])
     assert "before the event at 50 s" in m["reason"] and "q non-finite" in m["reason"]
     assert math.isnan(m["settling_time_s"])
-    with pytest.raises(ParameterError):            # a run that did not fail: the caller's error
+    # a run that did not fail and ends before (or at) its event: said as such (a valid file
+    # with its step at its end had raised "t_step_s: must lie in the run [0, 100)")
+    with pytest.raises(ParameterError, match="t_final: the 'gamma' command of 'gamma-step' "
+                                             "changes at 50 s, at or after the run's end"):
         scenario_metrics(make_result(t), BUILTIN["gamma-step"])
