@@ -162,6 +162,18 @@ def test_reproduce_one_autopilot(tmp_path, capsys):
         "mrac-gamma-step", "mrac-speed-step", "mrac-altitude-step"]
 
 
+def test_a_step_too_long_at_the_start_names_the_run_and_the_state(tmp_path, capsys):
+    """reproduce --dt 0.0035 said "too long for the fastest mode of this closed loop (730.2
+    rad/s ...)": of which of its six runs, and which mode, it did not say (paper-corrected's
+    structural filter, on the flight-path step)."""
+    assert main(["reproduce", "--dt", "0.0035", "--t-final", "5", "--no-figures", "--out",
+                 str(tmp_path / "o")]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and not (tmp_path / "o").exists()
+    assert "--dt: paper-corrected on gamma-step: 0.0035 s is too long" in err
+    assert "(730.2 rad/s, dominated by filter_q_" in err
+
+
 def test_reproduce_with_a_file_named_like_a_shipped_autopilot(tmp_path, capsys):
     """A file paper-corrected.toml of one's own was labelled, and its flight-path step flown
     in the frozen air, as the shipped paper-corrected (its files would replace the shipped

@@ -294,6 +294,7 @@ def run_simulate(args) -> int:
 
 def run_reproduce(args) -> int:
     from l1hsv.autopilot.config import SHIPPED, load_autopilot
+    from l1hsv.errors import ParameterError
     from l1hsv.report import ReportEntry, write_report
     from l1hsv.scenarios import BUILTIN
 
@@ -318,8 +319,13 @@ def run_reproduce(args) -> int:
                 atm = args.atmosphere or ("frozen" if label == "paper-corrected"
                                           and name == "gamma-step" else "us76")
                 stem = f"{label}-{name}" + ("-frozen" if atm == "frozen" else "")
-                result, metrics, data_files, figure_files, row = _run_one(
-                    scenario, args, autopilot, folder, stem=stem, atmosphere=atm, label=label)
+                try:
+                    result, metrics, data_files, figure_files, row = _run_one(
+                        scenario, args, autopilot, folder, stem=stem, atmosphere=atm,
+                        label=label)
+                except ParameterError as exc:   # which of the six runs refused it
+                    raise ParameterError(exc.field, f"{label} on {name}: {exc.message}") \
+                        from None
                 rows.append(row)
                 entries.append(ReportEntry(scenario, result.dataset, figures=figure_files,
                                            data_files=data_files, metrics=metrics,

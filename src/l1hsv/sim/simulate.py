@@ -514,15 +514,22 @@ def step_below(limit: float, digits: int = 3) -> float:
     return shown if shown <= limit else float(f"{(q - 1) * scale:.{digits}g}")
 
 
-def _start_check(pk: Packed, dt: float) -> float:
-    """The fastest closed-loop rate at the start [1/s]; raises when dt is too long for it."""
-    fastest = float(np.max(np.abs(np.linalg.eigvals(closed_loop_jacobian(pk)))))
+def _start_check(pk: Packed, dt: float, state_names=()) -> float:
+    """The fastest closed-loop rate at the start [1/s]; raises when dt is too long for it,
+    naming the state that dominates that mode (``state_names``: the plant's)."""
+    J = closed_loop_jacobian(pk)
+    fastest = float(np.max(np.abs(np.linalg.eigvals(J))))
     if fastest * dt > RK4_STABILITY_MARGIN:
         limit = RK4_STABILITY_MARGIN / fastest
+        lam, vr = np.linalg.eig(J)
+        k = int(np.argmax(np.abs(lam)))
+        i = int(np.argmax(np.abs(vr[:, k] * np.linalg.inv(vr)[k, :])))   # participation
+        name = (state_names[i] if i < len(state_names) else
+                _l1_state_name(pk, i) if i >= pk.nx else "")
         raise ParameterError(
             "dt", f"{dt:g} s is too long for the fastest mode of this closed loop ({fastest:.4g} "
-                  f"rad/s: RK4 needs |lambda| dt < {RK4_STABILITY_MARGIN:g}); use dt <= "
-                  f"{step_below(limit):g} s")
+                  f"rad/s" + (f", dominated by {name}" if name else "") + f": RK4 needs "
+                  f"|lambda| dt < {RK4_STABILITY_MARGIN:g}); use dt <= {step_below(limit):g} s")
     return fastest
 
 
@@ -760,7 +767,7 @@ def prepare(vehicle: Vehicle | None = None, autopilot: AutopilotConfig | str | N
     # the step check's derivative and the single-run loop are compiled per structure
     notice_compile(pk.code, (E._bound_deriv(pk.code), E.runner(pk.code)),
                    structure_label(vehicle.n_modes, autopilot))
-    fastest = _start_check(pk, dt)
+    fastest = _start_check(pk, dt, vehicle.state_names)
     # the log's spacing: whole steps, at most the run (a log_dt beyond it logs its two ends,
     # and log_dt_s said 1000 s for a 55 s run)
     log_every = int(max(1, min(round(log_dt / dt), round(t_final / dt))))
