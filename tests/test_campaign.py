@@ -375,6 +375,11 @@ def test_ctrl_c_stops_a_campaign_on_two_workers_and_a_resume_completes_it(tmp_pa
     f = tmp_path / "c.toml"
     f.write_text(_toml(d))
     out = tmp_path / "o"
+    c = campaign_from_dict(d, base_dir=tmp_path)
+    # its structures compiled first: a compile is never interrupted midway, and on a cold cache
+    # the interrupt below waited for one (2 modes in lanes) past the timeout, every time
+    short = d | {"campaign": d["campaign"] | {"t_final_s": 6.0}}     # the same structures
+    run_campaign(campaign_from_dict(short, base_dir=tmp_path), tmp_path / "warm", workers=1)
     env = {k: v for k, v in os.environ.items() if k != "PYTHONUNBUFFERED"}
     p = subprocess.Popen([sys.executable, "-m", "l1hsv", "campaign", str(f), "--out", str(out),
                           "--workers", "2", "--json"], start_new_session=True, env=env,
@@ -391,7 +396,6 @@ def test_ctrl_c_stops_a_campaign_on_two_workers_and_a_resume_completes_it(tmp_pa
     assert p.returncode == 130 and "interrupted (SIGINT)" in err, (p.returncode, err)
     done = len(RunTable(out / "runs").read()) if (out / "runs").is_dir() else 0
     assert done < 24, done
-    c = campaign_from_dict(d, base_dir=tmp_path)
     full = _rows(run_campaign(c, out, workers=2, resume=True))
     assert len(full) == 24 and not full.duplicated(["run", "controller", "scenario"]).any()
 
