@@ -165,7 +165,8 @@ def test_margins_at_a_lightly_damped_bending_mode_are_found(name, modes, loop):
     40.8 deg at 40.2 rad/s (python-control: -1.71 dB, -14.4 deg at 224 rad/s), and the printed
     gamma loop with 2 modes a delay margin of 0.0973 s, 7 % beyond the 0.0908 s at which the
     loop closed through a delay goes unstable. Measured now: equal to python-control's
-    stability_margins to 1e-10, and the delay margin between the delays (6th-order Pade) at
+    stability_margins to 1e-9 (2e-8 at worst over the shipped autopilots with 1-5
+    modes), and the delay margin between the delays (6th-order Pade) at
     which the loop is stable and unstable, 2 % either side."""
     import control
 

@@ -62,10 +62,22 @@ def test_the_standard_atmosphere_climb_is_shown_to_fail():
     # 0.26 times as dense at 34.5 km (measured)
     rho = r.log["air_density"]
     assert f"the air was {rho[-1] / rho[0]:.2g} times as dense as at the trim point" in \
-        r.message and 0.2 < rho[-1] / rho[0] < 0.3 and "(h 34.5 km against 25.9 km)" in r.message
+        r.message and 0.2 < rho[-1] / rho[0] < 0.3
+    assert "(h 34.5 km against 25.9 km in the design's air)" in r.message
     # a divergence near the trim point does not say it (an elevator delay beyond the margin)
     r = simulate(scenario="speed-step", input_delay_s={"elevator": 0.05}, t_final=60.0)
     assert r.status is Status.DIVERGED and "times as dense" not in r.message
+    # the design's air is the reference: flown in air 3 times denser than the one it was
+    # designed in (a campaign's density_scale), it says so (it had compared with the flown air)
+    from l1hsv.vehicle.atmosphere import Atmosphere
+    from l1hsv.vehicle.model import Vehicle
+
+    nominal = Vehicle.paper()
+    dense = Vehicle(nominal.params, Atmosphere("us76", density_scale=3.0))
+    r = simulate(dense, None, "speed-step", design_vehicle=nominal,
+                 input_delay_s={"elevator": 0.05}, t_final=60.0)
+    assert r.status is Status.DIVERGED and "the air was 3 times as dense" in r.message
+    assert "the air flown was 3 times the design's from the start" in r.message
 
 
 #: The stated damping margins of paper-corrected (docs/autopilot.md, "Structural filters"):

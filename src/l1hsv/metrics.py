@@ -220,8 +220,8 @@ def step_metrics(ds: Result, channel: str, t_step_s: float, *, band: float = SET
     closing = (drift * gap > 0 and abs(gap) > width
                and abs(gap) * (t[-1] - t_window) < abs(drift) * (t[-1] - t_step))
     # not slowing down: away from the command, still moving on at more than STILL_GOING of its
-    # mean rate since the event (a step at t = 0 in a 30 s run, 1.5 s windows, read "settled"
-    # with 56 % error while rising at 0.56 m/s per second, 0.77 of its mean rate)
+    # mean rate since the event (a speed step at t = 0 in a 30 s run, 1.5 s windows, read
+    # "settled" with 56 % error while rising at 0.56 m/s per second, 0.74 of its mean rate)
     rate = abs(drift) / max(t[-1] - t_window, 1e-300)
     mean_rate = abs(y_f - y0) / max(0.5 * (t_window + t[-1]) - t_step, 1e-300)
     going = (abs(gap) > width and abs(y_f - y0) > width and drift * (y_f - y0) > 0

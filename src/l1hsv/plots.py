@@ -185,18 +185,26 @@ def _metrics_text(ds, scenario) -> tuple[str, float]:
         v = m.get(key)
         return "n/a" if v is None or not math.isfinite(v) else f"{v:.3g} %"
 
+    import textwrap
+
     to_cmd, own = m.get("settling_time_to_command_s"), m.get("settling_time_s")
+    at = math.nan
     if m.get("reaches_command") and to_cmd is not None and math.isfinite(to_cmd):
         settle, at = f"settles to the command in {to_cmd:.3g} s", m["t_step_s"] + to_cmd
     elif own is not None and math.isfinite(own):
-        settle, at = (f"does not reach the command (settles on its own final value in "
-                      f"{own:.3g} s)"), math.nan
+        settle = (f"does not reach the command (settles on its own final value in "
+                  f"{own:.3g} s)")
+    elif m.get("status") == "diverged":      # (a run that diverged before its event included)
+        settle = "no metrics: the run diverged"
+    elif m.get("reason"):                    # a doublet, a run cut short, still moving: why
+        settle = "no settling time: " + textwrap.shorten(m["reason"], 140, placeholder=" ...")
     else:
-        settle, at = "does not reach the command (nor settle)", math.nan
-    band = 100 * SETTLING_BAND
-    return (f"{scenario.primary} after {m['t_step_s']:g} s: {settle} ({band:g} % band), "
-            f"overshoot {pct('overshoot_pct')}, steady-state error "
-            f"{pct('steady_state_error_pct')}"), at
+        settle = "does not reach the command (nor settle)"
+    head = f"{scenario.primary} after {m['t_step_s']:g} s: {settle}"
+    if not (math.isfinite(at) or (own is not None and math.isfinite(own))):
+        return head, at           # nothing measured: the reason alone, no n/a figures
+    return (f"{head} ({100 * SETTLING_BAND:g} % band), overshoot {pct('overshoot_pct')}, "
+            f"steady-state error {pct('steady_state_error_pct')}"), at
 
 
 def plot_scenario(ds: xr.Dataset, scenario: Scenario, out_dir, *, stem: str | None = None,

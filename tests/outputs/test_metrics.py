@@ -281,8 +281,9 @@ def test_a_response_still_closing_on_the_command_has_no_settling_time(slow, t_en
 def test_a_response_not_slowing_down_away_from_the_command_has_not_settled(tau, settles):
     """A speed step at t = 0 answered with tau 60 s and cut at 30 s: its 1.5 s final window
     holds a trend well inside the drift rule, and the gap (61 % of the step) would take longer
-    to close than the run had: it read "settled on its own final value", 56 % short, while
-    rising at 0.77 of its mean rate since the step. The same step with tau 5 s settles."""
+    to close than the run had: it read "settled on its own final value" while rising at 0.77 of
+    its mean rate since the step (the simulated run that showed it: 56 % short, 0.74). The same
+    step with tau 5 s settles."""
     from l1hsv.metrics import STILL_GOING
 
     t = np.arange(0.0, 30.0 + DT / 2, DT)

@@ -230,6 +230,17 @@ def test_a_figure_gives_the_primary_response_s_metrics_and_marks_its_settling():
     # a run that ends before its event has no metrics
     d = figure_data(l1hsv.simulate(scenario=g, t_final=10.0).dataset, g)
     assert d.metrics_text == "" and math.isnan(d.settled_at_s)
+    # nor has a doublet, nor a run that diverged: said as such (both had read "does not reach
+    # the command (nor settle)", a diverged one "after 50 s" for a run that ended at 2.7 s)
+    from l1hsv.scenarios import Doublet
+
+    dbl = Scenario("dbl", g.start, {"gamma": Doublet(20.0, math.radians(1.0), 2.0)},
+                   t_final_s=40.0)
+    d = figure_data(l1hsv.simulate(scenario=dbl, autopilot="baseline").dataset, dbl)
+    assert d.metrics_text.startswith("gamma after 20 s: no settling time: ") and \
+        "no net step to measure" in d.metrics_text and "n/a" not in d.metrics_text
+    d = figure_data(l1hsv.simulate(scenario=g, autopilot="mrac").dataset, g)
+    assert d.metrics_text == "gamma after 50 s: no metrics: the run diverged"
 
 
 def test_a_report_of_a_run_ending_before_its_event_gives_the_event_s_time(tmp_path):

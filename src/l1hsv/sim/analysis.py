@@ -247,7 +247,8 @@ _W = np.logspace(-4, 3.5, 6000)
 #: (a bending mode damped 1e-4 is 0.02 rad/s wide at 224 rad/s, where _W is 0.65 rad/s apart:
 #: the printed pitch loop's crossings there had been missed, its margins read 4.1 dB and 40.8
 #: deg, 224 rad/s giving -1.7 dB and -14.4 deg)
-_PEAK_POINTS, _PEAK_SPAN = 81, 10.0
+_PEAK_POINTS, _PEAK_SPAN = 80, 10.0        # (even: w0 itself, singular for a pole on the axis,
+#                                             is never a point)
 
 
 def _grid(A, B, C, D) -> np.ndarray:

@@ -523,8 +523,11 @@ def _start_check(pk: Packed, dt: float, state_names=()) -> float:
         limit = RK4_STABILITY_MARGIN / fastest
         lam, vr = np.linalg.eig(J)
         k = int(np.argmax(np.abs(lam)))
-        i = int(np.argmax(np.abs(vr[:, k] * np.linalg.inv(vr)[k, :])))   # participation
-        name = (state_names[i] if i < len(state_names) else
+        try:
+            i = int(np.argmax(np.abs(vr[:, k] * np.linalg.inv(vr)[k, :])))   # participation
+        except np.linalg.LinAlgError:       # a defective matrix: the mode named by no state
+            i = -1
+        name = ("" if i < 0 else state_names[i] if i < len(state_names) else
                 _l1_state_name(pk, i) if i >= pk.nx else "")
         raise ParameterError(
             "dt", f"{dt:g} s is too long for the fastest mode of this closed loop ({fastest:.4g} "
@@ -838,7 +841,8 @@ def finish(prep: Prepared, raw, wall: float) -> SimResult:
     if res.status is Status.DIVERGED:
         res.last_state = dict(zip(names, (float(v) for v in Z[n_logged - 1, :len(names)]),
                                   strict=True))
-        res.message += _far_from_design(variables, res.last_state, float(op.x[names.index("h")]))
+        res.message += _far_from_design(variables, res.last_state, float(op.x[names.index("h")]),
+                                        design_vehicle or vehicle)
     if res.t_stiff_s is not None and res.status is Status.DIVERGED:
         # the largest rate met includes the blow-up itself: it says nothing of a safe step
         res.message += (f"; from t = {res.t_stiff_s:.4g} s the adaptive laws reached a rate "
@@ -939,20 +943,29 @@ _REFERENCE = {"gamma": ("gamma", "gamma", "gamma_cmd", 2),
 FAR_DENSITY_FACTOR = 2.0
 
 
-def _far_from_design(variables, last_state, h_trim_m: float) -> str:
+def _far_from_design(variables, last_state, h_trim_m: float, designed_on) -> str:
     """A sentence for a diverged run flown into air far from its design point's (the paper's
-    climb in the standard atmosphere: 0.26 times the trim density by 34.5 km), else ""."""
+    climb in the standard atmosphere: 0.26 times the trim density by 34.5 km), else "". The
+    design point's air is ``designed_on``'s (the design vehicle's, in a robustness run whose
+    flown air is scaled) at the trim altitude."""
+    from l1hsv.vehicle.atmosphere import density_and_sound_speed
+
     rho = variables["air_density"][0]
     ok = np.isfinite(rho)
-    if np.count_nonzero(ok) < 2:
+    if not np.any(ok):
         return ""
-    rho0, rho1 = float(rho[ok][0]), float(rho[ok][-1])
+    rho0 = float(density_and_sound_speed(h_trim_m, designed_on.packed[1])[0])
+    rho1 = float(rho[ok][-1])
     if not (rho0 > 0 and rho1 > 0) or 1 / FAR_DENSITY_FACTOR <= rho1 / rho0 <= FAR_DENSITY_FACTOR:
         return ""
+    start = float(rho[ok][0]) / rho0
+    why = ("the frozen atmosphere holds the air at the trim point's"
+           if 1 / FAR_DENSITY_FACTOR <= start <= FAR_DENSITY_FACTOR else
+           f"the air flown was {start:.2g} times the design's from the start")
     return (f"; by then the air was {rho1 / rho0:.2g} times as dense as at the trim point the "
             f"loops were designed at (h {last_state['h'] / 1e3:.3g} km against "
-            f"{h_trim_m / 1e3:.3g} km): a design for one flight condition flown far from it "
-            f"(the frozen atmosphere holds the air at the trim point's)")
+            f"{h_trim_m / 1e3:.3g} km in the design's air): a design for one flight condition "
+            f"flown far from it ({why})")
 
 
 def _reference(autopilot, gains, op, scenario, AUX, regular, log_dt) -> dict:
