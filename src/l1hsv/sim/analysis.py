@@ -291,6 +291,7 @@ def _margins(loop, A, B, C, D) -> LoopMargins:
     W, L = grid[ok], L[ok]
     mag = np.abs(L)
     ph = np.unwrap(np.angle(L))
+
     def loop_at(w: float) -> complex:
         s_ = complex((C @ np.linalg.solve(1j * w * eye - A, B))[0, 0]) + (D + 1.0)
         return (1.0 - s_) / s_
