@@ -134,12 +134,14 @@ class FigureData:
 
 def figure_data(ds: xr.Dataset, scenario: Scenario,
                 zoom: tuple[float, float] | None = None,
-                autopilot: str | None = None) -> FigureData:
+                autopilot: str | None = None, metrics: dict | None = None) -> FigureData:
     """The :class:`FigureData` of a result ``ds`` of ``scenario``. ``zoom`` is the zoom panel's
     time window [s] (default :func:`zoom_window` after the scenario's event, or after the run's
     start when the event is not inside the run); ``autopilot``: its name, shown with the law,
     the modes and the atmosphere the result records (side by side, the printed and the
-    corrected autopilot's figures had differed only in their file names)."""
+    corrected autopilot's figures had differed only in their file names); ``metrics``: the
+    run's :func:`~l1hsv.metrics.scenario_metrics` when the caller has them (computed here
+    otherwise; ``{}``: none)."""
     if "time" not in ds.coords:
         raise ParameterError("ds.time", "the result has no 'time' coordinate")
     t = np.asarray(ds["time"].values, float)
@@ -161,7 +163,7 @@ def figure_data(ds: xr.Dataset, scenario: Scenario,
         f"{a['n_modes']} mode(s)" if "n_modes" in a else "",
         f"atmosphere {str(a['atmosphere']).split('(')[0].strip()}" if "atmosphere" in a
         else "") if x)
-    text, settled_at = _metrics_text(ds, scenario)
+    text, settled_at = _metrics_text(ds, scenario, metrics)
     return FigureData(
         flown_by=flown, metrics_text=text, settled_at_s=settled_at,
         primary_var=CHANNEL_VARS[scenario.primary][0],
@@ -172,13 +174,16 @@ def figure_data(ds: xr.Dataset, scenario: Scenario,
         zoom_s=(float(zoom[0]), float(zoom[1])))
 
 
-def _metrics_text(ds, scenario) -> tuple[str, float]:
-    """The primary response's metrics as one line (the words of ``l1hsv simulate``'s line),
-    and the time [s] it settles to the command (NaN if it does not); ("", NaN) when the run
-    has no metrics (its command does not move inside it)."""
-    try:
-        m = scenario_metrics(ds, scenario)
-    except L1HSVError:
+def _metrics_text(ds, scenario, m=None) -> tuple[str, float]:
+    """The primary response's metrics ``m`` (computed if None) as one line (the words of
+    ``l1hsv simulate``'s line), and the time [s] it settles to the command (NaN if it does
+    not); ("", NaN) when the run has no metrics (its command does not move inside it)."""
+    if m is None:
+        try:
+            m = scenario_metrics(ds, scenario)
+        except L1HSVError:
+            m = {}
+    if not m:
         return "", math.nan
 
     def pct(key):

@@ -116,18 +116,20 @@ def _run_one(scenario, args, autopilot, folder, stem=None, atmosphere=None, labe
         result.log.attrs["message"] = result.message
     # the files and the metrics from the result's log; the labelled dataset (xarray, pandas)
     # is built only for the figures or the report
+    log = result.log
+    metrics = scenario_metrics(result, scenario) if _has_event(scenario, log) else {}
     data_files = save_dataset(result, folder.stage, stem, csv=args.csv)
     figure_files = []
     if not args.no_figures:
         from l1hsv.plots import figure_data, render  # matplotlib only inside render
 
+        # the metrics above, computed once (none: the figure finds why, e.g. a divergence
+        # before the event)
         figure_files = render(figure_data(result.dataset, scenario,
-                                          autopilot=label or args.autopilot or "paper-l1"),
-                              folder.stage, stem=stem)
+                                          autopilot=label or args.autopilot or "paper-l1",
+                                          metrics=metrics or None), folder.stage, stem=stem)
     data_files = [folder.final(f) for f in data_files]
     figure_files = [folder.final(f) for f in figure_files]
-    log = result.log
-    metrics = scenario_metrics(result, scenario) if _has_event(scenario, log) else {}
     row = {
         "name": scenario.name, "stem": stem, "status": str(result.status),
         "cause": None if result.cause is None else str(result.cause),
