@@ -1084,22 +1084,20 @@ def rerun(attrs: dict) -> SimResult:
 def _controller_state_names(pk: Packed) -> list[tuple[str, str | None, str]]:
     """Each controller state's name, long name (None for a state the log does not hold: the
     predictors' ``x_hat`` and the filters' ``x_filter``) and unit, by its index in the
-    controller's part of the closed-loop state: the loops' laws (``<loop>_<part>``, numbered
-    from 1 where a part has several), the structural filter (``filter_<state>``)."""
-    n = pk.z0.size - pk.nx
-    names = [(f"controller state {j}", None, "1") for j in range(n)]
-    for loop, (a, b) in pk.cascade.slices.items():
-        parts = pk.cascade.laws[loop].split_state(np.arange(a, b, dtype=float)[None, :])
-        for key, part in parts.items():
-            cols = np.asarray(part).reshape(-1).astype(int)      # one row: its columns
-            for i, j in enumerate(cols):
-                name = f"{loop}_{key}" if cols.size == 1 else f"{loop}_{key}{i + 1}"
-                logged = key not in ("x_hat", "x_filter")
-                names[j] = (name, f"{loop} loop {key}" if logged else None, "1")
-    sf = pk.cascade.sensor_filter
-    a = pk.cascade.filter_slice[0]
-    for i, (state, unit) in enumerate(zip(sf.state_names(), sf.state_units(), strict=True)):
-        names[a + i] = (f"filter_{state}", f"structural filter state {state}", unit)
+    controller's part of the closed-loop state: the cascade's own names
+    (:meth:`~l1hsv.autopilot.cascade.PackedCascade.state_names`, ``<loop>.<part>`` and
+    ``filter.<state>``) with the dot written ``_`` (``pitch_theta_hat1``, ``filter_q_1_s1``)."""
+    units = iter(pk.cascade.sensor_filter.state_units())
+    names = []
+    for dotted in pk.cascade.state_names():
+        owner, part = dotted.split(".", 1)
+        name = f"{owner}_{part}"
+        if owner == "filter":
+            names.append((name, f"structural filter state {part}", next(units)))
+            continue
+        key = part.rstrip("0123456789")           # theta_hat1 -> theta_hat
+        logged = key not in ("x_hat", "x_filter")
+        names.append((name, f"{owner} loop {key}" if logged else None, "1"))
     return names
 
 
