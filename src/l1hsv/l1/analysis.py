@@ -167,10 +167,13 @@ def _as_abcd(sys):
 MAX_L1_STEPS = 10**8
 
 
-def l1_norm(sys, rtol: float = 1e-6, atol: float = 1e-14, max_refinements: int = 8) -> L1NormResult:
+def l1_norm(sys, rtol: float = 1e-6, atol: float = 0.0, max_refinements: int = 8) -> L1NormResult:
     """L1 (induced L_inf) norm of a stable LTI system.
 
-    ``sys`` is a ``control`` LTI object or an ``(A, B, C, D)`` tuple. Raises
+    ``sys`` is a ``control`` LTI object or an ``(A, B, C, D)`` tuple. Each channel's integral
+    is cut where its tail bound falls below ``rtol`` of it, or below ``atol`` if larger (0 by
+    default: relative accuracy at any scale; a floor of 1e-14 had cut a gain of 1e-13 at 2 %
+    short). Raises
     :class:`~l1hsv.errors.DesignError` (field ``sys``) if A is not Hurwitz, or if it is too
     stiff for the integration (more than :data:`MAX_L1_STEPS` steps on the first level).
     """
@@ -295,8 +298,13 @@ OMEGA_POINTS = 17
 
 def omega_conditions(design: L1Design, points: int = OMEGA_POINTS) -> list[StabilityCondition]:
     """:func:`stability_condition` at ``points`` input gains spread evenly over the design's
-    ``omega_bounds`` (its ends included), and at omega = 1 if it lies inside."""
+    ``omega_bounds`` (its ends included), and at omega = 1 if it lies inside. ``points`` is a
+    whole number >= 2 (the set's two ends at least; 0 had given omega = 1 alone, outside any
+    set that excludes it)."""
     lo, hi = _design(design).omega_bounds
+    if isinstance(points, bool) or not isinstance(points, int | np.integer) or points < 2:
+        raise DesignError("points", f"must be a whole number >= 2 (the set's ends at least), "
+                                    f"got {points!r}")
     grid = np.linspace(lo, hi, points)
     if lo < 1.0 < hi:
         grid = np.unique(np.append(grid, 1.0))
@@ -593,19 +601,22 @@ def design_check(design: L1Design, L2: float | None = None, r_max: float | None 
             f"C(0) = {c0:.6g} != 1: D(s) has no integrator, against Section III's requirement "
             "C(0) = 1; the reference system has a steady-state error to constant inputs"
         )
+    # the nominal value, at omega = 1 (the paper's F(s) = 1), reported for reference
     cond = stability_condition(design)
-    if not cond.satisfied:
+    lo, hi = design.omega_bounds
+    if not cond.satisfied and lo <= 1.0 <= hi:
         warnings.append(f"L1 condition fails: ||G||_L1 * L = {cond.value:.4g} >= 1")
-    # the condition must hold for every input gain of the set [omega_l, omega_h], not at the
-    # nominal one alone (a design failing at omega_l had passed --strict): the worst of a grid
+    # the condition must hold for every input gain of the set [omega_l, omega_h] (omega = 1
+    # among them when it lies inside), not at the nominal one alone (a design failing at
+    # omega_l had passed --strict), and only there (a set excluding 1 had been judged at 1 too)
     over = omega_conditions(design)
     worst_w = max(over, key=lambda c: c.value)
-    holds = cond.satisfied and all(c.satisfied for c in over)
+    holds = all(c.satisfied for c in over)
     if not worst_w.satisfied:
         warnings.append(f"L1 condition fails at omega = {worst_w.omega:.4g} (the worst of "
                         f"{len(over)} points of omega_bounds {design.omega_bounds}): lambda = "
                         f"{worst_w.value:.4g}")
-    lam_max = max(cond.value, worst_w.value)
+    lam_max = worst_w.value
     nominal = time_delay_margin(design)
     worst = nominal
     vertices = []
@@ -624,7 +635,10 @@ def design_check(design: L1Design, L2: float | None = None, r_max: float | None 
     bounds = None
     if L2 is not None and not holds:
         warnings.append("bounds of (7) not computed: they hold only under the L1 condition")
-    if L2 is not None and holds:
+    if L2 is not None and holds and not lo <= 1.0 <= hi:
+        warnings.append(f"bounds of (7) not computed: they are taken at F = 1, outside "
+                        f"omega_bounds {design.omega_bounds}")
+    elif L2 is not None and holds:
         pb = performance_bounds(design, L2, r_max, x0, gamma_margin)
         bounds = pb.to_dict()
         if not pb.sigma_bound_ok:
@@ -686,11 +700,11 @@ def reference_response(design: L1Design, r: np.ndarray, dt: float,
     from rest): the ideal closed loop x(s) = H(s) C(s) k_g r(s) (the uncertainty cancelled, the
     promise of the L1 architecture), its output c^T x at the samples; the reference held over
     each sample interval (zero-order hold, exact for the discretised system)."""
-    r = np.ascontiguousarray(r, dtype=float)
+    omega = _omega(_design(design), omega)      # C(s) unstable at omega had given garbage
+    r = np.ascontiguousarray(real_array(r, "r", "a finite 1-D array of samples"))
     if r.ndim != 1 or not np.all(np.isfinite(r)):
         raise DesignError("r", "must be a finite 1-D array of samples")
-    if not (math.isfinite(dt) and dt > 0):
-        raise DesignError("dt", f"must be a positive sample interval, got {dt!r}")
+    dt = _number(dt, "dt", 0.0, strict=True)
     a, b, c, d = design.HCkg_ss(omega)
     n = a.shape[0]
     m = np.zeros((n + 1, n + 1))

@@ -340,8 +340,11 @@ def l1_step(x_l1, x, r, p, dt):
     """One RK4 step of the controller alone, measurement ``x`` and ``r`` held over the step.
 
     State in, state out: returns (new x_l1, u at the start of the step, clip count). This is the
-    form for a controller run at a fixed sample rate against a measured plant.
+    form for a controller run at a fixed sample rate against a measured plant. ``dt`` must be
+    finite and > 0 (nan had given a state of nan, a negative one a step back in time).
     """
+    if not (dt > 0.0 and dt < np.inf):
+        raise DesignError("dt", "the step must be a finite number of seconds > 0")
     m = x_l1.shape[0]
     k1 = np.empty(m)
     k2 = np.empty(m)

@@ -32,12 +32,20 @@ import scipy.linalg
 from l1hsv._numba import njit
 from l1hsv.errors import DesignError
 from l1hsv.l1 import layout as L
+from l1hsv.l1._checks import number, real_array
 from l1hsv.l1.core import check_sizes, l1_control_at, l1_deriv_into, l1_sizes, law_sample_at
 from l1hsv.l1.design import L1Design, _real, _vector
 
 
 def zoh_matrices(am: np.ndarray, ts: float) -> tuple[np.ndarray, np.ndarray]:
-    """(e^{A_m T_s}, Phi(T_s) = int_0^{T_s} e^{A_m tau} d tau) from one block exponential."""
+    """(e^{A_m T_s}, Phi(T_s) = int_0^{T_s} e^{A_m tau} d tau) from one block exponential.
+    ``am`` a square matrix of finite real numbers, ``ts`` > 0 (a string had raised an
+    AttributeError from inside, ``ts`` = nan had given matrices of nan)."""
+    am = np.atleast_2d(real_array(am, "am", "a square matrix of finite real numbers"))
+    if am.ndim != 2 or am.shape[0] != am.shape[1] or not np.all(np.isfinite(am)):
+        raise DesignError("am", f"must be a square matrix of finite real numbers, got shape "
+                                f"{am.shape}")
+    ts = number(ts, "ts", 0.0, strict=True)
     n = am.shape[0]
     m = np.zeros((2 * n, 2 * n))
     m[:n, :n] = am
@@ -82,8 +90,10 @@ class PiecewiseConstantLaw:
         except np.linalg.LinAlgError:                # Phi(Ts) singular: Ts = 5e-324
             gain = None
         if gain is None or not np.all(np.isfinite(gain)):    # Ts = 1e-310: beyond any double
+            # (Ts = 1e300 overflows A_m Ts instead: it had been called too short as well)
+            why = "too short" if ts < 1.0 else "so long that A_m Ts overflows"
             raise DesignError("Ts", f"the sampling period {ts:g} s gives no finite gain K = "
-                                    f"-Phi(Ts)^-1 e^(A_m Ts): too short for double precision")
+                                    f"-Phi(Ts)^-1 e^(A_m Ts): {why} for double precision")
         if not np.any(gain):       # e^(A_m Ts) = 0: a law that never adapts (Ts = 1e6 s)
             raise DesignError("Ts", f"the sampling period {ts:g} s is so long that e^(A_m Ts) "
                                     f"is 0 in double precision: the gain K is zero and the law "
@@ -164,6 +174,9 @@ def pc_deriv_into(x_pc, x, r, p, out):
 def pc_sample(x_pc, x, p):
     """The sampling update: state in, state out, [sigma_m; sigma_um] = K (x_hat - x)."""
     check_sizes(x_pc, x, p)
+    if p[L.LAW] != L.LAW_PIECEWISE:      # L1Design.pack() has no gain K: read past its end
+        raise DesignError("p", "pc_sample needs a piecewise law's packed design "
+                               "(PiecewiseConstantLaw.pack()); this one has no sampling gain")
     n, nd, nth = l1_sizes(p)
     new = x_pc.copy()
     law_sample_at(new, 0, p, x, n, nd, nth)

@@ -166,13 +166,16 @@ def _measure(value) -> np.ndarray:
     return m
 
 
-def _called(func, args: tuple, name: str, call: str):
+def _called(func, args: tuple, name: str, call: str, when: str = ""):
     """``func(*args)``, its own exception named (a user's function: the first call, made here,
-    shows that it runs before the compiled loop does)."""
+    shows that it runs before the compiled loop does; with ``when``, the run itself, where a
+    plain-Python function's error, or a compiled one's own ``raise``, had escaped untyped)."""
     try:
         return func(*args)
+    except DesignError:
+        raise
     except Exception as exc:       # the user's code or numba's typing of it
-        raise DesignError(name, f"{call} raised {type(exc).__name__}: "
+        raise DesignError(name, f"{call} raised {type(exc).__name__}{when}: "
                                 f"{' '.join(str(exc).split())[:300]}") from exc
 
 
@@ -191,9 +194,13 @@ def _check_rhs(rhs, x0: np.ndarray) -> None:
 
 
 def _sample_reference(r, t_half):
+    if callable(r):       # the user's own error named with the time it happened (it had escaped)
+        raw = [_called(r, (t,), "r", f"r({t:.9g})") for t in t_half]
+    else:
+        raw = None
     try:
-        if callable(r):
-            vals = np.array([float(r(t)) for t in t_half])
+        if raw is not None:
+            vals = np.array([float(v) for v in raw])
         elif isinstance(r, bool | str):
             raise TypeError
         else:
@@ -282,7 +289,8 @@ def simulate(controller, plant, t_final: float, dt: float, x0, r=0.0, measure=No
     else:
         xc0 = design.initial_state(xm0)
     run = _run if isinstance(rhs, CPUDispatcher) else _run.py_func
-    xp, xc, u, clips, ok = run(rhs, cderiv, cpost, post_arg, x0, xc0, p, cm, rs, dt, nsteps)
+    xp, xc, u, clips, ok = _called(run, (rhs, cderiv, cpost, post_arg, x0, xc0, p, cm, rs, dt,
+                                         nsteps), "plant", "rhs(t, x, u)", " during the run")
     m = xp.shape[0]
     t = dt * np.arange(m)
     xm = xp @ cm.T
@@ -354,5 +362,5 @@ def simulate_reference_system(design: L1Design, f, omega: float, t_final: float,
     args = (f, np.array(design.Am), np.array(design.b), float(omega), design.k_g, a_d, b_d,
             c_d, design.k, x0, rs, dt, nsteps)
     run = _run_reference if isinstance(f, CPUDispatcher) else _run_reference.py_func
-    x, u = run(*args)
+    x, u = _called(run, args, "f", "f(t, x)", " during the run")
     return dt * np.arange(nsteps + 1), x, u
