@@ -169,9 +169,20 @@ def test_a_refused_delay_names_the_value_that_is_too_short():
     (the mean was, 0.004 s, which is allowed)."""
     d = _with(dispersions__delay_elevator_s={"distribution": "normal", "mean": 0.004,
                                              "sigma": 0.001, "truncate": [0.001, 0.006]})
-    with pytest.raises(ParameterError, match=r"can draw 0\.001 s") as exc:
+    with pytest.raises(ParameterError, match=r"can draw delays from 0\.001 to 0\.002 s") as exc:
         campaign_from_dict(d)
     assert exc.value.field == "dispersions.delay_elevator_s.truncate"
+    # a range from 0 (allowed) to above dt: the short delays between are what is refused (it
+    # had said "can draw 0 s"; and "-inf s" for an untruncated normal, which is cut at 0)
+    for spec, key in (({"distribution": "uniform", "low": 0.0, "high": 0.006}, "low"),
+                      ({"distribution": "normal", "mean": 0.004, "sigma": 0.001}, "truncate")):
+        with pytest.raises(ParameterError, match=r"can draw delays from 0 to 0\.002 s") as exc:
+            campaign_from_dict(_with(dispersions__delay_elevator_s=spec))
+        assert exc.value.field == f"dispersions.delay_elevator_s.{key}"
+    with pytest.raises(ParameterError, match=r"a number > 0 \(the standard deviation\)") as exc:
+        campaign_from_dict(_with(dispersions__noise_q_rad_s={      # it said ">= 0", got 0
+            "distribution": "normal", "mean": 1e-4, "sigma": 0.0}))
+    assert exc.value.field == "dispersions.noise_q_rad_s.sigma"
     with pytest.raises(ParameterError, match="known: sigma, mean, truncate"):
         campaign_from_dict(_with(dispersions__EI={"distribution": "normal", "sigma": 0.1,
                                                  "spread": 2.0}))
@@ -227,7 +238,10 @@ def _rows(table):
 
 def test_failures_are_rows_and_workers_do_not_change_the_table(tmp_path):
     c = campaign_from_dict(BASE)
-    one = _rows(run_campaign(c, tmp_path / "one", workers=1))
+    full = run_campaign(c, tmp_path / "one", workers=1).read()
+    # the loops' thread overlaps the metrics: the share of the rest had come out negative
+    assert (full["wall_s"] >= full["loop_s"]).all() and (full["loop_s"] > 0).all()
+    one = _rows(RunTable(tmp_path / "one" / "runs"))
     two = _rows(run_campaign(c, tmp_path / "two", workers=2))
     assert len(one) == 6 and one.equals(two)
     st = dict(zip(zip(one["run"], one["controller"], strict=True), one["status"], strict=True))
@@ -982,3 +996,86 @@ def test_a_histogram_of_nearly_equal_values_reads_as_them(tmp_path, monkeypatch,
         assert sum(b.get_height() > 0 for b in ax.patches) == 1
     else:
         assert width < 1.2 * np.ptp(values)          # the bins span the values (and margins)
+
+
+def test_a_failure_before_any_row_leaves_no_record_in_ones_own_folder(tmp_path, monkeypatch):
+    """The record of the campaign (campaign.json) had stayed in a folder that was there before
+    the failure: the next campaign there was refused as 'another campaign's table'."""
+    import l1hsv.studies.campaign as C
+
+    c = campaign_from_dict(BASE | {"campaign": BASE["campaign"] | {"runs": 1,
+                                                                   "controllers": ["baseline"]}})
+
+    def fail(*args):
+        raise RuntimeError("stop")
+
+    (tmp_path / "mine").mkdir()
+    with monkeypatch.context() as m:
+        m.setattr(C, "_task", fail)
+        with pytest.raises(RuntimeError):
+            run_campaign(c, tmp_path / "mine", workers=1)
+    assert (tmp_path / "mine").is_dir() and not any((tmp_path / "mine").iterdir())
+    other = campaign_from_dict(BASE | {"campaign": BASE["campaign"] | {
+        "runs": 1, "controllers": ["baseline"], "seed": 12}})
+    run_campaign(other, tmp_path / "mine", workers=1)        # refused before
+    assert RunTable(tmp_path / "mine" / "runs").read()["run"].tolist() == [0]
+
+
+def test_rows_without_their_record_are_not_resumed(tmp_path):
+    c = campaign_from_dict(BASE | {"campaign": BASE["campaign"] | {
+        "runs": 1, "controllers": ["baseline"]}})
+    run_campaign(c, tmp_path / "o", workers=1)
+    (tmp_path / "o" / "campaign.json").unlink()
+    other = campaign_from_dict(BASE | {"campaign": BASE["campaign"] | {
+        "runs": 2, "controllers": ["baseline"], "seed": 12}})
+    with pytest.raises(ParameterError, match="nothing tells which campaign") as e:
+        run_campaign(other, tmp_path / "o", workers=1, resume=True)
+    assert e.value.field == "out_dir"          # they had been resumed as seed 12's
+    assert RunTable(tmp_path / "o" / "runs").read()["run"].tolist() == [0]
+
+
+@pytest.mark.parametrize("only", [[1.5], ["1"], 2, "1", [True], [-1]])
+def test_only_takes_a_list_of_whole_draw_numbers(tmp_path, only):
+    with pytest.raises(ParameterError) as e:          # had raised from inside numpy, or flown
+        run_campaign(campaign_from_dict(BASE), tmp_path / "o", only=only)   # True as draw 1
+    assert e.value.field == "only" and not (tmp_path / "o").exists()
+
+
+@pytest.mark.parametrize("key, value", [("modes", 3), ("dt_s", 0.001),
+                                        ("atmosphere", "frozen"), ("t_final_s", 90.0)])
+def test_a_delay_margin_file_refuses_the_monte_carlo_keys(key, value):
+    data = {"campaign": {"name": "dm", key: value},
+            "delay_margin": {"controllers": ["baseline"], "scenario": "gamma-step",
+                             "gammas": [3e4]}}
+    with pytest.raises(ParameterError, match=f"delay_margin.{key}") as e:
+        campaign_from_dict(data)                 # accepted and ignored: us76 for "frozen"
+    assert e.value.field == f"campaign.{key}"
+
+
+@pytest.mark.parametrize("quantity", ["d", "CD_alpha", "CD_delta"])
+def test_a_factor_on_a_quantity_of_nominal_zero_is_refused(quantity):
+    from l1hsv.vehicle.params import paper_params
+
+    assert getattr(paper_params(1), quantity) == 0.0
+    data = _with(dispersions__x=None)
+    data["dispersions"] = {quantity: {"distribution": "fixed", "value": 50.0}}
+    with pytest.raises(ParameterError, match="nominal value is 0") as e:
+        campaign_from_dict(data)               # accepted, and 50 x 0 had changed nothing
+    assert e.value.field == f"dispersions.{quantity}"
+
+
+def test_a_dispersion_built_in_python_checks_its_name_and_truncation():
+    import dataclasses
+
+    from l1hsv.studies.campaign import Dispersion
+
+    for kw, field in (({"quantity": "nope"}, "dispersions.nope"),
+                      ({"truncate": (0.7, "a")}, "dispersions.EI.truncate"),
+                      ({"truncate": (0.7,)}, "dispersions.EI.truncate")):
+        args = {"quantity": "EI", "distribution": "normal", "params": (("sigma", 0.1),)} | kw
+        with pytest.raises(ParameterError) as e:      # a bare TypeError or ValueError before
+            Dispersion(**args)
+        assert e.value.field == field
+    choice = Dispersion("n_modes", "choice", (("values", [1, 2]), ("weights", [1, 3])))
+    again = dataclasses.replace(choice)          # it had refused its own tuple of values
+    assert again == choice and again.params == (("values", (1, 2)), ("weights", (1, 3)))

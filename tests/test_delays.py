@@ -286,6 +286,7 @@ def test_a_delay_margin_campaign_runs_from_its_file(tmp_path, capsys):
     assert main(["campaign", str(f), "--out", str(out), "--workers", "1", "--json"]) == 0
     res = json.loads(capsys.readouterr().out)
     assert res["runs"] == 0 and res["delay_margin"]["points"] == 1      # no adaptation: once
+    assert res["table"] is None and not (out / "runs").exists()   # had named a folder not made
     m = res["delay_margin"]["margins_s"][0]
     assert m["controller"] == "baseline" and m["gamma"] is None
     assert 0.0165 < m["margin_s"] < 0.0177                     # 17.62 ms to 1 ms, from below
@@ -360,3 +361,18 @@ def test_a_point_whose_runs_cannot_be_flown_says_why(tmp_path, capsys):
     assert "dt: 0.01 s is too long" in m["message"]
     text = (out / "report.md").read_text()
     assert "Runs that could not be flown" in text and "dt: 0.01 s is too long" in text
+
+
+def test_a_delay_margin_step_no_run_can_fly_is_refused_at_load():
+    from l1hsv.studies import campaign_from_dict
+
+    with pytest.raises(ParameterError, match="no run of 'paper-corrected'") as exc:
+        campaign_from_dict({"campaign": {"name": "x"}, "delay_margin": {
+            "controllers": ["paper-corrected"], "scenario": "gamma-step", "gammas": [1e3],
+            "dt_s": 0.02}})                  # had been flown to margins of 0 s, bracket [0, 0]
+    assert exc.value.field == "delay_margin.dt_s"
+    with pytest.raises(ParameterError, match="twice") as exc:
+        campaign_from_dict({"campaign": {"name": "x"}, "delay_margin": {
+            "controllers": ["baseline"], "scenario": "gamma-step", "gammas": [1e3],
+            "channels": ["thrust", "thrust"]}})
+    assert exc.value.field == "delay_margin.channels"

@@ -105,8 +105,10 @@ def run(args) -> int:
     except ParameterError as exc:            # a report that cannot be written names --out
         raise _as_option(exc) from None
     ok = int(df["status"].isin(["ok", "stiff"]).sum())
+    # a delay-margin study alone has no Monte Carlo table (it had named a folder never made)
+    mc_table = str(table.folder) if camp.runs else None
     result = {"runs": len(df), "ok": ok, "failed": int(len(df) - ok),
-              "table": str(table.folder), "report": str(report)}
+              "table": mc_table, "report": str(report)}
     if dm is not None:
         result["delay_margin"] = {"table": str(out / "delay_margin"), "points": len(dm),
                                   "margins_s": [
@@ -126,8 +128,9 @@ def run(args) -> int:
     if args.json:
         _common.print_json(result)
     else:
-        print(f"{result['runs']} runs, {ok} ok, {result['failed']} failed; table "
-              f"{result['table']}, report {result['report']}")
+        where = f"table {mc_table}, " if mc_table else ""
+        print(f"{result['runs']} runs, {ok} ok, {result['failed']} failed; {where}report "
+              f"{result['report']}")
         if dm is not None:
             print(f"delay margin: {len(dm)} points, table {out / 'delay_margin'}")
     return 0

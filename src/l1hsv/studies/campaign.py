@@ -22,8 +22,9 @@ A campaign file (TOML)::
 
 A dispersion is a positive factor on the quantity's nominal value: a vehicle parameter
 (:func:`l1hsv.vehicle.params.parameter_names`: the aerodynamic and mass properties, ``EI``,
-``damping``, ...), the servo's ``servo_omega_rad_s`` and ``servo_zeta``, or the atmosphere's
-``density_scale`` (the density at every altitude). The quantities whose nominal value is zero
+``damping``, ...; not one whose nominal value is 0, such as the elevator's offset ``d``), the
+servo's ``servo_omega_rad_s`` and ``servo_zeta``, or the atmosphere's ``density_scale`` (the
+density at every altitude). The quantities whose nominal value is zero
 are drawn as values (SI, >= 0; :data:`VALUE_QUANTITIES`): the input delays
 ``delay_thrust_s`` and ``delay_elevator_s`` (0 or at least ``dt_s``), the sensor noise's
 standard deviations ``noise_h_m``, ``noise_V_m_s``, ``noise_gamma_rad``,
@@ -109,6 +110,15 @@ def _number(v) -> bool:
     return not isinstance(v, bool) and isinstance(v, numbers.Real) and math.isfinite(v)
 
 
+def _known_quantities() -> tuple[str, ...]:
+    """Every name a dispersion may take: the vehicle's parameters, then the autopilot's, the
+    atmosphere's and the values (:data:`VALUE_QUANTITIES`)."""
+    from l1hsv.vehicle.params import parameter_names
+
+    vehicle = tuple(sorted(set(parameter_names()) - {"n_modes"}))     # modes: a value
+    return vehicle + AUTOPILOT_QUANTITIES + ENVIRONMENT_QUANTITIES + VALUE_QUANTITIES
+
+
 @dataclass(frozen=True)
 class Dispersion:
     """A quantity's distribution: a positive factor on its nominal value, or for the
@@ -137,6 +147,16 @@ class Dispersion:
 
     def __post_init__(self):
         where = f"dispersions.{self.quantity}"
+        known = _known_quantities()
+        if not isinstance(self.quantity, str) or self.quantity not in known:
+            # built directly, an unknown name had been taken (and ignored by every run)
+            raise ParameterError(where, "unknown quantity; known: " + ", ".join(known))
+        tr = self.truncate
+        if tr is not None:
+            if isinstance(tr, str) or not isinstance(tr, tuple | list) or len(tr) != 2 or \
+                    not all(isinstance(x, numbers.Real) and not isinstance(x, bool) for x in tr):
+                raise ParameterError(f"{where}.truncate", f"must be [low, high], got {tr!r}")
+            object.__setattr__(self, "truncate", (float(tr[0]), float(tr[1])))
         if not isinstance(self.distribution, str) or self.distribution not in DISTRIBUTIONS:
             raise ParameterError(f"{where}.distribution", f"must be one of "
                                  f"{sorted(DISTRIBUTIONS)}, got {self.distribution!r}")
@@ -166,19 +186,19 @@ class Dispersion:
                 ok = isinstance(v, numbers.Integral) and not isinstance(v, bool) and \
                     1 <= v <= MAX_MODES
             if not ok:
-                raise ParameterError(f"{where}.{key}", f"must be "
-                                     f"{f'a whole number 1..{MAX_MODES}' if modes else what}, "
-                                     f"got {v!r}")
+                need = (f"a whole number 1..{MAX_MODES}" if modes else
+                        "a number > 0 (the standard deviation)" if key == "sigma" else what)
+                raise ParameterError(f"{where}.{key}", f"must be {need}, got {v!r}")
 
         if self.distribution == "choice":
             vals = p["values"]
-            if not isinstance(vals, list) or not vals:
+            if not isinstance(vals, list | tuple) or not vals:     # a tuple: its own, replaced
                 raise ParameterError(f"{where}.values", f"must be a non-empty list, got "
                                                         f"{vals!r}")
             for v in vals:
                 check("values", v)
             w = p.get("weights")
-            if w is not None and not (isinstance(w, list) and len(w) == len(vals) and
+            if w is not None and not (isinstance(w, list | tuple) and len(w) == len(vals) and
                                       all(_number(x) and x >= 0 for x in w) and sum(w) > 0):
                 raise ParameterError(f"{where}.weights", f"must be {len(vals)} numbers >= 0, "
                                      f"not all 0, got {w!r}")
@@ -211,7 +231,7 @@ class Dispersion:
         keys = DISTRIBUTIONS[self.distribution] + tuple(
             k for k in _OPTIONAL_PARAMS.get(self.distribution, ()) if k in p)
         object.__setattr__(self, "params", tuple(
-            (k, tuple(p[k]) if isinstance(p[k], list) else float(p[k])) for k in keys))
+            (k, tuple(p[k]) if isinstance(p[k], list | tuple) else float(p[k])) for k in keys))
         if self.distribution == "normal":
             # refused here, not at the first draw (rejection sampling: 10,000 tries a draw)
             lo, hi = self.bounds
@@ -330,11 +350,20 @@ def campaign_from_dict(data: Mapping, base_dir=".", source: str = "<mapping>") -
     dm = None
     if "delay_margin" in data:
         dm = delay_margin_from_dict(data["delay_margin"], base_dir)
+        # a step no search can fly at its start (dt_s = 0.02) had been flown to margins of 0
+        _check_nominal_start({"controllers": dm.controllers, "scenarios": (dm.scenario,)},
+                             dm.dt_s, dm.t_final_s, dm.modes, {dm.scenario: dm.atmosphere},
+                             base_dir, "delay_margin")
     mc_keys = ("controllers", "scenarios", "runs", "seed")
     if dm is not None and not any(k in c for k in mc_keys):    # a delay-margin study only
         if data.get("dispersions"):
             raise ParameterError("dispersions", f"need the Monte Carlo keys "
                                  f"{', '.join(mc_keys)} in [campaign]")
+        for key in ("modes", "dt_s", "t_final_s", "atmosphere"):
+            if key in c:      # they had been accepted and ignored (us76 flown for "frozen")
+                raise ParameterError(f"campaign.{key}", f"sets the Monte Carlo runs, and this "
+                                     f"file has none: a [delay_margin] study takes its own "
+                                     f"(delay_margin.{key})")
         c = {**c, "controllers": [], "scenarios": [], "runs": 0, "seed": 0}
     known = {"name", "controllers", "scenarios", "runs", "seed", "modes", "dt_s", "t_final_s",
              "atmosphere"}
@@ -403,6 +432,12 @@ def campaign_from_dict(data: Mapping, base_dir=".", source: str = "<mapping>") -
                                  + ", ".join(others))
         if not isinstance(d, dict) or "distribution" not in d:
             raise ParameterError(f"dispersions.{q}", "must be a table with a distribution")
+        if q in vehicle_names and getattr(_inputs.nominal_params(int(modes)), q) == 0.0:
+            # a factor on 0 is 0: it had been accepted, changed nothing, and the report ranked
+            # its drawn factors among the causes of the failures (pure noise)
+            raise ParameterError(f"dispersions.{q}", "its nominal value is 0: a factor on it "
+                                 "changes nothing (the campaign disperses factors on nominal "
+                                 "values)")
         tr = d.get("truncate")
         if tr is not None:
             if not (isinstance(tr, list) and len(tr) == 2 and all(
@@ -473,13 +508,14 @@ def _check_flyable(lists, dt: float, t_final: float | None, base_dir) -> None:
 
 
 def _check_nominal_start(lists, dt: float, t_final: float | None, modes: int,
-                         atmospheres: dict[str, str], base_dir) -> None:
+                         atmospheres: dict[str, str], base_dir, where: str = "campaign") -> None:
     """Refuse at load a step or a run length that no run of a controller on a scenario can
     fly: each pair is prepared (trimmed, designed, packed, its step checked at the start) on the
     nominal vehicle, as its runs will be. A step too long for the closed loop at the start
     (``dt_s = 0.02`` against 0.0115 s for the paper's loops), more steps than a run may take
     (``dt_s = 1e-9``) or a start that cannot be trimmed had made every run an error row and the
-    campaign "succeed". A dispersed run may still fail at its own start: a result."""
+    campaign "succeed". A dispersed run may still fail at its own start: a result. ``where``:
+    the table the keys are named in (``campaign`` or ``delay_margin``)."""
     from l1hsv.errors import L1HSVError
     from l1hsv.sim.simulate import MAX_STEPS, prepare
     from l1hsv.studies import _inputs
@@ -489,10 +525,10 @@ def _check_nominal_start(lists, dt: float, t_final: float | None, modes: int,
         sc = _inputs.scenario(scenario, base_dir)
         end = sc.t_final_s if t_final is None else t_final
         if end / dt > MAX_STEPS:
-            raise ParameterError("campaign.dt_s", f"{dt:g} s makes each run of {scenario!r} "
+            raise ParameterError(f"{where}.dt_s", f"{dt:g} s makes each run of {scenario!r} "
                                  f"({end:g} s) {end / dt:.3g} steps, more than the "
                                  f"{MAX_STEPS:.3g} a run may take: lengthen the step or "
-                                 f"shorten the runs (campaign.t_final_s)")
+                                 f"shorten the runs ({where}.t_final_s)")
         atm = atmospheres[scenario]
         for controller in lists["controllers"]:
             try:
@@ -500,8 +536,9 @@ def _check_nominal_start(lists, dt: float, t_final: float | None, modes: int,
                         atmosphere=None if atm == "us76" else atm)
             except L1HSVError as exc:
                 field = getattr(exc, "field", None)
-                key = {"dt": "campaign.dt_s", "t_final": "campaign.t_final_s"}.get(
-                    field, "campaign.scenarios")
+                key = {"dt": f"{where}.dt_s", "t_final": f"{where}.t_final_s"}.get(
+                    field, f"{where}.scenario" if where == "delay_margin" else
+                    f"{where}.scenarios")
                 why = _one_line(exc.message if field in ("dt", "t_final") else exc)
                 raise ParameterError(key, f"no run of {controller!r} on {scenario!r} can fly: "
                                           f"on the nominal vehicle, {why}") from None
@@ -551,19 +588,21 @@ def _check_delay_support(d: Dispersion, dt: float) -> None:
         long = [v for v in vals if v > MAX_DELAY_S]
         long_key = key
     elif d.distribution == "uniform":
-        key, bad = "low", [p["low"]] if p["low"] < dt else []
+        key, bad = "low", [f"delays from {p['low']:g} to {dt:g} s"] if p["low"] < dt else []
         long_key, long = "high", [p["high"]] if p["high"] > MAX_DELAY_S else []
     else:
-        key = "truncate"     # untruncated, a normal draws any value: its lower tail at -inf
-        low = -math.inf if d.truncate is None else d.truncate[0]
-        bad = [] if low >= dt else [low]
+        key = "truncate"     # a value's normal is cut at 0: its lower tail draws from 0 on
+        low = 0.0 if d.truncate is None else d.truncate[0]
+        bad = [] if low >= dt else [f"delays from {low:g} to {dt:g} s"]
         long_key = "truncate"
         long = [] if d.truncate is not None and d.truncate[1] <= MAX_DELAY_S else [math.inf]
     if bad:
+        what = bad[0] if isinstance(bad[0], str) else f"{bad[0]:g} s"
+        # (a range from 0 had been called "can draw 0 s", which is allowed)
         raise ParameterError(f"{where}.{key}", f"a delay is 0 or at least dt_s = {dt:g} s (a "
                              f"shorter one is not resolved); this distribution can draw "
-                             f"{bad[0]:g} s" + (" (truncate it at >= dt_s)"
-                                                 if key == "truncate" else ""))
+                             f"{what}" + (" (truncate it at >= dt_s)"
+                                          if key == "truncate" else ""))
     if long:
         raise ParameterError(f"{where}.{long_key}", f"a delay is at most {MAX_DELAY_S:g} s (far "
                              f"beyond any loop's margin); this distribution can draw "
@@ -661,8 +700,9 @@ def run_many(campaign: Campaign, keys: Iterable[tuple[int, str, str]]) -> list[d
     the message). A run that diverges after the step check marked it is flown again alone at
     half the step, up to :data:`STIFF_RETRIES` times. ``wall_s`` is the keys' wall time per
     run: its compiled loop, its metrics and retries, and an equal share of the rest
-    (drawing, preparing, building the results); ``loop_s`` its compiled loop's (the last
-    flight's)."""
+    (drawing, preparing, building the results; none if the loops' thread overlapped this
+    thread's work by more than the rest took: ``wall_s`` >= ``loop_s`` always); ``loop_s``
+    its compiled loop's (the last flight's)."""
     from l1hsv.sim.ensemble import simulate_iter
     from l1hsv.sim.simulate import simulate
 
@@ -699,8 +739,11 @@ def run_many(campaign: Campaign, keys: Iterable[tuple[int, str, str]]) -> list[d
         else:
             _fill(rows[n], r, c.scenario, dt)
         extra[n] = time.perf_counter() - t1
-    # the rest (drawing, preparing, the results' datasets) in equal shares
-    share = (time.perf_counter() - t0 - sum(extra) - sum(first_loop)) / max(len(keys), 1)
+    # the rest (drawing, preparing, the results' datasets) in equal shares; none when the
+    # loops, run in a thread beside this one's metrics, overlapped them (the share had been
+    # negative: wall_s 0.094 s beside loop_s 0.156 s)
+    share = max(0.0, (time.perf_counter() - t0 - sum(extra) - sum(first_loop))
+                / max(len(keys), 1))
     for row, e, lp in zip(rows, extra, first_loop, strict=True):
         row["wall_s"] = share + e + lp
     return rows
@@ -872,14 +915,22 @@ def run_campaign(campaign: Campaign, out_dir, *, workers: int | None = None,
     if scheduler is not None:
         _dask_api(scheduler)
     if only is not None:
+        if isinstance(only, str | bytes) or not isinstance(only, Iterable):
+            raise ParameterError("only", f"must be a list of draw numbers (e.g. [3, 17]), got "
+                                         f"{only!r:.60}")
         only = list(only)
         if not only:        # it read "draw(s)  are in the table already"
             raise ParameterError("only", "names no draw: give the draws to fly (e.g. [3, 17])")
+        for i in only:      # 1.5 and "1" had raised from inside numpy; True had flown draw 1
+            if isinstance(i, bool) or not isinstance(i, numbers.Integral) or i < 0:
+                raise ParameterError("only", f"draws are whole numbers >= 0, got {i!r}")
+        only = [int(i) for i in only]
 
     out = Path(out_dir)
     if out.exists() and not out.is_dir():
         raise ParameterError("out_dir", f"{str(out)!r} is a file, not a folder")
     created = not out.exists()
+    recorded = (out / FINGERPRINT).is_file()
     try:
         try:        # writable? (a traceback from deep inside the table's first mkdir before)
             out.mkdir(parents=True, exist_ok=True)
@@ -890,8 +941,11 @@ def run_campaign(campaign: Campaign, out_dir, *, workers: int | None = None,
         return _run_campaign(campaign, out, workers, resume, only, progress, flush_every_s,
                              scheduler, pool)
     except BaseException:
-        if created and not any(out.rglob("part-*.parquet")):
-            shutil.rmtree(out, ignore_errors=True)
+        if not any(out.rglob("part-*.parquet")):
+            if created:
+                shutil.rmtree(out, ignore_errors=True)
+            elif not recorded:     # a folder of one's own: it had kept a record of no rows,
+                (out / FINGERPRINT).unlink(missing_ok=True)     # refusing the next campaign
         raise
 
 
@@ -926,15 +980,21 @@ def fingerprint(campaign: Campaign) -> dict:
             else dm_spec(campaign.delay_margin)}
 
 
-def _check_fingerprint(campaign: Campaign, out: Path) -> None:
+def _check_fingerprint(campaign: Campaign, out: Path, has_rows: bool) -> None:
     """Record the campaign beside its tables, or, when they exist (``--resume``, ``--only``),
-    refuse a campaign that is not the one that made them: its rows would be mixed."""
+    refuse a campaign that is not the one that made them: its rows would be mixed. Rows with no
+    record (``has_rows``, the file deleted) are refused too: nothing tells whose they are."""
     import json
 
     from l1hsv._io import atomic_write_file
 
     path = out / FINGERPRINT
     mine = json.loads(json.dumps(fingerprint(campaign)))     # as it reads back
+    if has_rows and not path.is_file():
+        # it had resumed them as this campaign's, then stamped them all with its record
+        raise ParameterError("out_dir", f"the table in {str(out)!r} has no {FINGERPRINT}: "
+                             f"nothing tells which campaign made its rows, so they cannot be "
+                             f"resumed or added to; use another folder")
     if path.is_file():
         theirs = json.loads(path.read_text())
         changed = [k for k in sorted(set(mine) | set(theirs)) if mine.get(k) != theirs.get(k)]
@@ -953,10 +1013,11 @@ def _run_campaign(campaign, out, workers, resume, only, progress, flush_every_s,
 
     table = RunTable(out / "runs")
     dm_table = RunTable(out / "delay_margin") if campaign.delay_margin is not None else None
-    if (table.parts() or (dm_table and dm_table.parts())) and not resume and only is None:
+    has_rows = bool(table.parts() or (dm_table and dm_table.parts()))
+    if has_rows and not resume and only is None:
         raise ParameterError("out_dir", f"{out} already holds a campaign table; resume it "
                                         f"(resume=True, --resume) or use another folder")
-    _check_fingerprint(campaign, out)
+    _check_fingerprint(campaign, out, has_rows)
     done = table.done() if resume or only is not None else set()
     mc_keys = [k for k in campaign.keys(only) if k not in done]
     if only is not None and not mc_keys:

@@ -296,6 +296,8 @@ def delay_margin_from_dict(t: Mapping, base_dir=".") -> DelayMarginSpec:
     if not (isinstance(ch, list) and ch and all(c in DELAY_CHANNELS for c in ch)):
         raise ParameterError(f"{where}.channels", f"must be a list of {list(DELAY_CHANNELS)}, "
                                                   f"got {ch!r}")
+    if len(set(ch)) != len(ch):          # the report had read "delays on thrust, thrust"
+        raise ParameterError(f"{where}.channels", f"names a channel twice: {ch!r}")
 
     def num(key, default, lo, hi, kind=float):
         v = t.get(key, default)
