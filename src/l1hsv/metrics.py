@@ -19,7 +19,9 @@ Definitions (``t_s`` the step time, ``y`` the response, ``r`` the command, run `
   nor, outside the band around the final command, may that trend close the gap to the command
   in less time than has passed since ``t_s``: such a response is still approaching it; nor,
   there, may it move on, away from ``y0``, at more than ``STILL_GOING`` = half its mean rate
-  since ``t_s``: it is not slowing down);
+  since ``t_s``: it is not slowing down; nor, still within the band of ``y0``, may it move
+  towards the command at a rate that would take it out of that band in less time than has
+  passed since ``t_s``: it has only started to answer);
   otherwise the settling time is NaN with a reason (and so is every metric that needs it: rise
   time and overshoot too when the response is still moving). A response that never leaves the
   band and ends within it of where it started has no transient: no settling time either.
@@ -227,10 +229,23 @@ def step_metrics(ds: Result, channel: str, t_step_s: float, *, band: float = SET
     going = (abs(gap) > width and abs(y_f - y0) > width and drift * (y_f - y0) > 0
              and rate > STILL_GOING * mean_rate)     # (a response back where it started
     # has no mean rate to compare with: the baseline's gamma step in the standard atmosphere)
-    if not math.isnan(t_exit) and (moving or closing or going):
+    # only starting: still near where it began, far from the command, but moving towards it
+    # fast enough to leave the band in less time than has passed since the event (a slow
+    # altitude step cut at 80 s read "settled 874.7 m away" while climbing at 5.4 m/s, faster
+    # and faster)
+    starting = (abs(gap) > width and abs(y_f - y0) <= width and drift * gap > 0
+                and rate * (t[-1] - t_step) > width)
+    if not math.isnan(t_exit) and (moving or closing or going or starting):
         out[f"peak_value_{u}"] = _peak(ya, y0, step)
         shown = _SHOWN_UNIT.get(u, u)
-        if going and not moving:
+        if starting and not moving:
+            _note(out, f"{y_name} has only started to answer the command at the run's end: "
+                       f"{abs(gap):.4g} {shown} from it and {abs(y_f - y0):.4g} {shown} from "
+                       f"where it began, moving towards it at {rate:.4g} {shown} per s over "
+                       f"the final {100 * final_fraction:g} % window (at that rate it would "
+                       f"leave the +-{100 * band:g} % band sooner than the {t[-1] - t_step:.4g} "
+                       f"s since the event): no final value to settle on (a longer run tells)")
+        elif going and not moving:
             _note(out, f"{y_name} is still moving at the run's end, {abs(gap):.4g} {shown} from "
                        f"the command: {rate:.4g} {shown} per s over the final "
                        f"{100 * final_fraction:g} % window, {rate / mean_rate:.2g} of its mean "

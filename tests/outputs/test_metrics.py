@@ -378,3 +378,24 @@ def test_a_run_that_diverged_before_the_event_is_measured_as_nan():
     with pytest.raises(ParameterError, match="t_final: the 'gamma' command of 'gamma-step' "
                                              "changes at 50 s, at or after the run's end"):
         scenario_metrics(make_result(t), BUILTIN["gamma-step"])
+
+
+@pytest.mark.parametrize("creep, settles", [(40.0, False), (1.0, True), (0.0, True)])
+def test_a_response_only_starting_to_answer_has_not_settled(creep, settles):
+    """A 1000 m altitude step at 50 s answered slowly, faster and faster ((t - 50)^3), cut at
+    80 s: still within 5 % of the step of where it began, its final window's trend inside the
+    drift rule, the gap far too long to close at that rate; it read "settled 960 m away from
+    the command" while climbing at 4 m/s (the simulated run: corrected autopilot, cut at 80 s,
+    5.4 m/s). A creep of 1 m in 30 s, or none, is a response that settled away from it."""
+    t = np.arange(0.0, 80.0 + DT / 2, DT)
+    s = np.clip(t - 50.0, 0.0, None)
+    h = 25908.0 + creep * (s / 30.0) ** 3
+    h_cmd = np.where(t >= 50.0, 26908.0, 25908.0)
+    m = step_metrics(make_result(t, h=h, h_cmd=h_cmd), "altitude", 50.0)
+    assert m["settled"] is settles
+    if settles:
+        assert "away from the command" in m["reason"] or "no transient" in m["reason"]
+        return
+    assert "only started to answer" in m["reason"]
+    for k in ("settling_time_s", "settling_time_to_command_s", "steady_state_error_pct"):
+        assert math.isnan(m[k]), k
