@@ -120,3 +120,29 @@ def test_calibrate_write_names_its_option(tmp_path, capsys):
     assert main(["calibrate", "--write", str(blocker / "p.toml")]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "--write: " in err[-1] and "a file, not a folder" in err[-1], err
+
+
+@pytest.mark.parametrize("path", [3, b"run.nc", ""])
+def test_writing_a_result_to_what_is_no_path(result, path):
+    for write in (result.to_netcdf, result.to_csv):
+        with pytest.raises(ParameterError, match="a file's path") as exc:   # a TypeError before
+            write(path)
+        assert exc.value.field == "path"
+
+
+def test_writing_a_result_leaves_links_and_devices_alone(result, tmp_path):
+    """The atomic rename replaces whatever the name holds: a link (not its target) or a device
+    node (``/dev/full``, as root, had become a regular file and the write a success)."""
+    import os
+
+    target = tmp_path / "target.nc"
+    target.write_text("keep")
+    (tmp_path / "link.nc").symlink_to(target)
+    os.mkfifo(tmp_path / "pipe.csv")
+    for write, name in ((result.to_netcdf, "link.nc"), (result.to_csv, "pipe.csv")):
+        with pytest.raises(ParameterError, match="regular file") as exc:
+            write(tmp_path / name)
+        assert exc.value.field == "path"
+    assert (tmp_path / "link.nc").is_symlink() and target.read_text() == "keep"
+    assert not (tmp_path / "pipe.csv").is_file()
+    assert result.to_netcdf(tmp_path / "plain.nc").is_file()

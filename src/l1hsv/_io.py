@@ -79,9 +79,18 @@ def write_file(write: Callable[[Path], object], path: str | Path, key: str = "pa
     temporary file beside the path)."""
     from l1hsv.errors import ParameterError
 
+    if isinstance(path, bytes) or not isinstance(path, str | os.PathLike) or not str(path):
+        # 3 and b"x.nc" had raised a TypeError from pathlib; "" had read "'.' is a folder"
+        raise ParameterError(key, f"must be a file's path (a str or path), got {path!r:.60}")
     path = Path(path)
     if path.is_dir():
         raise ParameterError(key, unwritable(path))
+    if path.is_symlink() or (path.exists() and not path.is_file()):
+        # the atomic rename replaces what the name holds: a link (not its target), or a device
+        # (/dev/full had been replaced by a regular file, and the write reported a success)
+        what = "a symbolic link" if path.is_symlink() else "not a regular file (a device, a pipe)"
+        raise ParameterError(key, f"{str(path)!r} is {what}: a result is written as a new "
+                                  f"file in its place, so give the path of a regular file")
     try:
         return write(path)
     except OSError as exc:
