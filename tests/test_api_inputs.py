@@ -146,3 +146,50 @@ def test_writing_a_result_leaves_links_and_devices_alone(result, tmp_path):
     assert (tmp_path / "link.nc").is_symlink() and target.read_text() == "keep"
     assert not (tmp_path / "pipe.csv").is_file()
     assert result.to_netcdf(tmp_path / "plain.nc").is_file()
+
+
+class _Duck:
+    """A scenario of one's own, to simulate's documented contract: a hold at 2380 m/s and
+    25908 m, with the gamma and speed commands given."""
+
+    name = "duck"
+    outer = "gamma"
+    t_final_s = 2.0
+
+    def __init__(self, **breakpoints):
+        from l1hsv.scenarios import Start
+
+        self.start = Start(2380.0, 25908.0)
+        self.points = {"gamma": ([0.0, 2.0], [0.0, 0.0]), "speed": ([0.0, 2.0], [2380.0] * 2),
+                       "altitude": ([0.0, 2.0], [25908.0] * 2)} | breakpoints
+
+    def breakpoints(self, channel):
+        t, v = self.points[channel]
+        return np.asarray(t, dtype=float), np.asarray(v, dtype=float)
+
+
+def test_a_scenario_of_ones_own_runs_and_re_runs_from_its_file(tmp_path):
+    r = l1hsv.simulate(scenario=_Duck(speed=([0.0, 1.0, 1.0, 2.0], [2380.0, 2380.0, 2390.0,
+                                                                     2390.0])), t_final=2.0)
+    assert r.status.value == "ok"          # it had raised AttributeError 'primary' after the run
+    again = l1hsv.SimResult.from_netcdf(r.to_netcdf(tmp_path / "duck.nc"))
+    assert np.array_equal(again.log["V"], r.log["V"])
+
+
+@pytest.mark.parametrize("points, field", [
+    ({"speed": ([0.0, 1.0, 2.0], [2380.0, 2380.0])}, "commands.speed"),    # an IndexError
+    ({"speed": ([[0.0, 2.0]], [[2380.0, 2380.0]])}, "commands.speed"),     # a numpy error
+    ({"gamma": ([0.0, 1.0, 1.0, 1.0, 2.0], [0.0] * 5)}, "commands.gamma"),  # no re-run from file
+    ({"altitude": ([0.0, 2.0], [25908.0, 26008.0])}, "commands.altitude"),  # untracked, moving
+])
+def test_a_scenario_of_ones_own_meets_a_scenarios_rules(points, field):
+    with pytest.raises(ParameterError) as exc:
+        l1hsv.simulate(scenario=_Duck(**points), t_final=2.0)
+    assert exc.value.field == field
+
+
+def test_a_run_is_measured_on_the_scenario_it_flew(result):
+    with pytest.raises(ParameterError, match="flew 'speed-step'") as exc:
+        l1hsv.scenario_metrics(result, "gamma-step")   # "the gamma_cmd command does not change"
+    assert exc.value.field == "scenario"
+    assert l1hsv.scenario_metrics(result.dataset, "speed-step")["primary"] == "speed"

@@ -54,6 +54,7 @@ from __future__ import annotations
 import dataclasses
 import math
 import os
+from collections.abc import Mapping
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
@@ -438,6 +439,29 @@ def held_deviation(ds: Result, channel: str, t_from_s: float = 0.0) -> float:
     return float(np.max(e)) if e.size and np.all(np.isfinite(e)) else math.nan
 
 
+def _check_flown_on(prov: Mapping, scenario) -> None:
+    """Refuse to measure a run on a scenario whose commands are not the ones it flew (as its
+    record ``prov`` holds them, ``scenario_json``): a speed step measured as the gamma step had
+    read "the gamma_cmd command does not change after t = 50 s"."""
+    import json
+
+    raw = prov.get("scenario_json") if isinstance(prov, Mapping) else None
+    if not raw:
+        return                  # a dataset of one's own, without the record: taken as it is
+    try:
+        flown = json.loads(raw)["commands"]
+    except (ValueError, KeyError, TypeError):
+        return
+    for ch, (t, v) in flown.items():
+        tb, vb = scenario.breakpoints(ch)
+        if not (np.array_equal(np.asarray(t, float), tb) and
+                np.array_equal(np.asarray(v, float), vb)):
+            name = json.loads(raw).get("name", "?")
+            raise ParameterError("scenario", f"the run flew {name!r}, whose {ch} command is not "
+                                             f"{scenario.name!r}'s: measure it on the scenario "
+                                             f"it flew")
+
+
 def scenario_metrics(ds: Result, scenario: Scenario, **kwargs) -> dict:
     """:func:`step_metrics` of the scenario's primary channel at its event time, plus
     ``scenario``, ``primary`` and, for each other tracked channel that holds, the peak
@@ -453,10 +477,13 @@ def scenario_metrics(ds: Result, scenario: Scenario, **kwargs) -> dict:
                                                "initial_value", "outer", "name")):
         raise ParameterError("scenario", f"must be a Scenario, a built-in's name or a TOML "
                                          f"path, got {type(scenario).__name__}")
+    prov = getattr(ds, "provenance", None)       # a result's record, or a dataset's attrs
+    prov = prov() if callable(prov) else getattr(ds, "attrs", {})
     ds = as_log(ds)
     t = _time(ds)
     if t.size and dataclasses.is_dataclass(scenario):
         scenario = lengthened(scenario, float(t[-1]))
+    _check_flown_on(prov, scenario)
     t_step = scenario.event_time_s()
     if math.isnan(t_step):
         raise ParameterError("scenario.primary",

@@ -420,6 +420,42 @@ def pack(vehicle: Vehicle, config: AutopilotConfig, gains: AutopilotGains, op: O
 SCENARIO_ATTRS = ("name", "start", "outer", "t_final_s", "breakpoints")
 
 
+def as_scenario(scenario):
+    """``scenario`` as a :class:`~l1hsv.scenarios.Scenario`: itself, or one built from an
+    object's :data:`SCENARIO_ATTRS` (and ``primary`` if it has one), every channel's
+    breakpoints a :class:`~l1hsv.scenarios.Series` and the untracked channel held. So an object
+    of one's own meets a Scenario's rules, and what its file records re-runs it: it had raised an
+    AttributeError after the run without ``primary``, an IndexError from malformed breakpoints,
+    and had flown a time repeated three times and a moving untracked channel, which its file
+    could not run again."""
+    from l1hsv.scenarios import Hold, Scenario, Series, Start
+
+    if isinstance(scenario, Scenario):
+        return scenario
+    start = scenario.start
+    if not isinstance(start, Start):
+        try:
+            start = Start(start.speed_m_s, start.altitude_m, start.gamma_rad)
+        except AttributeError:
+            raise ParameterError("start", "must have speed_m_s, altitude_m and gamma_rad (a "
+                                          "Start)") from None
+    untracked = "altitude" if scenario.outer == "gamma" else "gamma"
+    commands = {}
+    for ch in CHANNELS:
+        try:
+            t, v = scenario.breakpoints(ch)
+            series = Series(t, v)
+        except ParameterError as exc:
+            raise ParameterError(f"commands.{ch}", f"breakpoints: {exc.message}") from None
+        except (TypeError, ValueError) as exc:
+            raise ParameterError(f"commands.{ch}", f"breakpoints must be two 1-D arrays of one "
+                                                   f"length (t [s], value SI): {exc}") from None
+        held = all(x == start.value(ch) for x in series.value)
+        commands[ch] = Hold() if ch == untracked and held else series
+    return Scenario(scenario.name, start, commands, outer=scenario.outer,
+                    primary=getattr(scenario, "primary", None), t_final_s=scenario.t_final_s)
+
+
 def _number(value, key: str) -> float:
     """``value`` as a float if it is a real number (a numpy one too; not a bool)."""
     import numbers
@@ -597,7 +633,10 @@ def simulate(vehicle: Vehicle | None = None, autopilot: AutopilotConfig | str | 
     built-in's name ("gamma-step", ...), a TOML path or an object that provides ``name``,
     ``start`` (``speed_m_s``, ``altitude_m``, ``gamma_rad``), ``outer`` ("gamma" or
     "altitude"), ``t_final_s`` and ``breakpoints(channel)`` for the channels "gamma" [rad],
-    "speed" [m/s], "altitude" [m] (see :mod:`l1hsv.scenarios`). ``atmosphere``: "us76", "frozen"
+    "speed" [m/s], "altitude" [m] (see :mod:`l1hsv.scenarios`), and optionally ``primary``: it
+    is built into a :class:`~l1hsv.scenarios.Scenario` first (its commands as
+    :class:`~l1hsv.scenarios.Series`), so that it meets a Scenario's rules and its file re-runs
+    it. ``atmosphere``: "us76", "frozen"
     (held at the scenario's start altitude) or an :class:`~l1hsv.vehicle.atmosphere.Atmosphere`;
     default: the vehicle's own. ``dt`` [s]: the fixed RK4 step, in (0, 0.02] and checked
     against the closed loop at the start (a step too long is refused with the longest safe
@@ -691,6 +730,7 @@ def prepare(vehicle: Vehicle | None = None, autopilot: AutopilotConfig | str | N
 
         scenario = load_scenario(scenario)
     check_types(scenario, vehicle, autopilot, design_vehicle)
+    scenario = as_scenario(scenario)
     vehicle = vehicle or Vehicle.paper()
     if autopilot is None or isinstance(autopilot, str | os.PathLike):
         autopilot = load_autopilot(autopilot)
