@@ -193,3 +193,37 @@ def test_a_run_is_measured_on_the_scenario_it_flew(result):
         l1hsv.scenario_metrics(result, "gamma-step")   # "the gamma_cmd command does not change"
     assert exc.value.field == "scenario"
     assert l1hsv.scenario_metrics(result.dataset, "speed-step")["primary"] == "speed"
+
+
+def test_simulate_many_says_which_case_failed():
+    cases = [{"scenario": "speed-step", "t_final": 1.0},
+             {"scenario": "speed-step", "t_final": 1.0, "dt": 0.02}]
+    with pytest.raises(ParameterError) as exc:
+        l1hsv.simulate_many(cases)
+    assert exc.value.field == "dt" and exc.value.case_index == 1
+    assert "in cases[1]" in exc.value.__notes__
+    got = l1hsv.simulate_many(cases, return_exceptions=True)
+    assert got[1].case_index == 1 and got[0].status.value == "ok"
+
+
+def test_numpy_integers_and_mappings_are_taken():
+    from types import MappingProxyType
+
+    r = l1hsv.simulate(scenario="speed-step", t_final=1.0, sensor_noise={"q": 1e-4},
+                       noise_seed=np.int64(3),             # refused as "not a whole number"
+                       initial_offset=MappingProxyType({"q": 1e-4}))    # "must be a dict"
+    assert r.status.value == "ok"
+
+
+@pytest.mark.parametrize("kw, field", [({"t_step_s": None}, "t_step_s"),
+                                       ({"t_step_s": "50"}, "t_step_s"),
+                                       ({"flex_frequency_hz": 0.0}, "flex_frequency_hz"),
+                                       ({"flex_frequency_hz": -1.0}, "flex_frequency_hz"),
+                                       ({"flex_frequency_hz": "2"}, "flex_frequency_hz")])
+def test_step_metrics_checks_its_numbers(result, kw, field):
+    from l1hsv.metrics import step_metrics
+
+    args = {"t_step_s": 50.0} | kw
+    with pytest.raises(ParameterError) as exc:      # a TypeError or a ZeroDivisionError before
+        step_metrics(result, "speed", **args)
+    assert exc.value.field == field

@@ -141,8 +141,19 @@ def step_metrics(ds: Result, channel: str, t_step_s: float, *, band: float = SET
                                 ("final_fraction", final_fraction, 0.0, 0.5)):
         if not (isinstance(value, int | float) and lo < value <= hi):
             raise ParameterError(name, f"must be in ({lo}, {hi}], got {value!r}")
+    import numbers
+
+    def real(value, name: str) -> float:      # None had raised a TypeError, "50" was taken
+        if isinstance(value, bool) or not isinstance(value, numbers.Real):
+            raise ParameterError(name, f"must be a number, got {value!r:.60}")
+        return float(value)
+
+    t_step = real(t_step_s, "t_step_s")
+    if flex_frequency_hz is not None:
+        f = real(flex_frequency_hz, "flex_frequency_hz")
+        if not (math.isfinite(f) and f > 0.0):      # 0 had divided by zero, nan given nan
+            raise ParameterError("flex_frequency_hz", f"must be a frequency > 0 Hz, got {f!r}")
     t = _time(ds)
-    t_step = float(t_step_s)
     y_name, r_name = CHANNEL_VARS[channel]
     u = CHANNEL_UNIT[channel]
     out = {"channel": channel, "t_step_s": t_step, "status": str(ds.attrs.get("status", "ok")),

@@ -307,6 +307,11 @@ def _iterate(cases: list[Case], workers: int, lanes: int, return_exceptions: boo
                 try:
                     p = resolved(case).prepare(designs)
                 except L1HSVError as exc:
+                    # which case it was (a bare "dt: 0.02 s is too long" among many had left
+                    # the caller to find it): the note shows under the message, the index is
+                    # the error's ``case_index``
+                    exc.case_index = i
+                    exc.add_note(f"in cases[{i}]")
                     if not return_exceptions:
                         raise
                     yield i, exc

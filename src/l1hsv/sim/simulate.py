@@ -356,7 +356,11 @@ def check_noise(sensor_noise, noise_seed, noise_period_s) -> dict[str, float]:
                 or v < 0:
             raise ParameterError(f"sensor_noise.{key}", f"must be a standard deviation >= 0 "
                                  f"(SI units of the state), got {v!r}")
-    if isinstance(noise_seed, bool) or not isinstance(noise_seed, int) or noise_seed < 0:
+    import numbers
+
+    # a numpy integer is one (np.int64(3) had been refused as "not a whole number")
+    if isinstance(noise_seed, bool) or not isinstance(noise_seed, numbers.Integral) or \
+            noise_seed < 0:
         raise ParameterError("noise_seed", f"must be a whole number >= 0, got {noise_seed!r}")
     if isinstance(noise_period_s, bool) or not isinstance(noise_period_s, (int, float)) or \
             not (math.isfinite(noise_period_s) and noise_period_s > 0):
@@ -747,9 +751,11 @@ def prepare(vehicle: Vehicle | None = None, autopilot: AutopilotConfig | str | N
     if not max_log_bytes > 0:
         raise ParameterError("max_log_bytes", f"must be > 0 bytes (or inf: no limit), got "
                                               f"{max_log_bytes!r}")
-    if initial_offset is not None and not isinstance(initial_offset, dict):
-        raise ParameterError("initial_offset", f"must be a dict of state names to deviations, "
-                                               f"got {type(initial_offset).__name__}")
+    if initial_offset is not None and not isinstance(initial_offset, Mapping):
+        raise ParameterError("initial_offset", f"must be a mapping of state names to "
+                                               f"deviations, got {type(initial_offset).__name__}")
+    if initial_offset is not None:
+        initial_offset = dict(initial_offset)     # recorded with the run (JSON)
     _check_step(dt, t_final)
     # a run longer than its scenario: the commands go on as the scenario defines them (its
     # breakpoints stop at its own t_final_s: they were held from there, a ramp frozen midway)
@@ -762,6 +768,7 @@ def prepare(vehicle: Vehicle | None = None, autopilot: AutopilotConfig | str | N
         raise ParameterError("outer", f"must be 'gamma' or 'altitude', got {scenario.outer!r}")
     delays = check_delays(input_delay_s, dt)
     noise = check_noise(sensor_noise, noise_seed, noise_period_s)
+    noise_seed = int(noise_seed)                # recorded with the run (JSON): a numpy one too
     if any(noise.values()):
         check_noise_period(noise_period_s, dt, t_final=t_final)
     _check_cost(t_final, dt, log_dt, vehicle.n_states + 60, max_steps, max_log_bytes)
