@@ -227,3 +227,17 @@ def test_step_metrics_checks_its_numbers(result, kw, field):
     with pytest.raises(ParameterError) as exc:      # a TypeError or a ZeroDivisionError before
         step_metrics(result, "speed", **args)
     assert exc.value.field == field
+
+
+def test_a_step_refused_at_a_noisy_start_names_the_noise():
+    with pytest.raises(ParameterError, match="sensor noise on") as exc:   # it blamed dt alone
+        l1hsv.simulate(scenario="speed-step", t_final=1.0, sensor_noise={"q": 1e3})
+    assert exc.value.field == "dt" and "q 1000" in exc.value.message
+
+
+def test_from_netcdf_takes_the_runs_limits(result, tmp_path):
+    path = result.to_netcdf(tmp_path / "r.nc")
+    with pytest.raises(ParameterError, match="max_steps"):     # the limits reach the run
+        l1hsv.SimResult.from_netcdf(path, max_steps=10)
+    again = l1hsv.SimResult.from_netcdf(path, max_steps=1e9)
+    assert np.array_equal(again.log["V"], result.log["V"])

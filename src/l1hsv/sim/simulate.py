@@ -234,10 +234,13 @@ class SimResult:
         return write_file(lambda p: write_csv(self, p), path)
 
     @classmethod
-    def from_netcdf(cls, path) -> SimResult:
+    def from_netcdf(cls, path, *, max_steps: float = MAX_STEPS,
+                    max_log_bytes: float = MAX_LOG_BYTES) -> SimResult:
         """Re-create the run a netCDF file of :meth:`to_netcdf` records and run it again (same
         vehicle, autopilot, scenario, step, atmosphere, initial offset, input delays, sensor
-        noise, and the design vehicle with its atmosphere): the same numbers."""
+        noise, and the design vehicle with its atmosphere): the same numbers. ``max_steps`` and
+        ``max_log_bytes`` are :func:`simulate`'s limits (a run recorded with them raised needs
+        them raised again: the file does not hold them)."""
         import xarray as xr
 
         if not isinstance(path, str | os.PathLike):
@@ -253,7 +256,7 @@ class SimResult:
             first = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
             raise ParameterError("path", f"{os.fspath(path)!r} is not a netCDF file of a run "
                                          f"({first})") from None
-        return rerun(attrs)
+        return rerun(attrs, max_steps=max_steps, max_log_bytes=max_log_bytes)
 
     def summary(self) -> dict[str, Any]:
         """The run's outcome, JSON-ready: scenario, status, cause, failure time and state, the
@@ -817,7 +820,17 @@ def prepare(vehicle: Vehicle | None = None, autopilot: AutopilotConfig | str | N
     # the step check's derivative and the single-run loop are compiled per structure
     notice_compile(pk.code, (E._bound_deriv(pk.code), E.runner(pk.code)),
                    structure_label(vehicle.n_modes, autopilot))
-    fastest = _start_check(pk, dt, vehicle.state_names)
+    try:
+        fastest = _start_check(pk, dt, vehicle.state_names)
+    except ParameterError as exc:
+        if not any(noise.values()):
+            raise
+        # the rate is taken where the loop starts, at the first noisy sample: the noise's size
+        # and seed set it (sigma_q = 1e3 rad/s had blamed the step alone)
+        raise ParameterError(exc.field, f"{exc.message} (with the sensor noise on, at its "
+                                        f"first sample: the noise's size "
+                                        f"{', '.join(f'{k} {v:g}' for k, v in noise.items())} "
+                                        f"sets this rate too)") from None
     # the log's spacing: whole steps, at most the run (a log_dt beyond it logs its two ends,
     # and log_dt_s said 1000 s for a 55 s run)
     log_every = int(max(1, min(round(log_dt / dt), round(t_final / dt))))
@@ -1079,10 +1092,11 @@ def _params_json(vehicle) -> str:
                        for f in dataclasses.fields(vehicle.params) if f.name != "provenance"})
 
 
-def rerun(attrs: dict) -> SimResult:
-    """Run again the simulation whose dataset attributes are ``attrs``. A file another version
-    of l1hsv wrote is run with this one, and a :class:`UserWarning` says so (its numbers may
-    differ where the versions do)."""
+def rerun(attrs: dict, **limits) -> SimResult:
+    """Run again the simulation whose dataset attributes are ``attrs`` (``limits``:
+    :func:`simulate`'s ``max_steps`` and ``max_log_bytes``). A file another version of l1hsv
+    wrote is run with this one, and a :class:`UserWarning` says so (its numbers may differ
+    where the versions do)."""
     import warnings
 
     import l1hsv
@@ -1121,11 +1135,14 @@ def rerun(attrs: dict) -> SimResult:
         sensors = {"sensor_noise": noise.get("sigma") or None,
                    "noise_seed": int(noise.get("seed", 0)),
                    "noise_period_s": float(noise.get("period_s", NOISE_PERIOD_S))}
+    except ParameterError as exc:   # recorded whole, but refused now (a rule added since)
+        raise ParameterError("netcdf", f"the run it records cannot be flown by l1hsv "
+                                       f"{l1hsv.__version__} ({exc})") from exc
     except (KeyError, TypeError, ValueError, AttributeError) as exc:   # missing, mistyped
         raise ParameterError("netcdf", f"the file does not record a run of this version "
                                        f"({type(exc).__name__}: {exc})") from exc
     return simulate(Vehicle(params, atm), ap, sc, **timing, initial_offset=offsets or None,
-                    design_vehicle=design, input_delay_s=delays or None, **sensors)
+                    design_vehicle=design, input_delay_s=delays or None, **sensors, **limits)
 
 
 def _controller_state_names(pk: Packed) -> list[tuple[str, str | None, str]]:
