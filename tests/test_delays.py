@@ -376,3 +376,13 @@ def test_a_delay_margin_step_no_run_can_fly_is_refused_at_load():
             "controllers": ["baseline"], "scenario": "gamma-step", "gammas": [1e3],
             "channels": ["thrust", "thrust"]}})
     assert exc.value.field == "delay_margin.channels"
+
+
+def test_a_resolution_as_wide_as_the_search_is_refused_at_load():
+    from l1hsv.studies import campaign_from_dict
+
+    with pytest.raises(ParameterError, match="below max_delay_s") as exc:
+        campaign_from_dict({"campaign": {"name": "x"}, "delay_margin": {
+            "controllers": ["baseline"], "scenario": "gamma-step", "gammas": [1e3],
+            "max_delay_s": 0.01, "resolution_s": 0.01}})
+    assert exc.value.field == "delay_margin.resolution_s"

@@ -168,7 +168,10 @@ def _monte_carlo_lines(campaign, df, out: Path, figures: bool) -> list[str]:
              f"more flown by an earlier call with a larger one)")
     lines = ["",
              f"{drawn} parameter draws (seed {campaign.seed}) in the table, {len(df)} runs; "
-             f"{campaign.modes} mode(s), dt = {campaign.dt_s:g} s, atmosphere "
+             f"designed with {campaign.modes} mode(s)"
+             + ("" if not any(d.quantity == "n_modes" for d in campaign.dispersions) else
+                " (the flown vehicles' modes dispersed: n_modes below)")
+             + f", dt = {campaign.dt_s:g} s, atmosphere "
              f"{campaign.atmosphere}"
              + "".join(f", {k} in {v}" for k, v in campaign.atmospheres.items()) + ".", "",
              "Dispersions (factors on the nominal value; delays, noise and modes: values):",
