@@ -129,6 +129,9 @@ def test_cli_table_and_single_loop(monkeypatch, capsys):
     assert _main(monkeypatch, ["design-check", "--loop", "gamma"]) == 0
     out = capsys.readouterr().out
     assert "gamma" in out and "warning [gamma]: C(0)" in out
+    # lambda at omega = 1 and the worst over the set, at omega_l = 0.5: 0.5 and 2/3
+    header, _, row = out.splitlines()[:3]
+    assert "lam worst" in header and row.split()[5:7] == ["0.5", "0.666667"]
 
 
 def test_cli_bad_option_one_line(monkeypatch, capsys):

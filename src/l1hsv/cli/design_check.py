@@ -70,8 +70,11 @@ def run(args) -> int:
         # one shape per form of the call: a one-loop file's --loop all had printed an object
         _common.print_json(results if args.loop == "all" else results[0], indent=2)
         return code
+    # lambda at omega = 1 and its worst over the omega set, where the condition must hold
+    # (the nominal one alone had shown 0.34 beside a warning of a failure at omega_l)
     header = (f"{'loop':9s} {'k_g':>10s} {'C(0)':>8s} {'||G||_L1':>10s} {'L1':>8s} "
-              f"{'lambda':>8s} {'TDM nom [s]':>12s} {'TDM worst [s]':>14s} {'rho_r':>10s}")
+              f"{'lambda':>8s} {'lam worst':>9s} {'TDM nom [s]':>12s} {'TDM worst [s]':>14s} "
+              f"{'rho_r':>10s}")
     print(header)
     print("-" * len(header))
     for r in results:
@@ -79,7 +82,8 @@ def run(args) -> int:
         rho = r["bounds"]["rho_r"] if r["bounds"] else float("nan")
         print(f"{r['name']:9s} {_fmt(r['k_g']):>10s} {_fmt(r['C0']):>8s} "
               f"{_fmt(r['G_l1_norm']):>10s} {_fmt(lam['theta_bound_L1']):>8s} "
-              f"{_fmt(lam['value']):>8s} {_fmt(r['time_delay_margin_s']):>12s} "
+              f"{_fmt(lam['value']):>8s} {_fmt(lam['value_worst']):>9s} "
+              f"{_fmt(r['time_delay_margin_s']):>12s} "
               f"{_fmt(r['time_delay_margin_worst_s']):>14s} {_fmt(rho):>10s}")
     for r in results:
         for w in r["warnings"]:
