@@ -230,9 +230,13 @@ def test_step_metrics_checks_its_numbers(result, kw, field):
 
 
 def test_a_step_refused_at_a_noisy_start_names_the_noise():
-    with pytest.raises(ParameterError, match="sensor noise on") as exc:   # it blamed dt alone
+    with pytest.raises(ParameterError, match="sensor noise's first sample") as exc:
         l1hsv.simulate(scenario="speed-step", t_final=1.0, sensor_noise={"q": 1e3})
-    assert exc.value.field == "dt" and "q 1000" in exc.value.message
+    assert exc.value.field == "dt" and "q 1000" in exc.value.message    # it blamed dt alone
+    with pytest.raises(ParameterError) as exc:     # too long without the noise: not blamed on it
+        l1hsv.simulate(scenario="speed-step", t_final=1.0, dt=0.02, sensor_noise={"q": 1e-4},
+                       noise_period_s=0.04)
+    assert exc.value.field == "dt" and "noise" not in exc.value.message
 
 
 def test_from_netcdf_takes_the_runs_limits(result, tmp_path):
@@ -241,3 +245,16 @@ def test_from_netcdf_takes_the_runs_limits(result, tmp_path):
         l1hsv.SimResult.from_netcdf(path, max_steps=10)
     again = l1hsv.SimResult.from_netcdf(path, max_steps=1e9)
     assert np.array_equal(again.log["V"], result.log["V"])
+
+
+def test_a_run_is_measured_on_its_scenario_whatever_its_end():
+    """The step 0.007 s does not divide 60 s: the run ends at 60.004 s, the scenario measured
+    is lengthened to it, the flown one was not: the commands agree by value (the arrays had
+    been compared, and the run refused on its own scenario)."""
+    r = l1hsv.simulate(scenario="speed-step", t_final=60.0, dt=0.007)
+    assert float(r.log.time[-1]) != 60.0
+    assert l1hsv.scenario_metrics(r, "speed-step")["primary"] == "speed"
+    assert l1hsv.scenario_metrics(r.dataset, "speed-step")["primary"] == "speed"
+    duck = l1hsv.simulate(scenario=_Duck(speed=([0.0, 1.0, 1.0, 5.0], [2380.0, 2380.0, 2390.0,
+                                                                        2390.0])), t_final=2.0)
+    assert l1hsv.scenario_metrics(duck, duck.scenario)["primary"] == "speed"

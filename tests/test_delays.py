@@ -378,11 +378,17 @@ def test_a_delay_margin_step_no_run_can_fly_is_refused_at_load():
     assert exc.value.field == "delay_margin.channels"
 
 
-def test_a_resolution_as_wide_as_the_search_is_refused_at_load():
+
+def test_a_delay_margin_study_is_checked_at_the_gains_it_flies():
+    """At dt 0.015 s the pitch loop's own gain (3e4) is too fast for the step, its gains 1e2
+    and 1e3 are not: the study flies those, and had been refused at the default gain."""
     from l1hsv.studies import campaign_from_dict
 
-    with pytest.raises(ParameterError, match="below max_delay_s") as exc:
-        campaign_from_dict({"campaign": {"name": "x"}, "delay_margin": {
-            "controllers": ["baseline"], "scenario": "gamma-step", "gammas": [1e3],
-            "max_delay_s": 0.01, "resolution_s": 0.01}})
-    assert exc.value.field == "delay_margin.resolution_s"
+    spec = {"controllers": ["paper-l1"], "scenario": "altitude-step", "dt_s": 0.015,
+            "max_delay_s": 0.1, "resolution_s": 0.01}
+    c = campaign_from_dict({"campaign": {"name": "x"},
+                            "delay_margin": spec | {"gammas": [1e2, 1e3]}})
+    assert c.delay_margin.gammas == (1e2, 1e3)
+    with pytest.raises(ParameterError, match="no run of 'paper-l1'") as exc:
+        campaign_from_dict({"campaign": {"name": "x"}, "delay_margin": spec | {"gammas": [3e4]}})
+    assert exc.value.field == "delay_margin.dt_s"

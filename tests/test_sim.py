@@ -683,3 +683,21 @@ def test_a_run_written_by_another_version_is_run_again_with_a_warning():
     with pytest.warns(UserWarning, match=f"l1hsv 9.9.9.*again with {l1hsv.__version__}"):
         other = rerun(attrs)
     np.testing.assert_array_equal(other.log["V"], same.log["V"])
+
+
+def test_a_recorded_run_a_newer_rule_refuses_says_so():
+    """A file with noise sampled every 0.015 s at dt 2 ms (flown before the noise's period had
+    to be a whole number of steps): the refusal names the file, not noise_period_s."""
+    import json
+
+    from l1hsv.errors import ParameterError
+    from l1hsv.sim.simulate import rerun, simulate
+
+    attrs = dict(simulate(scenario="speed-step", t_final=5.0, sensor_noise={"q": 1e-4})
+                 .dataset.attrs)
+    noise = json.loads(attrs["sensor_noise_json"]) | {"period_s": 0.015}
+    with pytest.raises(ParameterError, match="cannot be flown by l1hsv") as exc:
+        rerun({**attrs, "sensor_noise_json": json.dumps(noise)})
+    assert exc.value.field == "netcdf" and "noise_period_s" in exc.value.message
+    with pytest.raises(ParameterError, match="max_steps"):         # the caller's own limit
+        rerun(attrs, max_steps=10)

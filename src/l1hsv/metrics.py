@@ -19,9 +19,10 @@ Definitions (``t_s`` the step time, ``y`` the response, ``r`` the command, run `
   nor, outside the band around the final command, may that trend close the gap to the command
   in less time than has passed since ``t_s``: such a response is still approaching it; nor,
   there, may it move on, away from ``y0``, at more than ``STILL_GOING`` = half its mean rate
-  since ``t_s``: it is not slowing down; nor, still within the band of ``y0``, may it move
-  towards the command at a rate that would take it out of that band in less time than has
-  passed since ``t_s``: it has only started to answer);
+  since ``t_s``: it is not slowing down; nor, within the band of ``y0`` (and never out of it
+  before the final window), may it move towards the command, over the final window and the
+  one before, at a rate that would take it out of that band in less time than has passed since
+  ``t_s``: it has only started to answer);
   otherwise the settling time is NaN with a reason (and so is every metric that needs it: rise
   time and overshoot too when the response is still moving). A response that never leaves the
   band and ends within it of where it started has no transient: no settling time either.
@@ -54,7 +55,6 @@ from __future__ import annotations
 import dataclasses
 import math
 import os
-from collections.abc import Mapping
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
@@ -245,8 +245,20 @@ def step_metrics(ds: Result, channel: str, t_step_s: float, *, band: float = SET
     # fast enough to leave the band in less time than has passed since the event (a slow
     # altitude step cut at 80 s read "settled 874.7 m away" while climbing at 5.4 m/s, faster
     # and faster)
-    starting = (abs(gap) > width and abs(y_f - y0) <= width and drift * gap > 0
-                and rate * (t[-1] - t_step) > width)
+    starting = False
+    # (never out of that band between the event and the final window: a response back from a
+    # peak, creeping on to its own equilibrium, is no start; paper-l1's gamma step cut at 250 s
+    # had read as one)
+    early = ya[ta < t_window]
+    if abs(gap) > width and abs(y_f - y0) <= width and drift * gap > 0 and (
+            early.size == 0 or np.max(np.abs(early - y0)) <= width):
+        # the way left to the edge of that band, towards the command; and the window before
+        # the final one moving towards it too (not a slow swing caught at one phase)
+        left = width - math.copysign(1.0, gap) * (y_f - y0)
+        span = t[-1] - t_window
+        prev = (t >= t_window - span) & (t < t_window)
+        starting = (rate * (t[-1] - t_step) > left and np.count_nonzero(prev) >= 2
+                    and _drift(t[prev], y[prev]) * gap > 0)
     if not math.isnan(t_exit) and (moving or closing or going or starting):
         out[f"peak_value_{u}"] = _peak(ya, y0, step)
         shown = _SHOWN_UNIT.get(u, u)
@@ -450,27 +462,47 @@ def held_deviation(ds: Result, channel: str, t_from_s: float = 0.0) -> float:
     return float(np.max(e)) if e.size and np.all(np.isfinite(e)) else math.nan
 
 
-def _check_flown_on(prov: Mapping, scenario) -> None:
-    """Refuse to measure a run on a scenario whose commands are not the ones it flew (as its
-    record ``prov`` holds them, ``scenario_json``): a speed step measured as the gamma step had
-    read "the gamma_cmd command does not change after t = 50 s"."""
+def _flown_commands(ds) -> tuple[str, dict] | None:
+    """(name, channel -> (t, v)) of the commands a run flew: its result's scenario, or the
+    record a dataset of it holds (``scenario_json``); None when neither is there."""
     import json
 
-    raw = prov.get("scenario_json") if isinstance(prov, Mapping) else None
-    if not raw:
-        return                  # a dataset of one's own, without the record: taken as it is
+    sc = getattr(ds, "scenario", None)
+    if sc is not None and hasattr(sc, "breakpoints"):
+        return sc.name, {ch: sc.breakpoints(ch) for ch in CHANNELS}
+    raw = getattr(ds, "attrs", {}).get("scenario_json")
     try:
-        flown = json.loads(raw)["commands"]
-    except (ValueError, KeyError, TypeError):
-        return
-    for ch, (t, v) in flown.items():
+        spec = json.loads(raw)
+        return str(spec.get("name", "?")), {ch: tuple(np.asarray(a, dtype=float) for a in tv)
+                                            for ch, tv in spec["commands"].items()}
+    except (TypeError, ValueError, KeyError, AttributeError):
+        return None
+
+
+def _check_flown_on(flown, scenario, t_end: float) -> None:
+    """Refuse to measure a run on a scenario whose commands are not the ones it flew
+    (``flown``, :func:`_flown_commands`): compared by value, on each side of every breakpoint
+    of either up to the run's end ``t_end`` (the arrays differ where the scenario is lengthened
+    to another end, or written in another form). A speed step measured as the gamma step had
+    read "the gamma_cmd command does not change after t = 50 s"."""
+    from l1hsv.scenarios.signals import _eval_left, _eval_right
+
+    if flown is None:
+        return                  # a dataset of one's own, without the record: taken as it is
+    name, commands = flown
+    for ch, (t, v) in commands.items():
         tb, vb = scenario.breakpoints(ch)
-        if not (np.array_equal(np.asarray(t, float), tb) and
-                np.array_equal(np.asarray(v, float), vb)):
-            name = json.loads(raw).get("name", "?")
-            raise ParameterError("scenario", f"the run flew {name!r}, whose {ch} command is not "
-                                             f"{scenario.name!r}'s: measure it on the scenario "
-                                             f"it flew")
+        t, v = np.asarray(t, dtype=float), np.asarray(v, dtype=float)
+        times = np.unique(np.concatenate([t, tb, [0.0, t_end]]))
+        times = times[(times >= 0.0) & (times <= t_end)]
+        scale = max(1.0, float(np.max(np.abs(v))), float(np.max(np.abs(vb))))
+        for at in times:
+            for ev in (_eval_left, _eval_right):
+                if abs(ev(t, v, float(at)) - ev(tb, vb, float(at))) > 1e-9 * scale:
+                    raise ParameterError("scenario", f"the run flew {name!r}, whose {ch} "
+                                                     f"command differs from {scenario.name!r}'s "
+                                                     f"at t = {at:g} s: measure it on the "
+                                                     f"scenario it flew")
 
 
 def scenario_metrics(ds: Result, scenario: Scenario, **kwargs) -> dict:
@@ -488,13 +520,13 @@ def scenario_metrics(ds: Result, scenario: Scenario, **kwargs) -> dict:
                                                "initial_value", "outer", "name")):
         raise ParameterError("scenario", f"must be a Scenario, a built-in's name or a TOML "
                                          f"path, got {type(scenario).__name__}")
-    prov = getattr(ds, "provenance", None)       # a result's record, or a dataset's attrs
-    prov = prov() if callable(prov) else getattr(ds, "attrs", {})
+    flown = _flown_commands(ds)
     ds = as_log(ds)
     t = _time(ds)
     if t.size and dataclasses.is_dataclass(scenario):
         scenario = lengthened(scenario, float(t[-1]))
-    _check_flown_on(prov, scenario)
+    if t.size:
+        _check_flown_on(flown, scenario, float(t[-1]))
     t_step = scenario.event_time_s()
     if math.isnan(t_step):
         raise ParameterError("scenario.primary",

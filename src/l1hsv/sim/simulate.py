@@ -203,6 +203,8 @@ class SimResult:
     wall_time_s: float = 0.0
     #: the attributes that re-create the run, computed when the dataset is built
     provenance: Callable[[], dict] | None = field(default=None, repr=False)
+    #: the :class:`~l1hsv.scenarios.Scenario` the run flew (its commands, as flown)
+    scenario: Any = field(default=None, repr=False)
 
     @functools.cached_property
     def dataset(self):
@@ -435,7 +437,7 @@ def as_scenario(scenario):
     AttributeError after the run without ``primary``, an IndexError from malformed breakpoints,
     and had flown a time repeated three times and a moving untracked channel, which its file
     could not run again."""
-    from l1hsv.scenarios import Hold, Scenario, Series, Start
+    from l1hsv.scenarios import Scenario, Start
 
     if isinstance(scenario, Scenario):
         return scenario
@@ -446,21 +448,35 @@ def as_scenario(scenario):
         except AttributeError:
             raise ParameterError("start", "must have speed_m_s, altitude_m and gamma_rad (a "
                                           "Start)") from None
-    untracked = "altitude" if scenario.outer == "gamma" else "gamma"
-    commands = {}
+    points = {}
     for ch in CHANNELS:
         try:
-            t, v = scenario.breakpoints(ch)
-            series = Series(t, v)
-        except ParameterError as exc:
-            raise ParameterError(f"commands.{ch}", f"breakpoints: {exc.message}") from None
+            points[ch] = scenario.breakpoints(ch)
         except (TypeError, ValueError) as exc:
             raise ParameterError(f"commands.{ch}", f"breakpoints must be two 1-D arrays of one "
                                                    f"length (t [s], value SI): {exc}") from None
+    return scenario_from_breakpoints(scenario.name, start, points, scenario.outer,
+                                     getattr(scenario, "primary", None), scenario.t_final_s,
+                                     getattr(scenario, "description", ""))
+
+
+def scenario_from_breakpoints(name, start, points, outer, primary, t_final_s, description=""):
+    """A :class:`~l1hsv.scenarios.Scenario` flying ``points`` (channel -> (t, v), SI): each a
+    :class:`~l1hsv.scenarios.Series`, the channel the outer loop does not track held when it
+    holds at the start's value (it must). What :func:`as_scenario` and :func:`rerun` build."""
+    from l1hsv.scenarios import Hold, Scenario, Series
+
+    untracked = "altitude" if outer == "gamma" else "gamma"
+    commands = {}
+    for ch, (t, v) in points.items():
+        try:
+            series = Series(t, v)
+        except ParameterError as exc:
+            raise ParameterError(f"commands.{ch}", f"breakpoints: {exc.message}") from None
         held = all(x == start.value(ch) for x in series.value)
         commands[ch] = Hold() if ch == untracked and held else series
-    return Scenario(scenario.name, start, commands, outer=scenario.outer,
-                    primary=getattr(scenario, "primary", None), t_final_s=scenario.t_final_s)
+    return Scenario(name, start, commands, outer=outer, primary=primary, t_final_s=t_final_s,
+                    description=description)
 
 
 def _number(value, key: str) -> float:
@@ -737,7 +753,6 @@ def prepare(vehicle: Vehicle | None = None, autopilot: AutopilotConfig | str | N
 
         scenario = load_scenario(scenario)
     check_types(scenario, vehicle, autopilot, design_vehicle)
-    scenario = as_scenario(scenario)
     vehicle = vehicle or Vehicle.paper()
     if autopilot is None or isinstance(autopilot, str | os.PathLike):
         autopilot = load_autopilot(autopilot)
@@ -763,12 +778,13 @@ def prepare(vehicle: Vehicle | None = None, autopilot: AutopilotConfig | str | N
     # a run longer than its scenario: the commands go on as the scenario defines them (its
     # breakpoints stop at its own t_final_s: they were held from there, a ramp frozen midway)
     scenario = lengthened(scenario, t_final)
+    # an object of one's own as a Scenario, once lengthened (its own breakpoints set the
+    # longer run's commands)
+    scenario = as_scenario(scenario)
     _check_commands(scenario, t_final)
     check_sampling(autopilot, dt)
     if not (isinstance(log_dt, (int, float)) and math.isfinite(log_dt) and log_dt >= dt):
         raise ParameterError("log_dt", f"must be >= dt = {dt!r} s, got {log_dt!r}")
-    if scenario.outer not in ("gamma", "altitude"):
-        raise ParameterError("outer", f"must be 'gamma' or 'altitude', got {scenario.outer!r}")
     delays = check_delays(input_delay_s, dt)
     noise = check_noise(sensor_noise, noise_seed, noise_period_s)
     noise_seed = int(noise_seed)                # recorded with the run (JSON): a numpy one too
@@ -825,12 +841,20 @@ def prepare(vehicle: Vehicle | None = None, autopilot: AutopilotConfig | str | N
     except ParameterError as exc:
         if not any(noise.values()):
             raise
-        # the rate is taken where the loop starts, at the first noisy sample: the noise's size
-        # and seed set it (sigma_q = 1e3 rad/s had blamed the step alone)
-        raise ParameterError(exc.field, f"{exc.message} (with the sensor noise on, at its "
-                                        f"first sample: the noise's size "
+        # the rate is taken where the loop starts, at the first noisy sample: when the start
+        # without the noise passes, the noise's size (and seed) set it (sigma_q = 1e3 rad/s had
+        # blamed the step alone)
+        quiet = pack(vehicle, autopilot, gains, op, scenario, x_start,
+                     sensors_block(delays, {}, noise_seed, noise_period_s, t_final))
+        try:
+            rate = _start_check(quiet, dt, vehicle.state_names)
+        except ParameterError:
+            raise exc from None
+        raise ParameterError(exc.field, f"{exc.message} (at the sensor noise's first sample: "
+                                        f"without the noise the fastest rate is {rate:.4g} "
+                                        f"rad/s; the noise "
                                         f"{', '.join(f'{k} {v:g}' for k, v in noise.items())} "
-                                        f"sets this rate too)") from None
+                                        f"sets it)") from None
     # the log's spacing: whole steps, at most the run (a log_dt beyond it logs its two ends,
     # and log_dt_s said 1000 s for a 55 s run)
     log_every = int(max(1, min(round(log_dt / dt), round(t_final / dt))))
@@ -873,7 +897,7 @@ def finish(prep: Prepared, raw, wall: float) -> SimResult:
                                 log_every * dt))
     log = Log(np.asarray(TL[:n_logged]), variables, {})
     res = SimResult(log, Status.OK, f"completed {n_steps * dt:g} s", gains, wall_time_s=wall,
-                    max_rate_dt=float(max_rate_dt))
+                    max_rate_dt=float(max_rate_dt), scenario=scenario)
     if stiff_step >= 0:     # the start of the step whose rate, at its start, went beyond: the
         res.t_stiff_s = (stiff_step - 1) * dt      # log's adaptation_rate there (its end before)
     if status != E.STATUS_OK:
@@ -1101,7 +1125,7 @@ def rerun(attrs: dict, **limits) -> SimResult:
 
     import l1hsv
     from l1hsv.autopilot.config import config_from_dict
-    from l1hsv.scenarios import Hold, Scenario, Series, Start
+    from l1hsv.scenarios import Start
     from l1hsv.vehicle.atmosphere import Atmosphere as Atm
     from l1hsv.vehicle.params import VehicleParams
 
@@ -1125,11 +1149,8 @@ def rerun(attrs: dict, **limits) -> SimResult:
         design = None if design is None else Vehicle(VehicleParams(**json.loads(design)), d_atm)
         delays = json.loads(attrs.get("input_delay_json", "{}"))
         noise = json.loads(attrs.get("sensor_noise_json", "{}"))
-        untracked = "altitude" if spec["outer"] == "gamma" else "gamma"
-        commands = {ch: Hold() if ch == untracked else Series(tuple(t), tuple(v))
-                    for ch, (t, v) in spec["commands"].items()}
-        sc = Scenario(spec["name"], Start(**spec["start"]), commands, outer=spec["outer"],
-                      primary=spec["primary"], t_final_s=spec["t_final_s"])
+        sc = scenario_from_breakpoints(spec["name"], Start(**spec["start"]), spec["commands"],
+                                       spec["outer"], spec["primary"], spec["t_final_s"])
         timing = {"dt": float(attrs["dt_s"]), "t_final": float(attrs["t_final_s"]),
                   "log_dt": float(attrs["log_dt_s"])}
         sensors = {"sensor_noise": noise.get("sigma") or None,
@@ -1141,8 +1162,17 @@ def rerun(attrs: dict, **limits) -> SimResult:
     except (KeyError, TypeError, ValueError, AttributeError) as exc:   # missing, mistyped
         raise ParameterError("netcdf", f"the file does not record a run of this version "
                                        f"({type(exc).__name__}: {exc})") from exc
-    return simulate(Vehicle(params, atm), ap, sc, **timing, initial_offset=offsets or None,
-                    design_vehicle=design, input_delay_s=delays or None, **sensors, **limits)
+    try:
+        return simulate(Vehicle(params, atm), ap, sc, **timing, initial_offset=offsets or None,
+                        design_vehicle=design, input_delay_s=delays or None, **sensors,
+                        **limits)
+    except ParameterError as exc:
+        if "max_steps" in exc.message or "max_log_bytes" in exc.message or \
+                exc.field in ("max_steps", "max_log_bytes"):
+            raise                  # the caller's limits: theirs to raise (from_netcdf takes them)
+        # a rule the run meets no longer (the noise's sample period, since 2026-12-21)
+        raise ParameterError("netcdf", f"the run it records cannot be flown by l1hsv "
+                                       f"{l1hsv.__version__} ({exc})") from exc
 
 
 def _controller_state_names(pk: Packed) -> list[tuple[str, str | None, str]]:

@@ -60,6 +60,7 @@ from l1hsv.studies.delay_margin import (
     control_hf_rms,
     delay_margin_from_dict,
     search_point,
+    with_adaptation_gain,
 )
 
 #: Quantities of the autopilot a campaign may disperse, and of the atmosphere (the density at
@@ -338,7 +339,6 @@ def campaign_from_dict(data: Mapping, base_dir=".", source: str = "<mapping>") -
     """A :class:`Campaign` from a campaign file's tables, every key checked."""
     from l1hsv.studies import _inputs
     from l1hsv.vehicle.modes import MAX_MODES
-    from l1hsv.vehicle.params import parameter_names
 
     for key in data:
         if key not in ("campaign", "dispersions", "delay_margin"):
@@ -351,9 +351,14 @@ def campaign_from_dict(data: Mapping, base_dir=".", source: str = "<mapping>") -
     if "delay_margin" in data:
         dm = delay_margin_from_dict(data["delay_margin"], base_dir)
         # a step no search can fly at its start (dt_s = 0.02) had been flown to margins of 0
+        flown: dict = {}
+        for ctrl, gamma in dm.points():
+            ap = _inputs.autopilot(ctrl, base_dir)
+            flown.setdefault(ctrl, []).append(ap if gamma is None
+                                              else with_adaptation_gain(ap, gamma))
         _check_nominal_start({"controllers": dm.controllers, "scenarios": (dm.scenario,)},
                              dm.dt_s, dm.t_final_s, dm.modes, {dm.scenario: dm.atmosphere},
-                             base_dir, "delay_margin")
+                             base_dir, "delay_margin", flown)
     mc_keys = ("controllers", "scenarios", "runs", "seed")
     if dm is not None and not any(k in c for k in mc_keys):    # a delay-margin study only
         if data.get("dispersions"):
@@ -420,15 +425,16 @@ def campaign_from_dict(data: Mapping, base_dir=".", source: str = "<mapping>") -
         if v not in ("us76", "frozen"):
             raise ParameterError(where, f"must be us76 or frozen, got {v!r}")
     disp = []
-    vehicle_names = set(parameter_names()) - {"n_modes"}      # modes: a value, below
+    known = _known_quantities()
+    others = AUTOPILOT_QUANTITIES + ENVIRONMENT_QUANTITIES + VALUE_QUANTITIES
+    vehicle_names = known[:len(known) - len(others)]
     table = data.get("dispersions", {})
     if not isinstance(table, dict):
         raise ParameterError("dispersions", "must be a table of quantities")
-    others = AUTOPILOT_QUANTITIES + ENVIRONMENT_QUANTITIES + VALUE_QUANTITIES
     for q, d in table.items():
-        if q not in vehicle_names and q not in others:
+        if q not in known:
             raise ParameterError(f"dispersions.{q}", "unknown quantity; known: the vehicle "
-                                 "parameters (" + ", ".join(sorted(vehicle_names)) + ") and "
+                                 "parameters (" + ", ".join(vehicle_names) + ") and "
                                  + ", ".join(others))
         if not isinstance(d, dict) or "distribution" not in d:
             raise ParameterError(f"dispersions.{q}", "must be a table with a distribution")
@@ -508,14 +514,17 @@ def _check_flyable(lists, dt: float, t_final: float | None, base_dir) -> None:
 
 
 def _check_nominal_start(lists, dt: float, t_final: float | None, modes: int,
-                         atmospheres: dict[str, str], base_dir, where: str = "campaign") -> None:
+                         atmospheres: dict[str, str], base_dir, where: str = "campaign",
+                         gains: dict | None = None) -> None:
     """Refuse at load a step or a run length that no run of a controller on a scenario can
     fly: each pair is prepared (trimmed, designed, packed, its step checked at the start) on the
     nominal vehicle, as its runs will be. A step too long for the closed loop at the start
     (``dt_s = 0.02`` against 0.0115 s for the paper's loops), more steps than a run may take
     (``dt_s = 1e-9``) or a start that cannot be trimmed had made every run an error row and the
     campaign "succeed". A dispersed run may still fail at its own start: a result. ``where``:
-    the table the keys are named in (``campaign`` or ``delay_margin``)."""
+    the table the keys are named in (``campaign`` or ``delay_margin``); ``gains``: controller ->
+    the configurations it flies (a delay-margin study's, one per adaptation gain), refused only
+    when none can fly."""
     from l1hsv.errors import L1HSVError
     from l1hsv.sim.simulate import MAX_STEPS, prepare
     from l1hsv.studies import _inputs
@@ -531,10 +540,19 @@ def _check_nominal_start(lists, dt: float, t_final: float | None, modes: int,
                                  f"shorten the runs ({where}.t_final_s)")
         atm = atmospheres[scenario]
         for controller in lists["controllers"]:
-            try:
-                prepare(vehicle, _inputs.autopilot(controller, base_dir), sc, dt, t_final=end,
-                        atmosphere=None if atm == "us76" else atm)
-            except L1HSVError as exc:
+            # a delay-margin study flies each of its gains: refused only if none can fly (its
+            # default gain alone had refused a study whose gains all flew)
+            configs = (gains or {}).get(controller) or [_inputs.autopilot(controller, base_dir)]
+            first = None
+            for ap in configs:
+                try:
+                    prepare(vehicle, ap, sc, dt, t_final=end,
+                            atmosphere=None if atm == "us76" else atm)
+                    break
+                except L1HSVError as exc:
+                    first = first or exc
+            else:
+                exc = first
                 field = getattr(exc, "field", None)
                 key = {"dt": f"{where}.dt_s", "t_final": f"{where}.t_final_s"}.get(
                     field, f"{where}.scenario" if where == "delay_margin" else

@@ -314,9 +314,6 @@ def delay_margin_from_dict(t: Mapping, base_dir=".") -> DelayMarginSpec:
     dt = num("dt_s", 2.5e-4, 0.0, 0.02)
     mx = num("max_delay_s", 0.05, dt, 1.0)
     res = num("resolution_s", 2e-4, 0.0, mx)
-    if res >= mx:           # it said "(0, max]" here, then refused max itself in the search
-        raise ParameterError(f"{where}.resolution_s", f"must be below max_delay_s = {mx:g} s "
-                                                      f"(the bracket it narrows), got {res!r}")
     if res >= mx:
         raise ParameterError(f"{where}.resolution_s", f"must be below max_delay_s = {mx:g} s, "
                                                       f"got {res!r}")
