@@ -258,3 +258,30 @@ def test_a_run_is_measured_on_its_scenario_whatever_its_end():
     duck = l1hsv.simulate(scenario=_Duck(speed=([0.0, 1.0, 1.0, 5.0], [2380.0, 2380.0, 2390.0,
                                                                         2390.0])), t_final=2.0)
     assert l1hsv.scenario_metrics(duck, duck.scenario)["primary"] == "speed"
+
+
+def test_a_dataclass_scenario_of_ones_own_sets_its_longer_runs_commands():
+    """A ramp of 5 m/s per s from 1 s, defined by the object up to its t_final_s: run 1 s
+    longer than it, its own breakpoints at the longer end are flown (they had been frozen at
+    its own end and held)."""
+    import dataclasses
+
+    from l1hsv.scenarios import Start
+
+    @dataclasses.dataclass(frozen=True)
+    class Ramp:
+        name: str = "ramp"
+        start: Start = Start(2380.0, 25908.0)
+        outer: str = "gamma"
+        t_final_s: float = 2.0
+
+        def breakpoints(self, channel):
+            end = self.t_final_s
+            if channel == "speed":
+                return np.array([0.0, 1.0, end]), np.array([2380.0, 2380.0,
+                                                             2380.0 + 5.0 * (end - 1.0)])
+            value = {"gamma": 0.0, "altitude": 25908.0}[channel]
+            return np.array([0.0, end]), np.array([value, value])
+
+    r = l1hsv.simulate(scenario=Ramp(), t_final=3.0)
+    assert r.log["V_cmd"][-1] == pytest.approx(2390.0)       # 2385 had been held from 2 s
