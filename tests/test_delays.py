@@ -340,9 +340,11 @@ def test_only_with_a_delay_margin_study_reports_it_not_yet_flown(tmp_path, capsy
 
 
 def test_a_point_whose_runs_cannot_be_flown_says_why(tmp_path, capsys):
-    """A step too long for the loop (paper-corrected's 730 rad/s notch at dt = 10 ms): every
-    run of the search is refused before it starts; the point read margin 0, bracket [0, 0],
-    with no word anywhere. The row, --json and the report now give the refusal."""
+    """A step too long for the loop at one gain of the study (paper-l1's pitch loop at its
+    own 3e4 at dt = 15 ms; at 1e3 it flies): every run of that point's search is refused
+    before it starts; the point read margin 0, bracket [0, 0], with no word anywhere. The row,
+    --json and the report now give the refusal. (A step no gain can fly is refused when the
+    file is read.)"""
     import json
 
     from l1hsv.cli import main
@@ -350,17 +352,20 @@ def test_a_point_whose_runs_cannot_be_flown_says_why(tmp_path, capsys):
     (tmp_path / "tiny.toml").write_text(_TINY_STEP)
     f = tmp_path / "dm.toml"
     f.write_text('[campaign]\nname = "dm"\n\n[delay_margin]\n'
-                 'controllers = ["paper-corrected"]\nscenario = "tiny.toml"\n'
-                 'atmosphere = "frozen"\ngammas = [3e4]\nchannels = ["elevator"]\n'
-                 'resolution_s = 1e-3\ndt_s = 0.01\n')
+                 'controllers = ["paper-l1"]\nscenario = "tiny.toml"\n'
+                 'atmosphere = "frozen"\ngammas = [1e3, 3e4]\nchannels = ["elevator"]\n'
+                 'resolution_s = 1e-2\nmax_delay_s = 0.06\ndt_s = 0.015\n')
     out = tmp_path / "out"
     assert main(["campaign", str(f), "--out", str(out), "--workers", "1", "--json",
                  "--no-figures"]) == 0
-    m = json.loads(capsys.readouterr().out)["delay_margin"]["margins_s"][0]
+    got = {m["gamma"]: m for m in json.loads(capsys.readouterr().out)["delay_margin"][
+        "margins_s"]}
+    m = got[3e4]
     assert m["margin_s"] == 0.0 and "could not be flown" in m["message"]
-    assert "dt: 0.01 s is too long" in m["message"]
+    assert "dt: 0.015 s is too long" in m["message"]
+    assert "could not be flown" not in got[1e3]["message"]
     text = (out / "report.md").read_text()
-    assert "Runs that could not be flown" in text and "dt: 0.01 s is too long" in text
+    assert "Runs that could not be flown" in text and "dt: 0.015 s is too long" in text
 
 
 def test_a_delay_margin_step_no_run_can_fly_is_refused_at_load():
