@@ -271,7 +271,7 @@ def test_a_dataclass_scenario_of_ones_own_sets_its_longer_runs_commands():
     @dataclasses.dataclass(frozen=True)
     class Ramp:
         name: str = "ramp"
-        start: Start = Start(2380.0, 25908.0)
+        start: Start = dataclasses.field(default_factory=lambda: Start(2380.0, 25908.0))
         outer: str = "gamma"
         t_final_s: float = 2.0
 
