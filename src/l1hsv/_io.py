@@ -79,7 +79,8 @@ def write_file(write: Callable[[Path], object], path: str | Path, key: str = "pa
     temporary file beside the path)."""
     from l1hsv.errors import ParameterError
 
-    if isinstance(path, bytes) or not isinstance(path, str | os.PathLike) or not str(path):
+    if isinstance(path, bytes) or not isinstance(path, str | os.PathLike) or \
+            not isinstance(os.fspath(path), str) or not os.fspath(path):
         # 3 and b"x.nc" had raised a TypeError from pathlib; "" had read "'.' is a folder"
         raise ParameterError(key, f"must be a file's path (a str or path), got {path!r:.60}")
     path = Path(path)
