@@ -3,6 +3,7 @@
 import json
 import subprocess
 import sys
+from pathlib import Path
 
 import pytest
 
@@ -200,3 +201,32 @@ def test_a_negative_value_in_scientific_notation_or_inf_is_the_options_value(cap
     assert json.loads(capsys.readouterr().out)["altitude_m"] == -1000.0
     assert main(["trim", "--altitude-ft", "-inf"]) == 2
     assert "--altitude-ft: must be finite" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("where", ["out", "scenario", "autopilot", "write", "campaign"])
+def test_a_path_too_long_for_the_system_is_one_line_and_exit_2(tmp_path, where):
+    """Path.exists() raises on a name longer than the system takes (Python 3.11): a
+    traceback and exit 1, the code of a diverged run, had come from four places."""
+    long = str(tmp_path / ("c" * 300))
+    args = {"out": ["simulate", "speed-step", "--out", long],
+            "scenario": ["simulate", long + ".toml", "--out", str(tmp_path / "o")],
+            "autopilot": ["analyze", "--autopilot", long + ".toml"],
+            "write": ["calibrate", "--write", long + ".toml"],
+            "campaign": ["campaign", str(Path(__file__).parents[1] / "examples" / "campaigns"
+                                         / "delay-margin.toml"), "--out", long]}[where]
+    r = _run(*args)
+    assert r.returncode == 2 and "Traceback" not in r.stderr, r.stderr
+    lines = [ln for ln in r.stderr.splitlines() if ln.strip()]
+    assert len(lines) == 1 and "too long" in lines[0], r.stderr
+
+
+def test_a_scenario_named_like_the_folders_own_files_is_refused(tmp_path):
+    """A scenario named "report" had removed the report.md of the runs beside it (a stale
+    file of its own stem), and reproduce then its report.nc."""
+    f = tmp_path / "report.toml"
+    f.write_text('name = "report"\nt_final_s = 60\n[start]\nspeed_m_s = 2380\n'
+                 'altitude_ft = 85000\n[commands.speed]\ntype = "step"\nt_s = 50\n'
+                 'to_m_s = 2390\n')
+    r = _run("simulate", str(f), "--out", str(tmp_path / "o"), "--no-figures")
+    assert r.returncode == 2 and "output folder's own files" in r.stderr, r.stderr
+    assert str(f) in r.stderr and not (tmp_path / "o").exists()

@@ -16,10 +16,20 @@ _BAD_STEM = re.compile(r'[\x00-\x1f\x7f/\\<>:"|?*]')
 STEM_MAX_BYTES = 120
 
 
-def check_stem(name, key: str) -> str:
-    """``name`` if it can name files inside an output folder (never outside it, never hidden):
-    otherwise a :class:`~l1hsv.errors.ParameterError` naming ``key``."""
+#: Stems an output folder keeps for itself: a run's stem ``report`` had removed the report.md of
+#: the runs beside it as a stale file of its own (and ``reproduce`` then its report.nc).
+RESERVED_STEMS = ("report", "manifest")
+
+
+def check_stem(name, key: str, reserved: tuple[str, ...] = ()) -> str:
+    """``name`` if it can name files inside an output folder (never outside it, never hidden,
+    none of ``reserved``, any case): otherwise a :class:`~l1hsv.errors.ParameterError` naming
+    ``key``."""
     from l1hsv.errors import ParameterError
+
+    if isinstance(name, str) and name.lower() in reserved:
+        raise ParameterError(key, f"{name!r} names the output folder's own files "
+                                  f"({', '.join(f'{r}.*' for r in reserved)}); choose another")
 
     if (not isinstance(name, str) or not name or name != name.strip() or name.startswith(".")
             or len(name.encode("utf-8", "replace")) > STEM_MAX_BYTES or _BAD_STEM.search(name)):
@@ -28,6 +38,22 @@ def check_stem(name, key: str) -> str:
                                   f"not start with '.' nor start or end with a space; got "
                                   f"{name!r}")
     return name
+
+
+def usable_path(path, key: str) -> Path:
+    """``path`` as a :class:`~pathlib.Path` the system can look at, or a
+    :class:`~l1hsv.errors.ParameterError` naming ``key`` with the system's reason (a name too
+    long for it made ``Path.exists()`` raise: a traceback and exit 1, the code of a diverged
+    run)."""
+    from l1hsv.errors import ParameterError
+
+    p = Path(path)
+    try:
+        p.exists()
+    except OSError as exc:
+        shown = str(p) if len(str(p)) <= 80 else str(p)[:60] + "..." + str(p)[-15:]
+        raise ParameterError(key, f"cannot use {shown!r}: {exc.strerror or exc}") from None
+    return p
 
 
 def _umask() -> int:
@@ -83,7 +109,7 @@ def write_file(write: Callable[[Path], object], path: str | Path, key: str = "pa
             not isinstance(os.fspath(path), str) or not os.fspath(path):
         # 3 and b"x.nc" had raised a TypeError from pathlib; "" had read "'.' is a folder"
         raise ParameterError(key, f"must be a file's path (a str or path), got {path!r:.60}")
-    path = Path(path)
+    path = usable_path(path, key)
     if path.is_dir():
         raise ParameterError(key, unwritable(path))
     if path.is_symlink() or (path.exists() and not path.is_file()):

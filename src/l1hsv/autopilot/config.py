@@ -209,7 +209,9 @@ def load_autopilot(path: str | Path | None = None) -> AutopilotConfig:
         if not isinstance(path, str) or not path.strip():
             raise ParameterError("autopilot", f"must be a shipped name {sorted(SHIPPED)}, a "
                                               f"path or an AutopilotConfig, got {path!r}")
-        path = Path(path)
+        from l1hsv._io import usable_path
+
+        path = usable_path(path, "autopilot")
         if not path.exists() and "/" not in str(path) and not str(path).endswith(".toml"):
             raise ParameterError("autopilot", f"{str(path)!r} is neither a shipped autopilot "
                                               f"{sorted(SHIPPED)} nor a file")

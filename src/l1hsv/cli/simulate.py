@@ -12,7 +12,7 @@ import sys
 import time
 from pathlib import Path
 
-from l1hsv._io import RunFolder, check_stem
+from l1hsv._io import RESERVED_STEMS, RunFolder, check_stem
 from l1hsv._signals import held
 from l1hsv.cli import _common
 
@@ -269,7 +269,11 @@ def run_simulate(args) -> int:
 
     _common.announce_compiles()
     scenario = load_scenario(args.scenario)
-    check_stem(scenario.name, "name")         # its files are named after it
+    try:                                      # its files are named after it
+        check_stem(scenario.name, "name", RESERVED_STEMS)
+    except ParameterError as exc:             # a file's name named with the file
+        where = "" if args.scenario in BUILTIN else f" (in {args.scenario})"
+        raise ParameterError(exc.field, exc.message + where) from None
     autopilot, folder = _setup(args)
     with folder:
         _open(folder)

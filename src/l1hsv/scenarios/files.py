@@ -180,7 +180,9 @@ def load_scenario(path_or_name) -> Scenario:
     if not isinstance(path_or_name, str | Path) or not str(path_or_name).strip():
         raise ParameterError("scenario", f"must be a name {sorted(BUILTIN)}, a path or a "
                                          f"Scenario, got {path_or_name!r}")
-    path = Path(path_or_name)
+    from l1hsv._io import usable_path
+
+    path = usable_path(path_or_name, "scenario")
     if not path.exists():
         raise ParameterError("scenario", f"{str(path_or_name)!r} is neither a built-in scenario "
                                          f"{sorted(BUILTIN)} nor a file")

@@ -944,7 +944,9 @@ def run_campaign(campaign: Campaign, out_dir, *, workers: int | None = None,
                 raise ParameterError("only", f"draws are whole numbers >= 0, got {i!r}")
         only = [int(i) for i in only]
 
-    out = Path(out_dir)
+    from l1hsv._io import usable_path
+
+    out = usable_path(out_dir, "out_dir")        # a name too long: OSError from exists()
     if out.exists() and not out.is_dir():
         raise ParameterError("out_dir", f"{str(out)!r} is a file, not a folder")
     created = not out.exists()
