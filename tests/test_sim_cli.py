@@ -337,3 +337,13 @@ def test_the_shorter_step_is_checked_over_the_whole_run(tmp_path, capsys):
     assert main(["simulate", str(f), "--no-figures", "--out", str(tmp_path / "p"), "--json",
                  "--max-steps", "150000"]) == 1
     assert json.loads(capsys.readouterr().out)["survives_at_dt_checked"] is False
+
+
+def test_a_stiff_runs_note_is_printed_once(tmp_path, capsys):
+    """The metrics' reason starts with the run's status and message, which the line under
+    the run gives already: the stiff note had been printed twice."""
+    assert main(["simulate", "gamma-step", "--t-final", "60", "--out", str(tmp_path),
+                 "--no-figures"]) == 0
+    out = capsys.readouterr().out
+    assert out.count("the adaptive laws reached a rate") == 1, out
+    assert "gamma is still moving" in out

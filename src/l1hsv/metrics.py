@@ -352,6 +352,17 @@ STEADY_DRIFT = 2.0 / 3.0
 STILL_GOING = 0.5
 
 
+def reason_beyond_status(reason: str | None, status: str, message: str) -> str:
+    """A metrics ``reason`` without its leading ``run <status>: <message>`` (for a display that
+    shows the run's status and message already: the stiff note had been printed twice)."""
+    if not reason:
+        return ""
+    prefix = f"run {status}: {message}".strip()
+    if reason.startswith(prefix):
+        return reason[len(prefix):].lstrip("; ").strip()
+    return reason
+
+
 def _drift(t: np.ndarray, y: np.ndarray) -> float:
     """The change of ``y`` over ``[t[0], t[-1]]`` along its least-squares line (0 for fewer than
     two samples): an oscillation that spans the window adds little, a trend all of itself."""

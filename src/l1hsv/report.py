@@ -14,7 +14,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 from l1hsv._io import atomic_write, write_csv, write_netcdf
-from l1hsv.metrics import scenario_metrics
+from l1hsv.metrics import reason_beyond_status, scenario_metrics
 from l1hsv.scenarios import BUILTIN, Scenario
 from l1hsv.units import DEG
 
@@ -108,8 +108,11 @@ def _section(entry: ReportEntry, out_dir: Path) -> list[str]:
     if not m:
         lines += ["- no command change inside the run: no step metrics", ""]
         return lines + _links(entry, out_dir)
-    if m.get("reason"):
-        lines.append(f"- note: {m['reason']}")
+    # the run's status line gives its message: the note adds what the metrics say beyond it
+    note = reason_beyond_status(m.get("reason"), str(ds.attrs.get("status", "ok")),
+                                str(ds.attrs.get("message", "")))
+    if note:
+        lines.append(f"- note: {note}")
     lines += ["", "| metric | this run | paper (Section V) |", "| --- | --- | --- |"]
     paper_cell = "-" if paper is None else f"response time about {paper:g} s"
     to_cmd = m.get("settling_time_to_command_s")

@@ -234,9 +234,15 @@ def _print_row(row):
           f"  wall {row['wall_time_s']:.3g} s ({_fmt_rtf(row['real_time_factor'])} real time)")
     # a note on the run (a limited command, the Mach range left, a stiff step) is printed with
     # it: a gamma command flown limited to 0.5 deg had read as a clean 3 deg step
-    if row["status"] != "ok" or row.get("t_mach_out_s") is not None or "; " in row["message"]:
+    shown = row["status"] != "ok" or row.get("t_mach_out_s") is not None or \
+        "; " in row["message"]
+    if shown:
         print(f"  {row['message']}")
     why = row["metrics"].get("reason")
+    if shown:           # the run's message once (the stiff note had been printed twice)
+        from l1hsv.metrics import reason_beyond_status
+
+        why = reason_beyond_status(why, row["status"], row["message"])
     if row["metrics"] and own is None and row["status"] != "diverged" and why:
         print(f"  {why}")      # why there is no settling time (a doublet, a run too short)
 
