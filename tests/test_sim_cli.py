@@ -347,3 +347,20 @@ def test_a_stiff_runs_note_is_printed_once(tmp_path, capsys):
     out = capsys.readouterr().out
     assert out.count("the adaptive laws reached a rate") == 1, out
     assert "gamma is still moving" in out
+
+
+def test_a_file_the_run_would_not_replace_is_refused_before_the_run(tmp_path, capsys):
+    """A user's report.md (or a file named as a run's): refused at the end, after the whole
+    run had been flown and its results printed; now before anything is flown."""
+    (tmp_path / "speed-step.nc").write_text("mine")
+    assert main(["simulate", "speed-step", "--out", str(tmp_path), "--no-figures"]) == 2
+    cap = capsys.readouterr()
+    assert cap.out == "" and "not a file of an earlier l1hsv run" in cap.err
+    assert (tmp_path / "speed-step.nc").read_text() == "mine"
+    (tmp_path / "r").mkdir()
+    (tmp_path / "r" / "report.md").write_text("notes")
+    assert main(["reproduce", "--out", str(tmp_path / "r"), "--no-figures",
+                 "--t-final", "55"]) == 2
+    cap = capsys.readouterr()
+    assert cap.out == "" and "not a file of an earlier l1hsv run" in cap.err
+    assert (tmp_path / "r" / "report.md").read_text() == "notes"

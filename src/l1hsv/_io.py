@@ -279,6 +279,25 @@ class RunFolder:
         """Where a staged file will be once committed."""
         return self.path / Path(staged).name
 
+    def preflight(self, names, old: dict | None = None) -> None:
+        """Refuse, before anything is flown or written, what :meth:`commit` would refuse for
+        files ``names``: a folder of one's name, or a file the earlier manifest does not list
+        (the user's, or another tool's: a campaign's report.md), never replaced (a whole run
+        had been flown, its results printed, before the refusal)."""
+        old = self._previous() if old is None else old
+        for name in names:
+            target = self.path / name
+            if target.exists() and not target.is_file():
+                self._refuse(f"{str(target)!r} is not a file (a folder?): this run's "
+                             f"{name} cannot replace it; nothing was written")
+            if target.exists() and name not in old:
+                # not written by an earlier run here (its manifest does not list it): the
+                # user's, or another tool's (a campaign's report.md), never overwritten
+                self._refuse(f"{str(target)!r} is not a file of an earlier l1hsv run in "
+                             f"this folder (its {MANIFEST} does not list it): not "
+                             f"replaced; nothing was written (another folder, or remove "
+                             f"it)")
+
     def commit(self) -> list[Path]:
         """Move the staged files into place, remove the earlier files of the same stems that
         this run does not rewrite, write the manifest; returns the final paths. All or
@@ -300,18 +319,7 @@ class RunFolder:
                                  "sha256": hashlib.sha256(p.read_bytes()).hexdigest(),
                                  "command": self.command}
             old = self._previous()
-            for name in files:
-                target = self.path / name
-                if target.exists() and not target.is_file():
-                    self._refuse(f"{str(target)!r} is not a file (a folder?): this run's "
-                                 f"{name} cannot replace it; nothing was written")
-                if target.exists() and name not in old:
-                    # not written by an earlier run here (its manifest does not list it): the
-                    # user's, or another tool's (a campaign's report.md), never overwritten
-                    self._refuse(f"{str(target)!r} is not a file of an earlier l1hsv run in "
-                                 f"this folder (its {MANIFEST} does not list it): not "
-                                 f"replaced; nothing was written (another folder, or remove "
-                                 f"it)")
+            self.preflight(files, old)
             target = self.path / MANIFEST
             if target.exists() and not target.is_file():
                 self._refuse(f"{str(target)!r} is not a file (a folder?): this run's "

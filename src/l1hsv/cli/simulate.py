@@ -200,6 +200,13 @@ def _setup(args):
     return autopilot, RunFolder(out_dir, " ".join(["l1hsv", *sys.argv[1:]]), field="--out")
 
 
+def _file_names(stem: str, args) -> list[str]:
+    """The files a run of ``stem`` writes (:func:`_run_one`): its netCDF, and its CSV and
+    figure when asked for."""
+    return [f"{stem}.nc"] + ([f"{stem}.csv"] if args.csv else []) + \
+        ([] if args.no_figures else [f"{stem}.png"])
+
+
 def _open(folder) -> None:
     """Create the staging folder, now that every input is valid: called first thing inside
     ``with folder:``, whose exit removes what it made on any error or interrupt."""
@@ -281,6 +288,7 @@ def run_simulate(args) -> int:
         where = "" if args.scenario in BUILTIN else f" (in {args.scenario})"
         raise ParameterError(exc.field, exc.message + where) from None
     autopilot, folder = _setup(args)
+    folder.preflight(_file_names(scenario.name, args))    # before the run, not after it
     with folder:
         _open(folder)
         try:
@@ -323,28 +331,33 @@ def run_reproduce(args) -> int:
     for label, _ in plan:                     # the files are named after the label
         check_stem(label, "--autopilot")
     rows, entries = [], []
+    runs = []                   # (label, autopilot, scenario name, atmosphere, file stem)
+    for label, autopilot in plan:
+        for name in ("gamma-step", "speed-step", "altitude-step"):
+            atm = args.atmosphere or ("frozen" if label == "paper-corrected"
+                                      and name == "gamma-step" else "us76")
+            runs.append((label, autopilot, name, atm,
+                         f"{label}-{name}" + ("-frozen" if atm == "frozen" else "")))
+    # what the folder would refuse at the end, refused before the six runs are flown
+    folder.preflight([n for *_, stem in runs for n in _file_names(stem, args)] + ["report.md"])
     with folder:
         _open(folder)
-        for label, autopilot in plan:
-            for name in ("gamma-step", "speed-step", "altitude-step"):
-                scenario = BUILTIN[name]
-                atm = args.atmosphere or ("frozen" if label == "paper-corrected"
-                                          and name == "gamma-step" else "us76")
-                stem = f"{label}-{name}" + ("-frozen" if atm == "frozen" else "")
-                try:
-                    result, metrics, data_files, figure_files, row = _run_one(
-                        scenario, args, autopilot, folder, stem=stem, atmosphere=atm,
-                        label=label)
-                except ParameterError as exc:   # which of the six runs refused it
-                    raise ParameterError(exc.field, f"{label} on {name}: {exc.message}") \
-                        from None
-                rows.append(row)
-                entries.append(ReportEntry(scenario, result.dataset, figures=figure_files,
-                                           data_files=data_files, metrics=metrics,
-                                           title=f"{label}: {name} ({atm} atmosphere)"))
-                if not args.json:
-                    print(f"{label:16s}", end=" ")
-                    _print_row(row)
+        for label, autopilot, name, atm, stem in runs:
+            scenario = BUILTIN[name]
+            try:
+                result, metrics, data_files, figure_files, row = _run_one(
+                    scenario, args, autopilot, folder, stem=stem, atmosphere=atm,
+                    label=label)
+            except ParameterError as exc:   # which of the six runs refused it
+                raise ParameterError(exc.field, f"{label} on {name}: {exc.message}") \
+                    from None
+            rows.append(row)
+            entries.append(ReportEntry(scenario, result.dataset, figures=figure_files,
+                                       data_files=data_files, metrics=metrics,
+                                       title=f"{label}: {name} ({atm} atmosphere)"))
+            if not args.json:
+                print(f"{label:16s}", end=" ")
+                _print_row(row)
         report = folder.final(write_report(entries, folder.stage, links_to=folder.path))
         folder.commit()
     if args.json:
