@@ -165,3 +165,22 @@ def test_a_design_file_with_a_loop_the_cascade_has_not_is_refused(tmp_path):
     with pytest.raises(ParameterError, match="gamma2 that the cascade has no loop for") as exc:
         load_autopilot(tmp_path / "a.toml")
     assert exc.value.field == "designs.file"
+
+
+def test_a_law_that_is_no_name_and_a_filter_no_double_holds_are_named(tmp_path):
+    """law = ["l1"] had raised TypeError 'unhashable type'; a notch at 1e-300 rad/s (its
+    square 0 in double precision) packed to nan and raised numpy's LinAlgError at the run."""
+    from pathlib import Path
+
+    shipped = Path(load_autopilot.__code__.co_filename).parent / "data" / "paper_corrected.toml"
+    text = shipped.read_text().replace('file = "paper_corrected_l1.toml"',
+                                       'file = "package:paper_corrected_l1.toml"')
+    assert "frequency_rad_s = 730.0" in text
+    for changed, key in ((text + '\n[controller]\nlaw = ["l1"]\n', "controller.law"),
+                         (text.replace("frequency_rad_s = 730.0", "frequency_rad_s = 1e-300"),
+                          "structural_filters.q")):
+        f = tmp_path / "ap.toml"
+        f.write_text(changed)
+        with pytest.raises(ParameterError) as exc:
+            load_autopilot(f)
+        assert exc.value.field.startswith(key), exc.value

@@ -136,6 +136,14 @@ class AutopilotConfig:
         if not isinstance(self.structural_filter, StructuralFilter):
             raise ParameterError("structural_filters", f"must be a StructuralFilter, got "
                                  f"{self.structural_filter!r}")
+        for sec in self.structural_filter.sections:
+            # a frequency whose square is no double (1e-300 rad/s: w^2 = 0) had packed to nan
+            # and raised numpy's LinAlgError from the start check and from analyze
+            num, den = sec.coefficients()
+            if not (all(math.isfinite(c) for c in (*num, *den)) and den[-1] > 0.0):
+                raise ParameterError(f"structural_filters.{sec.channel}", f"a {sec.type} "
+                                     f"section with {dict(sec.params)} has coefficients no "
+                                     f"double holds (a frequency too small or too large)")
         if not isinstance(self.provenance, MappingProxyType):
             object.__setattr__(self, "provenance", MappingProxyType(dict(self.provenance)))
         if self.controller == "l1-piecewise":      # each loop's design takes the law, named
@@ -359,7 +367,7 @@ def _controller(table, source) -> tuple[str, float | None]:
             raise ParameterError(f"controller.{key}", f"unknown key in {source}; known: law, "
                                  "sample_time_s")
     law = table.get("law", "l1")
-    if law not in CONTROLLER_LAWS:
+    if not isinstance(law, str) or law not in CONTROLLER_LAWS:     # a list: unhashable
         raise ParameterError("controller.law", f"must be one of {sorted(CONTROLLER_LAWS)}, "
                              f"got {law!r}")
     ts = table.get("sample_time_s")
