@@ -305,3 +305,19 @@ def test_analyze_checks_its_arguments_by_name(kw, field):
     with pytest.raises(ParameterError) as e:
         l1hsv.analyze(**kw)
     assert e.value.field == field
+
+
+def test_a_climb_or_dive_in_air_that_changes_is_said_to_be_no_equilibrium():
+    """paper-corrected holding a 3 deg dive in the standard atmosphere diverged at 19.6 s while
+    its margins read 1.59 dB / 8.4 deg here, with no word; in frozen air the point holds."""
+    import math
+
+    import l1hsv
+
+    dive = l1hsv.analyze(autopilot="paper-corrected", gamma_rad=math.radians(-3.0),
+                         outer="gamma")
+    said = [w for w in dive.warnings if "no equilibrium" in w]
+    assert len(said) == 1 and "2 % per s" in said[0], dive.warnings
+    frozen = l1hsv.analyze(autopilot="paper-corrected", gamma_rad=math.radians(-3.0),
+                           outer="gamma", atmosphere="frozen")
+    assert not any("no equilibrium" in w for w in frozen.warnings)

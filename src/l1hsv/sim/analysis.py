@@ -166,6 +166,21 @@ def analyze(vehicle: Vehicle | None = None, autopilot: AutopilotConfig | str | N
                         f"{autopilot.sample_time_s:g} s, outside the continuous derivative "
                         f"linearised here: these poles and margins hold the estimates (the loops "
                         f"as the baseline's, without adaptation), not the law's sampled dynamics")
+    if gamma_rad != 0.0 and vehicle.atmosphere.frozen_at_m is None:
+        # a climb or dive through air that changes is no equilibrium: the loops' aero gains
+        # move with the density (a 3 deg dive held by paper-corrected diverged at 19.6 s, its
+        # margins read 1.59 dB / 8.4 deg here with no word)
+        from l1hsv.vehicle.atmosphere import H_MAX_M, H_MIN_M, air_data
+
+        rate = speed * math.sin(gamma_rad)
+        lo, hi = max(h - 50.0, H_MIN_M), min(h + 50.0, H_MAX_M)
+        rho = air_data(h).density_kg_m3
+        drho = (air_data(hi).density_kg_m3 - air_data(lo).density_kg_m3) / (hi - lo)
+        warnings.append(f"a {'climb' if rate > 0 else 'dive'} at {math.degrees(gamma_rad):.3g} "
+                        f"deg in the {vehicle.atmosphere.name} atmosphere is no equilibrium: the "
+                        f"density changes by {100 * abs(drho * rate) / rho:.2g} % per s along it, "
+                        f"and the loops' gains with it; these poles and margins hold at the "
+                        f"trim instant only (atmosphere 'frozen' makes it one)")
     inner = {"gamma": "pitch", "altitude": "gamma"}      # the loop each outer loop commands
     for loop, below in inner.items():
         if loop in margins and below in margins:
