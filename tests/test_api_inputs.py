@@ -285,3 +285,18 @@ def test_a_dataclass_scenario_of_ones_own_sets_its_longer_runs_commands():
 
     r = l1hsv.simulate(scenario=Ramp(), t_final=3.0)
     assert r.log["V_cmd"][-1] == pytest.approx(2390.0)       # 2385 had been held from 2 s
+
+
+def test_a_divergence_at_the_elevators_limit_says_so(tmp_path):
+    """At 1850 m/s and 100,000 ft the trim elevator is 28.7 deg, 1.3 deg from the 30 deg
+    limit: a 1 deg gamma step saturates it from 14.4 s and the run diverges at 16.3 s; the
+    message had put it down to the step alone."""
+    f = tmp_path / "low.toml"
+    f.write_text('name = "low"\nt_final_s = 30\nouter = "gamma"\n[start]\nspeed_m_s = 1850\n'
+                 'altitude_ft = 100000\n[commands.gamma]\ntype = "step"\nt_s = 10\n'
+                 'to_deg = 1\n')
+    r = l1hsv.simulate(autopilot="paper-corrected", scenario=f)
+    assert r.status.value == "diverged"
+    assert "elevator command reached its +-30 deg limit at t = 14.38 s" in r.message, r.message
+    ok = l1hsv.simulate(scenario="speed-step", t_final=60.0)
+    assert "elevator command reached" not in ok.message

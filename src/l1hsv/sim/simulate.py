@@ -951,6 +951,7 @@ def finish(prep: Prepared, raw, wall: float) -> SimResult:
                             f"estimate would be dt <= {res.safe_dt_s:.3g} s); whether the step "
                             f"matters, the run at dt / 2 tells (compare the metrics)")
     res.message += _command_limited(autopilot, scenario)
+    res.message += _elevator_saturated(res, autopilot)
     mach_seen = _mach_range_left(res, vehicle.params)
     log.attrs.update({
         "flex_frequency_hz": prep.flex_frequency_hz,
@@ -991,6 +992,25 @@ def _command_limited(autopilot, scenario) -> str:
             f"autopilot's gamma_cmd_max {math.degrees(limit):.4g} deg: it is flown limited to "
             f"+-{math.degrees(limit):.4g} deg (the logged gamma_cmd and the metrics are the "
             f"limited command's)")
+
+
+def _elevator_saturated(res: SimResult, autopilot) -> str:
+    """A note for a diverged run whose elevator command reached its limit: from when, and how
+    much of the time since it was held there (a loop saturated: the divergence had been put
+    down to the step alone, at a trim 1.3 deg from the limit); "" otherwise."""
+    if res.status != Status.DIVERGED or "delta_e_cmd" not in res.log:
+        return ""
+    cmd = np.asarray(res.log["delta_e_cmd"], dtype=float)
+    limit = autopilot.delta_e_max_rad
+    at = np.isfinite(cmd) & (np.abs(cmd) >= limit * (1.0 - 1e-9))
+    if not at.any():
+        return ""
+    i0 = int(np.flatnonzero(at)[0])
+    share = float(np.mean(at[i0:][np.isfinite(cmd[i0:])]))
+    return (f"; the elevator command reached its +-{math.degrees(limit):.4g} deg limit at "
+            f"t = {float(res.log.time[i0]):.4g} s and was held there {100 * share:.0f} % of "
+            f"the time since (a saturated loop: the limit, not only the step, may be what "
+            f"diverged)")
 
 
 def _mach_range_left(res: SimResult, params) -> tuple[float, float]:
