@@ -65,9 +65,10 @@ def test_report_has_paper_numbers_status_links_and_rtf(tmp_path):
     assert "(data/gamma-step.nc)" in text
     assert "real-time factor 50" in text
     assert "steady_state_error_deg" in text
-    # the custom scenario gets no paper number, the diverged run a reason
+    # the custom scenario gets no paper number, the diverged run its reason, once (the
+    # metrics' reason repeats the status line's message: not printed twice)
     custom_part = text.split("## custom", 1)[1]
-    assert "about" not in custom_part and "run diverged" in custom_part
+    assert "about" not in custom_part and custom_part.count("boom at t = 300 s") == 1
     assert PAPER_RESPONSE_TIME_S == {"gamma-step": 170.0, "speed-step": 200.0,
                                      "altitude-step": 200.0}
 
