@@ -184,3 +184,44 @@ def test_a_law_that_is_no_name_and_a_filter_no_double_holds_are_named(tmp_path):
         with pytest.raises(ParameterError) as exc:
             load_autopilot(f)
         assert exc.value.field.startswith(key), exc.value
+
+
+def test_provenance_says_something_and_is_kept(tmp_path):
+    """A blank provenance was taken, the controller's as any value (42) and then dropped; a
+    design file's misspelt provenance key, "paperclip", and an unknown key of its check table
+    were taken and ignored."""
+    import re
+    from pathlib import Path
+
+    from l1hsv.autopilot.l1_designs import load_check_assumptions, load_l1_designs
+    from l1hsv.errors import DesignError
+
+    data = Path(load_autopilot.__code__.co_filename).parent / "data"
+    text = (data / "paper_corrected.toml").read_text().replace(
+        'file = "paper_corrected_l1.toml"', 'file = "package:paper_corrected_l1.toml"')
+    f = tmp_path / "ap.toml"
+    f.write_text(text + '\n[controller]\nlaw = "l1"\nprovenance = "chosen: the paper\'s law"\n')
+    assert load_autopilot(f).provenance["controller"] == "chosen: the paper's law"
+    for bad, key in ((text + "\n[controller]\nprovenance = 42\n", "controller.provenance"),
+                     (re.sub(r'provenance = "[^"]*"', 'provenance = "  "', text, count=1),
+                      ".provenance")):
+        f.write_text(bad)
+        with pytest.raises(ParameterError) as exc:
+            load_autopilot(f)
+        assert exc.value.field.endswith(key), exc.value
+    design = (data / "paper_l1.toml").read_text()
+    for changed, key in (
+            (design.replace("[pitch.provenance]", '[pitch.provenance]\nAmm = "paper"', 1),
+             "pitch.provenance.Amm"),
+            (re.sub(r'(\[pitch\.provenance\][^\[]*?\nAm = )"[^"]*"', r'\1"paperclip"', design,
+                    count=1), "pitch.provenance.Am")):
+        assert changed != design
+        g = tmp_path / "d.toml"
+        g.write_text(changed)
+        with pytest.raises(DesignError) as exc:
+            load_l1_designs(g)
+        assert exc.value.field == key
+    g.write_text(design.replace("[pitch.check]", "[pitch.check]\nfoo = 3", 1))
+    with pytest.raises(DesignError) as exc:
+        load_check_assumptions(g)
+    assert exc.value.field == "pitch.check.foo"

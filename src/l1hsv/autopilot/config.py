@@ -241,6 +241,15 @@ _PROVENANCE_WANTED = ("every section says where its values come from (a string: 
                       "'chosen: why')")
 
 
+def _provenance(table, where: str, source: str) -> str:
+    """A section's ``provenance``: a string that says something ("" and "   " had been taken,
+    and a number as the controller's)."""
+    text = table.get("provenance") if isinstance(table, dict) else None
+    if not isinstance(text, str) or not text.strip():
+        raise ParameterError(where, f"missing in {source}: {_PROVENANCE_WANTED}")
+    return text
+
+
 def _from_data(data: dict, base: Path | None, source: str, law: str | None) -> AutopilotConfig:
     """The configuration of an autopilot file's ``data`` (``base``: its folder, None for a
     shipped one; ``source``: its name in errors; ``law``: a shipped name's law)."""
@@ -251,11 +260,12 @@ def _from_data(data: dict, base: Path | None, source: str, law: str | None) -> A
     sf = data.get("structural_filters")
     prov_filter = None
     if sf is not None:
-        if not isinstance(sf, dict) or not isinstance(sf.get("provenance"), str):
-            raise ParameterError("structural_filters.provenance",
-                                 f"missing in {source}: {_PROVENANCE_WANTED}")
-        prov_filter = sf["provenance"]
+        prov_filter = _provenance(sf, "structural_filters.provenance", source)
     controller, ts = _controller(data.get("controller", {}), source)
+    ctrl_prov = None
+    if isinstance(data.get("controller"), dict) and "provenance" in data["controller"]:
+        # kept with the others (it had been taken as anything, 42 too, and dropped)
+        ctrl_prov = _provenance(data["controller"], "controller.provenance", source)
     if law is not None:
         controller = law
         ts = PIECEWISE_TS_S if law == "l1-piecewise" else None
@@ -268,10 +278,7 @@ def _from_data(data: dict, base: Path | None, source: str, law: str | None) -> A
         for key in table:
             if key not in keys and key != "provenance":
                 raise ParameterError(f"{section}.{key}", f"unknown key in {source}")
-        if not isinstance(table.get("provenance"), str):
-            raise ParameterError(f"{section}.provenance",
-                                 f"missing in {source}: {_PROVENANCE_WANTED}")
-        prov[section] = table["provenance"]
+        prov[section] = _provenance(table, f"{section}.provenance", source)
         for key, typ in keys.items():
             if key not in table:
                 raise ParameterError(f"{section}.{key}", f"missing in {source}")
@@ -314,6 +321,8 @@ def _from_data(data: dict, base: Path | None, source: str, law: str | None) -> A
         raise ParameterError("designs.file", f"{design_file!r} has loop table(s) "
                              f"{', '.join(extra)} that the cascade has no loop for; its loops: "
                              f"{', '.join(LOOPS)}")
+    if ctrl_prov is not None:
+        prov["controller"] = ctrl_prov
     try:
         return _config(values, designs, controller, ts, sf, prov, prov_filter)
     except ParameterError as exc:         # the file's own key and value, not the field's

@@ -52,12 +52,18 @@ def _loop(name: str, table) -> L1Design:
     prov = table.get("provenance")
     if not isinstance(prov, dict):
         raise DesignError(f"{name}.provenance", "missing table of provenance strings")
+    for key in prov:        # a misspelt one had been taken and ignored
+        if key not in known - {"provenance", "check"}:
+            raise DesignError(f"{name}.provenance.{key}", "names no key of the loop")
     for key in _REQUIRED + tuple(k for k in _OPTIONAL if k in table):
         text = prov.get(key)
-        if not isinstance(text, str) or not (text.startswith("paper") or
-                                             text.startswith("chosen:")):
+        # a source, then what it says ("paperclip" and "chosen:" alone had been taken)
+        if not isinstance(text, str) or not (
+                (text.startswith("paper") and (len(text) == 5 or not text[5].isalpha()))
+                or (text.startswith("chosen:") and text[7:].strip())):
             raise DesignError(f"{name}.provenance.{key}",
-                              "needs a string starting with 'paper' or 'chosen:'")
+                              "needs a string starting with 'paper' (its section) or "
+                              "'chosen: <why>'")
     kwargs = {}
     for key in _REQUIRED + _OPTIONAL:
         if key in table and key not in ("D_num", "D_den", "omega_l", "omega_h"):
@@ -95,6 +101,10 @@ def load_check_assumptions(path=None) -> dict[str, dict]:
         chk = table.get("check")
         if chk is None:
             continue
+        for key in chk:         # design-check had ignored an unknown one (foo = 3)
+            if key not in (*_CHECK, "provenance"):
+                raise DesignError(f"{name}.check.{key}", f"unknown key; known: "
+                                                         f"{', '.join(_CHECK)}, provenance")
         for key in _CHECK:
             if key not in chk:
                 raise DesignError(f"{name}.check.{key}", "missing")
