@@ -504,6 +504,8 @@ def _check_flown_on(flown, scenario, t_end: float) -> None:
     for ch, (t, v) in commands.items():
         tb, vb = scenario.breakpoints(ch)
         t, v = np.asarray(t, dtype=float), np.asarray(v, dtype=float)
+        if np.array_equal(t, tb) and np.array_equal(v, vb):
+            continue                    # the same breakpoints (a run of the scenario's length)
         times = np.unique(np.concatenate([t, tb, [0.0, t_end]]))
         times = times[(times >= 0.0) & (times <= t_end)]
         scale = max(1.0, float(np.max(np.abs(v))), float(np.max(np.abs(vb))))
