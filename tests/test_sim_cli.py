@@ -199,6 +199,8 @@ def _run(*args):
     (["simulate", "speed-step", "--dt", "-1"], "--dt"),
     (["simulate", "speed-step", "--t-final", "0"], "--t-final"),
     (["reproduce", "--autopilot", "/nonexistent.toml"], "autopilot"),
+    # the option, not the Python keyword (it read "error: autopilot: 'bogus' ...")
+    (["simulate", "speed-step", "--autopilot", "bogus"], "error: --autopilot: 'bogus'"),
 ])
 def test_bad_options(args, needle, tmp_path):
     r = _run(*args, "--out", str(tmp_path))

@@ -14,7 +14,7 @@ import importlib
 import os
 import sys
 
-from l1hsv.errors import L1HSVError
+from l1hsv.errors import L1HSVError, ParameterError
 
 #: command name -> module of this package that provides ``add_parser(subparsers)``
 COMMANDS = {
@@ -110,14 +110,23 @@ def _is_number(text: str) -> bool:
     return True
 
 
+#: Keywords of the Python API that a command takes as an option of another name.
+_API_OPTIONS = {"autopilot": "--autopilot"}
+
+
 def main(argv: list[str] | None = None) -> int:
     command = None
+    args = None
     argv = _negative_values_joined(sys.argv[1:] if argv is None else list(argv))
     try:        # the parser too: a signal may land while it imports the commands' modules
         args = build_parser().parse_args(argv)
         command = args.command
         return int(args.run(args) or 0)
     except L1HSVError as exc:
+        # the Python API's keyword as the command's option (it read "autopilot: 'bogus' ...")
+        if isinstance(exc, ParameterError) and exc.field in _API_OPTIONS and \
+                hasattr(args, exc.field):
+            exc = ParameterError(_API_OPTIONS[exc.field], exc.message)
         sys.stderr.write(f"l1hsv{'' if command is None else ' ' + command}: error: {exc}\n")
         return 2
     except BrokenPipeError:  # output piped into e.g. `head`: not an error of ours
