@@ -90,13 +90,11 @@ def check_dt(dt) -> float | None:
 def out_folder(value):
     """``--out`` checked once for every command that writes a folder: a path that is not empty
     and not an existing file."""
-
+    from l1hsv._io import usable_path
     from l1hsv.errors import ParameterError
 
     if not str(value).strip():
         raise ParameterError("--out", f"must name a folder, got {str(value)!r}")
-    from l1hsv._io import usable_path
-
     out = usable_path(value, "--out")
     if out.exists() and not out.is_dir():
         raise ParameterError("--out", f"{str(out)!r} exists and is not a folder")

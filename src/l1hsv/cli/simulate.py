@@ -276,17 +276,27 @@ def _step_too_long(rows, dt) -> None:
                                          f"run again with that step")
 
 
+def _in_file(exc, scenario: str):
+    """``exc`` naming the scenario file it is about (a built-in, or a message that names the
+    file already, as it is)."""
+    from l1hsv.errors import ParameterError
+    from l1hsv.scenarios import BUILTIN
+
+    if scenario in BUILTIN or str(scenario) in exc.message:
+        return exc
+    return ParameterError(exc.field, f"{exc.message} (in {scenario})")
+
+
 def run_simulate(args) -> int:
     from l1hsv.errors import ParameterError
-    from l1hsv.scenarios import BUILTIN, load_scenario
+    from l1hsv.scenarios import load_scenario
 
     _common.announce_compiles()
     scenario = load_scenario(args.scenario)
     try:                                      # its files are named after it
         check_stem(scenario.name, "name", RESERVED_STEMS)
     except ParameterError as exc:             # a file's name named with the file
-        where = "" if args.scenario in BUILTIN else f" (in {args.scenario})"
-        raise ParameterError(exc.field, exc.message + where) from None
+        raise _in_file(exc, args.scenario) from None
     autopilot, folder = _setup(args)
     folder.preflight(_file_names(scenario.name, args))    # before the run, not after it
     with folder:
@@ -297,9 +307,8 @@ def run_simulate(args) -> int:
         except ParameterError as exc:
             # a scenario file's command refused at the run (outside the envelope) names the
             # file, as its other errors do
-            if exc.field.startswith(("commands.", "start")) and args.scenario not in BUILTIN \
-                    and str(args.scenario) not in exc.message:
-                raise ParameterError(exc.field, f"{exc.message} (in {args.scenario})") from None
+            if exc.field.startswith(("commands.", "start")):
+                raise _in_file(exc, args.scenario) from None
             raise
         folder.commit()
     if args.json:

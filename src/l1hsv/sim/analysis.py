@@ -293,8 +293,12 @@ def _margins(loop, A, B, C, D) -> LoopMargins:
     crossings."""
     n = A.shape[0]
     eye = np.eye(n)
+
+    def transfer(w: float) -> complex:          # C (jw I - A)^-1 B, the feedthrough apart
+        return complex((C @ np.linalg.solve(1j * w * eye - A, B))[0, 0])
+
     grid = _grid(A, B, C, D)
-    G = np.array([complex((C @ np.linalg.solve(1j * w * eye - A, B))[0, 0]) for w in grid])
+    G = np.array([transfer(w) for w in grid])
     # 1 + T = G + (D + 1) summed without the 1: where the loop's gain is high, T is -1 to the
     # last digit and 1.0 + T was exactly 0 (MRAC, 2 modes: L = inf below 2e-4 rad/s, then
     # NaN phases through the whole unwrapped grid); the frequencies where L is still not
@@ -308,7 +312,7 @@ def _margins(loop, A, B, C, D) -> LoopMargins:
     ph = np.unwrap(np.angle(L))
 
     def loop_at(w: float) -> complex:
-        s_ = complex((C @ np.linalg.solve(1j * w * eye - A, B))[0, 0]) + (D + 1.0)
+        s_ = transfer(w) + (D + 1.0)
         return (1.0 - s_) / s_
 
     def phase_at(w: float, near: float) -> float:       # unwrapped: the branch nearest `near`

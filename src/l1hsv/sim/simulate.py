@@ -1177,8 +1177,7 @@ def rerun(attrs: dict, **limits) -> SimResult:
                    "noise_seed": int(noise.get("seed", 0)),
                    "noise_period_s": float(noise.get("period_s", NOISE_PERIOD_S))}
     except ParameterError as exc:   # recorded whole, but refused now (a rule added since)
-        raise ParameterError("netcdf", f"the run it records cannot be flown by l1hsv "
-                                       f"{l1hsv.__version__} ({exc})") from exc
+        raise _not_flown_now(exc) from exc
     except (KeyError, TypeError, ValueError, AttributeError) as exc:   # missing, mistyped
         raise ParameterError("netcdf", f"the file does not record a run of this version "
                                        f"({type(exc).__name__}: {exc})") from exc
@@ -1191,8 +1190,15 @@ def rerun(attrs: dict, **limits) -> SimResult:
                 exc.field in ("max_steps", "max_log_bytes"):
             raise                  # the caller's limits: theirs to raise (from_netcdf takes them)
         # a rule the run meets no longer (the noise's sample period, since 2026-12-21)
-        raise ParameterError("netcdf", f"the run it records cannot be flown by l1hsv "
-                                       f"{l1hsv.__version__} ({exc})") from exc
+        raise _not_flown_now(exc) from exc
+
+
+def _not_flown_now(exc: ParameterError) -> ParameterError:
+    """A recorded run that this version refuses, said of the file (``netcdf``)."""
+    import l1hsv
+
+    return ParameterError("netcdf", f"the run it records cannot be flown by l1hsv "
+                                    f"{l1hsv.__version__} ({exc})")
 
 
 def _controller_state_names(pk: Packed) -> list[tuple[str, str | None, str]]:

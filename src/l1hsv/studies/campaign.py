@@ -111,13 +111,21 @@ def _number(v) -> bool:
     return not isinstance(v, bool) and isinstance(v, numbers.Real) and math.isfinite(v)
 
 
+#: The names a dispersion may take besides the vehicle's parameters.
+OTHER_QUANTITIES = AUTOPILOT_QUANTITIES + ENVIRONMENT_QUANTITIES + VALUE_QUANTITIES
+
+
+def _vehicle_quantities() -> tuple[str, ...]:
+    """The vehicle parameters a dispersion may take (the number of modes is a value)."""
+    from l1hsv.vehicle.params import parameter_names
+
+    return tuple(sorted(set(parameter_names()) - {"n_modes"}))
+
+
 def _known_quantities() -> tuple[str, ...]:
     """Every name a dispersion may take: the vehicle's parameters, then the autopilot's, the
     atmosphere's and the values (:data:`VALUE_QUANTITIES`)."""
-    from l1hsv.vehicle.params import parameter_names
-
-    vehicle = tuple(sorted(set(parameter_names()) - {"n_modes"}))     # modes: a value
-    return vehicle + AUTOPILOT_QUANTITIES + ENVIRONMENT_QUANTITIES + VALUE_QUANTITIES
+    return _vehicle_quantities() + OTHER_QUANTITIES
 
 
 @dataclass(frozen=True)
@@ -425,9 +433,8 @@ def campaign_from_dict(data: Mapping, base_dir=".", source: str = "<mapping>") -
         if v not in ("us76", "frozen"):
             raise ParameterError(where, f"must be us76 or frozen, got {v!r}")
     disp = []
-    known = _known_quantities()
-    others = AUTOPILOT_QUANTITIES + ENVIRONMENT_QUANTITIES + VALUE_QUANTITIES
-    vehicle_names = known[:len(known) - len(others)]
+    vehicle_names = _vehicle_quantities()
+    known = vehicle_names + OTHER_QUANTITIES
     table = data.get("dispersions", {})
     if not isinstance(table, dict):
         raise ParameterError("dispersions", "must be a table of quantities")
@@ -435,7 +442,7 @@ def campaign_from_dict(data: Mapping, base_dir=".", source: str = "<mapping>") -
         if q not in known:
             raise ParameterError(f"dispersions.{q}", "unknown quantity; known: the vehicle "
                                  "parameters (" + ", ".join(vehicle_names) + ") and "
-                                 + ", ".join(others))
+                                 + ", ".join(OTHER_QUANTITIES))
         if not isinstance(d, dict) or "distribution" not in d:
             raise ParameterError(f"dispersions.{q}", "must be a table with a distribution")
         if q in vehicle_names and getattr(_inputs.nominal_params(int(modes)), q) == 0.0:

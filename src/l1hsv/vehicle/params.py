@@ -31,6 +31,7 @@ def _p(unit: str, doc: str, sign: str = "positive"):
 #: The angle-valued bounds, each within +-pi/2 rad.
 ANGLE_BOUNDS = ("alpha_min", "alpha_max", "delta_min", "delta_max")
 
+
 @dataclass(frozen=True)
 class VehicleParams:
     """Physical, aerodynamic and environmental parameters of the flexible vehicle (SI units).
